@@ -6,7 +6,12 @@
 //! ML dependencies, and it builds for `wasm32-unknown-unknown`.
 
 pub mod error;
+pub mod features;
+pub mod io;
+pub mod mirror;
 pub mod quat;
+pub mod resample;
+pub mod retarget;
 pub mod skeleton;
 
 pub use error::{MotionError, Result};
