@@ -1,1 +1,12 @@
-//! placeholder
+//! `data`: everything between motion files and the trainer. Owns the task table (instructions,
+//! CFG defaults, streams), masks, curriculum, the pair builders (S, ES, EM, ER, EC, TS, GS), the
+//! captions composed from labels, the train/val/test splits, and the prepared-dataset format
+//! (`motionlab prepare` writes it, [`dataset::PreparedSet`] reads it).
+//!
+//! It must not know about models, tensors or devices: it depends on `motion` only for motion
+//! math and file formats.
+pub mod curriculum;
+pub mod masks;
+pub mod task;
+pub mod captions;
+pub mod splits;
