@@ -8,5 +8,3 @@
 pub mod curriculum;
 pub mod masks;
 pub mod task;
-pub mod captions;
-pub mod splits;
