@@ -1,1 +1,25 @@
-//! placeholder
+//! The MotionFlow Transformer (MFT) of MotionLab on candle.
+//!
+//! Owns: the model config ([`MftConfig`]), the network ([`Mft`]: one modality path per stream —
+//! target, source, text, hint, style — joint attention with a padding mask, Aligned RoPE + xPos,
+//! Task Instruction Modulation), the rectified-flow loss ([`flow`]), the Euler sampler with
+//! classifier-free guidance ([`sampler`], paper eq. 7 and 8) and safetensors checkpoints
+//! ([`checkpoint`]).
+//!
+//! Knows nothing of motion file formats, the dataset, text tokenisation or browsers: every input
+//! is a tensor (normalised features, MiniLM token states, instruction vectors) supplied by the
+//! caller. Builds for `wasm32-unknown-unknown`.
+
+pub mod checkpoint;
+pub mod config;
+mod error;
+pub mod flow;
+pub mod model;
+pub mod ops;
+pub mod sampler;
+
+pub use config::{MftConfig, ResidualMode, HEAD_DIM, TIMESTEP_DIM};
+pub use error::{MftError, Result};
+pub use flow::{flow_loss, flow_loss_with, FlowBatch};
+pub use model::{Mft, MftInput};
+pub use sampler::{sample, Guidance, SampleRequest, StackMode, VelocityModel};

@@ -1,0 +1,279 @@
+//! Euler sampler from σ = 1 (noise) to σ = 0 (data) with classifier-free guidance.
+//!
+//! Each of the N uniform steps is `x ← x − (1/N)·v̂(x, σ)`, down to σ = 0 (design D2).
+//! Guidance follows the paper: eq. 7 for generation (passes `[∅ | C]`) and eq. 8 for editing
+//! (passes `[∅,∅ | S,∅ | S,C]`). All passes of one step are stacked along the batch and run as
+//! one forward ([`StackMode::Masked`]: a condition a pass lacks is present but fully masked), or
+//! run one by one with only the streams each pass needs ([`StackMode::PerPass`]); both agree.
+
+use candle_core::{DType, Device, Tensor};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::model::{Mft, MftInput};
+use crate::{MftError, Result};
+
+/// Anything that predicts the flow velocity for a batch of inputs (the candle model here; a GPU
+/// runtime elsewhere).
+pub trait VelocityModel {
+    /// Predicted velocity (B, T, feature_dim) for `input`.
+    fn velocity(&self, input: &MftInput) -> Result<Tensor>;
+    /// Per-frame feature size of the target (263).
+    fn feature_dim(&self) -> usize;
+}
+
+impl VelocityModel for Mft {
+    fn velocity(&self, input: &MftInput) -> Result<Tensor> {
+        self.forward(input)
+    }
+    fn feature_dim(&self) -> usize {
+        self.config().feature_dim
+    }
+}
+
+/// Classifier-free guidance of one request.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Guidance {
+    /// One pass with every condition (masked reconstruction, reconstruction).
+    None,
+    /// Paper eq. 7: `v = v(∅) + λ_C (v(C) − v(∅))`.
+    Generation { lambda_c: f64 },
+    /// Paper eq. 8: `v = v(∅,∅) + λ_S (v(S,∅) − v(∅,∅)) + λ_C (v(S,C) − v(S,∅))`.
+    Editing { lambda_s: f64, lambda_c: f64 },
+}
+
+impl Guidance {
+    /// Number of model passes per Euler step.
+    pub fn passes(&self) -> usize {
+        match self {
+            Guidance::None => 1,
+            Guidance::Generation { .. } => 2,
+            Guidance::Editing { .. } => 3,
+        }
+    }
+}
+
+/// How the passes of one step are evaluated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum StackMode {
+    /// All passes stacked along the batch in one forward; conditions a pass lacks are masked.
+    #[default]
+    Masked,
+    /// One forward per pass, each with only the streams it needs.
+    PerPass,
+}
+
+/// One sampling request for a batch of B targets of `frames` frames.
+///
+/// Instruction vectors are inputs: the caller encodes the task instruction, the unconditional
+/// (∅) instruction and the reconstruction instruction. Condition tensors carry the batch
+/// dimension and masks exactly as in [`MftInput`].
+#[derive(Clone, Debug)]
+pub struct SampleRequest {
+    /// Target length in frames.
+    pub frames: usize,
+    /// Euler steps N (≥ 1).
+    pub steps: usize,
+    pub guidance: Guidance,
+    /// Seed of the initial noise (item i draws from ChaCha8 stream i of this seed).
+    pub seed: u64,
+    /// Valid target frames (B, frames); all valid when `None`.
+    pub target_mask: Option<Tensor>,
+    /// Task instruction of the fully conditioned pass: (B, instruction_dim).
+    pub instruction: Tensor,
+    /// ∅ instruction of the unconditional pass (eq. 7's ∅, eq. 8's (∅,∅)); needed with guidance.
+    pub uncond_instruction: Option<Tensor>,
+    /// Instruction of eq. 8's (S,∅) pass (reconstruction); needed for editing.
+    pub source_instruction: Option<Tensor>,
+    pub source: Option<(Tensor, Tensor)>,
+    pub text: Option<(Tensor, Tensor)>,
+    pub hint: Option<(Tensor, Tensor)>,
+    pub style: Option<(Tensor, Tensor)>,
+    pub stack: StackMode,
+}
+
+/// Eq. 7: `v(∅) + λ_C (v(C) − v(∅))`.
+pub fn cfg_generation(v_uncond: &Tensor, v_cond: &Tensor, lambda_c: f64) -> Result<Tensor> {
+    Ok((v_uncond + ((v_cond - v_uncond)? * lambda_c)?)?)
+}
+
+/// Eq. 8: `v(∅,∅) + λ_S (v(S,∅) − v(∅,∅)) + λ_C (v(S,C) − v(S,∅))`.
+pub fn cfg_editing(v_00: &Tensor, v_s0: &Tensor, v_sc: &Tensor, lambda_s: f64, lambda_c: f64) -> Result<Tensor> {
+    let a = ((v_s0 - v_00)? * lambda_s)?;
+    let b = ((v_sc - v_s0)? * lambda_c)?;
+    Ok(((v_00 + a)? + b)?)
+}
+
+/// `n` standard normal samples (Box–Muller in f64) from `rng`.
+pub fn standard_normals<R: Rng + ?Sized>(rng: &mut R, n: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n);
+    while out.len() < n {
+        // u1 ∈ (0, 1] so that ln(u1) is finite.
+        let u1 = 1.0 - rng.random::<f64>();
+        let u2 = rng.random::<f64>();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        out.push((r * c) as f32);
+        if out.len() < n {
+            out.push((r * s) as f32);
+        }
+    }
+    out
+}
+
+/// Initial noise (B, frames, dim): item i is drawn from ChaCha8Rng(seed) stream i, row-major
+/// over (frame, channel), so an item's noise does not depend on the batch size or the device.
+pub fn initial_noise(seed: u64, batch: usize, frames: usize, dim: usize, device: &Device) -> Result<Tensor> {
+    let mut all = Vec::with_capacity(batch * frames * dim);
+    for i in 0..batch {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(i as u64);
+        all.extend(standard_normals(&mut rng, frames * dim));
+    }
+    Ok(Tensor::from_vec(all, (batch, frames, dim), device)?)
+}
+
+/// Which conditions a pass sees.
+#[derive(Clone, Copy)]
+struct Pass<'a> {
+    instruction: &'a Tensor,
+    with_source: bool,
+    with_conditions: bool,
+}
+
+fn zero_mask(m: &Tensor) -> Result<Tensor> {
+    Ok(m.zeros_like()?)
+}
+
+/// Stacks optional (data, mask) pairs of several passes along the batch; a pass that lacks the
+/// stream gets the same data with a zero mask.
+fn stack_stream(s: &Option<(Tensor, Tensor)>, present: &[bool]) -> Result<Option<(Tensor, Tensor)>> {
+    let Some((x, m)) = s else { return Ok(None) };
+    if !present.iter().any(|&p| p) {
+        return Ok(None);
+    }
+    let m = m.to_dtype(DType::F32)?;
+    let xs: Vec<&Tensor> = present.iter().map(|_| x).collect();
+    let zm = zero_mask(&m)?;
+    let ms: Vec<&Tensor> = present.iter().map(|&p| if p { &m } else { &zm }).collect();
+    Ok(Some((Tensor::cat(&xs, 0)?, Tensor::cat(&ms, 0)?)))
+}
+
+/// Velocity of every pass at state `x` (B, T, C) and flow time `sigma`, one tensor per pass.
+fn pass_velocities<M: VelocityModel + ?Sized>(
+    model: &M,
+    req: &SampleRequest,
+    passes: &[Pass],
+    x: &Tensor,
+    target_mask: &Tensor,
+    sigma: f64,
+) -> Result<Vec<Tensor>> {
+    let b = x.dim(0)?;
+    let dev = x.device();
+    match req.stack {
+        StackMode::PerPass => passes
+            .iter()
+            .map(|p| {
+                let input = MftInput {
+                    target: x.clone(),
+                    target_mask: target_mask.clone(),
+                    sigma: Tensor::full(sigma as f32, b, dev)?,
+                    instruction: p.instruction.clone(),
+                    source: if p.with_source { req.source.clone() } else { None },
+                    text: if p.with_conditions { req.text.clone() } else { None },
+                    hint: if p.with_conditions { req.hint.clone() } else { None },
+                    style: if p.with_conditions { req.style.clone() } else { None },
+                };
+                model.velocity(&input)
+            })
+            .collect(),
+        StackMode::Masked => {
+            let np = passes.len();
+            let xs: Vec<&Tensor> = (0..np).map(|_| x).collect();
+            let tm: Vec<&Tensor> = (0..np).map(|_| target_mask).collect();
+            let instr: Vec<&Tensor> = passes.iter().map(|p| p.instruction).collect();
+            let src: Vec<bool> = passes.iter().map(|p| p.with_source).collect();
+            let cond: Vec<bool> = passes.iter().map(|p| p.with_conditions).collect();
+            let input = MftInput {
+                target: Tensor::cat(&xs, 0)?,
+                target_mask: Tensor::cat(&tm, 0)?,
+                sigma: Tensor::full(sigma as f32, np * b, dev)?,
+                instruction: Tensor::cat(&instr, 0)?,
+                source: stack_stream(&req.source, &src)?,
+                text: stack_stream(&req.text, &cond)?,
+                hint: stack_stream(&req.hint, &cond)?,
+                style: stack_stream(&req.style, &cond)?,
+            };
+            let v = model.velocity(&input)?;
+            (0..np).map(|i| Ok(v.narrow(0, i * b, b)?)).collect()
+        }
+    }
+}
+
+/// Runs the Euler sampler. `on_step(done, total)` is called after every step; returning `false`
+/// stops sampling with [`MftError::Cancelled`]. Returns the sample at σ = 0: (B, frames, C).
+pub fn sample<M: VelocityModel + ?Sized>(
+    model: &M,
+    req: &SampleRequest,
+    on_step: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<Tensor> {
+    let bad = |what: &'static str, message: String| MftError::Input { what, message };
+    if req.steps == 0 || req.steps > 10_000 {
+        return Err(bad("steps", format!("{} steps; 1 to 10000 allowed", req.steps)));
+    }
+    if req.frames == 0 || req.frames > 100_000 {
+        return Err(bad("frames", format!("{} frames; 1 to 100000 allowed", req.frames)));
+    }
+    if req.instruction.rank() != 2 {
+        return Err(MftError::Shape { what: "instruction", expected: "(B, instruction_dim)".into(), got: format!("{:?}", req.instruction.dims()) });
+    }
+    let b = req.instruction.dim(0)?;
+    let dev = req.instruction.device().clone();
+    let target_mask = match &req.target_mask {
+        Some(m) => m.clone(),
+        None => Tensor::ones((b, req.frames), DType::F32, &dev)?,
+    };
+    let uncond = || {
+        req.uncond_instruction
+            .as_ref()
+            .ok_or_else(|| bad("uncond_instruction", "guidance needs the unconditional instruction".into()))
+    };
+    let passes: Vec<Pass> = match req.guidance {
+        Guidance::None => vec![Pass { instruction: &req.instruction, with_source: true, with_conditions: true }],
+        Guidance::Generation { .. } => vec![
+            Pass { instruction: uncond()?, with_source: false, with_conditions: false },
+            Pass { instruction: &req.instruction, with_source: true, with_conditions: true },
+        ],
+        Guidance::Editing { .. } => {
+            if req.source.is_none() {
+                return Err(bad("source", "editing guidance needs a source motion".into()));
+            }
+            let s_instr = req
+                .source_instruction
+                .as_ref()
+                .ok_or_else(|| bad("source_instruction", "editing guidance needs the reconstruction instruction".into()))?;
+            vec![
+                Pass { instruction: uncond()?, with_source: false, with_conditions: false },
+                Pass { instruction: s_instr, with_source: true, with_conditions: false },
+                Pass { instruction: &req.instruction, with_source: true, with_conditions: true },
+            ]
+        }
+    };
+    let mut x = initial_noise(req.seed, b, req.frames, model.feature_dim(), &dev)?;
+    let n = req.steps;
+    let dt = 1.0 / n as f64;
+    for i in 0..n {
+        let sigma = 1.0 - i as f64 * dt;
+        let v = pass_velocities(model, req, &passes, &x, &target_mask, sigma)?;
+        let v = match req.guidance {
+            Guidance::None => v[0].clone(),
+            Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c)?,
+            Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c)?,
+        };
+        x = (x - (v * dt)?)?;
+        if !on_step(i + 1, n) && i + 1 < n {
+            return Err(MftError::Cancelled { step: i + 1, steps: n });
+        }
+    }
+    Ok(x)
+}
