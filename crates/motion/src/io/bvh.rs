@@ -1,1 +1,509 @@
-//! (being written)
+//! BVH (Biovision hierarchy) reading: a strict parser for any well-formed file (any channel
+//! count and order per joint, End Sites, several roots, LF or CRLF, tabs, trailing spaces),
+//! forward kinematics to global positions, and import onto the 22-joint skeleton at 20 fps.
+//!
+//! Conventions of the format as read here:
+//! - a joint's local translation is its OFFSET, where each position channel present replaces the
+//!   matching OFFSET component;
+//! - its local rotation is the product of its rotation channels in the order they are listed
+//!   (`Zrotation Xrotation Yrotation` gives `R = Rz·Rx·Ry`), angles in degrees;
+//! - `global(child) = global(parent) ⊗ local(child)` and
+//!   `position(child) = position(parent) + global_rotation(parent) ⊗ translation(child)`.
+//!
+//! Limits (each exceeded limit is a typed error, never an allocation): hierarchy depth ≤ 64,
+//! joints ≤ 512, channels ≤ 6 per joint, frames ≤ 1 000 000. The motion data grows only as
+//! lines arrive, and the number of data lines must equal the declared `Frames:`.
+
+use crate::error::{MotionError, Result};
+use crate::quat::{add, lerp, Quat, Vec3};
+
+const FORMAT: &str = "BVH";
+
+/// Deepest accepted hierarchy (the root is at depth 1).
+pub const MAX_DEPTH: usize = 64;
+/// Most joints accepted in one file (End Sites not counted).
+pub const MAX_JOINTS: usize = 512;
+/// Most channels one joint may carry.
+pub const MAX_CHANNELS_PER_JOINT: usize = 6;
+/// Largest accepted frame count.
+pub const MAX_FRAMES: usize = 1_000_000;
+
+/// One motion channel of a joint.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Channel {
+    Xposition,
+    Yposition,
+    Zposition,
+    Xrotation,
+    Yrotation,
+    Zrotation,
+}
+
+impl Channel {
+    /// Reads a channel name, ignoring ASCII case.
+    pub fn parse(s: &str) -> Option<Channel> {
+        const ALL: [Channel; 6] = [
+            Channel::Xposition,
+            Channel::Yposition,
+            Channel::Zposition,
+            Channel::Xrotation,
+            Channel::Yrotation,
+            Channel::Zrotation,
+        ];
+        ALL.into_iter().find(|c| c.name().eq_ignore_ascii_case(s))
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Channel::Xposition => "Xposition",
+            Channel::Yposition => "Yposition",
+            Channel::Zposition => "Zposition",
+            Channel::Xrotation => "Xrotation",
+            Channel::Yrotation => "Yrotation",
+            Channel::Zrotation => "Zrotation",
+        }
+    }
+
+    pub fn is_rotation(self) -> bool {
+        matches!(self, Channel::Xrotation | Channel::Yrotation | Channel::Zrotation)
+    }
+
+    /// 0, 1 or 2 for X, Y, Z.
+    pub fn axis(self) -> usize {
+        match self {
+            Channel::Xposition | Channel::Xrotation => 0,
+            Channel::Yposition | Channel::Yrotation => 1,
+            Channel::Zposition | Channel::Zrotation => 2,
+        }
+    }
+}
+
+/// One joint of the hierarchy. Joints are stored in file order (depth-first), so a parent
+/// always comes before its children.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BvhJoint {
+    pub name: String,
+    pub parent: Option<usize>,
+    /// Rest translation from the parent, in the file's unit.
+    pub offset: Vec3,
+    pub channels: Vec<Channel>,
+    /// Offset of the joint's End Site, when it has one (the first, if several).
+    pub end_site: Option<Vec3>,
+}
+
+/// A parsed BVH file.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bvh {
+    pub joints: Vec<BvhJoint>,
+    /// Seconds per frame (`Frame Time:`), finite and positive.
+    pub frame_time: f32,
+    pub frames: usize,
+    /// Channel values, `frames × num_channels`, row-major, in hierarchy order.
+    pub data: Vec<f32>,
+}
+
+/// Shortens a token for an error message.
+fn shown(s: &str) -> String {
+    const MAX: usize = 40;
+    if s.chars().count() <= MAX {
+        s.to_string()
+    } else {
+        let mut t: String = s.chars().take(MAX).collect();
+        t.push('…');
+        t
+    }
+}
+
+/// Whitespace tokens with their 1-based line numbers, line by line (CR counts as whitespace).
+struct Lexer<'a> {
+    lines: std::iter::Enumerate<std::str::Split<'a, char>>,
+    cur: Vec<&'a str>,
+    pos: usize,
+    line: usize,
+}
+
+impl<'a> Lexer<'a> {
+    fn new(text: &'a str) -> Self {
+        let text = text.strip_prefix('\u{feff}').unwrap_or(text);
+        Lexer { lines: text.split('\n').enumerate(), cur: Vec::new(), pos: 0, line: 0 }
+    }
+
+    /// Next token and its line, or `None` at the end of the text.
+    fn next(&mut self) -> Option<(usize, &'a str)> {
+        loop {
+            if self.pos < self.cur.len() {
+                self.pos += 1;
+                return Some((self.line, self.cur[self.pos - 1]));
+            }
+            let (i, l) = self.lines.next()?;
+            self.line = i + 1;
+            self.cur.clear();
+            self.cur.extend(l.split_whitespace());
+            self.pos = 0;
+        }
+    }
+
+    /// Line number to report for an error at the current position (the last line read, or 1).
+    fn here(&self) -> usize {
+        self.line.max(1)
+    }
+
+    /// The next token, or a "truncated file" error saying what was expected.
+    fn expect_any(&mut self, expected: &str) -> Result<(usize, &'a str)> {
+        match self.next() {
+            Some(t) => Ok(t),
+            None => Err(MotionError::parse(FORMAT, self.here(), expected, "end of file")),
+        }
+    }
+
+    /// The next token, which must be `keyword` (ASCII case ignored).
+    fn expect_keyword(&mut self, keyword: &str) -> Result<usize> {
+        let (line, tok) = self.expect_any(&format!("'{keyword}'"))?;
+        if tok.eq_ignore_ascii_case(keyword) {
+            Ok(line)
+        } else {
+            Err(MotionError::parse(FORMAT, line, format!("'{keyword}'"), shown(tok)))
+        }
+    }
+
+    /// The remaining tokens of the current line, joined by single spaces (joint names may
+    /// contain spaces, e.g. `Bip01 L Thigh`). A trailing `{` is left for the caller.
+    fn rest_of_line(&mut self) -> String {
+        let mut end = self.cur.len();
+        if end > self.pos && self.cur[end - 1] == "{" {
+            end -= 1;
+        }
+        let name = self.cur[self.pos..end].join(" ");
+        self.pos = end;
+        name
+    }
+
+    fn line_has_more(&self) -> bool {
+        self.pos < self.cur.len()
+    }
+
+    fn number(&mut self, what: &str) -> Result<f32> {
+        let (line, tok) = self.expect_any(what)?;
+        parse_number(tok, line, what)
+    }
+
+    fn vec3(&mut self, what: &str) -> Result<Vec3> {
+        Ok([self.number(what)?, self.number(what)?, self.number(what)?])
+    }
+}
+
+/// A finite number, or a typed error naming the token.
+fn parse_number(tok: &str, line: usize, what: &str) -> Result<f32> {
+    match tok.parse::<f32>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        Ok(_) => Err(MotionError::parse(FORMAT, line, format!("finite number ({what})"), shown(tok))),
+        Err(_) => Err(MotionError::parse(FORMAT, line, format!("number ({what})"), shown(tok))),
+    }
+}
+
+struct HierarchyParser<'a, 'b> {
+    lex: &'b mut Lexer<'a>,
+    joints: Vec<BvhJoint>,
+}
+
+impl HierarchyParser<'_, '_> {
+    /// Parses one joint block after its `ROOT`/`JOINT` keyword (read at `line`).
+    fn joint(&mut self, parent: Option<usize>, depth: usize, line: usize) -> Result<()> {
+        if depth > MAX_DEPTH {
+            return Err(MotionError::parse(
+                FORMAT,
+                line,
+                format!("hierarchy depth at most {MAX_DEPTH}"),
+                format!("depth {depth}"),
+            ));
+        }
+        if self.joints.len() >= MAX_JOINTS {
+            return Err(MotionError::parse(
+                FORMAT,
+                line,
+                format!("at most {MAX_JOINTS} joints"),
+                format!("joint number {}", self.joints.len() + 1),
+            ));
+        }
+        let name = self.lex.rest_of_line();
+        if name.is_empty() {
+            return Err(MotionError::parse(FORMAT, line, "joint name", "end of line"));
+        }
+        self.lex.expect_keyword("{")?;
+        let index = self.joints.len();
+        self.joints.push(BvhJoint { name, parent, offset: [0.0; 3], channels: Vec::new(), end_site: None });
+        let mut have_offset = false;
+        let mut have_channels = false;
+        loop {
+            let (tl, tok) = self.lex.expect_any("OFFSET, CHANNELS, JOINT, End Site or '}'")?;
+            if tok.eq_ignore_ascii_case("OFFSET") {
+                if have_offset {
+                    return Err(MotionError::parse(FORMAT, tl, "one OFFSET per joint", "a second OFFSET"));
+                }
+                self.joints[index].offset = self.lex.vec3("OFFSET component")?;
+                have_offset = true;
+            } else if tok.eq_ignore_ascii_case("CHANNELS") {
+                if have_channels {
+                    return Err(MotionError::parse(FORMAT, tl, "one CHANNELS per joint", "a second CHANNELS"));
+                }
+                let (cl, ctok) = self.lex.expect_any("channel count")?;
+                let n: usize = match ctok.parse::<usize>() {
+                    Ok(n) if n <= MAX_CHANNELS_PER_JOINT => n,
+                    _ => {
+                        return Err(MotionError::parse(
+                            FORMAT,
+                            cl,
+                            format!("channel count 0 to {MAX_CHANNELS_PER_JOINT}"),
+                            shown(ctok),
+                        ))
+                    }
+                };
+                let mut channels = Vec::with_capacity(n);
+                for _ in 0..n {
+                    let (nl, ntok) = self.lex.expect_any("channel name")?;
+                    match Channel::parse(ntok) {
+                        Some(c) => channels.push(c),
+                        None => {
+                            return Err(MotionError::parse(
+                                FORMAT,
+                                nl,
+                                "channel name (Xposition ... Zrotation)",
+                                shown(ntok),
+                            ))
+                        }
+                    }
+                }
+                self.joints[index].channels = channels;
+                have_channels = true;
+            } else if tok.eq_ignore_ascii_case("JOINT") {
+                if !have_offset {
+                    return Err(MotionError::parse(FORMAT, tl, "OFFSET before child joints", "JOINT"));
+                }
+                self.joint(Some(index), depth + 1, tl)?;
+            } else if tok.eq_ignore_ascii_case("End") {
+                if !have_offset {
+                    return Err(MotionError::parse(FORMAT, tl, "OFFSET before End Site", "End"));
+                }
+                self.lex.expect_keyword("Site")?;
+                self.lex.expect_keyword("{")?;
+                self.lex.expect_keyword("OFFSET")?;
+                let site = self.lex.vec3("End Site OFFSET component")?;
+                self.lex.expect_keyword("}")?;
+                let j = &mut self.joints[index];
+                if j.end_site.is_none() {
+                    j.end_site = Some(site);
+                }
+            } else if tok == "}" {
+                if !have_offset {
+                    return Err(MotionError::parse(FORMAT, tl, "OFFSET in the joint", "'}'"));
+                }
+                return Ok(());
+            } else {
+                return Err(MotionError::parse(FORMAT, tl, "OFFSET, CHANNELS, JOINT, End Site or '}'", shown(tok)));
+            }
+        }
+    }
+}
+
+/// Parses a BVH file. Every malformation is a [`MotionError::Parse`] with its line.
+pub fn parse_bvh(text: &str) -> Result<Bvh> {
+    let mut lex = Lexer::new(text);
+    match lex.next() {
+        None => return Err(MotionError::parse(FORMAT, 1, "'HIERARCHY'", "an empty file")),
+        Some((_, t)) if t.eq_ignore_ascii_case("HIERARCHY") => {}
+        Some((l, t)) => return Err(MotionError::parse(FORMAT, l, "'HIERARCHY' (not a BVH file?)", shown(t))),
+    }
+    let mut hp = HierarchyParser { lex: &mut lex, joints: Vec::new() };
+    loop {
+        let (l, t) = hp.lex.expect_any("ROOT or MOTION")?;
+        if t.eq_ignore_ascii_case("ROOT") {
+            hp.joint(None, 1, l)?;
+        } else if t.eq_ignore_ascii_case("MOTION") {
+            if hp.joints.is_empty() {
+                return Err(MotionError::parse(FORMAT, l, "ROOT before MOTION", "MOTION"));
+            }
+            break;
+        } else {
+            return Err(MotionError::parse(FORMAT, l, "ROOT or MOTION", shown(t)));
+        }
+    }
+    let joints = hp.joints;
+    let num_channels: usize = joints.iter().map(|j| j.channels.len()).sum();
+
+    // "Frames:" N (also "Frames :" N).
+    let (l, t) = lex.expect_any("'Frames:'")?;
+    if t.eq_ignore_ascii_case("Frames") {
+        lex.expect_keyword(":")?;
+    } else if !t.eq_ignore_ascii_case("Frames:") {
+        return Err(MotionError::parse(FORMAT, l, "'Frames:'", shown(t)));
+    }
+    let (fl, ft) = lex.expect_any("frame count")?;
+    let declared: usize = match ft.parse::<u64>() {
+        Ok(n) if n <= MAX_FRAMES as u64 => n as usize,
+        Ok(_) => {
+            return Err(MotionError::parse(FORMAT, fl, format!("a frame count of at most {MAX_FRAMES}"), shown(ft)))
+        }
+        Err(_) => return Err(MotionError::parse(FORMAT, fl, "frame count (a whole number)", shown(ft))),
+    };
+    // "Frame Time:" t (also "Frame Time :" t).
+    lex.expect_keyword("Frame")?;
+    let (l, t) = lex.expect_any("'Time:'")?;
+    if t.eq_ignore_ascii_case("Time") {
+        lex.expect_keyword(":")?;
+    } else if !t.eq_ignore_ascii_case("Time:") {
+        return Err(MotionError::parse(FORMAT, l, "'Time:'", shown(t)));
+    }
+    let (tl, tt) = lex.expect_any("frame time")?;
+    let frame_time = parse_number(tt, tl, "frame time")?;
+    if frame_time <= 0.0 {
+        return Err(MotionError::parse(FORMAT, tl, "a positive frame time in seconds", shown(tt)));
+    }
+    if lex.line_has_more() {
+        let (l, t) = lex.next().expect("token present");
+        return Err(MotionError::parse(FORMAT, l, "end of line after the frame time", shown(t)));
+    }
+
+    // Motion lines: one frame per non-blank line, exactly `num_channels` values each.
+    let mut data: Vec<f32> = Vec::new();
+    let mut frames = 0usize;
+    let mut last_line = tl;
+    for (i, raw) in lex.lines.by_ref() {
+        let line = i + 1;
+        let mut toks = raw.split_whitespace().peekable();
+        if toks.peek().is_none() {
+            continue;
+        }
+        last_line = line;
+        if frames == declared {
+            return Err(MotionError::parse(
+                FORMAT,
+                line,
+                format!("end of file after {declared} frames (Frames: {declared})"),
+                "another line of motion data",
+            ));
+        }
+        let start = data.len();
+        let mut count = 0usize;
+        for tok in toks {
+            count += 1;
+            if count > num_channels {
+                continue; // counted for the message below, not stored
+            }
+            data.push(parse_number(tok, line, "channel value")?);
+        }
+        if count != num_channels {
+            data.truncate(start);
+            return Err(MotionError::parse(
+                FORMAT,
+                line,
+                format!("{num_channels} values per frame (channels declared in HIERARCHY)"),
+                format!("{count} values"),
+            ));
+        }
+        frames += 1;
+    }
+    if frames != declared {
+        return Err(MotionError::parse(
+            FORMAT,
+            last_line,
+            format!("{declared} frames of motion data (Frames: {declared})"),
+            format!("{frames} frames (file truncated?)"),
+        ));
+    }
+    Ok(Bvh { joints, frame_time, frames, data })
+}
+
+impl Bvh {
+    /// Total channels per frame.
+    pub fn num_channels(&self) -> usize {
+        self.joints.iter().map(|j| j.channels.len()).sum()
+    }
+
+    /// Frames per second (`1 / frame_time`).
+    pub fn fps(&self) -> f32 {
+        1.0 / self.frame_time
+    }
+
+    /// Index of the joint called `name` (exact match).
+    pub fn joint_index(&self, name: &str) -> Option<usize> {
+        self.joints.iter().position(|j| j.name == name)
+    }
+
+    /// The channel values of one frame. Panics if `frame >= self.frames`.
+    pub fn frame(&self, frame: usize) -> &[f32] {
+        assert!(frame < self.frames, "frame {frame} out of range ({} frames)", self.frames);
+        let n = self.num_channels();
+        &self.data[frame * n..(frame + 1) * n]
+    }
+
+    /// Local rotation and translation of every joint at `frame` (translations in the file's unit).
+    /// Panics if `frame >= self.frames`.
+    pub fn local_transforms(&self, frame: usize) -> (Vec<Quat>, Vec<Vec3>) {
+        let values = self.frame(frame);
+        let mut rots = Vec::with_capacity(self.joints.len());
+        let mut trans = Vec::with_capacity(self.joints.len());
+        let mut k = 0;
+        for j in &self.joints {
+            let mut q = Quat::IDENTITY;
+            let mut t = j.offset;
+            for c in &j.channels {
+                let v = values[k];
+                k += 1;
+                if c.is_rotation() {
+                    let mut axis = [0.0; 3];
+                    axis[c.axis()] = 1.0;
+                    q = q.mul(Quat::from_axis_angle(axis, v.to_radians()));
+                } else {
+                    t[c.axis()] = v;
+                }
+            }
+            rots.push(q);
+            trans.push(t);
+        }
+        (rots, trans)
+    }
+
+    /// Local rotation of every joint at `frame`: the product of its rotation channels in order.
+    pub fn local_rotations(&self, frame: usize) -> Vec<Quat> {
+        self.local_transforms(frame).0
+    }
+
+    /// Global position of every joint at `frame`, in the file's unit and axes.
+    pub fn global_positions(&self, frame: usize) -> Vec<Vec3> {
+        let (r, t) = self.local_transforms(frame);
+        self.forward_kinematics(&r, &t)
+    }
+
+    /// Global positions from given local rotations and translations (one per joint).
+    pub fn forward_kinematics(&self, local_rot: &[Quat], local_trans: &[Vec3]) -> Vec<Vec3> {
+        let n = self.joints.len();
+        let mut grot: Vec<Quat> = Vec::with_capacity(n);
+        let mut gpos: Vec<Vec3> = Vec::with_capacity(n);
+        for (i, j) in self.joints.iter().enumerate() {
+            match j.parent {
+                None => {
+                    grot.push(local_rot[i]);
+                    gpos.push(local_trans[i]);
+                }
+                Some(p) => {
+                    gpos.push(add(gpos[p], grot[p].rotate(local_trans[i])));
+                    grot.push(grot[p].mul(local_rot[i]));
+                }
+            }
+        }
+        gpos
+    }
+
+    /// Global positions at fractional source frame `(i0, i1, w)`: local rotations slerped and
+    /// local translations (hence the root trajectory) lerped between the two frames, then FK.
+    pub fn interpolated_positions(&self, i0: usize, i1: usize, w: f32) -> Vec<Vec3> {
+        let (r0, t0) = self.local_transforms(i0);
+        if i0 == i1 || w <= 0.0 {
+            return self.forward_kinematics(&r0, &t0);
+        }
+        let (r1, t1) = self.local_transforms(i1);
+        let r: Vec<Quat> = r0.iter().zip(&r1).map(|(a, b)| a.slerp(*b, w)).collect();
+        let t: Vec<Vec3> = t0.iter().zip(&t1).map(|(a, b)| lerp(*a, *b, w)).collect();
+        self.forward_kinematics(&r, &t)
+    }
+}
