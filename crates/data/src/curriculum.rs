@@ -287,13 +287,26 @@ impl ReplayWeights {
 pub struct Curriculum {
     pub config: CurriculumConfig,
     pub replay: ReplayWeights,
+    /// Tasks never drawn (e.g. the data has no style embeddings); their pools shrink, and an
+    /// emptied "new" pool falls back to the old one.
+    #[serde(default)]
+    pub excluded: std::collections::BTreeSet<Task>,
 }
 
 impl Curriculum {
     pub fn new(config: CurriculumConfig) -> Result<Self, CurriculumError> {
         config.validate()?;
         let floor = config.weight_floor;
-        Ok(Curriculum { config, replay: ReplayWeights::new(floor) })
+        Ok(Curriculum { config, replay: ReplayWeights::new(floor), excluded: Default::default() })
+    }
+
+    /// Removes tasks from every pool.
+    pub fn exclude(&mut self, tasks: &[Task]) {
+        self.excluded.extend(tasks.iter().copied());
+    }
+
+    fn keep(&self, pool: Vec<Task>) -> Vec<Task> {
+        pool.into_iter().filter(|t| !self.excluded.contains(t)).collect()
     }
 
     pub fn phase_at(&self, samples_seen: u64) -> Phase {
@@ -301,12 +314,15 @@ impl Curriculum {
     }
 
     /// The task of the next batch, given how many samples were trained on before it.
+    /// Unconditional generation and reconstruction are the fallback when every pool is excluded.
     pub fn draw<R: Rng + ?Sized>(&self, samples_seen: u64, rng: &mut R) -> Task {
         let phase = self.phase_at(samples_seen);
-        if phase == Phase::Pretrain {
-            return self.replay.draw(&PRETRAIN_TASKS, rng);
-        }
         let c = &self.config;
+        let new = self.keep(phase.new_tasks());
+        let old = self.keep(phase.old_tasks());
+        if phase == Phase::Pretrain {
+            return if new.is_empty() { Task::Reconstruction } else { self.replay.draw(&new, rng) };
+        }
         let u = rng.random::<f64>();
         if u < c.p_unconditional {
             return Task::Unconditional;
@@ -314,11 +330,17 @@ impl Curriculum {
         if u < c.p_unconditional + c.p_reconstruction {
             return Task::Reconstruction;
         }
-        let old = phase.old_tasks();
-        if u < c.p_unconditional + c.p_reconstruction + c.p_old && !old.is_empty() {
-            return self.replay.draw(&old, rng);
+        let take_old = u < c.p_unconditional + c.p_reconstruction + c.p_old;
+        match (take_old && !old.is_empty(), new.is_empty(), old.is_empty()) {
+            (true, _, _) | (false, true, false) => self.replay.draw(&old, rng),
+            (false, false, _) => self.replay.draw(&new, rng),
+            (false, true, true) => Task::Reconstruction,
         }
-        self.replay.draw(&phase.new_tasks(), rng)
+    }
+
+    /// The tasks validation scores in a phase (active and not excluded).
+    pub fn tasks_to_validate(&self, samples_seen: u64) -> Vec<Task> {
+        self.keep(self.phase_at(samples_seen).active_tasks())
     }
 }
 
@@ -421,6 +443,22 @@ mod tests {
         let n = 10_000;
         let masked = (0..n).filter(|_| c.draw(0, &mut rng) == Task::MaskedReconstruction).count() as f64 / n as f64;
         assert!((masked - 0.5 / 0.54).abs() < 0.02, "{masked}");
+    }
+
+    #[test]
+    fn excluded_tasks_are_never_drawn() {
+        let mut c = Curriculum::new(cfg(1.0)).unwrap();
+        c.exclude(&[Task::Style, Task::StyleTransfer]);
+        let stage2 = 1250 * VIRTUAL_EPOCH_SAMPLES; // new = style (excluded): falls back to old
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut text = 0;
+        for _ in 0..5000 {
+            let t = c.draw(stage2, &mut rng);
+            assert_ne!(t, Task::Style);
+            text += (t == Task::Text) as usize;
+        }
+        assert!(text > 500, "old pool (incl. text) takes the new task's share: {text}");
+        assert!(!c.tasks_to_validate(stage2).contains(&Task::Style));
     }
 
     #[test]
