@@ -1,0 +1,16 @@
+//! WebGPU inference runtime of the MotionFlow Transformer.
+//!
+//! Owns: device creation (native wgpu: Vulkan, then GL; browser: WebGPU) with typed errors, GPU
+//! buffers, the WGSL compute kernels of `shaders/kernels/` (one op per file) and typed builders
+//! for their dispatches.
+//!
+//! Knows nothing of motion files, text encoding or the user interface: inputs are normalised
+//! features, token states and instruction vectors prepared by the caller.
+
+mod context;
+mod error;
+pub mod kernels;
+
+pub use context::{AdapterSummary, BackendChoice, Gpu, GpuTensor};
+pub use error::{GpuError, Result};
+pub use kernels::{rope_table, Activation, Dispatch, MatmulArgs, Op, RowMap};
