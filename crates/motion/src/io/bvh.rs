@@ -16,6 +16,8 @@
 
 use crate::error::{MotionError, Result};
 use crate::quat::{add, lerp, Quat, Vec3};
+use crate::retarget::{map_skeleton, MappingReport, RigMap, SourceSkeleton};
+use crate::{JointMotion, FPS};
 
 const FORMAT: &str = "BVH";
 
@@ -506,4 +508,89 @@ impl Bvh {
         let t: Vec<Vec3> = t0.iter().zip(&t1).map(|(a, b)| lerp(*a, *b, w)).collect();
         self.forward_kinematics(&r, &t)
     }
+}
+
+/// Source frame rate used for resampling: `1 / frame_time`, snapped to the nearest whole
+/// number when within 0.01 fps of it (files write `0.0333333` for 30 fps).
+pub fn snapped_fps(frame_time: f32) -> f32 {
+    let fps = 1.0 / frame_time as f64;
+    let r = fps.round();
+    if r >= 1.0 && (fps - r).abs() < 0.01 {
+        r as f32
+    } else {
+        fps as f32
+    }
+}
+
+/// Resampling plan from `n_src` frames at `src_fps` to `dst_fps`: output frame `k` samples time
+/// `k / dst_fps`, i.e. source position `s = k·src_fps/dst_fps`, as `(i0, i1, w)` with
+/// `s = i0 + w` and `i1 = min(i0 + 1, n_src − 1)`. The output has `⌊(n_src − 1)·dst/src⌋ + 1`
+/// frames (30 → 20 fps: `⌊(T30 − 1)·2/3⌋ + 1`); none when `n_src` is 0.
+pub fn resample_plan(n_src: usize, src_fps: f32, dst_fps: f32) -> Vec<(usize, usize, f32)> {
+    if n_src == 0 {
+        return Vec::new();
+    }
+    let step = src_fps as f64 / dst_fps as f64;
+    let last = (n_src - 1) as f64;
+    // A small tolerance so that exact multiples survive rounding of the ratio.
+    let n_dst = ((last / step) + 1e-6).floor() as usize + 1;
+    (0..n_dst)
+        .map(|k| {
+            let s = (k as f64 * step).min(last);
+            let i0 = (s.floor() as usize).min(n_src - 1);
+            let i1 = (i0 + 1).min(n_src - 1);
+            let w = if i1 == i0 { 0.0 } else { (s - i0 as f64) as f32 };
+            (i0, i1, w)
+        })
+        .collect()
+}
+
+impl Bvh {
+    /// The hierarchy as a source skeleton for [`crate::retarget::map_skeleton`].
+    pub fn source_skeleton(&self) -> SourceSkeleton {
+        SourceSkeleton {
+            names: self.joints.iter().map(|j| j.name.clone()).collect(),
+            parents: self.joints.iter().map(|j| j.parent).collect(),
+        }
+    }
+}
+
+/// Imports a BVH file as a 22-joint motion at 20 fps (metres, Y up).
+pub fn import_bvh(text: &str) -> Result<JointMotion> {
+    Ok(import_bvh_with_report(text)?.0)
+}
+
+/// [`import_bvh`], also returning what the rig mapping decided.
+pub fn import_bvh_with_report(text: &str) -> Result<(JointMotion, MappingReport)> {
+    let bvh = parse_bvh(text)?;
+    let (m, map) = bvh_to_motion(&bvh)?;
+    Ok((m, map.report()))
+}
+
+/// A parsed BVH as a 22-joint motion at 20 fps: the skeleton is mapped from frame 0 (skipped when
+/// it is a T-pose reference frame), local rotations are slerped and local translations lerped to
+/// the 20 fps sample times, then forward kinematics gives global positions, which the mapping
+/// turns into our 22 joints. Root translation on several joints (Bandai-Namco's `joint_Root` and
+/// `Hips`) composes through the hierarchy.
+pub fn bvh_to_motion(bvh: &Bvh) -> Result<(JointMotion, RigMap)> {
+    if bvh.frames == 0 {
+        return Err(MotionError::TooShort { frames: 0, min: 1 });
+    }
+    let skel = bvh.source_skeleton();
+    let map = map_skeleton(&skel, &bvh.global_positions(0))?;
+    let start = usize::from(map.report().skip_first_frame && bvh.frames > 1);
+    let plan = resample_plan(bvh.frames - start, snapped_fps(bvh.frame_time), FPS);
+    let mut poses = Vec::with_capacity(plan.len());
+    for (k, &(i0, i1, w)) in plan.iter().enumerate() {
+        let global = bvh.interpolated_positions(start + i0, start + i1, w);
+        let pose = map.try_apply(&global)?;
+        if pose.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(MotionError::invalid(
+                FORMAT,
+                format!("joint positions overflow at output frame {k} (source frame {})", start + i0),
+            ));
+        }
+        poses.push(pose);
+    }
+    Ok((JointMotion::new(FPS, poses), map))
 }
