@@ -57,10 +57,12 @@ pub const RAW_OFFSETS: [Vec3; NUM_JOINTS] = [
 ];
 
 /// Target bone lengths in metres (HumanML3D `t2m_tgt_skel_id` offsets, measured on
-/// `new_joints/012314.npy`). Index 0 (the root) has no bone.
+/// `new_joints/012314.npy`: mean over its 170 frames, whose spread is 2e-6 m, so about 1e-7 m
+/// accurate; DESIGN's table rounds them to 0.1 mm). Index 0 (the root) has no bone.
 pub const TARGET_LENGTHS: [f32; NUM_JOINTS] = [
-    0.0, 0.1031, 0.1099, 0.1316, 0.3936, 0.3902, 0.1432, 0.4324, 0.4256, 0.0574, 0.1434,
-    0.1494, 0.2194, 0.1375, 0.1434, 0.1030, 0.1316, 0.1230, 0.2568, 0.2631, 0.2660, 0.2699,
+    0.0, 0.10307397, 0.10988336, 0.13156823, 0.39362319, 0.39018822, 0.14319022, 0.43243300,
+    0.42564340, 0.05736474, 0.14338179, 0.14941905, 0.21936005, 0.13748679, 0.14338281, 0.10303921,
+    0.13161396, 0.12298439, 0.25683990, 0.26309186, 0.26601182, 0.26987629,
 ];
 
 /// `face_joint_indx` = (r_hip, l_hip, sdr_r, sdr_l).
