@@ -518,7 +518,7 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
     let mut frame_line = 0usize;
     let mut in_frame = false;
     let mut saw_anything = false;
-    let check_complete = |seen: &[bool], frame_number: usize, line: usize| -> Result<()> {
+    let check_complete = |seen: &[bool], frame_number: usize, line: usize, found: &str| -> Result<()> {
         if let Some(i) = (0..seen.len()).find(|&i| {
             !seen[i] && (if i == asf.bones.len() { !asf.root_order.is_empty() } else { !asf.bones[i].dof.is_empty() })
         }) {
@@ -527,7 +527,7 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
                 AMC,
                 line,
                 format!("a line for bone '{}' in frame {frame_number}", shown(name)),
-                "no such line",
+                found,
             ));
         }
         Ok(())
@@ -561,7 +561,7 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
                 .parse()
                 .map_err(|_| MotionError::parse(AMC, line, "a frame number", shown(first)))?;
             if in_frame {
-                check_complete(&seen, amc.first_frame_number + amc.frames - 1, frame_line)?;
+                check_complete(&seen, amc.first_frame_number + amc.frames - 1, frame_line, "the next frame")?;
                 let expected = amc.first_frame_number + amc.frames;
                 if n != expected {
                     return Err(MotionError::parse(AMC, line, format!("frame number {expected}"), shown(first)));
@@ -610,7 +610,7 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
         return Err(MotionError::parse(AMC, 1, "AMC motion", "an empty file"));
     }
     if in_frame {
-        check_complete(&seen, amc.first_frame_number + amc.frames - 1, last_line)?;
+        check_complete(&seen, amc.first_frame_number + amc.frames - 1, last_line, "end of file")?;
     }
     Ok(amc)
 }
