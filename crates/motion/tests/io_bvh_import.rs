@@ -1,7 +1,8 @@
 //! BVH import onto the 22 joints: resampling plan, the Bandai-Namco rig (joint map, root split
 //! over two joints, units, facing and walking direction), and typed errors on import.
 
-use motion::io::bvh::{import_bvh, import_bvh_with_report, parse_bvh, resample_plan, snapped_fps};
+use motion::io::bvh::{import_bvh, import_bvh_with_report, parse_bvh, snapped_fps};
+use motion::resample::resample_times;
 use motion::quat::{cross, normalize, sub, Quat};
 use motion::skeleton::JOINT_NAMES;
 use motion::{MotionError, Pose};
@@ -41,7 +42,7 @@ fn canonical_checks(poses: &[Pose], fps: f32) -> (f32, f32) {
 #[test]
 fn resample_plan_30_to_20() {
     for t30 in [1usize, 2, 3, 4, 20, 31, 128, 1901] {
-        let plan = resample_plan(t30, 30.0, 20.0);
+        let plan = resample_times(t30, 30.0, 20.0);
         assert_eq!(plan.len(), (t30 - 1) * 2 / 3 + 1, "T30 = {t30}");
         for (k, &(i0, i1, w)) in plan.iter().enumerate() {
             let s = i0 as f32 + w;
@@ -49,9 +50,9 @@ fn resample_plan_30_to_20() {
             assert!(i1 < t30 && (0.0..1.0).contains(&w));
         }
     }
-    assert_eq!(resample_plan(0, 30.0, 20.0), vec![]);
+    assert_eq!(resample_times(0, 30.0, 20.0), vec![]);
     // Same rate: identity.
-    assert!(resample_plan(7, 20.0, 20.0).iter().enumerate().all(|(k, &(i0, _, w))| i0 == k && w == 0.0));
+    assert!(resample_times(7, 20.0, 20.0).iter().enumerate().all(|(k, &(i0, _, w))| i0 == k && w == 0.0));
     assert_eq!(snapped_fps(0.0333333), 30.0);
     assert_eq!(snapped_fps(0.05), 20.0);
     assert!((snapped_fps(0.0123) - 81.300_81).abs() < 1e-3);
@@ -172,12 +173,137 @@ fn bandai_namco_root_translation_split_over_two_joints() {
     }
 }
 
+/// A humanoid in our own joint names (so the mapping succeeds), one frame, frame time 2 s.
+const SLOW: &str = "HIERARCHY
+ROOT pelvis
+{
+ OFFSET 0 0 0
+ CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+ JOINT left_hip
+ {
+  OFFSET 10 -5 0
+  JOINT left_knee
+  {
+   OFFSET 0 -40 0
+   JOINT left_ankle
+   {
+    OFFSET 0 -40 0
+    JOINT left_foot
+    {
+     OFFSET 0 -5 12
+     End Site
+     {
+      OFFSET 0 0 5
+     }
+    }
+   }
+  }
+ }
+ JOINT right_hip
+ {
+  OFFSET -10 -5 0
+  JOINT right_knee
+  {
+   OFFSET 0 -40 0
+   JOINT right_ankle
+   {
+    OFFSET 0 -40 0
+    JOINT right_foot
+    {
+     OFFSET 0 -5 12
+     End Site
+     {
+      OFFSET 0 0 5
+     }
+    }
+   }
+  }
+ }
+ JOINT spine1
+ {
+  OFFSET 0 12 0
+  JOINT spine2
+  {
+   OFFSET 0 13 0
+   JOINT spine3
+   {
+    OFFSET 0 6 0
+    JOINT neck
+    {
+     OFFSET 0 22 0
+     JOINT head
+     {
+      OFFSET 0 10 3
+      End Site
+      {
+       OFFSET 0 10 0
+      }
+     }
+    }
+    JOINT left_collar
+    {
+     OFFSET 8 15 0
+     JOINT left_shoulder
+     {
+      OFFSET 10 0 0
+      JOINT left_elbow
+      {
+       OFFSET 0 -26 0
+       JOINT left_wrist
+       {
+        OFFSET 0 -26 0
+        End Site
+        {
+         OFFSET 0 -8 0
+        }
+       }
+      }
+     }
+    }
+    JOINT right_collar
+    {
+     OFFSET -8 15 0
+     JOINT right_shoulder
+     {
+      OFFSET -10 0 0
+      JOINT right_elbow
+      {
+       OFFSET 0 -26 0
+       JOINT right_wrist
+       {
+        OFFSET 0 -26 0
+        End Site
+        {
+         OFFSET 0 -8 0
+        }
+       }
+      }
+     }
+    }
+   }
+  }
+ }
+}
+MOTION
+Frames: 3
+Frame Time: 2
+0 95 0 0 0 0
+0 95 10 0 0 0
+0 95 20 0 0 0
+";
+
 #[test]
 fn import_errors_are_typed() {
+    // The same figure at 20 fps imports (the guard below is about the rate only).
+    let ok = SLOW.replace("Frame Time: 2", "Frame Time: 0.05");
+    assert_eq!(import_bvh(&ok).unwrap().len(), 3);
     assert!(matches!(import_bvh(""), Err(MotionError::Parse { line: 1, .. })));
     let no_frames = "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n}\nMOTION\nFrames: 0\nFrame Time: 0.033\n";
     assert!(matches!(import_bvh(no_frames), Err(MotionError::TooShort { frames: 0, .. })));
     // A two-joint chain is not a humanoid.
+    // A frame time of 2 s would up-sample 40× to 20 fps: refused instead of allocating.
+    let slow = SLOW.to_string();
+    assert!(matches!(import_bvh(&slow), Err(MotionError::Invalid { message, .. }) if message.contains("up-sample")));
     let chain = "HIERARCHY\nROOT a\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\nJOINT b\n{\nOFFSET 0 10 0\nEnd Site\n{\nOFFSET 0 1 0\n}\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.033\n0 0 0\n";
     assert!(matches!(import_bvh(chain), Err(MotionError::Mapping(_))));
 }

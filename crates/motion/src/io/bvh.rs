@@ -16,6 +16,7 @@
 
 use crate::error::{MotionError, Result};
 use crate::quat::{add, lerp, Quat, Vec3};
+use crate::resample::{resample_times, resampled_len, MAX_UPSAMPLE};
 use crate::retarget::{map_skeleton, MappingReport, RigMap, SourceSkeleton};
 use crate::{JointMotion, FPS};
 
@@ -522,29 +523,6 @@ pub fn snapped_fps(frame_time: f32) -> f32 {
     }
 }
 
-/// Resampling plan from `n_src` frames at `src_fps` to `dst_fps`: output frame `k` samples time
-/// `k / dst_fps`, i.e. source position `s = k·src_fps/dst_fps`, as `(i0, i1, w)` with
-/// `s = i0 + w` and `i1 = min(i0 + 1, n_src − 1)`. The output has `⌊(n_src − 1)·dst/src⌋ + 1`
-/// frames (30 → 20 fps: `⌊(T30 − 1)·2/3⌋ + 1`); none when `n_src` is 0.
-pub fn resample_plan(n_src: usize, src_fps: f32, dst_fps: f32) -> Vec<(usize, usize, f32)> {
-    if n_src == 0 {
-        return Vec::new();
-    }
-    let step = src_fps as f64 / dst_fps as f64;
-    let last = (n_src - 1) as f64;
-    // A small tolerance so that exact multiples survive rounding of the ratio.
-    let n_dst = ((last / step) + 1e-6).floor() as usize + 1;
-    (0..n_dst)
-        .map(|k| {
-            let s = (k as f64 * step).min(last);
-            let i0 = (s.floor() as usize).min(n_src - 1);
-            let i1 = (i0 + 1).min(n_src - 1);
-            let w = if i1 == i0 { 0.0 } else { (s - i0 as f64) as f32 };
-            (i0, i1, w)
-        })
-        .collect()
-}
-
 impl Bvh {
     /// The hierarchy as a source skeleton for [`crate::retarget::map_skeleton`].
     pub fn source_skeleton(&self) -> SourceSkeleton {
@@ -579,7 +557,17 @@ pub fn bvh_to_motion(bvh: &Bvh) -> Result<(JointMotion, RigMap)> {
     let skel = bvh.source_skeleton();
     let map = map_skeleton(&skel, &bvh.global_positions(0))?;
     let start = usize::from(map.report().skip_first_frame && bvh.frames > 1);
-    let plan = resample_plan(bvh.frames - start, snapped_fps(bvh.frame_time), FPS);
+    let src_fps = snapped_fps(bvh.frame_time);
+    if resampled_len(bvh.frames - start, src_fps, FPS).is_none() {
+        return Err(MotionError::invalid(
+            FORMAT,
+            format!(
+                "frame time {} s ({src_fps} fps): resampling to {FPS} fps would up-sample more than {MAX_UPSAMPLE}×",
+                bvh.frame_time
+            ),
+        ));
+    }
+    let plan = resample_times(bvh.frames - start, src_fps, FPS);
     let mut poses = Vec::with_capacity(plan.len());
     for (k, &(i0, i1, w)) in plan.iter().enumerate() {
         let global = bvh.interpolated_positions(start + i0, start + i1, w);
