@@ -917,6 +917,17 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             t.name(f.head)
         )));
     }
+    // Legs continue the trunk downwards in a humanoid (standing, walking, even sitting); in a
+    // quadruped they hang at a right angle to it.
+    let legs_dir = f.legs.iter().fold([0.0f32; 3], |acc, l| add(acc, normalize(sub(p(l.ankle), p(l.hip)))));
+    let leg_trunk = dot(normalize(legs_dir), normalize(trunk)).clamp(-1.0, 1.0).acos().to_degrees();
+    if leg_trunk < 115.0 {
+        return Err(MotionError::Mapping(format!(
+            "not an upright humanoid: the legs are {leg_trunk:.0}° from the trunk ({} to {}), not continuing it downwards (a quadruped?)",
+            t.name(f.pelvis),
+            t.name(f.head)
+        )));
+    }
     for leg in &f.legs {
         let down = dot(sub(p(leg.hip), p(leg.ankle)), upu);
         if down <= 0.0 {
@@ -1003,6 +1014,11 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             chest_idx += 1;
         }
     }
+    // Clavicles hanging from a joint named as the neck (3ds Max Biped): the spine joint below
+    // it is spine3 and the named neck stays the neck.
+    while chest_idx >= 2 && t.info[path[chest_idx]].role == Role::Neck {
+        chest_idx -= 1;
+    }
     if chest_idx == 0 {
         return Err(MotionError::Mapping(format!("the arms hang from the pelvis ({}), not from a spine", t.name(f.pelvis))));
     }
@@ -1043,7 +1059,6 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         set(18 + k, arm.elbow, arm.how);
         set(20 + k, arm.wrist, if arm.how == Decided::Geometry { Decided::Geometry } else { Decided::Name });
     }
-    drop(set);
     let (fr1, fr2) = ref_spine_fracs();
     let lerp_src = |a: usize, b: usize, t_: f32| JointSource::Lerp { a, b, t: t_ };
     match mids.len() {
