@@ -8,3 +8,9 @@
 pub mod curriculum;
 pub mod masks;
 pub mod task;
+pub mod captions;
+pub mod splits;
+pub mod dataset;
+pub mod hml3d_dir;
+pub mod pairs;
+pub mod prepare;
