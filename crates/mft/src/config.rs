@@ -19,6 +19,27 @@ pub enum ResidualMode {
     Official,
 }
 
+/// What the output head predicts. The model always returns a velocity; with `Data` the head
+/// predicts the clean features x̂_0 and the velocity is `(x_σ − x̂_0) / max(σ, DATA_SIGMA_MIN)`.
+///
+/// `Data` matters when a token has more input channels than the model width
+/// (`feature_dim · frames_per_token > d_model`): the input embedding then discards the noise in
+/// its null space, a velocity head cannot remove that noise and samples keep it, while a data head
+/// only needs the (low-dimensional) motion itself and the division uses the full x_σ.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Prediction {
+    /// The head outputs v̂ directly (the paper and official code).
+    #[default]
+    Velocity,
+    /// The head outputs x̂_0; v̂ = (x_σ − x̂_0) / max(σ, DATA_SIGMA_MIN).
+    Data,
+}
+
+/// Smallest σ used in the `Data` parametrisation's division (Euler steps of N ≤ 50 never go
+/// below it, so their last step lands exactly on x̂_0).
+pub const DATA_SIGMA_MIN: f64 = 0.02;
+
 /// Configuration of the MotionFlow Transformer.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct MftConfig {
@@ -48,6 +69,9 @@ pub struct MftConfig {
     pub residual: ResidualMode,
     /// Fixed xPos centre c (in tokens).
     pub xpos_centre: usize,
+    /// Output parametrisation (absent in older configs: velocity).
+    #[serde(default)]
+    pub prediction: Prediction,
 }
 
 impl MftConfig {
@@ -67,6 +91,7 @@ impl MftConfig {
             frames_per_token,
             residual: ResidualMode::Standard,
             xpos_centre: 98,
+            prediction: Prediction::Velocity,
         }
     }
 
@@ -78,8 +103,8 @@ impl MftConfig {
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "mft-l" => Ok(Self::base(512, 9, 1)),
-            "mft-s" => Ok(Self::base(256, 6, 4)),
-            "mft-tiny" => Ok(Self::base(64, 2, 1)),
+            "mft-s" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(256, 6, 2) }),
+            "mft-tiny" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(64, 2, 1) }),
             other => Err(MftError::Config(format!(
                 "unknown config name {other:?} (known: {})",
                 Self::NAMES.join(", ")

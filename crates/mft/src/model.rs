@@ -12,7 +12,7 @@ use candle_nn::{Init, Linear, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{MftConfig, ResidualMode, HEAD_DIM, TIMESTEP_DIM};
+use crate::config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
 use crate::ops::{self, RotaryTables};
 use crate::{MftError, Result};
 
@@ -394,12 +394,28 @@ impl Mft {
 
     /// Predicted velocity v̂(x_σ, σ, conditions): (B, T, feature_dim).
     pub fn forward(&self, inp: &MftInput) -> Result<Tensor> {
+        self.forward_ordered(inp, &Stream::ALL)
+    }
+
+    /// [`Mft::forward`] with the joint sequence concatenated in the given stream order (streams
+    /// not listed or absent are skipped, but the target must be listed). The order does not
+    /// change the result beyond float rounding; runtimes with a fixed buffer layout may use it.
+    pub fn forward_ordered(&self, inp: &MftInput, order: &[Stream]) -> Result<Tensor> {
+        if !order.contains(&Stream::Target) {
+            return Err(MftError::Input { what: "order", message: "the target stream must be in the order".into() });
+        }
         let (b, t) = self.check_inputs(inp)?;
         let cfg = &self.cfg;
         let (d, h) = (cfg.d_model, cfg.n_heads);
         let c = self.conditioning(&inp.sigma, &inp.instruction)?;
         let silu_c = ops::silu(&c)?;
-        let mut streams = self.tokens(inp)?;
+        let mut built = self.tokens(inp)?;
+        let mut streams = Vec::with_capacity(built.len());
+        for kind in order {
+            if let Some(i) = built.iter().position(|s| s.kind == *kind) {
+                streams.push(built.swap_remove(i));
+            }
+        }
 
         // Attention bias per query stream: (B, 1, N_m, N_total), 0 where allowed, −1e9 elsewhere.
         // Allowed: query and key both valid, or the key is the query itself.
@@ -511,7 +527,14 @@ impl Mft {
         let y = ops::layer_norm(&target.x, LN_EPS)?.broadcast_mul(&(scale + 1.0)?)?.broadcast_add(&shift)?;
         let y = self.head_out.forward(&y)?; // (B, N, feature_dim · fpt)
         let y = y.reshape((b, target.n * cfg.frames_per_token, cfg.feature_dim))?;
-        Ok(if y.dim(1)? == t { y } else { y.narrow(1, 0, t)?.contiguous()? })
+        let y = if y.dim(1)? == t { y } else { y.narrow(1, 0, t)?.contiguous()? };
+        Ok(match cfg.prediction {
+            Prediction::Velocity => y,
+            Prediction::Data => {
+                let s = inp.sigma.clamp(DATA_SIGMA_MIN, f64::INFINITY)?.reshape((b, 1, 1))?;
+                (&inp.target - y)?.broadcast_div(&s)?
+            }
+        })
     }
 }
 
