@@ -3,7 +3,7 @@
 
 use motion::io::bvh::{import_bvh, import_bvh_with_report, parse_bvh, snapped_fps};
 use motion::resample::resample_times;
-use motion::quat::{cross, normalize, sub, Quat};
+use motion::quat::{cross, norm, normalize, sub, Quat};
 use motion::skeleton::JOINT_NAMES;
 use motion::{MotionError, Pose};
 use std::path::PathBuf;
@@ -79,9 +79,8 @@ fn bandai_namco_joint_map_follows_design_table() {
     assert!(!report.skip_first_frame);
     // spine2 is the midpoint of spine1 and spine3.
     let p = &m.poses[0];
-    for a in 0..3 {
-        assert!((p[6][a] - 0.5 * (p[3][a] + p[9][a])).abs() < 1e-5);
-    }
+    let mid = motion::quat::lerp(p[3], p[9], 0.5);
+    assert!(norm(sub(p[6], mid)) < 1e-5);
     // Metres: standing hips about 0.9 m up, head above 1.3 m.
     assert!((0.8..1.0).contains(&p[0][1]) && p[15][1] > 1.3);
 }

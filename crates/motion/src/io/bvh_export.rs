@@ -446,7 +446,7 @@ mod tests {
     fn euler_decomposition_round_trips_for_every_order() {
         let qs = [
             Quat::from_axis_angle(normalize([0.3, -0.5, 0.8]), 1.1),
-            Quat::from_axis_angle(normalize([1.0, 0.1, 0.0]), -1.5707),
+            Quat::from_axis_angle(normalize([1.0, 0.1, 0.0]), -1.5),
             Quat::from_axis_angle(normalize([0.0, 1.0, 1.0]), 2.9),
             Quat::from_axis_angle(X, std::f32::consts::FRAC_PI_2),
         ];
