@@ -76,6 +76,11 @@ const FORMAT: &str = "features";
 type DVec = [f64; 3];
 type DPose = [DVec; NUM_JOINTS];
 
+/// Finite and strictly positive (false for NaN).
+fn positive(x: f64) -> bool {
+    x.is_finite() && x > 0.0
+}
+
 fn to_f64(v: Vec3) -> DVec {
     [v[0] as f64, v[1] as f64, v[2] as f64]
 }
@@ -158,7 +163,7 @@ fn pairwise_sum(a: &[f64]) -> f64 {
 /// its symmetric-kernel summation order, so results agree to the last bit with the same `exp`.
 pub fn gaussian_filter1d_nearest(input: &[f64], sigma: f64, truncate: f64) -> Vec<f64> {
     let n = input.len();
-    if n == 0 || !(sigma > 0.0) || !sigma.is_finite() {
+    if n == 0 || !positive(sigma) {
         return input.to_vec();
     }
     // Bounded: a radius beyond the signal length clamps to edge values anyway, so the kernel is
@@ -267,7 +272,7 @@ fn uniform_skeleton_f64(poses: &[Pose], mode: ExtractMode) -> Result<Vec<DPose>>
     };
     let [l1, l2] = LEG_BONES;
     let src_leg = bone(l1) + bone(l2);
-    if !(src_leg > 0.0) || !src_leg.is_finite() {
+    if !positive(src_leg as f64) {
         return Err(degenerate(0, "the right leg has zero length, cannot scale the skeleton"));
     }
     let tgt_leg = TARGET_LENGTHS[l1] + TARGET_LENGTHS[l2];
@@ -399,13 +404,14 @@ pub fn recover_joints(rows: &[FeatureRow]) -> Vec<Pose> {
             rx += d[0];
             rz += d[2];
         }
-        let mut pose = [[0.0f32; 3]; NUM_JOINTS];
-        pose[0] = [rx as f32, row[3], rz as f32];
-        for j in 1..NUM_JOINTS {
+        let pose: Pose = std::array::from_fn(|j| {
+            if j == 0 {
+                return [rx as f32, row[3], rz as f32];
+            }
             let c = RIC.start + 3 * (j - 1);
             let p = yaw_inv_rotate(theta, [row[c] as f64, row[c + 1] as f64, row[c + 2] as f64]);
-            pose[j] = [(p[0] + rx) as f32, p[1] as f32, (p[2] + rz) as f32];
-        }
+            [(p[0] + rx) as f32, p[1] as f32, (p[2] + rz) as f32]
+        });
         out.push(pose);
     }
     out
@@ -494,7 +500,7 @@ impl Stats {
         if let Some(i) = self.mean.iter().position(|m| !m.is_finite()) {
             return Err(MotionError::invalid(FORMAT, format!("{what}: mean[{i}] is not finite")));
         }
-        if let Some(i) = self.std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+        if let Some(i) = self.std.iter().position(|&s| !positive(s as f64)) {
             return Err(MotionError::invalid(FORMAT, format!("{what}: std[{i}] = {} is not positive", self.std[i])));
         }
         Ok(())
@@ -578,7 +584,7 @@ impl JointStats {
             Ok(std::array::from_fn(|j| [a.data[3 * j], a.data[3 * j + 1], a.data[3 * j + 2]]))
         };
         let s = JointStats { mean: load(mean_path)?, std: load(std_path)? };
-        if s.std.iter().flatten().any(|x| !(*x > 0.0)) {
+        if s.std.iter().flatten().any(|&x| !positive(x as f64)) {
             return Err(MotionError::invalid("npy", format!("{}: std must be positive", std_path.display())));
         }
         Ok(s)
@@ -590,21 +596,23 @@ impl JointStats {
         crate::io::npy::write_npy_file(std_path, &[NUM_JOINTS, 3], &flat(&self.std))
     }
 
+    /// `P ← (P − mean) / std` per joint and axis, in place.
     pub fn normalize(&self, poses: &mut [Pose]) {
         for p in poses {
-            for j in 0..NUM_JOINTS {
+            for ((v, m), s) in p.iter_mut().zip(&self.mean).zip(&self.std) {
                 for a in 0..3 {
-                    p[j][a] = (p[j][a] - self.mean[j][a]) / self.std[j][a];
+                    v[a] = (v[a] - m[a]) / s[a];
                 }
             }
         }
     }
 
+    /// `P ← P · std + mean` per joint and axis, in place.
     pub fn denormalize(&self, poses: &mut [Pose]) {
         for p in poses {
-            for j in 0..NUM_JOINTS {
+            for ((v, m), s) in p.iter_mut().zip(&self.mean).zip(&self.std) {
                 for a in 0..3 {
-                    p[j][a] = p[j][a] * self.std[j][a] + self.mean[j][a];
+                    v[a] = v[a] * s[a] + m[a];
                 }
             }
         }
