@@ -96,10 +96,15 @@ impl MftConfig {
     }
 
     /// Named configurations:
-    /// - `mft-l`: the paper's size, 9 blocks × 512 wide × 8 heads, one frame per token.
-    /// - `mft-s`: the small CPU/browser size, 6 blocks × 256 wide × 4 heads, 4 frames per token
-    ///   (chosen from measured CPU throughput; see the crate's bench example).
-    /// - `mft-tiny`: 2 blocks × 64 wide × 1 head, for tests.
+    /// - `mft-l`: the paper's size, 9 blocks × 512 wide × 8 heads, one frame per token,
+    ///   velocity head (official parametrisation).
+    /// - `mft-s`: the small CPU/browser size, 6 blocks × 256 wide × 4 heads, 2 frames per token,
+    ///   data head. Two frames per token halve the target/source/hint tokens (attention and
+    ///   FFN cost) against one frame per token, which keeps CPU training at a few samples per
+    ///   second; a token then carries 526 channels for 256 model channels, so the head predicts
+    ///   x̂_0 ([`Prediction::Data`]); four frames per token trains faster still but squeezes
+    ///   1052 channels (0.2 s of motion) through 256. Measured figures: the crate's bench example.
+    /// - `mft-tiny`: 2 blocks × 64 wide × 1 head, data head, for tests.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "mft-l" => Ok(Self::base(512, 9, 1)),

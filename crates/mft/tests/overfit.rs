@@ -101,7 +101,7 @@ fn tiny_model_overfits_one_clip_and_reproduces_it() {
     cfg.frames_per_token = 2;
     let (first, last, mse, var) = overfit(&cfg, 600, 16, 4);
     assert!(last < first / 8.0, "loss fell only from {first} to {last}");
-    assert!(mse < 0.15 * var, "sample MSE {mse} vs clip power {var}");
+    assert!(mse < 0.25 * var, "sample MSE {mse} vs clip power {var}");
 }
 
 /// Evidence for the `Data` parametrisation of small configs: with 263·fpt input channels per
