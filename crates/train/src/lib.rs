@@ -1,0 +1,20 @@
+//! `train`: training of the MotionFlow Transformer. Owns the in-memory training set built from
+//! prepared data ([`set`]), batching per task with crops, padding, masks and hints ([`batch`]),
+//! the text table that feeds token states and instruction vectors ([`texts`]), AdamW with
+//! savable state ([`optim`]), the training loop driven by the Motion Curriculum ([`trainer`]),
+//! loss curves ([`plot`]), checkpoints ([`checkpoint`]) and the style encoder ([`style`]).
+//!
+//! It must not know about browsers or GPUs beyond candle's device, nor about evaluation
+//! metrics: validation here is the cheap per-task flow loss that steers replay weights.
+
+pub mod batch;
+pub mod checkpoint;
+mod error;
+pub mod generate;
+pub mod optim;
+pub mod plot;
+pub mod set;
+pub mod texts;
+pub mod trainer;
+
+pub use error::{Result, TrainError};
