@@ -131,10 +131,10 @@ fn f16_weights_agree_with_f32() {
         worst_tok = worst_tok.max(max_abs_diff(&ta, &tb));
     }
     eprintln!("f16 vs f32: sentence max |diff| {worst_sentence:e}, min cosine {worst_cos:.8}, token state max |diff| {worst_tok:e}");
-    // Stated tolerance of the f16 copy: sentence vectors within 2e-3 per value (cosine > 0.9999),
-    // token states within 2e-2 per value.
-    assert!(worst_sentence < 2e-3, "sentence max |diff| {worst_sentence:e}");
-    assert!(worst_cos > 0.9999, "cosine {worst_cos}");
-    assert!(worst_tok < 2e-2, "token state max |diff| {worst_tok:e}");
+    // Stated tolerance of the f16 copy (measured on these three: 1.8e-4, cosine 0.9999997, 2.5e-3):
+    // sentence vectors within 1e-3 per value and cosine > 0.99999; token states within 1e-2 per value.
+    assert!(worst_sentence < 1e-3, "sentence max |diff| {worst_sentence:e}");
+    assert!(worst_cos > 0.99999, "cosine {worst_cos}");
+    assert!(worst_tok < 1e-2, "token state max |diff| {worst_tok:e}");
     assert!(worst_tok > 0.0, "the f16 file is not f16");
 }
