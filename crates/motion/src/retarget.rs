@@ -366,7 +366,7 @@ struct NameInfo {
 
 const PREFIXES: &[&str] = &[
     "mixamorig", "bip", "biped", "character", "joint", "jnt", "jt", "def", "org", "mch", "sk", "skel",
-    "skeleton", "bone", "bn", "b", "rig", "armature", "ik", "cc", "base", "npc", "valvebiped", "smpl",
+    "skeleton", "bone", "bn", "b", "rig", "armature", "cc", "base", "npc", "valvebiped", "smpl",
 ];
 
 const IGNORE_WORDS: &[&str] = &[
@@ -375,7 +375,7 @@ const IGNORE_WORDS: &[&str] = &[
     "weapon", "sword", "gun", "pole", "target", "ctrl", "control", "helper", "breast", "hair", "ponytail",
     "cloth", "skirt", "cape", "hat", "helmet", "attach", "socket", "ear", "nose", "lip", "brow", "cheek",
     "lid", "eyelid", "heel", "tail", "wing", "null", "dummy", "reference", "share", "bend", "hold",
-    "handthumb", "handindex", "handmiddle", "handring", "handpinky",
+    "ik", "fk", "ikfk", "handthumb", "handindex", "handmiddle", "handring", "handpinky",
 ];
 
 /// Split a name into lower-case words: separators, camelCase boundaries and letter/digit changes.
@@ -701,59 +701,95 @@ pub fn map_skeleton(skel: &SourceSkeleton, first_frame_global: &[Vec3]) -> Resul
     assemble(&tree, found, warnings)
 }
 
-/// The shallowest non-ignored joint with one of `roles` and the given side (any side if `None`,
-/// sideless only if `Some(None)`).
-fn shallowest(t: &Tree, roles: &[Role], side: Option<Option<Side>>, under: Option<usize>) -> Option<usize> {
-    (0..t.n)
-        .filter(|&i| roles.contains(&t.info[i].role))
-        .filter(|&i| side.is_none_or(|s| t.info[i].side == s))
-        .filter(|&i| under.is_none_or(|u| u != i && t.is_ancestor(u, i)))
-        .min_by_key(|&i| (t.depth[i], i))
+/// Non-ignored joints with one of `roles` and side `side`, shallowest first.
+fn candidates(t: &Tree, roles: &[Role], side: Option<Side>) -> Vec<usize> {
+    let mut v: Vec<usize> = (0..t.n).filter(|&i| roles.contains(&t.info[i].role) && t.info[i].side == side).collect();
+    v.sort_by_key(|&i| (roles.iter().position(|r| *r == t.info[i].role), t.depth[i], i));
+    v
 }
 
 fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, String> {
+    let _ = warnings;
     let mut missing = Vec::new();
-    let ankle = |s| shallowest(t, &[Role::Ankle], Some(Some(s)), None).or_else(|| shallowest(t, &[Role::Foot], Some(Some(s)), None));
-    let wrist = |s| shallowest(t, &[Role::Wrist], Some(Some(s)), None).or_else(|| shallowest(t, &[Role::Hand], Some(Some(s)), None));
-    let (al, ar) = (ankle(Side::Left), ankle(Side::Right));
-    let (wl, wr) = (wrist(Side::Left), wrist(Side::Right));
-    let head = shallowest(t, &[Role::Head], Some(None), None).or_else(|| shallowest(t, &[Role::Head], None, None));
-    for (what, v) in [("left ankle/foot", al), ("right ankle/foot", ar), ("left wrist/hand", wl), ("right wrist/hand", wr), ("head", head)] {
-        if v.is_none() {
-            missing.push(what);
+    let heads = {
+        let mut h = candidates(t, &[Role::Head], None);
+        h.extend(candidates(t, &[Role::Head], Some(Side::Left)));
+        h.extend(candidates(t, &[Role::Head], Some(Side::Right)));
+        h
+    };
+    let sides = [(Side::Left, "left"), (Side::Right, "right")];
+    let ankles: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Ankle, Role::Foot], Some(s))).collect();
+    let wrists: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Wrist, Role::Hand], Some(s))).collect();
+    for (k, &(_, side)) in sides.iter().enumerate() {
+        if ankles[k].is_empty() {
+            missing.push(format!("{side} ankle/foot"));
         }
+    }
+    for (k, &(_, side)) in sides.iter().enumerate() {
+        if wrists[k].is_empty() {
+            missing.push(format!("{side} wrist/hand"));
+        }
+    }
+    if heads.is_empty() {
+        missing.push("head".into());
     }
     if !missing.is_empty() {
         return Err(format!("no joint named as {}", missing.join(", ")));
     }
-    let (al, ar, wl, wr, head) = (al.unwrap(), ar.unwrap(), wl.unwrap(), wr.unwrap(), head.unwrap());
-    let leg_l = leg_from_ankle(t, al, "left")?;
-    let leg_r = leg_from_ankle(t, ar, "right")?;
-    // Pelvis: the deepest joint named as pelvis (or root) above both hips; else their common ancestor.
+    // Legs: the shallowest named ankle whose parent and grandparent make a leg.
+    let mut legs = Vec::new();
+    for (k, &(_, side)) in sides.iter().enumerate() {
+        let mut first_err = None;
+        let mut got = None;
+        for &a in &ankles[k] {
+            match leg_from_ankle(t, a, side) {
+                Ok(l) => {
+                    got = Some(l);
+                    break;
+                }
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
+            }
+        }
+        legs.push(got.ok_or_else(|| first_err.unwrap_or_default())?);
+    }
+    let (leg_l, leg_r) = (legs[0].clone(), legs[1].clone());
+    // Pelvis: the deepest joint named as pelvis above both hips; else their common ancestor.
     let lca = t.lca(leg_l.hip, leg_r.hip).ok_or("the two legs are in separate hierarchies")?;
     let named: Vec<usize> = (0..t.n)
         .filter(|&i| t.info[i].role == Role::Pelvis && t.is_ancestor(i, lca))
         .collect();
     let pelvis = match named.iter().max_by_key(|&&i| t.depth[i]) {
         Some(&p) => p,
-        None => {
-            let roots: Vec<usize> = (0..t.n).filter(|&i| t.info[i].role == Role::Root && t.is_ancestor(i, lca)).collect();
-            match roots.iter().max_by_key(|&&i| t.depth[i]) {
-                Some(&r) if r == lca => r,
-                _ => lca,
+        None => lca,
+    };
+    let head = *heads
+        .iter()
+        .find(|&&h| h != pelvis && t.is_ancestor(pelvis, h))
+        .ok_or_else(|| format!("no joint named as the head is below the pelvis ({})", t.name(pelvis)))?;
+    let spine_path = t.path_up(head, pelvis).ok_or("no path from the head to the pelvis")?;
+    let mut arms = Vec::new();
+    for (k, &(_, side)) in sides.iter().enumerate() {
+        let mut first_err = None;
+        let mut got = None;
+        for &w in &wrists[k] {
+            match arm_from_wrist(t, w, &spine_path, side) {
+                Ok(a) => {
+                    got = Some(a);
+                    break;
+                }
+                Err(e) => {
+                    first_err.get_or_insert(e);
+                }
             }
         }
-    };
-    if !t.is_ancestor(pelvis, head) || head == pelvis {
-        return Err(format!("the head ({}) is not below the pelvis ({})", t.name(head), t.name(pelvis)));
+        arms.push(got.ok_or_else(|| first_err.unwrap_or_default())?);
     }
-    let spine_path = t.path_up(head, pelvis).ok_or("no path from the head to the pelvis")?;
-    let arm_l = arm_from_wrist(t, wl, &spine_path, "left")?;
-    let arm_r = arm_from_wrist(t, wr, &spine_path, "right")?;
+    let (arm_l, arm_r) = (arms[0].clone(), arms[1].clone());
     if leg_l.hip == leg_r.hip || arm_l.wrist == arm_r.wrist {
         return Err("left and right limbs share joints".into());
     }
-    let _ = warnings;
     Ok(Found { pelvis, legs: [leg_l, leg_r], arms: [arm_l, arm_r], head, sided: true, how_trunk: Decided::Name })
 }
 
