@@ -1,7 +1,7 @@
 //! Measures the text encoder: install time (when the folder is missing), load time, encode time
 //! per sentence one at a time and batched, and the sizes of the installed files.
 //!
-//! `cargo run --release -p text --example bench`
+//! `cargo run --release -p text --example text_bench`
 
 use std::time::Instant;
 
