@@ -24,10 +24,11 @@ pub enum Op {
     GatedResidual,
     CfgEuler,
     Normalize,
+    DataVelocity,
 }
 
 impl Op {
-    pub const ALL: [Op; 11] = [
+    pub const ALL: [Op; 12] = [
         Op::Matmul,
         Op::LayerNormMod,
         Op::RmsNorm,
@@ -39,6 +40,7 @@ impl Op {
         Op::GatedResidual,
         Op::CfgEuler,
         Op::Normalize,
+        Op::DataVelocity,
     ];
     fn source(self) -> &'static str {
         match self {
@@ -53,6 +55,7 @@ impl Op {
             Op::GatedResidual => shader!("gated_residual"),
             Op::CfgEuler => shader!("cfg_euler"),
             Op::Normalize => shader!("normalize"),
+            Op::DataVelocity => shader!("data_velocity"),
         }
     }
     fn name(self) -> &'static str {
@@ -68,6 +71,7 @@ impl Op {
             Op::GatedResidual => "gated_residual",
             Op::CfgEuler => "cfg_euler",
             Op::Normalize => "normalize",
+            Op::DataVelocity => "data_velocity",
         }
     }
 }
@@ -401,11 +405,11 @@ impl Gpu {
         Ok(self.bind(Op::GatedResidual, &params, &[&y.buffer, &mbuf.buffer, &x.buffer], g))
     }
 
-    /// CFG combine (eq. 7 / eq. 8 by the number of passes) and Euler update
-    /// `x += delta · v_cfg`; writes the new state into every pass of `x_in`.
-    /// v, x_in: (passes, len); x: (len). `lambda_s` is used by 3 passes only.
+    /// CFG combine (eq. 7 / eq. 8 by the number of passes) and Euler update `x ← x − dt·v_cfg`;
+    /// writes the new state times the frame mask into every pass of `x_in`.
+    /// v, x_in: (passes, len); x: (len); frame_mask: (len / cols). `lambda_s` is used by 3 passes only.
     #[allow(clippy::too_many_arguments)]
-    pub fn cfg_euler(&self, v: &GpuTensor, x: &GpuTensor, x_in: &GpuTensor, len: usize, passes: usize, lambda_s: f32, lambda_c: f32, delta: f32) -> Result<Dispatch> {
+    pub fn cfg_euler(&self, v: &GpuTensor, frame_mask: &GpuTensor, x: &GpuTensor, x_in: &GpuTensor, len: usize, cols: usize, passes: usize, lambda_s: f32, lambda_c: f32, dt: f32) -> Result<Dispatch> {
         const OP: &str = "cfg_euler";
         let mode = match passes {
             1 => 0,
@@ -413,12 +417,32 @@ impl Gpu {
             3 => 2,
             p => return Err(shape(OP, format!("{p} CFG passes (1, 2 or 3 supported)"))),
         };
+        if cols == 0 || len % cols != 0 {
+            return Err(shape(OP, format!("len {len} is not a multiple of cols {cols}")));
+        }
         need(OP, "v", v, passes * len)?;
+        need(OP, "frame_mask", frame_mask, len / cols)?;
         need(OP, "x", x, len)?;
         need(OP, "x_in", x_in, passes * len)?;
         let g = grid(len.div_ceil(256));
-        let params = [u(len)?, passes as u32, mode, g[0], lambda_s.to_bits(), lambda_c.to_bits(), delta.to_bits(), 0];
-        Ok(self.bind(Op::CfgEuler, &params, &[&v.buffer, &x.buffer, &x_in.buffer], g))
+        let params = [u(len)?, passes as u32, mode, g[0], lambda_s.to_bits(), lambda_c.to_bits(), dt.to_bits(), u(cols)?];
+        Ok(self.bind(Op::CfgEuler, &params, &[&v.buffer, &frame_mask.buffer, &x.buffer, &x_in.buffer], g))
+    }
+
+    /// Velocity of a data head, in place over `len` values of `y`:
+    /// `y[i] = (x[i mod x_len] − y[i]) / max(sigma[(i / item)·s_stride], s_min)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn data_velocity(&self, x: &GpuTensor, sigma: &GpuTensor, y: &GpuTensor, len: usize, x_len: usize, item: usize, per_row_sigma: bool, s_min: f32) -> Result<Dispatch> {
+        const OP: &str = "data_velocity";
+        if x_len == 0 || item == 0 || len % x_len != 0 || len % item != 0 {
+            return Err(shape(OP, format!("len {len} must be a multiple of x_len {x_len} and item {item}")));
+        }
+        need(OP, "x", x, x_len)?;
+        need(OP, "y", y, len)?;
+        need(OP, "sigma", sigma, if per_row_sigma { len / item } else { 1 })?;
+        let g = grid(len.div_ceil(256));
+        let params = [u(len)?, u(x_len)?, u(item)?, per_row_sigma as u32, s_min.to_bits(), g[0], 0, 0];
+        Ok(self.bind(Op::DataVelocity, &params, &[&x.buffer, &sigma.buffer, &y.buffer], g))
     }
 
     /// In place per-column `x = x·std + mean` (`denormalise`) or `(x − mean)/std`.

@@ -10,7 +10,9 @@
 mod context;
 mod error;
 pub mod kernels;
+mod model;
 
 pub use context::{AdapterSummary, BackendChoice, Gpu, GpuTensor};
 pub use error::{GpuError, Result};
+pub use model::{GpuMft, SampleStats};
 pub use kernels::{rope_table, Activation, Dispatch, MatmulArgs, Op, RowMap};

@@ -420,13 +420,18 @@ fn gated_residual_with_and_without_gate() {
 fn cfg_combine_and_euler_step_for_one_two_three_passes() {
     let Some(g) = gpu() else { return };
     let mut r = rng(12);
-    let len = 196 * 263 + 5;
-    let (ls, lc, delta) = (1.5f32, 2.5f32, -0.02f32);
+    let cols = 263;
+    let frames = 197;
+    let len = frames * cols;
+    let (ls, lc, dt) = (1.5f32, 2.5f32, 0.02f32);
+    // Frames 190.. are padding / invalid: their model input must be zero, the state still moves.
+    let mask: Vec<f32> = (0..frames).map(|f| if f < 190 { 1.0 } else { 0.0 }).collect();
+    let tm = g.upload(&mask, "mask").unwrap();
     for passes in 1..=3usize {
         let v = randn(&mut r, passes * len, 1.0);
         let x = randn(&mut r, len, 1.0);
-        let (tv, tx, tin) = (g.upload(&v, "v").unwrap(), g.upload(&x, "x").unwrap(), g.zeros(passes * len, "in").unwrap());
-        let d = g.cfg_euler(&tv, &tx, &tin, len, passes, ls, lc, delta).unwrap();
+        let (tv, tx, tin) = (g.upload(&v, "v").unwrap(), g.upload(&x, "x").unwrap(), g.upload(&vec![9.0; passes * len], "in").unwrap());
+        let d = g.cfg_euler(&tv, &tm, &tx, &tin, len, cols, passes, ls, lc, dt).unwrap();
         g.run(&[&d]).unwrap();
         let want: Vec<f32> = (0..len)
             .map(|i| {
@@ -435,17 +440,19 @@ fn cfg_combine_and_euler_step_for_one_two_three_passes() {
                     2 => v[i] + lc * (v[len + i] - v[i]),
                     _ => v[i] + ls * (v[len + i] - v[i]) + lc * (v[2 * len + i] - v[len + i]),
                 };
-                x[i] + delta * gv
+                x[i] - dt * gv
             })
             .collect();
         assert_close(&format!("cfg {passes}"), &g.read(&tx).unwrap(), &want, 1e-5);
         let xin = g.read(&tin).unwrap();
+        let masked: Vec<f32> = want.iter().enumerate().map(|(i, w)| w * mask[i / cols]).collect();
         for p in 0..passes {
-            assert_close("every pass gets the new state", &xin[p * len..(p + 1) * len], &want, 1e-5);
+            assert_close("every pass gets the new masked state", &xin[p * len..(p + 1) * len], &masked, 1e-5);
         }
     }
-    let t = g.zeros(4, "t").unwrap();
-    assert!(g.cfg_euler(&t, &t, &t, 1, 4, 1.0, 1.0, 0.1).is_err(), "4 passes must be refused");
+    let t = g.zeros(8, "t").unwrap();
+    assert!(g.cfg_euler(&t, &t, &t, &t, 2, 1, 4, 1.0, 1.0, 0.1).is_err(), "4 passes must be refused");
+    assert!(g.cfg_euler(&t, &t, &t, &t, 3, 2, 1, 1.0, 1.0, 0.1).is_err(), "len not a multiple of cols");
 }
 
 #[test]
@@ -475,4 +482,31 @@ fn adapter_is_reported() {
     assert!(g.allocated_bytes() == 0);
     let _t = g.zeros(1000, "t").unwrap();
     assert_eq!(g.allocated_bytes(), 4000);
+}
+
+#[test]
+fn data_velocity_per_row_and_shared_sigma() {
+    let Some(g) = gpu() else { return };
+    let mut r = rng(14);
+    let (item, rows) = (263 * 3, 4);
+    let len = item * rows;
+    let y = randn(&mut r, len, 1.0);
+    let sigma = vec![0.9f32, 0.01, 0.5, 0.0];
+    let (ty, ts) = (g.upload(&y, "y").unwrap(), g.upload(&sigma, "s").unwrap());
+    // Per-row sigma, x with one row per batch row.
+    let x = randn(&mut r, len, 1.0);
+    let tx = g.upload(&x, "x").unwrap();
+    let d = g.data_velocity(&tx, &ts, &ty, len, len, item, true, 0.02).unwrap();
+    g.run(&[&d]).unwrap();
+    let want: Vec<f32> = (0..len).map(|i| (x[i] - y[i]) / sigma[i / item].max(0.02)).collect();
+    assert_close("per-row sigma", &g.read(&ty).unwrap(), &want, 1e-5);
+    // One state shared by two passes, one sigma for all rows.
+    let ty = g.upload(&y, "y").unwrap();
+    let xs = randn(&mut r, len / 2, 1.0);
+    let txs = g.upload(&xs, "x").unwrap();
+    let d = g.data_velocity(&txs, &ts, &ty, len, len / 2, item, false, 0.02).unwrap();
+    g.run(&[&d]).unwrap();
+    let want: Vec<f32> = (0..len).map(|i| (xs[i % (len / 2)] - y[i]) / 0.9).collect();
+    assert_close("shared sigma", &g.read(&ty).unwrap(), &want, 1e-5);
+    assert!(g.data_velocity(&txs, &ts, &ty, len, len / 2 + 1, item, false, 0.02).is_err());
 }
