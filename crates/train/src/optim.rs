@@ -198,7 +198,7 @@ mod tests {
         let dev = Device::Cpu;
         let w = Var::zeros(3, DType::F32, &dev).unwrap();
         let mut opt = AdamW::new(&HashMap::from([("w".to_string(), w)]), AdamWParams::default()).unwrap();
-        let mut st: HashMap<String, Tensor> = opt.state_tensors().unwrap().into_iter().collect();
+        let mut st: HashMap<String, Tensor> = opt.state_tensors().unwrap().into_iter().map(|(k, v)| (k, v.copy().unwrap())).collect();
         st.remove("v.w");
         let e = opt.load_state(st.clone()).unwrap_err().to_string();
         assert!(e.contains("v.w"), "{e}");

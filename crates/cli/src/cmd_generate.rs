@@ -1,0 +1,145 @@
+//! `motionlab generate`: one motion from a trained checkpoint, for any task.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use data::task::Task;
+use motion::features::{extract_features, recover_joints, ExtractMode};
+use motion::{JointMotion, FPS};
+use text::TextEncoder;
+use train::generate::{parse_guidance, parse_hint_json, parse_keyframes, Generator, Request, MAX_FRAMES};
+
+use crate::cmd_motion::{load_motion, save_motion};
+
+/// Generate or edit a motion with a checkpoint written by `motionlab train`.
+///
+/// Tasks and their inputs: text (--text); trajectory (--hint); inbetween (--source, --keyframes:
+/// the keyframe poses are taken from the source motion); style (--style); text-edit (--source,
+/// --text); trajectory-edit (--source, --hint); style-transfer (--source, --style);
+/// text-inbetween (--text, --source, --keyframes); text-trajectory (--text, --hint);
+/// text-trajectory-edit (--source, --text, --hint); masked and reconstruction (--source);
+/// unconditional (nothing).
+///
+/// Hint JSON: {"points": [{"frame": 0, "joint": "pelvis", "position": [0.0, 0.95, 0.0]}, ...]}
+/// with 0-based target frames (20 fps), joint index 0..21 or name (pelvis, left_hip, right_hip,
+/// spine1, left_knee, right_knee, spine2, left_ankle, right_ankle, spine3, left_foot,
+/// right_foot, neck, left_collar, right_collar, head, left_shoulder, right_shoulder,
+/// left_elbow, right_elbow, left_wrist, right_wrist), global positions in metres (Y up; the
+/// clip starts with the pelvis above the origin facing +Z). Listed points are controlled, all
+/// others free; an optional "frames": N must equal --frames.
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    /// unconditional, masked, reconstruction, text, trajectory, inbetween, style, text-edit,
+    /// trajectory-edit, style-transfer, text-inbetween, text-trajectory, text-trajectory-edit.
+    #[arg(long)]
+    pub task: String,
+    /// Caption (text tasks) or edit text (text edits).
+    #[arg(long)]
+    pub text: Option<String>,
+    /// Source motion (.bvh, .json, .npy; .amc with --asf): the clip to edit, or the poses of
+    /// the keyframes.
+    #[arg(long)]
+    pub source: Option<PathBuf>,
+    /// Skeleton for an .amc source.
+    #[arg(long)]
+    pub asf: Option<PathBuf>,
+    /// Trajectory hint: joint positions with a mask as JSON (see above).
+    #[arg(long)]
+    pub hint: Option<PathBuf>,
+    /// Keyframes for in-betweening: comma-separated 0-based frames, e.g. 0,40,80,119.
+    #[arg(long)]
+    pub keyframes: Option<String>,
+    /// Motion whose style to use (style, style-transfer).
+    #[arg(long)]
+    pub style: Option<PathBuf>,
+    /// Target length in frames at 20 fps, 40 to 196 (default: the source's length, else 120).
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Euler steps.
+    #[arg(long, default_value_t = 50)]
+    pub steps: usize,
+    /// Guidance: λ_C for generation tasks, "λ_S,λ_C" (or one value for both) for edits;
+    /// default: the paper's Table 12.
+    #[arg(long)]
+    pub guidance: Option<String>,
+    /// Seed of the initial noise: one seed gives one motion.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Checkpoint directory written by `motionlab train`.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Installed MiniLM directory (default: .cache/minilm of the workspace).
+    #[arg(long)]
+    pub text_encoder: Option<PathBuf>,
+    /// Output file: .bvh, .json or .npy (joint positions).
+    #[arg(short = 'o', long = "out")]
+    pub out: PathBuf,
+}
+
+pub fn run(a: GenerateArgs) -> Result<()> {
+    let task: Task = a.task.parse()?;
+    let ext = a.out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    if !matches!(ext.as_str(), "bvh" | "json" | "npy") {
+        bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
+    }
+    let g = Generator::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
+
+    let source_rows = match &a.source {
+        Some(p) => {
+            let m = load_motion(p, a.asf.as_deref())?;
+            let rows = extract_features(&m.poses, ExtractMode::Hml3d).with_context(|| format!("features of {}", p.display()))?;
+            if rows.len() > MAX_FRAMES {
+                bail!("--source {}: {} frames at 20 fps, at most {MAX_FRAMES} can be used (trim it first)", p.display(), rows.len());
+            }
+            Some(rows)
+        }
+        None => None,
+    };
+    if a.style.is_some() {
+        bail!("--style: this checkpoint has no style encoder; style tasks need a run trained with style embeddings");
+    }
+    let frames = a.frames.unwrap_or_else(|| source_rows.as_ref().map(|r| r.len()).unwrap_or(120));
+    let hint_points = match &a.hint {
+        Some(p) => {
+            let s = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
+            Some(parse_hint_json(&s, frames).with_context(|| format!("--hint {}", p.display()))?)
+        }
+        None => None,
+    };
+    let keyframes = a.keyframes.as_deref().map(parse_keyframes).transpose()?;
+    let text_tokens = match &a.text {
+        Some(t) => {
+            if t.trim().is_empty() {
+                bail!("--text is empty");
+            }
+            let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
+            let enc = TextEncoder::load(&dir)
+                .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
+            let e = enc.encode(t)?;
+            let v = e.tokens.flatten_all()?.to_vec1::<f32>()?;
+            Some((v, e.ids.len()))
+        }
+        None => None,
+    };
+    let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
+    let req = Request {
+        text_tokens,
+        keyframe_poses: if keyframe_task { source_rows.as_ref().map(|r| recover_joints(r)) } else { None },
+        source: source_rows,
+        hint_points,
+        keyframes,
+        style: None,
+        frames,
+        steps: a.steps,
+        guidance: a.guidance.as_deref().map(parse_guidance).transpose()?,
+        seed: a.seed,
+    };
+    let t0 = std::time::Instant::now();
+    let rows = g.generate(task, &req, &mut |_, _| true)?;
+    let secs = t0.elapsed().as_secs_f64();
+    let m = JointMotion::new(FPS, recover_joints(&rows));
+    save_motion(&m, &a.out)?;
+    println!("{task}: {} frames, {} steps, seed {}, {:.2} s -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
+    Ok(())
+}

@@ -1,0 +1,209 @@
+//! `motionlab train`: trains the MFT on a prepared data directory with the Motion Curriculum.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use data::curriculum::CurriculumConfig;
+use data::dataset::PreparedSet;
+use mft::MftConfig;
+use text::{EmbeddingCache, TextEncoder};
+use train::set::TrainSet;
+use train::trainer::{train, TrainOptions};
+
+/// File name of the text embedding cache inside the data directory.
+pub const TEXT_CACHE: &str = "text_cache.safetensors";
+
+/// glibc malloc settings that stop large tensors being returned to the OS every step
+/// (TOOLCHAIN §12: 15-20 % faster training steps).
+const MALLOC_TUNABLES: &str =
+    "glibc.malloc.mmap_threshold=4294967295:glibc.malloc.trim_threshold=4294967295:glibc.malloc.top_pad=1073741824";
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Prepared data directory (output of `motionlab prepare`).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Model size: a named config (mft-tiny, mft-s, mft-l) or a JSON config file. With
+    /// --resume it defaults to the checkpoint's config and must match it when given.
+    #[arg(long)]
+    pub config: Option<String>,
+    /// Checkpoint directory (weights, optimizer, stats, state, losses.csv, losses.png).
+    #[arg(short = 'o', long = "out")]
+    pub out: PathBuf,
+    /// Continue the run whose checkpoint is in the output directory.
+    #[arg(long)]
+    pub resume: bool,
+    /// Stop after this many minutes of training in this invocation.
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Stop after this many optimiser steps in this invocation.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Items per batch (one task per batch).
+    #[arg(long, default_value_t = 32)]
+    pub batch: usize,
+    /// Minutes between checkpoints.
+    #[arg(long, default_value_t = 5.0)]
+    pub checkpoint_minutes: f64,
+    /// AdamW learning rate.
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    /// Seed of the initial weights and of every batch.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Multiplies every curriculum boundary (1.0 = the official 1000 + 7 x 200 virtual epochs
+    /// of 23 384 samples). Ignored with --resume (the checkpoint's schedule continues).
+    #[arg(long, default_value_t = 1.0)]
+    pub schedule_scale: f64,
+    /// Validation interval in unscaled virtual epochs (the official 25).
+    #[arg(long, default_value_t = 25.0)]
+    pub eval_every: f64,
+    /// Items of each task's fixed validation batch.
+    #[arg(long, default_value_t = 16)]
+    pub val_items: usize,
+    /// Installed MiniLM directory (default: .cache/minilm of the workspace), used once to build
+    /// the text embedding cache of the data directory.
+    #[arg(long)]
+    pub text_encoder: Option<PathBuf>,
+    /// Do not re-run the process with the glibc malloc tunables set.
+    #[arg(long)]
+    pub no_malloc_tuning: bool,
+}
+
+/// Re-executes the current command with `GLIBC_TUNABLES` set when it is not (it must be set
+/// before the process starts). Returns `Some(exit code)` when the child ran.
+fn reexec_with_tunables(disabled: bool) -> Result<Option<i32>> {
+    if disabled || !cfg!(target_os = "linux") || std::env::var_os("GLIBC_TUNABLES").is_some() {
+        return Ok(None);
+    }
+    let exe = std::env::current_exe().context("cannot find the motionlab executable")?;
+    // Ctrl-C reaches the child too (same process group); the parent only waits for it.
+    ctrlc::set_handler(|| {}).context("cannot install the Ctrl-C handler")?;
+    let status = std::process::Command::new(exe)
+        .args(std::env::args_os().skip(1))
+        .env("GLIBC_TUNABLES", MALLOC_TUNABLES)
+        .status()
+        .context("cannot re-run motionlab with GLIBC_TUNABLES")?;
+    Ok(Some(status.code().unwrap_or(1)))
+}
+
+/// A named config or a JSON file.
+pub fn resolve_config(spec: &str) -> Result<(MftConfig, Option<String>)> {
+    if MftConfig::NAMES.contains(&spec) {
+        return Ok((MftConfig::named(spec)?, Some(spec.to_string())));
+    }
+    let path = Path::new(spec);
+    if !path.exists() {
+        bail!("--config {spec:?}: neither a named config ({}) nor an existing JSON file", MftConfig::NAMES.join(", "));
+    }
+    let s = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok((MftConfig::from_json(&s).with_context(|| format!("{}", path.display()))?, None))
+}
+
+/// Loads the data directory's text cache, building it when missing or incomplete.
+pub fn text_cache(data: &Path, texts: &[String], encoder_dir: Option<&Path>) -> Result<EmbeddingCache> {
+    let path = data.join(TEXT_CACHE);
+    if path.exists() {
+        let cache = EmbeddingCache::load(&path).with_context(|| format!("{}", path.display()))?;
+        let missing = texts.iter().filter(|t| !cache.contains(t)).count();
+        if missing == 0 {
+            return Ok(cache);
+        }
+        eprintln!("text cache {} lacks {missing} of {} strings: rebuilding", path.display(), texts.len());
+    }
+    let dir = encoder_dir.map(Path::to_path_buf).unwrap_or_else(text::weights::default_dir);
+    let encoder = TextEncoder::load(&dir)
+        .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder` first)", dir.display()))?;
+    eprintln!("encoding {} strings into {}", texts.len(), path.display());
+    let t0 = std::time::Instant::now();
+    let cache = EmbeddingCache::build(&encoder, texts, &path, |_, _| {}).with_context(|| format!("building {}", path.display()))?;
+    eprintln!("text cache built in {:.1} s", t0.elapsed().as_secs_f64());
+    Ok(cache)
+}
+
+pub fn run(a: TrainArgs) -> Result<()> {
+    if let Some(code) = reexec_with_tunables(a.no_malloc_tuning)? {
+        if code != 0 {
+            std::process::exit(code);
+        }
+        return Ok(());
+    }
+    if a.minutes.is_none() && a.steps.is_none() {
+        bail!("give a budget: --minutes M and/or --steps N");
+    }
+    if let Some(m) = a.minutes {
+        if !(m.is_finite() && m > 0.0) {
+            bail!("--minutes {m}: must be positive");
+        }
+    }
+    let (config, config_name) = match (&a.config, a.resume) {
+        (Some(spec), _) => resolve_config(spec)?,
+        (None, true) => {
+            let c = mft::checkpoint::read_config(&a.out).with_context(|| format!("--resume: {}", a.out.display()))?;
+            let name = train::checkpoint::read_state(&a.out)?.config_name;
+            (c, name)
+        }
+        (None, false) => bail!("--config is required (mft-tiny, mft-s, mft-l or a JSON file)"),
+    };
+    let prepared = PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
+    let p = TrainSet::from_prepared(&prepared)?;
+    drop(prepared);
+    let texts = text_cache(&a.data, &p.set.all_texts(), a.text_encoder.as_deref())?;
+    let excluded_style = p.set.style_embeddings.is_none();
+
+    let mut opts = TrainOptions::new(&a.out);
+    opts.batch = a.batch;
+    opts.max_steps = a.steps;
+    opts.max_minutes = a.minutes;
+    opts.checkpoint_minutes = a.checkpoint_minutes;
+    opts.seed = a.seed;
+    opts.adamw.lr = a.lr;
+    opts.curriculum = CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
+    opts.resume = a.resume;
+    opts.config_name = config_name.clone();
+    opts.val_items = a.val_items;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                eprintln!("\nsecond Ctrl-C: exiting without a checkpoint");
+                std::process::exit(130);
+            }
+            eprintln!("\nCtrl-C: finishing this step and saving a checkpoint (Ctrl-C again to abort)");
+        })
+        .context("cannot install the Ctrl-C handler")?;
+    }
+    eprintln!(
+        "training {} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}{}",
+        config_name.as_deref().unwrap_or("custom config"),
+        config.parameter_count(),
+        p.set.clips.len(),
+        p.set.pairs.len(),
+        p.train.clips.len(),
+        a.batch,
+        opts.curriculum.schedule_scale,
+        if excluded_style { "; no style embeddings: style tasks excluded" } else { "" }
+    );
+    let s = train(&p.set, &texts, &p.train, &p.val, &config, &opts, &stop)?;
+    let mut losses: Vec<_> = s.mean_loss.iter().collect();
+    losses.sort_by_key(|(t, _)| t.index());
+    println!(
+        "steps {} -> {} ({:?}), {} samples seen, {:.1} s, {:.2} samples/s; checkpoint {}",
+        s.start_step,
+        s.end_step,
+        s.stopped_by,
+        s.samples_seen,
+        s.seconds,
+        s.samples_per_s,
+        s.checkpoint.display()
+    );
+    for (t, l) in losses {
+        println!("  mean loss {t}: {l:.4}");
+    }
+    Ok(())
+}
