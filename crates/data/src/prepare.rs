@@ -5,8 +5,9 @@
 //! 1. import to 22 joints at 20 fps (`motion::io::bvh::import_bvh`, `motion::io::amc::import_asf_amc`);
 //! 2. HumanML3D features (mode `hml3d`) of the take and of its mirror (`motion::mirror`);
 //! 3. takes shorter than `min_rows` feature rows are skipped (reported); takes longer than
-//!    `max_rows` (196) are cut into windows of `max_rows` rows every `stride` rows (98), the last
-//!    window ending at the take's end; each window's joints are recovered from its features;
+//!    `max_rows` (196) are cut into windows of `max_rows` rows every `stride` rows (98), plus one
+//!    ending at the take's end unless it would start under `stride / 4` rows after the previous
+//!    one (see [`window_ranges`]); each window's joints are recovered from its features;
 //! 4. one ER retime per take: the first window's first rows retimed at a speed chosen by hash
 //!    (see [`crate::pairs::plan_retime`]), features re-extracted, stored as a "retimed" clip.
 //!
@@ -84,21 +85,24 @@ pub struct PrepareReport {
 }
 
 /// The windows `[start, end)` of a sequence of `n` rows: the whole sequence when `n ≤ max`,
-/// otherwise windows of `max` rows starting every `stride` rows, the last one ending at `n`.
+/// otherwise windows of `max` rows starting every `stride` rows, plus one ending at `n` unless
+/// it would start less than `stride / 4` rows after the previous window (then at most
+/// `stride / 4` rows at the end are left out, instead of storing a near-duplicate window).
 pub fn window_ranges(n: usize, max: usize, stride: usize) -> Vec<(usize, usize)> {
     if n <= max {
         return vec![(0, n)];
     }
     let stride = stride.max(1);
+    let min_shift = (stride / 4).max(1);
     let mut out = Vec::new();
     let mut s = 0;
-    while s + max < n {
+    while s + max <= n {
         out.push((s, s + max));
         s += stride;
     }
-    let last = (n - max, n);
-    if out.last() != Some(&last) {
-        out.push(last);
+    let prev = out.last().expect("n > max gives a first window").0;
+    if n - max >= prev + min_shift {
+        out.push((n - max, n));
     }
     out
 }
@@ -642,17 +646,19 @@ mod tests {
     fn windows_cover_and_respect_bounds() {
         assert_eq!(window_ranges(150, 196, 98), vec![(0, 150)]);
         assert_eq!(window_ranges(196, 196, 98), vec![(0, 196)]);
-        assert_eq!(window_ranges(197, 196, 98), vec![(0, 196), (1, 197)]);
+        assert_eq!(window_ranges(199, 196, 98), vec![(0, 196)]);
+        assert_eq!(window_ranges(238, 196, 98), vec![(0, 196), (42, 238)]);
         assert_eq!(window_ranges(458, 196, 98), vec![(0, 196), (98, 294), (196, 392), (262, 458)]);
+        assert_eq!(window_ranges(392, 196, 98), vec![(0, 196), (98, 294), (196, 392)]);
         for n in 197..1000 {
             let w = window_ranges(n, 196, 98);
             assert_eq!(w[0].0, 0);
-            assert_eq!(w.last().unwrap().1, n);
+            assert!(w.last().unwrap().1 + 24 >= n && w.last().unwrap().1 <= n, "{n}: {w:?}");
             for &(a, b) in &w {
                 assert_eq!(b - a, 196);
             }
             for p in w.windows(2) {
-                assert!(p[1].0 > p[0].0 && p[1].0 <= p[0].1, "{n}: gap {p:?}");
+                assert!(p[1].0 >= p[0].0 + 24 && p[1].0 <= p[0].1, "{n}: {p:?}");
             }
         }
     }
