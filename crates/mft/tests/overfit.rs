@@ -95,7 +95,10 @@ fn overfit(cfg: &mft::MftConfig, steps: usize, frames: usize, b: usize) -> (f32,
     (first, last, mse, var)
 }
 
+/// About 28 s on the shared 2-core machine (600 AdamW steps), hence ignored by default:
+/// `cargo test -p mft --test overfit -- --include-ignored --nocapture`.
 #[test]
+#[ignore]
 fn tiny_model_overfits_one_clip_and_reproduces_it() {
     let mut cfg = tiny();
     cfg.frames_per_token = 2;
