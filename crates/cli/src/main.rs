@@ -8,6 +8,7 @@ mod cmd_prepare;
 mod cmd_motion;
 mod cmd_train;
 mod cmd_generate;
+mod cmd_inspect;
 mod render;
 
 #[derive(Parser)]
@@ -35,6 +36,8 @@ enum Command {
     Train(cmd_train::TrainArgs),
     /// Generate or edit one motion with a trained checkpoint: --task T --checkpoint DIR -o OUT.
     Generate(cmd_generate::GenerateArgs),
+    /// Show how a BVH file is read: rig mapping, unit, up axis, frame time, frames, duration, warnings.
+    Inspect(cmd_inspect::InspectArgs),
 }
 
 fn main() {
@@ -44,6 +47,7 @@ fn main() {
         Command::Prepare(a) => cmd_prepare::prepare(a),
         Command::Train(a) => cmd_train::run(a),
         Command::Generate(a) => cmd_generate::run(a),
+        Command::Inspect(a) => cmd_inspect::run(a),
         Command::Features(a) => cmd_motion::features(a),
         Command::Recover(a) => cmd_motion::recover(a),
         Command::Convert(a) => cmd_motion::convert(a),
