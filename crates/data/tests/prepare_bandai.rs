@@ -213,7 +213,12 @@ fn bandai_full_set() {
     for sk in &m.skipped {
         assert!(sk.reason.contains("no BVH") || sk.reason.contains("too short"), "{sk:?}");
     }
+    let t = std::time::Instant::now();
     let set = PreparedSet::open(&out).unwrap();
+    eprintln!("prepare {:.1} s; PreparedSet::open {:.2} s ({} clips, {} rows)", r.seconds, t.elapsed().as_secs_f64(), set.len(), set.num_rows());
+    let t = std::time::Instant::now();
+    PreparedSet::open_with(&out, OpenOptions { verify_hashes: true }).unwrap();
+    eprintln!("PreparedSet::open_with(verify_hashes) {:.2} s", t.elapsed().as_secs_f64());
     let takes: BTreeSet<&str> = set.metas().iter().map(|c| c.take.as_str()).collect();
     assert_eq!(takes.len() + m.skipped.len(), 3077 + 15);
     let train = m.counts.takes_by_split["train"] as f64 / takes.len() as f64;
