@@ -5,6 +5,9 @@
 //! The computation follows `mft::Mft::forward` op for op (same parameter names, same chunk
 //! order of the modulations, same masks, joint sequence in `Stream::ALL` order).
 
+// The browser entry points (async sampling) are not written yet; on wasm32 the graph builder is unused.
+#![cfg_attr(target_arch = "wasm32", allow(dead_code))]
+
 use std::collections::HashMap;
 use std::path::Path;
 
