@@ -9,6 +9,7 @@ mod cmd_motion;
 mod cmd_train;
 mod cmd_generate;
 mod cmd_inspect;
+mod cmd_studio;
 mod render;
 
 #[derive(Parser)]
@@ -36,6 +37,10 @@ enum Command {
     Train(cmd_train::TrainArgs),
     /// Generate or edit one motion with a trained checkpoint: --task T --checkpoint DIR -o OUT.
     Generate(cmd_generate::GenerateArgs),
+    /// Write a web model directory (manifest, f16 shards, stats, instruction vectors, MiniLM) for the studio.
+    ExportWeb(cmd_studio::ExportWebArgs),
+    /// Build the wasm studio, export a model if none is there, and serve the page on 127.0.0.1.
+    Studio(cmd_studio::StudioArgs),
     /// Show how a BVH file is read: rig mapping, unit, up axis, frame time, frames, duration, warnings.
     Inspect(cmd_inspect::InspectArgs),
 }
@@ -47,6 +52,8 @@ fn main() {
         Command::Prepare(a) => cmd_prepare::prepare(a),
         Command::Train(a) => cmd_train::run(a),
         Command::Generate(a) => cmd_generate::run(a),
+        Command::ExportWeb(a) => cmd_studio::export(a),
+        Command::Studio(a) => cmd_studio::studio(a),
         Command::Inspect(a) => cmd_inspect::run(a),
         Command::Features(a) => cmd_motion::features(a),
         Command::Recover(a) => cmd_motion::recover(a),

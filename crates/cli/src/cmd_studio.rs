@@ -1,0 +1,232 @@
+//! `export-web`: write a web model directory; `studio`: build the wasm app, make sure a model is
+//! exported, and serve the static page on 127.0.0.1.
+
+use std::io::{BufRead, BufReader, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use studio::export::{export_web, ExportOptions, WeightsSource};
+
+/// The wasm-bindgen version the studio crate pins (must equal the CLI's).
+const WASM_BINDGEN: &str = "0.2.130";
+
+#[derive(Args)]
+pub struct ExportWebArgs {
+    /// Checkpoint directory written by `motionlab train` (config.json, model.safetensors, stats, instructions).
+    #[arg(long, conflicts_with = "random")]
+    pub checkpoint: Option<PathBuf>,
+    /// Export a randomly initialised model of this config (mft-tiny, mft-s, mft-l) instead.
+    #[arg(long)]
+    pub random: Option<String>,
+    /// Seed of the random initialisation.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Installed text encoder [default: $MOTIONLAB_TEXT_ENCODER, else <workspace>/.cache/minilm].
+    #[arg(long)]
+    pub minilm: Option<PathBuf>,
+    /// BVH files for normalisation statistics when the checkpoint has none
+    /// [default: the first 8 clips of shared/bandai-namco/dataset-1].
+    #[arg(long)]
+    pub stats_bvh: Vec<PathBuf>,
+    /// Output directory, e.g. web/models/default.
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+fn workspace_root() -> PathBuf {
+    let cwd = std::env::current_dir().unwrap_or_default();
+    if cwd.join("index.html").is_file() && cwd.join("crates/studio").is_dir() {
+        return cwd;
+    }
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).canonicalize().unwrap_or(cwd)
+}
+
+fn default_stats_bvh() -> Vec<PathBuf> {
+    let shared = std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("../shared"));
+    let dir = shared.join("bandai-namco/dataset-1/data");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map(|r| r.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "bvh")).collect())
+        .unwrap_or_default();
+    v.sort();
+    v.truncate(8);
+    v
+}
+
+pub fn export(a: ExportWebArgs) -> Result<()> {
+    let weights = match (a.checkpoint, a.random) {
+        (Some(c), None) => WeightsSource::Checkpoint(c),
+        (None, Some(cfg)) => WeightsSource::Random { config: cfg, seed: a.seed },
+        _ => bail!("give --checkpoint DIR or --random CONFIG"),
+    };
+    let stats_bvh = if a.stats_bvh.is_empty() { default_stats_bvh() } else { a.stats_bvh };
+    let t0 = Instant::now();
+    let m = export_web(&ExportOptions {
+        weights,
+        minilm: a.minilm.unwrap_or_else(text::weights::default_dir),
+        stats_bvh,
+        out: a.output.clone(),
+    })?;
+    println!("wrote {} ({} files, {} bytes, {:.1} s; origin {}{})", a.output.display(), m.files.len(), m.total_bytes(), t0.elapsed().as_secs_f64(), m.origin, if m.trained { "" } else { ", untrained" });
+    for f in &m.files {
+        println!("  {:<32} {:>10} bytes  sha256 {}", f.name, f.bytes, f.sha256);
+    }
+    Ok(())
+}
+
+#[derive(Args)]
+pub struct StudioArgs {
+    /// Port on 127.0.0.1.
+    #[arg(long, default_value_t = 8765)]
+    pub port: u16,
+    /// Model directory name under web/models/ that the page loads by default.
+    #[arg(long, default_value = "default")]
+    pub model: String,
+    /// Checkpoint to export when web/models/<model> does not exist
+    /// [default: runs/mft-s if it holds a checkpoint, else a randomly initialised mft-s].
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Skip building the wasm app (use the web/pkg/ already there).
+    #[arg(long)]
+    pub no_build: bool,
+    /// Build and export, then exit without serving.
+    #[arg(long)]
+    pub no_serve: bool,
+}
+
+fn run(cmd: &mut Command, what: &str) -> Result<()> {
+    let st = cmd.status().with_context(|| format!("running {what}"))?;
+    if !st.success() {
+        bail!("{what} failed ({st})");
+    }
+    Ok(())
+}
+
+fn wasm_bindgen_version() -> Option<String> {
+    let out = Command::new("wasm-bindgen").arg("--version").output().ok()?;
+    Some(String::from_utf8_lossy(&out.stdout).trim().to_string())
+}
+
+/// Builds crates/studio for wasm32 and runs wasm-bindgen into web/pkg/.
+pub fn build_wasm(root: &Path) -> Result<()> {
+    let targets = Command::new("rustup").args(["target", "list", "--installed"]).output();
+    if let Ok(o) = targets {
+        if !String::from_utf8_lossy(&o.stdout).contains("wasm32-unknown-unknown") {
+            eprintln!("installing the wasm32-unknown-unknown target (rustup target add)…");
+            run(Command::new("rustup").args(["target", "add", "wasm32-unknown-unknown"]), "rustup target add")?;
+        }
+    }
+    if !wasm_bindgen_version().is_some_and(|v| v.ends_with(WASM_BINDGEN)) {
+        eprintln!("installing wasm-bindgen-cli {WASM_BINDGEN} (cargo install, about 7 minutes on 2 cores)…");
+        run(Command::new("cargo").args(["install", "wasm-bindgen-cli", "--version", WASM_BINDGEN]), "cargo install wasm-bindgen-cli")?;
+    }
+    eprintln!("building the studio for wasm32 (release)…");
+    let t0 = Instant::now();
+    run(
+        Command::new("cargo").current_dir(root).args(["build", "-p", "studio", "--release", "--target", "wasm32-unknown-unknown"]),
+        "cargo build -p studio --target wasm32-unknown-unknown",
+    )?;
+    let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"));
+    let wasm = target.join("wasm32-unknown-unknown/release/studio.wasm");
+    run(
+        Command::new("wasm-bindgen").args(["--target", "web", "--out-dir"]).arg(root.join("web/pkg")).arg(&wasm),
+        "wasm-bindgen",
+    )?;
+    let size = std::fs::metadata(root.join("web/pkg/studio_bg.wasm")).map(|m| m.len()).unwrap_or(0);
+    eprintln!("web/pkg/studio_bg.wasm: {size} bytes ({:.0} s)", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+pub fn studio(a: StudioArgs) -> Result<()> {
+    let root = workspace_root();
+    if !a.model.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)) || a.model.contains("..") {
+        bail!("model name {:?}: use letters, digits, '-', '_' and '.'", a.model);
+    }
+    if !a.no_build {
+        build_wasm(&root)?;
+    } else if !root.join("web/pkg/studio.js").is_file() {
+        bail!("web/pkg/studio.js is missing: run without --no-build first");
+    }
+    let model_dir = root.join("web/models").join(&a.model);
+    if !model_dir.join("manifest.json").is_file() {
+        let default_ckpt = root.join("runs/mft-s");
+        let ckpt = a.checkpoint.clone().or_else(|| default_ckpt.join("config.json").is_file().then_some(default_ckpt));
+        let (weights, what) = match ckpt {
+            Some(c) => (WeightsSource::Checkpoint(c.clone()), format!("checkpoint {}", c.display())),
+            None => (WeightsSource::Random { config: "mft-s".into(), seed: 0 }, "a randomly initialised mft-s (no trained checkpoint found; motions will be noise)".into()),
+        };
+        eprintln!("exporting {what} to {}…", model_dir.display());
+        let minilm = text::weights::default_dir();
+        if !minilm.join(text::weights::MODEL_F16).is_file() {
+            bail!("the text encoder is not installed in {}: run `motionlab text-encoder` first", minilm.display());
+        }
+        export_web(&ExportOptions { weights, minilm, stats_bvh: default_stats_bvh(), out: model_dir.clone() })?;
+    }
+    if a.no_serve {
+        return Ok(());
+    }
+    serve(&root, a.port, &a.model)
+}
+
+fn mime(path: &Path) -> &'static str {
+    match path.extension().and_then(|e| e.to_str()).unwrap_or("") {
+        "html" => "text/html; charset=utf-8",
+        "js" => "text/javascript; charset=utf-8",
+        "css" => "text/css; charset=utf-8",
+        "wasm" => "application/wasm",
+        "json" => "application/json",
+        "png" => "image/png",
+        "bvh" | "txt" => "text/plain; charset=utf-8",
+        _ => "application/octet-stream",
+    }
+}
+
+/// A small static file server for the studio (GET/HEAD only, files under `root`).
+pub fn serve(root: &Path, port: u16, model: &str) -> Result<()> {
+    let listener = TcpListener::bind(("127.0.0.1", port)).with_context(|| format!("binding 127.0.0.1:{port}"))?;
+    let q = if model == "default" { String::new() } else { format!("?model={model}") };
+    println!("MotionLab Studio: http://127.0.0.1:{port}/index.html{q}   (Ctrl-C stops)");
+    let root = root.to_path_buf();
+    for stream in listener.incoming().flatten() {
+        let root = root.clone();
+        std::thread::spawn(move || {
+            let _ = handle(stream, &root);
+        });
+    }
+    Ok(())
+}
+
+fn handle(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
+    let mut reader = BufReader::new(stream.try_clone()?);
+    let mut line = String::new();
+    reader.read_line(&mut line)?;
+    loop {
+        let mut h = String::new();
+        if reader.read_line(&mut h)? == 0 || h == "\r\n" || h == "\n" {
+            break;
+        }
+    }
+    let mut parts = line.split_whitespace();
+    let (method, target) = (parts.next().unwrap_or(""), parts.next().unwrap_or("/"));
+    let path = target.split(['?', '#']).next().unwrap_or("/");
+    let rel = if path == "/" { "index.html" } else { path.trim_start_matches('/') };
+    let ok_path = !rel.split('/').any(|c| c == ".." || c.starts_with('.')) && (rel == "index.html" || rel.starts_with("web/"));
+    let file = root.join(rel);
+    let respond = |s: &mut TcpStream, code: &str, ctype: &str, body: &[u8], head: bool| -> std::io::Result<()> {
+        write!(s, "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n", body.len())?;
+        if !head {
+            s.write_all(body)?;
+        }
+        Ok(())
+    };
+    if method != "GET" && method != "HEAD" {
+        return respond(&mut stream, "405 Method Not Allowed", "text/plain", b"GET only", false);
+    }
+    match (ok_path, std::fs::read(&file)) {
+        (true, Ok(body)) => respond(&mut stream, "200 OK", mime(&file), &body, method == "HEAD"),
+        _ => respond(&mut stream, "404 Not Found", "text/plain", b"not found", method == "HEAD"),
+    }
+}

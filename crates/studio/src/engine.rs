@@ -1,0 +1,453 @@
+//! The studio's model: the web model directory's manifest, loading its shards, and a stepwise
+//! Euler sampler (one step per call, so a page can show progress and cancel between steps).
+//!
+//! Everything here is plain Rust on the candle CPU device: it runs natively in tests and in
+//! wasm32 in the page.
+
+use std::collections::HashMap;
+
+use candle_core::{DType, Device, Tensor};
+use data::masks::{self, HINT_DIM};
+use data::task::{CfgRule, Task};
+use mft::sampler::{cfg_editing, cfg_generation, initial_noise, Guidance};
+use mft::{Mft, MftConfig, MftInput};
+use motion::features::{self, ExtractMode, FeatureRow, JointStats, Stats, FEATURE_DIM};
+use motion::{JointMotion, Pose, NUM_JOINTS};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+/// Value of [`Manifest::format`].
+pub const FORMAT: &str = "motionlab-web/1";
+/// Shortest and longest target (frames at 20 fps): 2 to 9.8 s.
+pub const MIN_FRAMES: usize = 40;
+pub const MAX_FRAMES: usize = 196;
+/// Width of the text token states and instruction vectors (MiniLM).
+pub const TEXT_DIM: usize = 384;
+
+/// File roles in a web model directory.
+pub const MFT_FILE: &str = "mft.f16.safetensors";
+pub const STATS_FILE: &str = "stats.safetensors";
+pub const INSTRUCTIONS_FILE: &str = "instructions.safetensors";
+pub const MINILM_WEIGHTS: &str = "minilm/model.f16.safetensors";
+pub const MINILM_TOKENIZER: &str = "minilm/tokenizer.json";
+pub const MINILM_CONFIG: &str = "minilm/config.json";
+
+/// Errors of the studio engine.
+#[derive(Debug, thiserror::Error)]
+pub enum StudioError {
+    #[error("manifest.json: {0}")]
+    Manifest(String),
+    #[error("{file}: {reason}")]
+    File { file: String, reason: String },
+    #[error("{what}: {message}")]
+    Input { what: &'static str, message: String },
+    #[error("model: {0}")]
+    Model(#[from] mft::MftError),
+    #[error("tensor: {0}")]
+    Candle(#[from] candle_core::Error),
+    #[error("motion: {0}")]
+    Motion(#[from] motion::MotionError),
+    #[error("hint: {0}")]
+    Mask(#[from] masks::MaskError),
+    #[error("share link: {0}")]
+    Share(#[from] crate::share::ShareError),
+    #[error("cancelled after step {step} of {steps}")]
+    Cancelled { step: usize, steps: usize },
+}
+
+pub type Result<T> = std::result::Result<T, StudioError>;
+
+fn bad(what: &'static str, message: impl Into<String>) -> StudioError {
+    StudioError::Input { what, message: message.into() }
+}
+
+/// One file of the web model directory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ManifestFile {
+    /// Path relative to the directory (`/`-separated).
+    pub name: String,
+    pub bytes: u64,
+    pub sha256: String,
+}
+
+/// `manifest.json` of a web model directory.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    /// Directory name (`web/models/<name>`).
+    pub name: String,
+    pub config: MftConfig,
+    /// Whether the weights were trained (false: a randomly initialised model for testing).
+    pub trained: bool,
+    /// Where the weights came from (checkpoint directory or `random:<config>:<seed>`).
+    pub origin: String,
+    pub files: Vec<ManifestFile>,
+}
+
+impl Manifest {
+    /// Parses and checks a manifest (format, config, file list).
+    pub fn from_json(bytes: &[u8]) -> Result<Manifest> {
+        let m: Manifest = serde_json::from_slice(bytes).map_err(|e| StudioError::Manifest(e.to_string()))?;
+        if m.format != FORMAT {
+            return Err(StudioError::Manifest(format!("format {:?}, this studio reads {FORMAT:?}", m.format)));
+        }
+        m.config.validate().map_err(|e| StudioError::Manifest(e.to_string()))?;
+        for need in [MFT_FILE, STATS_FILE, INSTRUCTIONS_FILE, MINILM_WEIGHTS, MINILM_TOKENIZER, MINILM_CONFIG] {
+            if m.file(need).is_none() {
+                return Err(StudioError::Manifest(format!("file {need} is not listed")));
+            }
+        }
+        for f in &m.files {
+            if f.name.contains("..") || f.name.starts_with('/') || f.sha256.len() != 64 {
+                return Err(StudioError::Manifest(format!("bad file entry {:?}", f.name)));
+            }
+        }
+        Ok(m)
+    }
+
+    pub fn file(&self, name: &str) -> Option<&ManifestFile> {
+        self.files.iter().find(|f| f.name == name)
+    }
+
+    /// Total bytes of all listed files.
+    pub fn total_bytes(&self) -> u64 {
+        self.files.iter().map(|f| f.bytes).sum()
+    }
+
+    /// Checks `bytes` against the size and sha256 listed for `name`.
+    pub fn verify(&self, name: &str, bytes: &[u8]) -> Result<()> {
+        let f = self.file(name).ok_or_else(|| StudioError::Manifest(format!("file {name} is not listed")))?;
+        if bytes.len() as u64 != f.bytes {
+            return Err(StudioError::File { file: name.into(), reason: format!("{} bytes, the manifest says {}", bytes.len(), f.bytes) });
+        }
+        let got = sha256_hex(bytes);
+        if got != f.sha256 {
+            return Err(StudioError::File { file: name.into(), reason: format!("sha256 {got}, the manifest says {}", f.sha256) });
+        }
+        Ok(())
+    }
+}
+
+/// Lower-case hex sha256.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Converts every tensor of a safetensors buffer to `dtype` and serialises it again.
+pub fn convert_safetensors(bytes: &[u8], dtype: DType) -> Result<Vec<u8>> {
+    let t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+    let mut out: Vec<(String, Tensor)> = Vec::with_capacity(t.len());
+    for (k, v) in t {
+        out.push((k, v.to_dtype(dtype)?));
+    }
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    safetensors::tensor::serialize(out, None).map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
+}
+
+fn take_vec(t: &mut HashMap<String, Tensor>, file: &str, name: &str, n: usize) -> Result<Vec<f32>> {
+    let v = t.remove(name).ok_or_else(|| StudioError::File { file: file.into(), reason: format!("tensor `{name}` is missing") })?;
+    let v = v.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    if v.len() != n {
+        return Err(StudioError::File { file: file.into(), reason: format!("`{name}` has {} values, expected {n}", v.len()) });
+    }
+    Ok(v)
+}
+
+/// Reads `stats.safetensors`: `mean`, `std` (263) and `joint_mean`, `joint_std` (22 × 3).
+pub fn parse_stats(bytes: &[u8]) -> Result<(Stats, JointStats)> {
+    let mut t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+    let mean = take_vec(&mut t, STATS_FILE, "mean", FEATURE_DIM)?;
+    let std = take_vec(&mut t, STATS_FILE, "std", FEATURE_DIM)?;
+    if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(StudioError::File { file: STATS_FILE.into(), reason: format!("std[{i}] = {} is not positive", std[i]) });
+    }
+    let joints = |v: Vec<f32>| -> [[f32; 3]; NUM_JOINTS] { std::array::from_fn(|j| [v[3 * j], v[3 * j + 1], v[3 * j + 2]]) };
+    let jm = joints(take_vec(&mut t, STATS_FILE, "joint_mean", NUM_JOINTS * 3)?);
+    let js = joints(take_vec(&mut t, STATS_FILE, "joint_std", NUM_JOINTS * 3)?);
+    Ok((Stats { mean, std }, JointStats { mean: jm, std: js }))
+}
+
+/// Reads `instructions.safetensors`: one 384-d vector per task (keyed by the task's CLI name).
+pub fn parse_instructions(bytes: &[u8]) -> Result<HashMap<Task, Vec<f32>>> {
+    let mut t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+    let mut out = HashMap::new();
+    for task in Task::ALL {
+        out.insert(task, take_vec(&mut t, INSTRUCTIONS_FILE, task.cli_name(), TEXT_DIM)?);
+    }
+    Ok(out)
+}
+
+/// A loaded web model: the MFT (f32 on the CPU), statistics and instruction vectors.
+pub struct WebModel {
+    pub config: MftConfig,
+    pub model: Mft,
+    pub stats: Stats,
+    pub joint_stats: JointStats,
+    pub instructions: HashMap<Task, Vec<f32>>,
+    device: Device,
+}
+
+impl WebModel {
+    /// Builds the model from the contents of the three model files (checked against `manifest`).
+    pub fn from_files(manifest: &Manifest, mft_f16: &[u8], stats: &[u8], instructions: &[u8]) -> Result<WebModel> {
+        manifest.verify(MFT_FILE, mft_f16)?;
+        manifest.verify(STATS_FILE, stats)?;
+        manifest.verify(INSTRUCTIONS_FILE, instructions)?;
+        let device = Device::Cpu;
+        let f32_bytes = convert_safetensors(mft_f16, DType::F32)?;
+        let model = mft::checkpoint::inference_model(&manifest.config, &f32_bytes, &device)?;
+        let (stats, joint_stats) = parse_stats(stats)?;
+        let instructions = parse_instructions(instructions)?;
+        Ok(WebModel { config: manifest.config.clone(), model, stats, joint_stats, instructions, device })
+    }
+
+    fn instruction(&self, task: Task) -> Result<Tensor> {
+        let v = &self.instructions[&task];
+        Ok(Tensor::from_vec(v.clone(), (1, TEXT_DIM), &self.device)?)
+    }
+
+    fn normalise(&self, rows: &[FeatureRow]) -> Vec<f32> {
+        rows.iter().flat_map(|r| (0..FEATURE_DIM).map(move |i| (r[i] - self.stats.mean[i]) / self.stats.std[i])).collect()
+    }
+}
+
+/// What the user asked for.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Recipe {
+    /// Task CLI name (`text`, `unconditional`, `text-edit`, `inbetween`, `masked`, `trajectory`, …).
+    pub task: String,
+    #[serde(default)]
+    pub text: String,
+    pub frames: usize,
+    pub steps: usize,
+    /// Guidance scales: `[]` for the task's default (paper Table 12), `[λ_C]` or `[λ_S, λ_C]`.
+    #[serde(default)]
+    pub guidance: Vec<f64>,
+    pub seed: u64,
+    /// Keyframes (in-betweening): frames of the current motion whose poses are pinned.
+    #[serde(default)]
+    pub keyframes: Vec<usize>,
+    /// Frames `[start, end)` of the current motion to regenerate (masked reconstruction).
+    #[serde(default)]
+    pub range: Option<(usize, usize)>,
+    /// Pelvis trajectory: (frame, x, z) points on the floor, metres; the pelvis height of each
+    /// point is the dataset's mean pelvis height.
+    #[serde(default)]
+    pub path: Vec<(usize, f32, f32)>,
+}
+
+/// The inputs of one generation besides the recipe.
+#[derive(Default)]
+pub struct Inputs {
+    /// Text token states (L × 384, row-major) and L.
+    pub text_tokens: Option<(Vec<f32>, usize)>,
+    /// The current motion (joint positions), for edits, keyframes and range regeneration.
+    pub source: Option<Vec<Pose>>,
+}
+
+struct Pass {
+    instruction: Tensor,
+    with_source: bool,
+    with_conditions: bool,
+}
+
+/// A generation in progress: call [`Generation::step`] until it returns true, then
+/// [`Generation::finish`].
+pub struct Generation {
+    passes: Vec<Pass>,
+    guidance: Guidance,
+    x: Tensor,
+    target_mask: Tensor,
+    source: Option<(Tensor, Tensor)>,
+    text: Option<(Tensor, Tensor)>,
+    hint: Option<(Tensor, Tensor)>,
+    steps: usize,
+    done: usize,
+}
+
+fn task_by_name(name: &str) -> Result<Task> {
+    Task::ALL.into_iter().find(|t| t.cli_name() == name).ok_or_else(|| bad("task", format!("unknown task {name:?}")))
+}
+
+impl Generation {
+    /// Checks the recipe against the task and prepares the sampler state (seeded noise).
+    pub fn new(m: &WebModel, recipe: &Recipe, inputs: &Inputs) -> Result<Generation> {
+        let task = task_by_name(&recipe.task)?;
+        let supported = [Task::Unconditional, Task::Text, Task::TextEdit, Task::Inbetween, Task::TextInbetween, Task::MaskedReconstruction, Task::Trajectory, Task::TextTrajectory];
+        if !supported.contains(&task) {
+            return Err(bad("task", format!("task {} is not offered by the studio yet", task.cli_name())));
+        }
+        if recipe.steps == 0 || recipe.steps > 1000 {
+            return Err(bad("steps", format!("{} Euler steps; 1 to 1000 allowed", recipe.steps)));
+        }
+        let dev = &m.device;
+        let st = task.streams();
+        let source_poses = inputs.source.as_deref();
+        // Source features (edits, masked reconstruction).
+        let mut frames = recipe.frames;
+        let source = if st.source {
+            let poses = source_poses.ok_or_else(|| bad("source", format!("task {} needs a current motion", task.cli_name())))?;
+            if poses.len() < 5 || poses.len() > MAX_FRAMES + 1 {
+                return Err(bad("source", format!("the current motion has {} frames; 5 to {} allowed", poses.len(), MAX_FRAMES + 1)));
+            }
+            let rows = features::extract_features(poses, ExtractMode::Hml3d)?;
+            let ts = rows.len();
+            let mut data = m.normalise(&rows);
+            let mut mask = vec![1f32; ts];
+            if task == Task::MaskedReconstruction {
+                let (a, b) = recipe.range.ok_or_else(|| bad("range", "regenerating needs a frame range"))?;
+                if a >= b || b > ts {
+                    return Err(bad("range", format!("frames {a}..{b} are not inside the motion's {ts} frames")));
+                }
+                for f in a..b {
+                    mask[f] = 0.0;
+                    data[f * FEATURE_DIM..(f + 1) * FEATURE_DIM].fill(0.0);
+                }
+                frames = ts;
+            }
+            Some((Tensor::from_vec(data, (1, ts, FEATURE_DIM), dev)?, Tensor::from_vec(mask, (1, ts), dev)?))
+        } else {
+            None
+        };
+        if !(MIN_FRAMES..=MAX_FRAMES).contains(&frames) {
+            return Err(bad("frames", format!("{frames} frames; {MIN_FRAMES} to {MAX_FRAMES} (2 to 9.8 s at 20 fps)")));
+        }
+        let text = if st.text {
+            let (tok, l) = inputs.text_tokens.as_ref().ok_or_else(|| bad("text", "this task needs a text"))?;
+            if *l == 0 || *l > m.config.max_text_tokens || tok.len() != l * TEXT_DIM {
+                return Err(bad("text", format!("{} token values for {l} tokens", tok.len())));
+            }
+            Some((Tensor::from_vec(tok.clone(), (1, *l, TEXT_DIM), dev)?, Tensor::ones((1, *l), DType::F32, dev)?))
+        } else {
+            None
+        };
+        let hint = if st.hint {
+            let mut mask = vec![[false; NUM_JOINTS]; frames];
+            let mut poses: Vec<Pose> = vec![[[0f32; 3]; NUM_JOINTS]; frames];
+            if matches!(task, Task::Inbetween | Task::TextInbetween) {
+                let src = source_poses.ok_or_else(|| bad("keyframes", "in-betweening pins poses of the current motion; there is none"))?;
+                if recipe.keyframes.is_empty() {
+                    return Err(bad("keyframes", "pin at least one frame"));
+                }
+                for &k in &recipe.keyframes {
+                    if k >= frames || k >= src.len() {
+                        return Err(bad("keyframes", format!("keyframe {k} is outside the target ({frames} frames) or the current motion ({} frames)", src.len())));
+                    }
+                    mask[k] = [true; NUM_JOINTS];
+                    poses[k] = src[k];
+                }
+            } else {
+                if recipe.path.len() < 2 {
+                    return Err(bad("path", "draw a pelvis path of at least two points"));
+                }
+                for &(f, x, z) in &recipe.path {
+                    if f >= frames || !x.is_finite() || !z.is_finite() || x.abs() > 100.0 || z.abs() > 100.0 {
+                        return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the clip or the 100 m floor")));
+                    }
+                    mask[f][0] = true;
+                    poses[f][0] = [x, m.joint_stats.mean[0][1], z];
+                }
+            }
+            let (rows, valid) = masks::build_hint(&poses, &mask, &m.joint_stats.mean, &m.joint_stats.std)?;
+            let data: Vec<f32> = rows.iter().flatten().copied().collect();
+            let v: Vec<f32> = valid.iter().map(|&b| b as u8 as f32).collect();
+            Some((Tensor::from_vec(data, (1, frames, HINT_DIM), dev)?, Tensor::from_vec(v, (1, frames), dev)?))
+        } else {
+            None
+        };
+        let g = &recipe.guidance;
+        let guidance = match task.default_cfg() {
+            CfgRule::None => Guidance::None,
+            CfgRule::Generation { condition } => Guidance::Generation { lambda_c: g.first().copied().unwrap_or(condition as f64) },
+            CfgRule::Editing { source, condition } => match g.as_slice() {
+                [] => Guidance::Editing { lambda_s: source as f64, lambda_c: condition as f64 },
+                [s] => Guidance::Editing { lambda_s: *s, lambda_c: *s },
+                [s, c, ..] => Guidance::Editing { lambda_s: *s, lambda_c: *c },
+            },
+        };
+        if g.iter().any(|v| !v.is_finite() || v.abs() > 100.0) {
+            return Err(bad("guidance", "scales must be finite, at most 100"));
+        }
+        let instr = m.instruction(task)?;
+        let passes = match guidance {
+            Guidance::None => vec![Pass { instruction: instr, with_source: true, with_conditions: true }],
+            Guidance::Generation { .. } => vec![
+                Pass { instruction: m.instruction(Task::Unconditional)?, with_source: false, with_conditions: false },
+                Pass { instruction: instr, with_source: true, with_conditions: true },
+            ],
+            Guidance::Editing { .. } => vec![
+                Pass { instruction: m.instruction(Task::Unconditional)?, with_source: false, with_conditions: false },
+                Pass { instruction: m.instruction(Task::Reconstruction)?, with_source: true, with_conditions: false },
+                Pass { instruction: instr, with_source: true, with_conditions: true },
+            ],
+        };
+        let x = initial_noise(recipe.seed, 1, frames, FEATURE_DIM, dev)?;
+        Ok(Generation {
+            passes,
+            guidance,
+            x,
+            target_mask: Tensor::ones((1, frames), DType::F32, dev)?,
+            source,
+            text,
+            hint,
+            steps: recipe.steps,
+            done: 0,
+        })
+    }
+
+    /// Euler steps done and in all.
+    pub fn progress(&self) -> (usize, usize) {
+        (self.done, self.steps)
+    }
+
+    /// One Euler step `x ← x − (1/N)·v̂(x, σ)`; returns true when the last step is done.
+    pub fn step(&mut self, m: &WebModel) -> Result<bool> {
+        if self.done >= self.steps {
+            return Ok(true);
+        }
+        let dt = 1.0 / self.steps as f64;
+        let sigma = 1.0 - self.done as f64 * dt;
+        let dev = self.x.device().clone();
+        let mut v = Vec::with_capacity(self.passes.len());
+        for p in &self.passes {
+            let input = MftInput {
+                target: self.x.clone(),
+                target_mask: self.target_mask.clone(),
+                sigma: Tensor::full(sigma as f32, 1, &dev)?,
+                instruction: p.instruction.clone(),
+                source: if p.with_source { self.source.clone() } else { None },
+                text: if p.with_conditions { self.text.clone() } else { None },
+                hint: if p.with_conditions { self.hint.clone() } else { None },
+                style: None,
+            };
+            v.push(m.model.forward(&input)?);
+        }
+        let v = match self.guidance {
+            Guidance::None => v[0].clone(),
+            Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c)?,
+            Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c)?,
+        };
+        self.x = (&self.x - (v * dt)?)?;
+        self.done += 1;
+        Ok(self.done == self.steps)
+    }
+
+    /// The raw sample at σ = 0 (1, frames, 263), normalised.
+    pub fn sample(&self) -> &Tensor {
+        &self.x
+    }
+
+    /// Denormalises and recovers joint positions (frames poses at 20 fps).
+    pub fn finish(&self, m: &WebModel) -> Result<JointMotion> {
+        if self.done < self.steps {
+            return Err(StudioError::Cancelled { step: self.done, steps: self.steps });
+        }
+        let v = self.x.squeeze(0)?.flatten_all()?.to_vec1::<f32>()?;
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(bad("sample", format!("non-finite value at entry {i}")));
+        }
+        let rows: Vec<FeatureRow> =
+            v.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i] * m.stats.std[i] + m.stats.mean[i])).collect();
+        Ok(JointMotion::new(motion::FPS, features::recover_joints(&rows)))
+    }
+}

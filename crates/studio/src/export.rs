@@ -1,0 +1,150 @@
+//! Writing a web model directory (native only): `manifest.json`, `mft.f16.safetensors`,
+//! `stats.safetensors`, `instructions.safetensors` (precomputed so the page never encodes task
+//! instructions) and `minilm/` (f16 weights, `tokenizer.json`, `config.json`).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarMap;
+use data::task::Task;
+use mft::{Mft, MftConfig};
+use motion::features::{self, ExtractMode, FeatureRow, JointStats, Stats, FEATURE_DIM};
+use motion::{Pose, NUM_JOINTS};
+
+use crate::engine::*;
+
+/// Where the MFT weights come from.
+pub enum WeightsSource {
+    /// A checkpoint directory (`config.json`, `model.safetensors`, optionally `stats.safetensors`
+    /// and `instructions.safetensors` as the trainer writes them).
+    Checkpoint(PathBuf),
+    /// A randomly initialised model of a named config (for testing the page before training).
+    Random { config: String, seed: u64 },
+}
+
+/// Options of [`export_web`].
+pub struct ExportOptions {
+    pub weights: WeightsSource,
+    /// Installed MiniLM directory (`model.f16.safetensors`, `tokenizer.json`, `config.json`).
+    pub minilm: PathBuf,
+    /// BVH files to compute normalisation statistics from when the checkpoint has none.
+    pub stats_bvh: Vec<PathBuf>,
+    pub out: PathBuf,
+}
+
+fn io(path: &Path, e: std::io::Error) -> StudioError {
+    StudioError::File { file: path.display().to_string(), reason: e.to_string() }
+}
+
+fn read(path: &Path) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| io(path, e))
+}
+
+fn save_tensors(map: &HashMap<String, Tensor>) -> Result<Vec<u8>> {
+    let mut v: Vec<(&String, &Tensor)> = map.iter().collect();
+    v.sort_by(|a, b| a.0.cmp(b.0));
+    safetensors::tensor::serialize(v, None).map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
+}
+
+/// Normalisation statistics from BVH clips (HumanML3D extraction; joint statistics over the
+/// canonicalised joints).
+pub fn stats_from_bvh(files: &[PathBuf]) -> Result<Vec<u8>> {
+    let mut rows: Vec<Vec<FeatureRow>> = Vec::new();
+    let mut joints: Vec<Vec<Pose>> = Vec::new();
+    for f in files {
+        let text = std::fs::read_to_string(f).map_err(|e| io(f, e))?;
+        let m = motion::io::bvh::import_bvh(&text)?;
+        let (r, j) = features::process(&m.poses, ExtractMode::Hml3d)?;
+        rows.push(r);
+        joints.push(j);
+    }
+    if rows.is_empty() {
+        return Err(bad_input("stats", "no BVH files to compute statistics from"));
+    }
+    let stats = Stats::from_features(&rows.iter().map(|r| r.as_slice()).collect::<Vec<_>>())?;
+    let js = JointStats::from_joints(&joints.iter().map(|r| r.as_slice()).collect::<Vec<_>>())?;
+    let dev = Device::Cpu;
+    let flat = |a: &[[f32; 3]; NUM_JOINTS]| a.iter().flatten().copied().collect::<Vec<f32>>();
+    let map = HashMap::from([
+        ("mean".to_string(), Tensor::from_vec(stats.mean.clone(), FEATURE_DIM, &dev)?),
+        ("std".to_string(), Tensor::from_vec(stats.std.clone(), FEATURE_DIM, &dev)?),
+        ("joint_mean".to_string(), Tensor::from_vec(flat(&js.mean), (NUM_JOINTS, 3), &dev)?),
+        ("joint_std".to_string(), Tensor::from_vec(flat(&js.std), (NUM_JOINTS, 3), &dev)?),
+    ]);
+    save_tensors(&map)
+}
+
+fn bad_input(what: &'static str, m: &str) -> StudioError {
+    StudioError::Input { what, message: m.into() }
+}
+
+/// The instruction vector of every task, encoded with the MiniLM in `minilm` (f16 weights, as
+/// the page would).
+pub fn encode_instructions(minilm: &Path) -> Result<Vec<u8>> {
+    let enc = text::TextEncoder::load_f16(minilm)
+        .map_err(|e| StudioError::File { file: minilm.display().to_string(), reason: e.to_string() })?;
+    let dev = Device::Cpu;
+    let mut map = HashMap::new();
+    for t in Task::ALL {
+        let e = enc
+            .encode(t.instruction())
+            .map_err(|e| StudioError::File { file: minilm.display().to_string(), reason: e.to_string() })?;
+        map.insert(t.cli_name().to_string(), Tensor::from_vec(e.sentence, TEXT_DIM, &dev)?);
+    }
+    save_tensors(&map)
+}
+
+/// Writes the web model directory `opts.out` and returns its manifest.
+pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
+    let (config, weights, origin, ckpt) = match &opts.weights {
+        WeightsSource::Checkpoint(dir) => {
+            let cfg = mft::checkpoint::read_config(dir)?;
+            let w = read(&dir.join(mft::checkpoint::WEIGHTS_FILE))?;
+            (cfg, w, dir.display().to_string(), Some(dir.clone()))
+        }
+        WeightsSource::Random { config, seed } => {
+            let cfg = MftConfig::named(config)?;
+            let vm = VarMap::new();
+            Mft::init_seeded(&vm, &cfg, *seed, &Device::Cpu)?;
+            (cfg, mft::checkpoint::weights_to_bytes(&vm)?, format!("random:{config}:{seed}"), None)
+        }
+    };
+    // Strict load first: the exported shard must be exactly this config's parameters.
+    mft::checkpoint::inference_model(&config, &weights, &Device::Cpu)?;
+    let mft16 = convert_safetensors(&weights, DType::F16)?;
+    let from_ckpt = |name: &str| ckpt.as_ref().map(|d| d.join(name)).filter(|p| p.is_file());
+    let stats = match from_ckpt("stats.safetensors") {
+        Some(p) => read(&p)?,
+        None => stats_from_bvh(&opts.stats_bvh)?,
+    };
+    parse_stats(&stats)?;
+    let instructions = match from_ckpt("instructions.safetensors") {
+        Some(p) => read(&p)?,
+        None => encode_instructions(&opts.minilm)?,
+    };
+    parse_instructions(&instructions)?;
+    let mut files: Vec<(String, Vec<u8>)> = vec![
+        (MFT_FILE.into(), mft16),
+        (STATS_FILE.into(), stats),
+        (INSTRUCTIONS_FILE.into(), instructions),
+    ];
+    for (dst, src) in [(MINILM_WEIGHTS, "model.f16.safetensors"), (MINILM_TOKENIZER, "tokenizer.json"), (MINILM_CONFIG, "config.json")] {
+        files.push((dst.into(), read(&opts.minilm.join(src))?));
+    }
+    std::fs::create_dir_all(opts.out.join("minilm")).map_err(|e| io(&opts.out, e))?;
+    let mut listed = Vec::new();
+    for (name, bytes) in &files {
+        let p = opts.out.join(name);
+        std::fs::write(&p, bytes).map_err(|e| io(&p, e))?;
+        listed.push(ManifestFile { name: name.clone(), bytes: bytes.len() as u64, sha256: sha256_hex(bytes) });
+    }
+    let name = opts.out.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
+    let manifest = Manifest { format: FORMAT.into(), name, config, trained: ckpt.is_some(), origin, files: listed };
+    let json = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
+    let mp = opts.out.join("manifest.json");
+    std::fs::write(&mp, &json).map_err(|e| io(&mp, e))?;
+    // Read back exactly as the page does.
+    Manifest::from_json(json.as_bytes())?;
+    Ok(manifest)
+}

@@ -1,0 +1,151 @@
+//! The `wasm-bindgen` API the page calls (wasm32 only). Motions cross the boundary as flat
+//! `Float32Array`s of `frames × 22 × 3` (see [`crate::flat`]); errors as JS `Error`s whose
+//! message is the typed error's text.
+
+use wasm_bindgen::prelude::*;
+
+use crate::engine::{self, Generation, Inputs, Manifest, Recipe, StudioError, WebModel};
+use crate::flat::{from_flat, to_flat};
+use crate::share;
+use motion::JointMotion;
+
+fn js(e: impl std::fmt::Display) -> JsError {
+    JsError::new(&e.to_string())
+}
+
+#[wasm_bindgen(start)]
+pub fn start() {
+    console_error_panic_hook::set_once();
+}
+
+/// The studio session: the model, the text encoder and the generation in progress.
+#[wasm_bindgen]
+pub struct Studio {
+    manifest: Manifest,
+    model: Option<WebModel>,
+    encoder: Option<text::TextEncoder>,
+    gen: Option<Generation>,
+}
+
+#[wasm_bindgen]
+impl Studio {
+    /// Parses `manifest.json`.
+    #[wasm_bindgen(constructor)]
+    pub fn new(manifest_json: &[u8]) -> Result<Studio, JsError> {
+        Ok(Studio { manifest: Manifest::from_json(manifest_json).map_err(js)?, model: None, encoder: None, gen: None })
+    }
+
+    /// The files to fetch: JSON `[{name, bytes, sha256}]`.
+    pub fn files(&self) -> String {
+        serde_json::to_string(&self.manifest.files).expect("serialises")
+    }
+
+    /// The manifest's model description (name, config, trained, origin) as JSON.
+    pub fn describe(&self) -> String {
+        serde_json::json!({ "name": self.manifest.name, "config": self.manifest.config, "trained": self.manifest.trained, "origin": self.manifest.origin, "bytes": self.manifest.total_bytes() }).to_string()
+    }
+
+    /// Loads the model from the fetched files (each checked against the manifest's sha256).
+    pub fn load(&mut self, mft: &[u8], stats: &[u8], instructions: &[u8], minilm: Vec<u8>, tokenizer: &[u8], minilm_config: &[u8]) -> Result<(), JsError> {
+        let m = &self.manifest;
+        m.verify(engine::MINILM_WEIGHTS, &minilm).map_err(js)?;
+        m.verify(engine::MINILM_TOKENIZER, tokenizer).map_err(js)?;
+        m.verify(engine::MINILM_CONFIG, minilm_config).map_err(js)?;
+        self.model = Some(WebModel::from_files(m, mft, stats, instructions).map_err(js)?);
+        self.encoder = Some(text::TextEncoder::from_bytes(minilm, tokenizer, minilm_config).map_err(js)?);
+        Ok(())
+    }
+
+    /// Starts a generation from a recipe (JSON, see [`Recipe`]); `source` is the current motion
+    /// (flat) or empty. Encodes the text when the task has one.
+    pub fn begin(&mut self, recipe_json: &str, source: &[f32]) -> Result<(), JsError> {
+        let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded yet"))?;
+        let recipe: Recipe = serde_json::from_str(recipe_json).map_err(|e| js(format!("recipe: {e}")))?;
+        let mut inputs = Inputs::default();
+        if !source.is_empty() {
+            inputs.source = Some(from_flat(source).map_err(js)?);
+        }
+        if !recipe.text.trim().is_empty() && recipe.task.contains("text") {
+            let enc = self.encoder.as_ref().ok_or_else(|| js("the text encoder is not loaded"))?;
+            let e = enc.encode(&recipe.text).map_err(js)?;
+            let l = e.ids.len();
+            let tok = e.tokens.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(js)?;
+            inputs.text_tokens = Some((tok, l));
+        }
+        self.gen = Some(Generation::new(model, &recipe, &inputs).map_err(js)?);
+        Ok(())
+    }
+
+    /// One Euler step; true when done.
+    pub fn step(&mut self) -> Result<bool, JsError> {
+        let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
+        let g = self.gen.as_mut().ok_or_else(|| js("no generation in progress"))?;
+        g.step(model).map_err(js)
+    }
+
+    /// `[done, total]` steps of the generation in progress.
+    pub fn progress(&self) -> Vec<u32> {
+        self.gen.as_ref().map(|g| { let (a, b) = g.progress(); vec![a as u32, b as u32] }).unwrap_or_default()
+    }
+
+    /// Drops the generation in progress.
+    pub fn cancel(&mut self) {
+        self.gen = None;
+    }
+
+    /// The finished motion (flat joint positions).
+    pub fn finish(&mut self) -> Result<Vec<f32>, JsError> {
+        let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
+        let g = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
+        Ok(to_flat(&g.finish(model).map_err(js)?))
+    }
+}
+
+/// A BVH file's text → flat 22-joint positions at 20 fps.
+#[wasm_bindgen]
+pub fn import_bvh(text: &str) -> Result<Vec<f32>, JsError> {
+    let m = motion::io::bvh::import_bvh(text).map_err(js)?;
+    Ok(to_flat(&m))
+}
+
+/// Flat positions → BVH text (animatable 22-joint rig).
+#[wasm_bindgen]
+pub fn export_bvh(flat: &[f32]) -> Result<String, JsError> {
+    Ok(motion::io::bvh_export::export_bvh(&JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?)))
+}
+
+/// Flat positions → motion JSON.
+#[wasm_bindgen]
+pub fn export_json(flat: &[f32]) -> Result<String, JsError> {
+    Ok(motion::io::json::export_json(&JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?)))
+}
+
+/// Flat positions + recipe JSON → URL fragment (without `#`).
+#[wasm_bindgen]
+pub fn share_encode(flat: &[f32], recipe: &str) -> Result<String, JsError> {
+    share::encode(&JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?), recipe).map_err(js)
+}
+
+/// A decoded share link.
+#[wasm_bindgen]
+pub struct SharedMotion {
+    motion: Vec<f32>,
+    recipe: String,
+}
+
+#[wasm_bindgen]
+impl SharedMotion {
+    pub fn motion(&self) -> Vec<f32> {
+        self.motion.clone()
+    }
+    pub fn recipe(&self) -> String {
+        self.recipe.clone()
+    }
+}
+
+/// URL fragment → motion and recipe, or an error saying what is wrong with the link.
+#[wasm_bindgen]
+pub fn share_decode(fragment: &str) -> Result<SharedMotion, JsError> {
+    let s = share::decode(fragment).map_err(|e| js(StudioError::from(e)))?;
+    Ok(SharedMotion { motion: to_flat(&s.motion), recipe: s.recipe })
+}

@@ -1,0 +1,351 @@
+// Page glue: DOM, controls, Canvas 2D viewport. Model, sampling, BVH/JSON and share links are
+// in the wasm module (crates/studio). Nothing read from a link or a file is inserted as HTML.
+import init, { Studio, import_bvh, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
+
+const $ = (id) => document.getElementById(id);
+const J = 22, FPS = 20;
+const CHAIN = [[0, 2, 5, 8, 11], [0, 1, 4, 7, 10], [0, 3, 6, 9, 12, 15], [9, 14, 17, 19, 21], [9, 13, 16, 18, 20]];
+const state = { ready: false, frame: 0, frames: 0, playing: true, lastGenMs: null, generations: 0, drawn: 0, error: null, firstMotionMs: null };
+window.__studio = state;
+const t0 = performance.now();
+
+let studio = null;
+let current = null;      // Float32Array frames*66
+let source = null;       // translucent source motion
+let path = [];           // sketched pelvis path [[x, z], ...]
+const history = [];      // {motion, recipe, label}
+let historyIndex = -1;
+let cancelRequested = false;
+
+function showMessage(text) {
+  const m = $('message');
+  m.textContent = text;       // text only, never HTML
+  m.hidden = !text;
+}
+
+// ---------- loading ----------
+async function fetchWithProgress(url, expected, onBytes) {
+  const r = await fetch(url);
+  if (!r.ok) throw new Error(`${url}: HTTP ${r.status}`);
+  const reader = r.body.getReader();
+  const buf = new Uint8Array(expected);
+  let off = 0;
+  for (;;) {
+    const { done, value } = await reader.read();
+    if (done) break;
+    if (off + value.length > expected) throw new Error(`${url}: larger than the manifest's ${expected} bytes`);
+    buf.set(value, off); off += value.length; onBytes(value.length);
+  }
+  if (off !== expected) throw new Error(`${url}: ${off} bytes, the manifest says ${expected}`);
+  return buf;
+}
+
+async function loadModel() {
+  const params = new URLSearchParams(location.search);
+  const name = (params.get('model') || 'default').replace(/[^A-Za-z0-9_.-]/g, '');
+  const base = `web/models/${name}/`;
+  const mr = await fetch(base + 'manifest.json');
+  if (!mr.ok) throw new Error(`no model at ${base} (run: motionlab export-web)`);
+  studio = new Studio(new Uint8Array(await mr.arrayBuffer()));
+  const files = JSON.parse(studio.files());
+  const desc = JSON.parse(studio.describe());
+  const total = files.reduce((a, f) => a + f.bytes, 0);
+  let got = 0;
+  const bar = $('loadbar');
+  const out = {};
+  for (const f of files) {
+    out[f.name] = await fetchWithProgress(base + f.name, f.bytes, (n) => {
+      got += n; bar.value = got / total;
+      $('loadtext').textContent = `Loading ${desc.name}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`;
+    });
+  }
+  $('loadtext').textContent = 'Preparing model…';
+  await new Promise((r) => setTimeout(r, 0));
+  studio.load(out['mft.f16.safetensors'], out['stats.safetensors'], out['instructions.safetensors'],
+    out['minilm/model.f16.safetensors'], out['minilm/tokenizer.json'], out['minilm/config.json']);
+  $('loading').hidden = true;
+  const trained = desc.trained ? '' : ' · untrained weights';
+  $('badge').textContent = `backend: CPU (candle, wasm) · ${desc.name}${trained}`;
+  state.ready = true;
+  state.model = desc;
+}
+
+// ---------- recipe ----------
+function recipeFromControls() {
+  const g = $('guidance').value.trim();
+  const guidance = g ? g.split(',').map(Number) : [];
+  const kf = $('keyframes').value.split(',').map((s) => parseInt(s.trim(), 10)).filter((n) => Number.isFinite(n));
+  const rg = $('range').value.split('-').map((s) => parseInt(s.trim(), 10));
+  const frames = Math.round(parseFloat($('length').value) * FPS);
+  const r = {
+    task: $('task').value, text: $('text').value, frames,
+    steps: parseInt($('steps').value, 10) || 10, guidance, seed: parseInt($('seed').value, 10) || 0,
+    keyframes: kf, range: rg.length === 2 && rg.every(Number.isFinite) ? rg : null, path: [],
+  };
+  if (r.task.includes('trajectory') && path.length > 1) {
+    const n = path.length;
+    r.path = path.map((p, i) => [Math.round(i * (frames - 1) / (n - 1)), p[0], p[1]]);
+  }
+  return r;
+}
+
+function applyRecipe(r) {
+  if (!r || typeof r !== 'object') return;
+  const opts = Array.from($('task').options).map((o) => o.value);
+  if (opts.includes(r.task)) $('task').value = r.task;
+  if (typeof r.text === 'string') $('text').value = r.text.slice(0, 300);
+  if (Number.isFinite(r.steps)) $('steps').value = r.steps;
+  if (Number.isFinite(r.seed)) $('seed').value = r.seed;
+  if (Array.isArray(r.guidance)) $('guidance').value = r.guidance.filter(Number.isFinite).join(',');
+  if (Number.isFinite(r.frames)) { $('length').value = (r.frames / FPS).toFixed(1); $('lengthval').textContent = `${(r.frames / FPS).toFixed(1)} s`; }
+}
+
+// ---------- generation ----------
+async function generate() {
+  if (!state.ready) return;
+  const recipe = recipeFromControls();
+  const needsSource = ['text-edit', 'inbetween', 'masked'].includes(recipe.task);
+  if (needsSource && !current) { showMessage('This task works on the current motion: generate or import one first.'); return; }
+  showMessage('');
+  $('generate').disabled = true; $('cancel').disabled = false; cancelRequested = false;
+  const start = performance.now();
+  try {
+    studio.begin(JSON.stringify(recipe), needsSource ? current : new Float32Array(0));
+    for (;;) {
+      const done = studio.step();
+      const [a, b] = studio.progress();
+      $('genbar').value = a / b; $('genstatus').textContent = `step ${a} / ${b}`;
+      if (done) break;
+      await new Promise((r) => setTimeout(r, 0));
+      if (cancelRequested) { studio.cancel(); $('genstatus').textContent = `cancelled at step ${a} / ${b}`; return; }
+    }
+    const m = studio.finish();
+    const ms = performance.now() - start;
+    state.lastGenMs = ms; state.generations += 1;
+    if (state.firstMotionMs === null) state.firstMotionMs = performance.now() - t0;
+    $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s`;
+    source = needsSource ? current : null;
+    pushHistory(m, recipe, `${recipe.task}: ${recipe.text || ''}`.slice(0, 60));
+  } catch (e) {
+    showMessage(`Generation failed: ${e.message || e}`);
+  } finally {
+    $('generate').disabled = false; $('cancel').disabled = true;
+  }
+}
+
+// ---------- history ----------
+function setCurrent(m) {
+  current = m; state.frames = m ? m.length / (J * 3) : 0; state.frame = 0;
+  $('scrub').max = Math.max(0, state.frames - 1); $('scrub').value = 0;
+}
+function pushHistory(motion, recipe, label) {
+  history.push({ motion, recipe, label }); historyIndex = history.length - 1;
+  setCurrent(motion); renderHistory();
+}
+function renderHistory() {
+  const ol = $('history'); ol.replaceChildren();
+  history.forEach((h, i) => {
+    const li = document.createElement('li');
+    li.textContent = `${h.label} (${(h.motion.length / 66 / FPS).toFixed(1)} s)`;
+    if (i === historyIndex) li.className = 'current';
+    li.onclick = () => { historyIndex = i; setCurrent(h.motion); applyRecipe(h.recipe); renderHistory(); };
+    ol.appendChild(li);
+  });
+}
+function undo() {
+  if (historyIndex <= 0) return;
+  historyIndex -= 1; const h = history[historyIndex];
+  setCurrent(h.motion); applyRecipe(h.recipe); source = null; renderHistory();
+}
+
+// ---------- share links ----------
+function share() {
+  if (!current) { showMessage('Nothing to share yet.'); return; }
+  try {
+    const h = history[historyIndex];
+    const frag = share_encode(current, JSON.stringify(h ? h.recipe : {}));
+    const url = `${location.origin}${location.pathname}${location.search}#${frag}`;
+    $('sharelink').value = url; state.linkLength = url.length;
+    history.replaceState ? null : null;
+    window.history.replaceState(null, '', `#${frag}`);
+    if (navigator.clipboard) navigator.clipboard.writeText(url).catch(() => {});
+  } catch (e) { showMessage(`Could not make a link: ${e.message || e}`); }
+}
+function openLink() {
+  const h = location.hash;
+  if (!h || h.length < 2) return;
+  try {
+    const s = share_decode(h);
+    let recipe = {};
+    try { recipe = JSON.parse(s.recipe()); } catch { recipe = {}; }
+    applyRecipe(recipe);
+    pushHistory(s.motion(), recipe, 'shared link');
+    state.fromLink = true;
+  } catch (e) {
+    showMessage(`This link could not be opened: ${e.message || e}. The studio works as usual.`);
+    state.linkError = String(e.message || e);
+  }
+}
+
+// ---------- import / export ----------
+async function importFile(file) {
+  try {
+    if (file.size > 50e6) throw new Error('file is larger than 50 MB');
+    const m = import_bvh(await file.text());
+    source = m;
+    pushHistory(m, { task: 'import', text: file.name.slice(0, 100) }, `imported ${file.name}`.slice(0, 60));
+  } catch (e) { showMessage(`Could not import ${file.name}: ${e.message || e}`); }
+}
+function download(name, text) {
+  const a = document.createElement('a');
+  a.href = URL.createObjectURL(new Blob([text], { type: 'text/plain' }));
+  a.download = name; a.click(); setTimeout(() => URL.revokeObjectURL(a.href), 1000);
+}
+
+// ---------- viewport (Canvas 2D, perspective camera) ----------
+const cam = { yaw: 0.6, pitch: 0.35, dist: 5, target: [0, 0.9, 0] };
+const canvas = $('viewport');
+const ctx = canvas.getContext('2d');
+
+function basis() {
+  const cp = Math.cos(cam.pitch), sp = Math.sin(cam.pitch), cy = Math.cos(cam.yaw), sy = Math.sin(cam.yaw);
+  const eye = [cam.target[0] + cam.dist * cp * sy, cam.target[1] + cam.dist * sp, cam.target[2] + cam.dist * cp * cy];
+  const f = [cam.target[0] - eye[0], cam.target[1] - eye[1], cam.target[2] - eye[2]];
+  const fl = Math.hypot(...f); f[0] /= fl; f[1] /= fl; f[2] /= fl;
+  const r = [f[2], 0, -f[0]]; const rl = Math.hypot(...r); r[0] /= rl; r[2] /= rl;   // right = f × up (sign chosen for screen x)
+  const u = [r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]];
+  return { eye, f, r: [-r[0], 0, -r[2]], u: [-u[0], -u[1], -u[2]] };
+}
+function project(p, B) {
+  const d = [p[0] - B.eye[0], p[1] - B.eye[1], p[2] - B.eye[2]];
+  const z = d[0] * B.f[0] + d[1] * B.f[1] + d[2] * B.f[2];
+  if (z < 0.05) return null;
+  const x = d[0] * B.r[0] + d[1] * B.r[1] + d[2] * B.r[2];
+  const y = d[0] * B.u[0] + d[1] * B.u[1] + d[2] * B.u[2];
+  const fpx = canvas.height / (2 * Math.tan(0.45));
+  return [canvas.width / 2 + fpx * x / z, canvas.height / 2 - fpx * y / z, z, fpx];
+}
+function joint(m, f, j) { const o = (f * J + j) * 3; return [m[o], m[o + 1], m[o + 2]]; }
+
+function drawFigure(m, f, B, alpha, color) {
+  const segs = [];
+  for (const ch of CHAIN) for (let i = 0; i + 1 < ch.length; i++) {
+    const a = joint(m, f, ch[i]), b = joint(m, f, ch[i + 1]);
+    const pa = project(a, B), pb = project(b, B);
+    if (pa && pb) segs.push([pa, pb, (pa[2] + pb[2]) / 2]);
+  }
+  segs.sort((s, t) => t[2] - s[2]);
+  ctx.globalAlpha = alpha; ctx.lineCap = 'round'; ctx.strokeStyle = color;
+  for (const [pa, pb, z] of segs) { ctx.lineWidth = Math.max(2, 0.07 * pa[3] / z); ctx.beginPath(); ctx.moveTo(pa[0], pa[1]); ctx.lineTo(pb[0], pb[1]); ctx.stroke(); }
+  const head = project(joint(m, f, 15), B);
+  if (head) { ctx.fillStyle = color; ctx.beginPath(); ctx.arc(head[0], head[1], Math.max(3, 0.11 * head[3] / head[2]), 0, 7); ctx.fill(); }
+  ctx.globalAlpha = 1;
+  state.drawn += segs.length;
+}
+function drawShadow(m, f, B) {
+  const p = joint(m, f, 0); const c = project([p[0], 0, p[2]], B);
+  if (!c) return;
+  const g = ctx.createRadialGradient(c[0], c[1], 1, c[0], c[1], 0.45 * c[3] / c[2]);
+  g.addColorStop(0, 'rgba(0,0,0,0.35)'); g.addColorStop(1, 'rgba(0,0,0,0)');
+  ctx.fillStyle = g; ctx.save(); ctx.translate(c[0], c[1]); ctx.scale(1, 0.4); ctx.translate(-c[0], -c[1]);
+  ctx.beginPath(); ctx.arc(c[0], c[1], 0.45 * c[3] / c[2], 0, 7); ctx.fill(); ctx.restore();
+}
+function draw() {
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  state.drawn = 0;
+  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], 0.9, p[2]]; }
+  const B = basis();
+  ctx.strokeStyle = '#b0b8bd'; ctx.lineWidth = 1;
+  const cx = Math.round(cam.target[0]), cz = Math.round(cam.target[2]);
+  for (let i = -8; i <= 8; i++) for (const [a, b] of [[[cx + i, 0, cz - 8], [cx + i, 0, cz + 8]], [[cx - 8, 0, cz + i], [cx + 8, 0, cz + i]]]) {
+    const pa = project(a, B), pb = project(b, B);
+    if (pa && pb) { ctx.beginPath(); ctx.moveTo(pa[0], pa[1]); ctx.lineTo(pb[0], pb[1]); ctx.stroke(); }
+  }
+  if (path.length > 1) {           // sketched trajectory markers
+    ctx.strokeStyle = '#e65100'; ctx.lineWidth = 3; ctx.beginPath();
+    path.forEach((q, i) => { const p = project([q[0], 0.01, q[1]], B); if (p) (i ? ctx.lineTo(p[0], p[1]) : ctx.moveTo(p[0], p[1])); });
+    ctx.stroke();
+  }
+  if (source && source !== current) {
+    const n = source.length / 66; drawFigure(source, Math.min(state.frame, n - 1), B, 0.3, '#1565c0');
+  }
+  if (current && state.frames > 0) {
+    drawShadow(current, state.frame, B);
+    drawFigure(current, state.frame, B, 1, '#c62828');
+    if (state.recipeKeyframes) { /* keyframe markers drawn via pinned frames below */ }
+  }
+  $('framecounter').textContent = `${state.frames ? state.frame + 1 : 0} / ${state.frames}`;
+}
+
+let last = performance.now(), acc = 0;
+function tick(now) {
+  const dt = (now - last) / 1000; last = now;
+  if (state.playing && state.frames > 0) {
+    acc += dt * FPS * parseFloat($('speed').value);
+    while (acc >= 1) {
+      acc -= 1; state.frame += 1;
+      if (state.frame >= state.frames) state.frame = $('loop').checked ? 0 : state.frames - 1;
+    }
+    $('scrub').value = state.frame;
+  }
+  draw();
+  requestAnimationFrame(tick);
+}
+
+function floorPoint(ev) {
+  const rect = canvas.getBoundingClientRect();
+  const sx = (ev.clientX - rect.left) * canvas.width / rect.width, sy = (ev.clientY - rect.top) * canvas.height / rect.height;
+  const B = basis(); const fpx = canvas.height / (2 * Math.tan(0.45));
+  const x = (sx - canvas.width / 2) / fpx, y = -(sy - canvas.height / 2) / fpx;
+  const d = [B.f[0] + x * B.r[0] + y * B.u[0], B.f[1] + x * B.r[1] + y * B.u[1], B.f[2] + x * B.r[2] + y * B.u[2]];
+  if (d[1] >= -1e-6) return null;
+  const t = -B.eye[1] / d[1];
+  return [B.eye[0] + t * d[0], B.eye[2] + t * d[2]];
+}
+
+function wire() {
+  let drag = null;
+  canvas.addEventListener('pointerdown', (e) => {
+    if (e.shiftKey) { const p = floorPoint(e); path = p ? [p] : []; drag = 'sketch'; } else drag = [e.clientX, e.clientY];
+    canvas.setPointerCapture(e.pointerId);
+  });
+  canvas.addEventListener('pointermove', (e) => {
+    if (drag === 'sketch') { const p = floorPoint(e); if (p) path.push(p); }
+    else if (drag) { cam.yaw -= (e.clientX - drag[0]) * 0.01; cam.pitch = Math.min(1.4, Math.max(0.05, cam.pitch + (e.clientY - drag[1]) * 0.01)); drag = [e.clientX, e.clientY]; }
+  });
+  canvas.addEventListener('pointerup', () => { drag = null; });
+  canvas.addEventListener('wheel', (e) => { e.preventDefault(); cam.dist = Math.min(30, Math.max(1.5, cam.dist * Math.exp(e.deltaY * 0.001))); }, { passive: false });
+  canvas.addEventListener('dragover', (e) => e.preventDefault());
+  canvas.addEventListener('drop', (e) => { e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) importFile(f); });
+  $('bvhfile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f); });
+  $('generate').onclick = generate;
+  $('cancel').onclick = () => { cancelRequested = true; };
+  $('undo').onclick = undo;
+  $('share').onclick = share;
+  $('exportbvh').onclick = () => { try { if (current) download('motion.bvh', export_bvh(current)); } catch (e) { showMessage(String(e.message || e)); } };
+  $('exportjson').onclick = () => { try { if (current) download('motion.json', export_json(current)); } catch (e) { showMessage(String(e.message || e)); } };
+  $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? '⏸' : '▶'; };
+  $('scrub').addEventListener('input', (e) => { state.frame = parseInt(e.target.value, 10) || 0; });
+  $('length').addEventListener('input', (e) => { $('lengthval').textContent = `${parseFloat(e.target.value).toFixed(1)} s`; });
+  document.addEventListener('keydown', (e) => {
+    if (e.code === 'Space' && !(e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement)) { e.preventDefault(); $('play').click(); }
+  });
+  window.addEventListener('hashchange', openLink);
+}
+
+async function main() {
+  wire();
+  $('play').textContent = '⏸';
+  requestAnimationFrame(tick);
+  try {
+    await init();
+    openLink();
+    await loadModel();
+  } catch (e) {
+    state.error = String(e.message || e);
+    showMessage(`Could not start: ${state.error}`);
+  }
+}
+// Test hooks (read-only state plus the two actions a test drives).
+window.__studioApi = { generate, share, undo, exportBvh: () => export_bvh(current), current: () => current };
+main();
