@@ -166,7 +166,6 @@ function share() {
     const frag = share_encode(current, JSON.stringify(h ? h.recipe : {}));
     const url = `${location.origin}${location.pathname}${location.search}#${frag}`;
     $('sharelink').value = url; state.linkLength = url.length;
-    history.replaceState ? null : null;
     window.history.replaceState(null, '', `#${frag}`);
     if (navigator.clipboard) navigator.clipboard.writeText(url).catch(() => {});
   } catch (e) { showMessage(`Could not make a link: ${e.message || e}`); }

@@ -68,6 +68,7 @@ try {
   check(await page.evaluate(() => window.__studio.ready), 'page loads the model');
   await page.screenshot({ path: path.join(shots, '1-loaded.png') });
   const s1 = await generate(page, 'text', 'a person walks forward', 4, 4);
+  const firstMotionMs = Date.now() - t0;
   check(s1.generations === 1 && !s1.message, `text generation completes (${s1.message || 'no error'})`);
   check(s1.frames === 80, `80 frames for 4 s (got ${s1.frames})`);
   await page.waitForTimeout(300);
@@ -80,7 +81,7 @@ try {
     return Math.hypot(m[(n - 1) * 66] - m[0], m[(n - 1) * 66 + 2] - m[2]);
   });
   console.log(`info pelvis travel over the clip: ${travel.toFixed(3)} m (model: ${JSON.stringify((await page.evaluate(() => window.__studio.model)).origin)})`);
-  console.log(`info first visit: ${bytes()} bytes; page open to model ready ${loadMs} ms; page open to first motion ${s1.firstMotionMs.toFixed(0)} ms (generation ${s1.lastGenMs.toFixed(0)} ms)`);
+  console.log(`info first visit: ${bytes()} bytes; page open to model ready ${loadMs} ms; page open to first motion ${firstMotionMs} ms (in-page clock ${s1.firstMotionMs.toFixed(0)} ms) (generation ${s1.lastGenMs.toFixed(0)} ms)`);
   await page.screenshot({ path: path.join(shots, '2-text-generation.png') });
 
   // 2. Space toggles playback; the counter moves while playing.

@@ -99,7 +99,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let edit = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
     let mut g = Generation::new(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()) }).unwrap();
     while !g.step(&m).unwrap() {}
-    assert_eq!(g.finish(&m).unwrap().poses.len(), 59);
+    assert_eq!(g.finish(&m).unwrap().poses.len(), 60);
     // Regenerating a range keeps the length; in-betweening pins poses.
     let masked = Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
     let mut g = Generation::new(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) }).unwrap();
