@@ -1,0 +1,33 @@
+//! Share links of real motions: a 10 s dataset clip round-trips within 1 mm per joint; its link
+//! length is printed (run with --nocapture).
+
+use std::path::PathBuf;
+
+use motion::JointMotion;
+use studio::share::{decode, encode};
+
+fn shared() -> PathBuf {
+    std::env::var_os("MOTIONLAB_SHARED")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+}
+
+#[test]
+fn ten_second_walk_round_trips_within_a_millimetre() {
+    let p = shared().join("bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh");
+    let m = motion::io::bvh::import_bvh(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    assert!(m.poses.len() >= 200, "clip has {} frames", m.poses.len());
+    let ten = JointMotion::new(m.fps, m.poses[..200].to_vec());
+    let recipe = r#"{"task":"text","text":"a person walks forward","frames":196,"steps":10,"guidance":[],"seed":1}"#;
+    let frag = encode(&ten, recipe).unwrap();
+    let back = decode(&frag).unwrap();
+    let mut worst = 0f32;
+    for (a, b) in ten.poses.iter().zip(&back.motion.poses) {
+        for (p, q) in a.iter().zip(b) {
+            worst = worst.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
+        }
+    }
+    println!("10 s walk (200 frames): link fragment {} characters, worst joint error {:.3} mm", frag.len() + 1, worst * 1000.0);
+    assert!(worst <= 0.001, "worst joint error {worst} m");
+    assert_eq!(back.recipe, recipe);
+}
