@@ -323,7 +323,7 @@ function wire() {
   $('share').onclick = share;
   $('exportbvh').onclick = () => { try { if (current) download('motion.bvh', export_bvh(current)); } catch (e) { showMessage(String(e.message || e)); } };
   $('exportjson').onclick = () => { try { if (current) download('motion.json', export_json(current)); } catch (e) { showMessage(String(e.message || e)); } };
-  $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? '⏸' : '▶'; };
+  $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? 'Pause' : 'Play'; };
   $('scrub').addEventListener('input', (e) => { state.frame = parseInt(e.target.value, 10) || 0; });
   $('length').addEventListener('input', (e) => { $('lengthval').textContent = `${parseFloat(e.target.value).toFixed(1)} s`; });
   document.addEventListener('keydown', (e) => {
@@ -334,7 +334,7 @@ function wire() {
 
 async function main() {
   wire();
-  $('play').textContent = '⏸';
+  $('play').textContent = 'Pause';
   requestAnimationFrame(tick);
   try {
     await init();
