@@ -2,7 +2,9 @@
 //! prepared data ([`set`]), batching per task with crops, padding, masks and hints ([`batch`]),
 //! the text table that feeds token states and instruction vectors ([`texts`]), AdamW with
 //! savable state ([`optim`]), the training loop driven by the Motion Curriculum ([`trainer`]),
-//! loss curves ([`plot`]), checkpoints ([`checkpoint`]) and the style encoder ([`style`]).
+//! loss curves ([`plot`]), checkpoints ([`checkpoint`]) and generation from a checkpoint
+//! ([`generate`]). The style encoder that will feed the style stream is not written yet; until
+//! then [`set::TrainSet::style_embeddings`] is `None` and the style tasks are excluded.
 //!
 //! It must not know about browsers or GPUs beyond candle's device, nor about evaluation
 //! metrics: validation here is the cheap per-task flow loss that steers replay weights.

@@ -91,7 +91,7 @@ impl AdamW {
         Ok(())
     }
 
-    /// The moments as named tensors (`m.NAME`, `v.NAME`) plus the step counter as `step` (u32... f64 scalar).
+    /// The moments as named tensors (`m.NAME`, `v.NAME`) plus the step counter as `step` (one f64).
     pub fn state_tensors(&self) -> Result<BTreeMap<String, Tensor>> {
         let mut out = BTreeMap::new();
         for s in &self.slots {
