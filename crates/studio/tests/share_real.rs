@@ -13,8 +13,8 @@ fn shared() -> PathBuf {
 }
 
 #[test]
-fn ten_second_walk_round_trips_within_a_millimetre() {
-    let p = shared().join("bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh");
+fn ten_second_clip_round_trips_within_a_millimetre() {
+    let p = shared().join("bandai-namco/dataset-1/data/dataset-1_bye_feminine_001.bvh");
     let m = motion::io::bvh::import_bvh(&std::fs::read_to_string(&p).unwrap()).unwrap();
     assert!(m.poses.len() >= 200, "clip has {} frames", m.poses.len());
     let ten = JointMotion::new(m.fps, m.poses[..200].to_vec());
@@ -27,7 +27,7 @@ fn ten_second_walk_round_trips_within_a_millimetre() {
             worst = worst.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
         }
     }
-    println!("10 s walk (200 frames): link fragment {} characters, worst joint error {:.3} mm", frag.len() + 1, worst * 1000.0);
+    println!("10 s clip (200 frames): link fragment {} characters, worst joint error {:.3} mm", frag.len() + 1, worst * 1000.0);
     assert!(worst <= 0.001, "worst joint error {worst} m");
     assert_eq!(back.recipe, recipe);
 }
