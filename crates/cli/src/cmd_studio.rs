@@ -47,7 +47,7 @@ fn workspace_root() -> PathBuf {
 
 fn default_stats_bvh() -> Vec<PathBuf> {
     let shared = std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("../shared"));
-    let dir = shared.join("bandai-namco/dataset-1/data");
+    let dir = shared.join("data/bandai-namco/dataset-1/data");
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
         .map(|r| r.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "bvh")).collect())
         .unwrap_or_default();

@@ -16,7 +16,7 @@ fn shared() -> PathBuf {
 }
 
 fn export(out: &std::path::Path) -> Manifest {
-    let bn = shared().join("bandai-namco/dataset-1/data");
+    let bn = shared().join("data/bandai-namco/dataset-1/data");
     let bvh = vec![bn.join("dataset-1_bow_active_001.bvh"), bn.join("dataset-1_bow_angry_001.bvh")];
     export_web(&ExportOptions {
         weights: WeightsSource::Random { config: "mft-tiny".into(), seed: 7 },

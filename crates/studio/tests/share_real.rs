@@ -14,7 +14,7 @@ fn shared() -> PathBuf {
 
 #[test]
 fn ten_second_clip_round_trips_within_a_millimetre() {
-    let p = shared().join("bandai-namco/dataset-1/data/dataset-1_bye_feminine_001.bvh");
+    let p = shared().join("data/bandai-namco/dataset-1/data/dataset-1_bye_feminine_001.bvh");
     let m = motion::io::bvh::import_bvh(&std::fs::read_to_string(&p).unwrap()).unwrap();
     assert!(m.poses.len() >= 200, "clip has {} frames", m.poses.len());
     let ten = JointMotion::new(m.fps, m.poses[..200].to_vec());
