@@ -9,6 +9,7 @@ mod cmd_motion;
 mod cmd_train;
 mod cmd_generate;
 mod cmd_inspect;
+mod cmd_bench;
 mod cmd_studio;
 mod render;
 
@@ -43,6 +44,8 @@ enum Command {
     Studio(cmd_studio::StudioArgs),
     /// Show how a BVH file is read: rig mapping, unit, up axis, frame time, frames, duration, warnings.
     Inspect(cmd_inspect::InspectArgs),
+    /// Time one sample (196 frames, 50 steps, CFG) on every backend present: candle CPU and wgpu.
+    Bench(cmd_bench::BenchArgs),
 }
 
 fn main() {
@@ -55,6 +58,7 @@ fn main() {
         Command::ExportWeb(a) => cmd_studio::export(a),
         Command::Studio(a) => cmd_studio::studio(a),
         Command::Inspect(a) => cmd_inspect::run(a),
+        Command::Bench(a) => cmd_bench::run(a),
         Command::Features(a) => cmd_motion::features(a),
         Command::Recover(a) => cmd_motion::recover(a),
         Command::Convert(a) => cmd_motion::convert(a),
