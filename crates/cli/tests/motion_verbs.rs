@@ -85,3 +85,20 @@ fn amc_converts_to_bvh_that_reimports() {
     let m = motion::io::json::import_json(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert!(m.len() >= 20, "141 frames at 120 fps give about 24 at 20 fps, got {}", m.len());
 }
+
+#[test]
+fn inspect_reports_the_mapping_unit_and_axis() {
+    let bvh = shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_happy_001.bvh");
+    let out = motionlab(&["inspect", bvh.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("interpolated (Spine, Chest, 0.500)"), "{text}");
+    assert!(text.contains("unit: cm") && text.contains("up axis: +Y"), "{text}");
+    assert!(text.contains("frames: 213") && text.contains("ignored source joints (1): joint_Root"), "{text}");
+
+    let chain = tmp("chain.bvh");
+    std::fs::write(&chain, "HIERARCHY\nROOT A\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n JOINT B\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.033333\n0 0 0 0 0 0\n").unwrap();
+    let out = motionlab(&["inspect", chain.to_str().unwrap()]);
+    assert!(!out.status.success(), "a two-joint chain is not a humanoid");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot map skeleton"), "{}", String::from_utf8_lossy(&out.stderr));
+}
