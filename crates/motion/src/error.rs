@@ -31,4 +31,16 @@ impl MotionError {
     }
 }
 
+/// Shortens a token of untrusted input for an error message (at most 40 characters).
+pub(crate) fn shown(s: &str) -> String {
+    const MAX: usize = 40;
+    if s.chars().count() <= MAX {
+        s.to_string()
+    } else {
+        let mut t: String = s.chars().take(MAX).collect();
+        t.push('…');
+        t
+    }
+}
+
 pub type Result<T> = std::result::Result<T, MotionError>;

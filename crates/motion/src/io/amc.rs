@@ -112,16 +112,7 @@ pub struct Amc {
     pub stride: usize,
 }
 
-fn shown(s: &str) -> String {
-    const MAX: usize = 40;
-    if s.chars().count() <= MAX {
-        s.to_string()
-    } else {
-        let mut t: String = s.chars().take(MAX).collect();
-        t.push('…');
-        t
-    }
-}
+use crate::error::shown;
 
 fn number(format: &'static str, tok: Option<&str>, line: usize, what: &str) -> Result<f32> {
     let tok = tok.ok_or_else(|| MotionError::parse(format, line, format!("number ({what})"), "end of line"))?;

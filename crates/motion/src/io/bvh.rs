@@ -105,17 +105,7 @@ pub struct Bvh {
     pub data: Vec<f32>,
 }
 
-/// Shortens a token for an error message.
-fn shown(s: &str) -> String {
-    const MAX: usize = 40;
-    if s.chars().count() <= MAX {
-        s.to_string()
-    } else {
-        let mut t: String = s.chars().take(MAX).collect();
-        t.push('…');
-        t
-    }
-}
+use crate::error::shown;
 
 /// Whitespace tokens with their 1-based line numbers, line by line (CR counts as whitespace).
 struct Lexer<'a> {
