@@ -17,9 +17,11 @@ pub mod flow;
 pub mod model;
 pub mod ops;
 pub mod sampler;
+pub mod style;
 
 pub use config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
 pub use error::{MftError, Result};
 pub use flow::{flow_loss, flow_loss_with, FlowBatch};
 pub use model::{Mft, MftInput, Stream};
 pub use sampler::{sample, Guidance, SampleRequest, StackMode, VelocityModel};
+pub use style::{StyleEncoder, StyleEncoderConfig};
