@@ -68,6 +68,11 @@ pub struct TrainArgs {
     /// the text embedding cache of the data directory.
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
+    /// Per-item weighting of the flow loss: `uniform` (the paper's velocity MSE), `sigma-floor:F`
+    /// (weight σ²/max(σ, F)², see mft::flow), or `auto` = sigma-floor:0.2 for a data-head config
+    /// and uniform for a velocity head. Ignored with --resume (the run keeps its own).
+    #[arg(long, default_value = "auto")]
+    pub loss_weight: String,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -88,6 +93,23 @@ fn reexec_with_tunables(disabled: bool) -> Result<Option<i32>> {
         .status()
         .context("cannot re-run motionlab with GLIBC_TUNABLES")?;
     Ok(Some(status.code().unwrap_or(1)))
+}
+
+/// Parses `--loss-weight` for a config.
+pub fn parse_loss_weight(spec: &str, config: &MftConfig) -> Result<mft::LossWeight> {
+    let w = match spec {
+        "auto" => match config.prediction {
+            mft::Prediction::Data => mft::LossWeight::SigmaFloor(0.2),
+            mft::Prediction::Velocity => mft::LossWeight::Uniform,
+        },
+        "uniform" => mft::LossWeight::Uniform,
+        other => match other.strip_prefix("sigma-floor:").map(str::parse::<f64>) {
+            Some(Ok(f)) => mft::LossWeight::SigmaFloor(f),
+            _ => bail!("--loss-weight {other:?}: expected auto, uniform or sigma-floor:F (e.g. sigma-floor:0.2)"),
+        },
+    };
+    w.validate().with_context(|| format!("--loss-weight {spec:?}"))?;
+    Ok(w)
 }
 
 /// A named config or a JSON file.
@@ -165,6 +187,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.resume = a.resume;
     opts.config_name = config_name.clone();
     opts.val_items = a.val_items;
+    opts.loss_weight = parse_loss_weight(&a.loss_weight, &config)?;
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -179,7 +202,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .context("cannot install the Ctrl-C handler")?;
     }
     eprintln!(
-        "training {} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}{}",
+        "training {} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}, loss weight {:?}{}",
         config_name.as_deref().unwrap_or("custom config"),
         config.parameter_count(),
         p.set.clips.len(),
@@ -187,6 +210,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         p.train.clips.len(),
         a.batch,
         opts.curriculum.schedule_scale,
+        opts.loss_weight,
         if excluded_style { "; no style embeddings: style tasks excluded" } else { "" }
     );
     let s = train(&p.set, &texts, &p.train, &p.val, &config, &opts, &stop)?;

@@ -1,7 +1,9 @@
 //! Parameter counts of the named configs, training throughput and sampling time on this CPU.
 //!
-//! `cargo run --release -p mft --example bench [-- FPT...]`: the small config (`mft-s`) is
-//! measured with its own frames-per-token and with every extra FPT given on the command line.
+//! `cargo run --release -p mft --example bench [-- SPEC...]`: the small config (`mft-s`) is
+//! measured as it is and with every extra SPEC given on the command line: a number is a
+//! frames-per-token for mft-s, `DxLxF` a data-head config of width D, L blocks and F frames per
+//! token (e.g. `128x4x4`).
 //! Training: batch 32, 196-frame targets, a 16-token text stream, AdamW. Sampling: one
 //! 196-frame text-to-motion sample, 50 Euler steps, 2 CFG passes stacked in one forward.
 
@@ -33,12 +35,30 @@ fn main() -> mft::Result<()> {
             cfg.parameter_count() as f64 / 1e6
         );
     }
-    let mut fpts = vec![MftConfig::named("mft-s")?.frames_per_token];
-    fpts.extend(std::env::args().skip(1).filter_map(|a| a.parse::<usize>().ok()));
-    let mut rng = ChaCha8Rng::seed_from_u64(0);
-    for fpt in fpts {
+    let mut specs = vec![("mft-s".to_string(), MftConfig::named("mft-s")?), ("mft-m".to_string(), MftConfig::named("mft-m")?)];
+    for a in std::env::args().skip(1) {
         let mut cfg = MftConfig::named("mft-s")?;
-        cfg.frames_per_token = fpt;
+        let dims: Vec<usize> = a.split('x').filter_map(|v| v.parse().ok()).collect();
+        match dims[..] {
+            [fpt] => cfg.frames_per_token = fpt,
+            [d, l, fpt] => {
+                cfg.d_model = d;
+                cfg.n_heads = d / mft::config::HEAD_DIM;
+                cfg.n_layers = l;
+                cfg.frames_per_token = fpt;
+            }
+            _ => {
+                eprintln!("ignoring {a:?}: expected FPT or DxLxF");
+                continue;
+            }
+        }
+        cfg.validate()?;
+        specs.push((format!("{}x{}x{}", cfg.d_model, cfg.n_layers, cfg.frames_per_token), cfg));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    for (name, cfg) in specs {
+        let fpt = cfg.frames_per_token;
+        println!("{name}: {} parameters", cfg.parameter_count());
         let varmap = VarMap::new();
         let model = Mft::init_seeded(&varmap, &cfg, 0, &dev)?;
         let (b, t, l) = (32, 196, 16);
@@ -62,7 +82,7 @@ fn main() -> mft::Result<()> {
         }
         let secs = start.elapsed().as_secs_f64();
         println!(
-            "mft-s fpt {fpt}: training {:.2} samples/s (batch {b}, {t} frames, {l} text tokens, {:.2} s/step)",
+            "{name} (fpt {fpt}): training {:.2} samples/s (batch {b}, {t} frames, {l} text tokens, {:.2} s/step)",
             (b * steps) as f64 / secs,
             secs / steps as f64
         );
@@ -86,7 +106,7 @@ fn main() -> mft::Result<()> {
         let out = sample(&model, &req, &mut |_, _| true)?;
         let secs = start.elapsed().as_secs_f64();
         assert_eq!(out.dims(), [1, 196, 263]);
-        println!("mft-s fpt {fpt}: sampling {secs:.2} s per 196-frame sample (50 steps, CFG 2 passes in one forward)");
+        println!("{name} (fpt {fpt}): sampling {secs:.2} s per 196-frame sample (50 steps, CFG 2 passes in one forward)");
     }
     Ok(())
 }

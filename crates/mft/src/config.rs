@@ -98,17 +98,21 @@ impl MftConfig {
     /// Named configurations:
     /// - `mft-l`: the paper's size, 9 blocks × 512 wide × 8 heads, one frame per token,
     ///   velocity head (official parametrisation).
-    /// - `mft-s`: the small CPU/browser size, 6 blocks × 256 wide × 4 heads, 2 frames per token,
-    ///   data head. Two frames per token halve the target/source/hint tokens (attention and
-    ///   FFN cost) against one frame per token, which keeps CPU training at a few samples per
-    ///   second; a token then carries 526 channels for 256 model channels, so the head predicts
-    ///   x̂_0 ([`Prediction::Data`]); four frames per token trains faster still but squeezes
-    ///   1052 channels (0.2 s of motion) through 256. Measured figures: the crate's bench example.
+    /// - `mft-s`: the small CPU/browser size and the default checkpoint's, 4 blocks × 128 wide ×
+    ///   2 heads, 4 frames per token, data head. Measured on this project's 2-core CPU (the mft
+    ///   crate's bench example, 2 threads, batch 32, 196 frames): 33.5 training samples/s and
+    ///   0.99 s per 50-step CFG sample, against 5.0 samples/s and 6.5 s for `mft-m`, so a few
+    ///   CPU hours give about 7x more training; 5.7 M parameters (11 MB as f16) load in a browser
+    ///   in seconds. A token then carries 1052 channels for 128 model channels, so the head
+    ///   predicts x̂_0 ([`Prediction::Data`]).
+    /// - `mft-m`: 6 blocks × 256 wide × 4 heads, 2 frames per token, data head (32.9 M
+    ///   parameters): the next point of the size grid, for machines with more compute.
     /// - `mft-tiny`: 2 blocks × 64 wide × 1 head, data head, for tests.
     pub fn named(name: &str) -> Result<Self> {
         match name {
             "mft-l" => Ok(Self::base(512, 9, 1)),
-            "mft-s" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(256, 6, 2) }),
+            "mft-s" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(128, 4, 4) }),
+            "mft-m" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(256, 6, 2) }),
             "mft-tiny" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(64, 2, 1) }),
             other => Err(MftError::Config(format!(
                 "unknown config name {other:?} (known: {})",
@@ -118,7 +122,7 @@ impl MftConfig {
     }
 
     /// Names accepted by [`MftConfig::named`].
-    pub const NAMES: [&'static str; 3] = ["mft-l", "mft-s", "mft-tiny"];
+    pub const NAMES: [&'static str; 4] = ["mft-l", "mft-m", "mft-s", "mft-tiny"];
 
     /// Reads a config from JSON and validates it.
     pub fn from_json(s: &str) -> Result<Self> {

@@ -238,3 +238,51 @@ fn output_depends_on_sigma_and_instruction() {
     assert!(max_abs_diff(&a, &m.forward(&other).unwrap()) > 1e-4);
     let _ = a.sum(D::Minus1).unwrap();
 }
+
+#[test]
+fn sigma_floor_weighting_scales_only_items_below_the_floor() {
+    use mft::LossWeight;
+    let cfg = tiny();
+    let (m, _) = model(&cfg, 21);
+    let inp = full_input(&cfg, 2, 8, 5, 4, 22);
+    let x0 = randn(23, &[2, 8, cfg.feature_dim]);
+    let eps = randn(24, &[2, 8, cfg.feature_dim]);
+    let item = |i: usize| mft::FlowBatch {
+        x0: x0.narrow(0, i, 1).unwrap(),
+        target_mask: inp.target_mask.narrow(0, i, 1).unwrap(),
+        instruction: inp.instruction.narrow(0, i, 1).unwrap(),
+        source: inp.source.as_ref().map(|(x, k)| (x.narrow(0, i, 1).unwrap(), k.narrow(0, i, 1).unwrap())),
+        text: inp.text.as_ref().map(|(x, k)| (x.narrow(0, i, 1).unwrap(), k.narrow(0, i, 1).unwrap())),
+        hint: inp.hint.as_ref().map(|(x, k)| (x.narrow(0, i, 1).unwrap(), k.narrow(0, i, 1).unwrap())),
+        style: inp.style.as_ref().map(|(x, k)| (x.narrow(0, i, 1).unwrap(), k.narrow(0, i, 1).unwrap())),
+    };
+    let both = mft::FlowBatch {
+        x0: x0.clone(),
+        target_mask: inp.target_mask.clone(),
+        instruction: inp.instruction.clone(),
+        source: inp.source.clone(),
+        text: inp.text.clone(),
+        hint: inp.hint.clone(),
+        style: inp.style.clone(),
+    };
+    let sig = [0.05f32, 0.5];
+    let sigma = Tensor::new(&sig, &Device::Cpu).unwrap();
+    let per_item: Vec<f32> = (0..2)
+        .map(|i| {
+            let s = Tensor::new(&sig[i..i + 1], &Device::Cpu).unwrap();
+            mft::flow_loss_with(&m, &item(i), &s, &eps.narrow(0, i, 1).unwrap()).unwrap().to_scalar::<f32>().unwrap()
+        })
+        .collect();
+    let uniform = mft::flow_loss_with(&m, &both, &sigma, &eps).unwrap().to_scalar::<f32>().unwrap();
+    let weighted = mft::flow_loss_with_weighted(&m, &both, &sigma, &eps, LossWeight::SigmaFloor(0.2))
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    // Both items have 8 valid frames: the batch loss is the mean of the item losses.
+    let expect_uniform = (per_item[0] + per_item[1]) / 2.0;
+    let expect_weighted = (per_item[0] * (0.05f32 / 0.2).powi(2) + per_item[1]) / 2.0;
+    assert!((uniform - expect_uniform).abs() < 1e-4 * expect_uniform, "{uniform} vs {expect_uniform}");
+    assert!((weighted - expect_weighted).abs() < 1e-4 * expect_weighted, "{weighted} vs {expect_weighted}");
+    assert!(weighted < uniform);
+    assert!(mft::flow_loss_with_weighted(&m, &both, &sigma, &eps, LossWeight::SigmaFloor(0.0)).is_err());
+}

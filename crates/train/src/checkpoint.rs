@@ -56,6 +56,9 @@ pub struct TrainState {
     pub manifest_hash: String,
     /// Tasks the data could not serve (excluded from the schedule).
     pub excluded_tasks: Vec<Task>,
+    /// Per-item weighting of the flow loss (absent in older states: uniform).
+    #[serde(default)]
+    pub loss_weight: mft::LossWeight,
 }
 
 fn write_safetensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {

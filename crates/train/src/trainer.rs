@@ -6,7 +6,7 @@
 //! batch (`val_items` items drawn once from the validation clips with a seed of the task's
 //! own), at fixed flow times σ_k = (k + ½)/val_items and fixed noise. Forward passes only, so it
 //! costs a fraction of a training step per task, and with everything fixed it changes only
-//! because the weights do.
+//! because the weights do. It uses the run's own loss weighting ([`LossWeight`]).
 
 use std::collections::HashMap;
 use std::io::Write;
@@ -18,7 +18,7 @@ use candle_core::{Device, Tensor, Var};
 use candle_nn::VarMap;
 use data::curriculum::{Curriculum, CurriculumConfig};
 use data::task::Task;
-use mft::{flow_loss, flow_loss_with, FlowBatch, Mft, MftConfig};
+use mft::{flow_loss_weighted, flow_loss_with_weighted, FlowBatch, LossWeight, Mft, MftConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -64,6 +64,8 @@ pub struct TrainOptions {
     pub progress: bool,
     /// Style encoder files (weights, config) to record in checkpoints.
     pub style_encoder: Option<(PathBuf, PathBuf)>,
+    /// Per-item weighting of the flow loss of a new run (a resumed run keeps its own).
+    pub loss_weight: LossWeight,
 }
 
 impl TrainOptions {
@@ -84,6 +86,7 @@ impl TrainOptions {
             log_every: 25,
             progress: true,
             style_encoder: None,
+            loss_weight: LossWeight::Uniform,
         }
     }
 }
@@ -283,6 +286,7 @@ pub fn train(
             return Err(TrainError::checkpoint(dir, "already holds a checkpoint: pass --resume to continue it, or choose another directory"));
         }
         config.validate()?;
+        opts.loss_weight.validate()?;
         let varmap = VarMap::new();
         let model = Mft::init_seeded(&varmap, config, opts.seed, &device)?;
         let opt = AdamW::new(&vars_of(&varmap), opts.adamw.clone())?;
@@ -300,9 +304,20 @@ pub fn train(
             curriculum,
             manifest_hash: set.manifest_hash.clone(),
             excluded_tasks: excluded.clone(),
+            loss_weight: opts.loss_weight,
         };
         (varmap, model, opt, state)
     };
+    if opts.resume {
+        // A resumed run follows what the data serves now: tasks it gained (style embeddings
+        // added with --style-encoder) join the schedule, tasks it lost leave it.
+        let regained: Vec<Task> = state.curriculum.excluded.iter().copied().filter(|t| available.contains(t)).collect();
+        for t in &regained {
+            state.curriculum.excluded.remove(t);
+        }
+        state.curriculum.exclude(&excluded);
+        state.excluded_tasks = excluded.clone();
+    }
     std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
 
     // Logs: keep the rows up to the checkpoint's step (a crash may have left later ones).
@@ -378,7 +393,7 @@ pub fn train(
         rng.set_stream(state.step);
         let task = state.curriculum.draw(state.samples_seen, &mut rng);
         let batch = batcher.batch(task, opts.batch, &mut rng)?;
-        let loss = flow_loss(&model, &batch, &mut rng)?;
+        let loss = flow_loss_weighted(&model, &batch, &mut rng, state.loss_weight)?;
         let grads = loss.backward()?;
         opt.step(&grads)?;
         let loss_v = loss.to_scalar::<f32>()? as f64;
@@ -400,7 +415,7 @@ pub fn train(
             let tasks = state.curriculum.tasks_to_validate(state.samples_seen);
             let mut metrics = Vec::new();
             for item in validation.iter().filter(|i| tasks.contains(&i.task)) {
-                let m = flow_loss_with(&model, &item.batch, &item.sigma, &item.eps)?.to_scalar::<f32>()? as f64;
+                let m = flow_loss_with_weighted(&model, &item.batch, &item.sigma, &item.eps, state.loss_weight)?.to_scalar::<f32>()? as f64;
                 state.curriculum.replay.record(item.task, m);
                 metrics.push((item.task, m));
             }
