@@ -510,7 +510,18 @@ fn classify(name: &str) -> NameInfo {
     if base.starts_with("hand") && base.len() > 4 && IGNORE_WORDS.contains(&&base[4..]) {
         role = Role::Ignore;
     }
+    // Blender (Rigify) splits a limb bone into segments "upper_arm.L", "upper_arm.L.001": the
+    // numbered segments are twist bones inside the chain.
+    if matches!(role, Role::UpperArm | Role::ForeArm | Role::Thigh | Role::Shin) && blender_segment(name) {
+        role = Role::Ignore;
+    }
     NameInfo { side, role }
+}
+
+/// Whether a name ends in Blender's duplicate suffix ".001" … ".999" (not ".000").
+fn blender_segment(name: &str) -> bool {
+    let b = name.as_bytes();
+    b.len() > 4 && b[b.len() - 4] == b'.' && b[b.len() - 3..].iter().all(u8::is_ascii_digit) && &b[b.len() - 3..] != b"000"
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -709,14 +720,35 @@ fn candidates(t: &Tree, roles: &[Role], side: Option<Side>) -> Vec<usize> {
 }
 
 fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, String> {
-    let _ = warnings;
     let mut missing = Vec::new();
-    let heads = {
+    let mut heads = {
         let mut h = candidates(t, &[Role::Head], None);
         h.extend(candidates(t, &[Role::Head], Some(Side::Left)));
         h.extend(candidates(t, &[Role::Head], Some(Side::Right)));
         h
     };
+    if heads.is_empty() {
+        // Rigify names the whole trunk "spine", "spine.001" … "spine.006": the top of a chain of
+        // at least five spine-named joints is the head.
+        let spines: Vec<usize> = (0..t.n).filter(|&i| t.info[i].role == Role::Spine && t.info[i].side.is_none()).collect();
+        let chain_len = |top: usize| {
+            let mut n = 1;
+            let mut j = t.eparent[top];
+            while let Some(q) = j {
+                if t.info[q].role != Role::Spine {
+                    break;
+                }
+                n += 1;
+                j = t.eparent[q];
+            }
+            n
+        };
+        let tops: Vec<usize> = spines.iter().copied().filter(|&i| !t.echildren[i].iter().any(|&c| t.info[c].role == Role::Spine)).collect();
+        if let Some(&top) = tops.iter().filter(|&&i| chain_len(i) >= 5).max_by_key(|&&i| (chain_len(i), t.depth[i])) {
+            warnings.push(format!("no joint is named as the head: the top of the spine-named chain ({}) is taken as the head", t.name(top)));
+            heads.push(top);
+        }
+    }
     let sides = [(Side::Left, "left"), (Side::Right, "right")];
     let ankles: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Ankle, Role::Foot], Some(s))).collect();
     let wrists: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Wrist, Role::Hand], Some(s))).collect();

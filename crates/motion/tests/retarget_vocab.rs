@@ -162,6 +162,38 @@ pub fn vocabularies() -> Vec<Vocab> {
         out.push(Vocab { name: "cgspeed (CMU BVH)", joints, expected, names: vec![(13, "LeftShoulder"), (16, "LeftArm"), (1, "LeftUpLeg"), (12, "Neck")] });
     }
 
+    // Blender Rigify deform bones: the whole trunk is "spine" .. "spine.006" (neck and head
+    // included), limbs split into numbered twist segments, side bones ".L"/".R", pelvis and breast
+    // helpers beside the chain.
+    {
+        let mut joints = rows(&[("DEF-spine", "", At::J(0)), ("DEF-spine.001", "DEF-spine", At::J(3)),
+            ("DEF-spine.002", "DEF-spine.001", At::J(6)), ("DEF-spine.003", "DEF-spine.002", At::J(9)),
+            ("DEF-spine.004", "DEF-spine.003", At::J(12)), ("DEF-spine.005", "DEF-spine.004", At::Lerp(12, 15, 0.5)),
+            ("DEF-spine.006", "DEF-spine.005", At::J(15))]);
+        for (side, sx, j) in [("L", 1.0f32, 0usize), ("R", -1.0f32, 1usize)] {
+            let (collar, sh, el, wr, hip, knee, ank, toe) =
+                if j == 0 { (13, 16, 18, 20, 1, 4, 7, 10) } else { (14, 17, 19, 21, 2, 5, 8, 11) };
+            let n = |b: &str| format!("DEF-{b}.{side}");
+            let n1 = |b: &str| format!("DEF-{b}.{side}.001");
+            joints.push((n("pelvis"), Some("DEF-spine".into()), At::Off(0, [sx * 0.08, 0.0, 0.04])));
+            joints.push((n("breast"), Some("DEF-spine.003".into()), At::Off(9, [sx * 0.1, -0.05, 0.1])));
+            joints.push((n("shoulder"), Some("DEF-spine.003".into()), At::J(collar)));
+            joints.push((n("upper_arm"), Some(n("shoulder")), At::J(sh)));
+            joints.push((n1("upper_arm"), Some(n("upper_arm")), At::Lerp(sh, el, 0.5)));
+            joints.push((n("forearm"), Some(n1("upper_arm")), At::J(el)));
+            joints.push((n1("forearm"), Some(n("forearm")), At::Lerp(el, wr, 0.5)));
+            joints.push((n("hand"), Some(n1("forearm")), At::J(wr)));
+            joints.push((n("thigh"), Some("DEF-spine".into()), At::J(hip)));
+            joints.push((n1("thigh"), Some(n("thigh")), At::Lerp(hip, knee, 0.5)));
+            joints.push((n("shin"), Some(n1("thigh")), At::J(knee)));
+            joints.push((n1("shin"), Some(n("shin")), At::Lerp(knee, ank, 0.5)));
+            joints.push((n("foot"), Some(n1("shin")), At::J(ank)));
+            joints.push((n("toe"), Some(n("foot")), At::J(toe)));
+        }
+        joints.extend(finger_rows("DEF-hand.L", "DEF-hand.R", &["DEF-thumb.01.#", "DEF-f_index.01.#"], 20, 21));
+        out.push(Vocab { name: "Blender Rigify (DEF bones)", joints, expected: ident(), names: vec![(15, "DEF-spine.006"), (12, "DEF-spine.004"), (16, "DEF-upper_arm.L"), (18, "DEF-forearm.L"), (4, "DEF-shin.L")] });
+    }
+
     // Biovision/Biped-style: LeftHip, LeftKnee, LeftAnkle, Chest/Chest2, LeftCollar, LeftShoulder = upper arm.
     {
         let mut joints = rows(&[("Hips", "", At::J(0)), ("Chest", "Hips", At::J(3)), ("Chest2", "Chest", At::J(9)),
@@ -324,6 +356,8 @@ pub fn to_source(v: &Variant, p: Vec3) -> Vec3 {
         UpAxis::PosY => s,
         UpAxis::PosZ => [s[0], -s[2], s[1]],
         UpAxis::PosX => [s[1], -s[0], s[2]],
+        UpAxis::NegY => [-s[0], -s[1], s[2]],
+        UpAxis::NegZ => [s[0], s[2], -s[1]],
         other => panic!("variant up axis {other:?} not built by this test"),
     }
 }
@@ -338,6 +372,8 @@ pub fn variants() -> Vec<Variant> {
         v("cm, Z up, T-pose frame 0", 100.0, Unit::Centimetre, UpAxis::PosZ, 0.5, [0.0, 0.0, 0.0], true),
         v("arbitrary ×7.3, Y up", 7.3, Unit::Arbitrary, UpAxis::PosY, 0.0, [0.0, 0.0, 0.0], false),
         v("m, X up", 1.0, Unit::Metre, UpAxis::PosX, 0.0, [0.0, 0.0, 0.0], false),
+        v("cm, -Y up (upside down)", 100.0, Unit::Centimetre, UpAxis::NegY, 0.4, [0.0, 0.0, 0.0], false),
+        v("m, -Z up", 1.0, Unit::Metre, UpAxis::NegZ, -0.8, [0.3, 0.0, 0.1], false),
     ]
 }
 
