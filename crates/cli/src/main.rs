@@ -11,6 +11,7 @@ mod cmd_generate;
 mod cmd_inspect;
 mod cmd_bench;
 mod cmd_studio;
+mod cmd_eval;
 mod render;
 
 #[derive(Parser)]
@@ -46,6 +47,10 @@ enum Command {
     Inspect(cmd_inspect::InspectArgs),
     /// Time one sample (196 frames, 50 steps, CFG) on every backend present: candle CPU and wgpu.
     Bench(cmd_bench::BenchArgs),
+    /// Train the evaluator (text-motion encoder, style and content classifiers) on the train split.
+    TrainEval(cmd_eval::TrainEvalArgs),
+    /// Score a checkpoint: results.json and a Markdown table (--quick: minutes on a CPU).
+    Eval(cmd_eval::EvalArgs),
 }
 
 fn main() {
@@ -59,6 +64,8 @@ fn main() {
         Command::Studio(a) => cmd_studio::studio(a),
         Command::Inspect(a) => cmd_inspect::run(a),
         Command::Bench(a) => cmd_bench::run(a),
+        Command::TrainEval(a) => cmd_eval::train_eval(a),
+        Command::Eval(a) => cmd_eval::eval(a),
         Command::Features(a) => cmd_motion::features(a),
         Command::Recover(a) => cmd_motion::recover(a),
         Command::Convert(a) => cmd_motion::convert(a),

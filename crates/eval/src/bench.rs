@@ -1,1 +1,810 @@
-//! placeholder
+//! The benchmark run: generates with a checkpoint through `train::generate::Generator` on the
+//! test split, scores ground truth, the nearest-neighbour retrieval baseline and the model with
+//! the frozen evaluator, checks the floor of the results table, and renders it as Markdown.
+//!
+//! Sections (DESIGN.md "Protocols"): text generation (FID, R@1/2/3, MM-Dist, Diversity,
+//! MultiModality), trajectory generation with text (pelvis, and each control joint in turn as
+//! "all"; 100 % density), in-betweening with text (1, 5, 20 keyframes), text editing and
+//! trajectory editing (generated → target and → source retrieval, FID to targets, control
+//! error), style transfer (SRA, CRA, TSI, FID), and the sampling time per sample.
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::Path;
+use std::time::Instant;
+
+use data::pairs::PairKind;
+use data::task::Task;
+use motion::features::{recover_joints, FeatureRow, FEATURE_DIM};
+use motion::skeleton::CONTROL_JOINTS;
+use motion::{Pose, FPS, NUM_JOINTS};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use sha2::{Digest, Sha256};
+use text::HIDDEN;
+use train::generate::{Generator, HintPoint, Request, MAX_FRAMES, MIN_FRAMES};
+use train::texts::TextTable;
+
+use crate::evaluator::{Evaluator, Quality};
+use crate::metrics::{self, ControlSample};
+use crate::set::{EvalClip, EvalSet};
+use crate::{EvalError, Result};
+
+/// Sample counts and sampler settings of one run.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BenchOptions {
+    pub quick: bool,
+    pub seed: u64,
+    /// Euler steps per sample.
+    pub steps: usize,
+    /// Text generation samples (groups of 32 for R-precision).
+    pub text: usize,
+    /// Trajectory samples per row (pelvis; all joints).
+    pub trajectory: usize,
+    /// In-between samples per keyframe count.
+    pub inbetween: usize,
+    /// Edit pairs per editing section.
+    pub edit: usize,
+    /// Style-transfer triplets.
+    pub style: usize,
+    /// MultiModality: texts, generations per text, draws per text.
+    pub mm_texts: usize,
+    pub mm_gens: usize,
+    pub mm_draws: usize,
+    pub progress: bool,
+}
+
+impl BenchOptions {
+    /// The protocol's counts (hours on a CPU; meant for a GPU or a long background run).
+    pub fn full(seed: u64) -> Self {
+        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true }
+    }
+    /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
+    pub fn quick(seed: u64) -> Self {
+        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true }
+    }
+}
+
+/// One row of a section: a method and its figures (NaN-free; a figure that does not apply is
+/// absent).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Row {
+    pub method: String,
+    pub samples: usize,
+    pub metrics: BTreeMap<String, f64>,
+    pub note: Option<String>,
+}
+
+/// One table.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Section {
+    pub name: String,
+    pub task: String,
+    pub protocol: String,
+    /// Column order.
+    pub columns: Vec<String>,
+    pub rows: Vec<Row>,
+}
+
+/// One floor check of issue 6.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FloorCheck {
+    pub check: String,
+    pub pass: bool,
+    pub detail: String,
+}
+
+/// Everything `motionlab eval` writes to results.json.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Report {
+    pub checkpoint: String,
+    /// sha256 of the checkpoint's model.safetensors.
+    pub checkpoint_sha256: String,
+    pub checkpoint_step: Option<u64>,
+    pub evaluator: String,
+    pub evaluator_sha256: String,
+    pub evaluator_quality: Option<Quality>,
+    pub data_hash: String,
+    /// UTC, ISO 8601.
+    pub date: String,
+    pub options: BenchOptions,
+    pub sections: Vec<Section>,
+    /// Sampling wall time per sample (s), batch 1, per task.
+    pub aits: BTreeMap<String, f64>,
+    pub floor: Vec<FloorCheck>,
+    pub seconds: f64,
+    pub threads: String,
+}
+
+/// sha256 (hex) of a file.
+pub fn file_sha256(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path).map_err(|e| EvalError::io(path, e))?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// `YYYY-MM-DDTHH:MM:SSZ` of a UNIX time.
+pub fn utc_date(unix: u64) -> String {
+    let days = (unix / 86_400) as i64;
+    let s = unix % 86_400;
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = if m <= 2 { y + 1 } else { y };
+    format!("{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z", s / 3600, s / 60 % 60, s % 60)
+}
+
+/// The state of one run.
+struct Ctx<'a> {
+    set: &'a EvalSet,
+    texts: &'a dyn TextTable,
+    ev: &'a Evaluator,
+    gen: &'a Generator,
+    opts: &'a BenchOptions,
+    /// Embeddings of every single test clip: the real set of FID.
+    real_emb: Vec<Vec<f32>>,
+    /// Sentence vectors of the train captions and the clip each belongs to (retrieval).
+    train_captions: Vec<([f32; HIDDEN], usize)>,
+    sampling: BTreeMap<String, (f64, usize)>,
+    pb: indicatif::ProgressBar,
+}
+
+fn insert(m: &mut BTreeMap<String, f64>, k: &str, v: f64) {
+    if v.is_finite() {
+        m.insert(k.to_string(), v);
+    }
+}
+
+fn clamp_frames(n: usize) -> usize {
+    n.clamp(MIN_FRAMES, MAX_FRAMES)
+}
+
+impl Ctx<'_> {
+    fn sentence(&self, s: &str) -> Result<[f32; HIDDEN]> {
+        self.texts.sentence(s).ok_or_else(|| EvalError::MissingText(s.to_string()))
+    }
+    fn tokens(&self, s: &str) -> Result<(Vec<f32>, usize)> {
+        self.texts.tokens(s).ok_or_else(|| EvalError::MissingText(s.to_string()))
+    }
+
+    /// The training clip whose caption embedding is closest (cosine) to `caption`'s.
+    fn retrieve(&self, caption: &str) -> Result<&EvalClip> {
+        let q = self.sentence(caption)?;
+        let mut best = (f32::NEG_INFINITY, 0usize);
+        for (v, clip) in &self.train_captions {
+            let s: f32 = v.iter().zip(&q).map(|(a, b)| a * b).sum();
+            if s > best.0 {
+                best = (s, *clip);
+            }
+        }
+        Ok(&self.set.train[best.1])
+    }
+
+    /// One sample: denormalised rows; the sampling time is booked under `task`.
+    fn generate(&mut self, task: Task, req: &Request) -> Result<Vec<FeatureRow>> {
+        let sreq = self.gen.build(task, req)?;
+        let t0 = Instant::now();
+        let x = mft::sampler::sample(&self.gen.model, &sreq, &mut |_, _| true).map_err(train::TrainError::from)?;
+        let secs = t0.elapsed().as_secs_f64();
+        let e = self.sampling.entry(task.cli_name().to_string()).or_insert((0.0, 0));
+        e.0 += secs;
+        e.1 += 1;
+        self.pb.inc(1);
+        let v = x.squeeze(0)?.flatten_all()?.to_vec1::<f32>()?;
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(EvalError::invalid("sample", format!("{task}: non-finite value at entry {i}")));
+        }
+        let st = &self.gen.stats;
+        Ok(v.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i] * st.std[i] + st.mean[i])).collect())
+    }
+
+    fn embed(&self, motions: &[&[FeatureRow]]) -> Result<Vec<Vec<f32>>> {
+        self.ev.embed_motions(motions)
+    }
+
+    fn seed(&self, section: u64, i: usize) -> u64 {
+        self.opts.seed.wrapping_mul(1_000_003).wrapping_add(section * 100_000 + i as u64)
+    }
+
+    /// Test singles with captions, ordered so that consecutive groups of 32 have distinct keys
+    /// (the first `n`; fewer when the split cannot fill them).
+    fn pick_captioned(&self, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+        let idx: Vec<usize> = (0..self.set.test.len()).filter(|&i| self.set.test[i].single && !self.set.test[i].captions.is_empty()).collect();
+        let keys: Vec<String> = idx.iter().map(|&i| self.set.test[i].key.clone()).collect();
+        let mut out: Vec<usize> = metrics::distinct_key_groups(&keys, 32, rng).into_iter().flatten().map(|k| idx[k]).collect();
+        if out.len() < n {
+            // Not enough for full groups: top up with the rest (R-precision then uses fewer rows).
+            let have: HashSet<usize> = out.iter().copied().collect();
+            let mut rest: Vec<usize> = idx.iter().copied().filter(|i| !have.contains(i)).collect();
+            rest.shuffle(rng);
+            out.extend(rest);
+        }
+        out.truncate(n);
+        out
+    }
+
+    fn fid_real(&self, emb: &[Vec<f32>]) -> f64 {
+        metrics::fid(&self.real_emb, emb).unwrap_or(f64::NAN)
+    }
+
+    /// Text-motion figures of one row: FID, R@1/2/3 (when 32 distinct keys fit), MM-Dist,
+    /// Diversity.
+    fn text_metrics(&self, m: &mut BTreeMap<String, f64>, text_emb: &[Vec<f32>], emb: &[Vec<f32>], keys: &[String], rng: &mut ChaCha8Rng) {
+        insert(m, "FID", self.fid_real(emb));
+        if let Ok((r, _)) = metrics::r_precision(text_emb, emb, keys, 32, rng) {
+            insert(m, "R@1", r[0]);
+            insert(m, "R@2", r[1]);
+            insert(m, "R@3", r[2]);
+        }
+        if let Ok(d) = metrics::mm_dist(text_emb, emb) {
+            insert(m, "MM-Dist", d);
+        }
+        if let Ok(d) = metrics::diversity(emb, 300, rng) {
+            insert(m, "Diversity", d);
+        }
+    }
+}
+
+fn row(method: &str, samples: usize, metrics: BTreeMap<String, f64>, note: Option<String>) -> Row {
+    Row { method: method.to_string(), samples, metrics, note }
+}
+
+fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
+    recover_joints(rows)
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 { f64::NAN } else { s / n as f64 }
+}
+
+/// Text generation.
+fn text_generation(c: &mut Ctx) -> Result<Section> {
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(1, 0));
+    let picked = c.pick_captioned(c.opts.text, &mut rng);
+    let captions: Vec<String> = picked.iter().map(|&i| { let cs = &c.set.test[i].captions; cs[rng.random_range(0..cs.len())].clone() }).collect();
+    let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
+    let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
+    let text_emb = c.ev.embed_sentences(&sents)?;
+    let mut rows = Vec::new();
+    // Ground truth.
+    let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| c.set.test[i].features.as_slice()).collect();
+    let gt_emb = c.embed(&gt)?;
+    let mut m = BTreeMap::new();
+    c.text_metrics(&mut m, &text_emb, &gt_emb, &keys, &mut rng);
+    rows.push(row("ground truth", picked.len(), m, None));
+    // Retrieval.
+    let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
+    let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
+    let nn_emb = c.embed(&nn_rows)?;
+    let mut m = BTreeMap::new();
+    c.text_metrics(&mut m, &text_emb, &nn_emb, &keys, &mut rng);
+    insert(&mut m, "MultiModality", 0.0);
+    rows.push(row("nearest-neighbour retrieval", picked.len(), m, Some("deterministic: one motion per text, MultiModality 0".into())));
+    // Model.
+    let mut gen = Vec::new();
+    for (k, (&i, cap)) in picked.iter().zip(&captions).enumerate() {
+        let req = Request { text_tokens: Some(c.tokens(cap)?), frames: clamp_frames(c.set.test[i].features.len()), steps: c.opts.steps, seed: c.seed(1, k), ..Default::default() };
+        gen.push(c.generate(Task::Text, &req)?);
+    }
+    let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
+    let g_emb = c.embed(&g_rows)?;
+    let mut m = BTreeMap::new();
+    c.text_metrics(&mut m, &text_emb, &g_emb, &keys, &mut rng);
+    // MultiModality: mm_gens generations of the first mm_texts captions.
+    let mut per_text = Vec::new();
+    for (t, cap) in captions.iter().take(c.opts.mm_texts).enumerate() {
+        let frames = clamp_frames(c.set.test[picked[t]].features.len());
+        let mut g = Vec::new();
+        for s in 0..c.opts.mm_gens {
+            let req = Request { text_tokens: Some(c.tokens(cap)?), frames, steps: c.opts.steps, seed: c.seed(2, t * 1000 + s), ..Default::default() };
+            g.push(c.generate(Task::Text, &req)?);
+        }
+        let r: Vec<&[FeatureRow]> = g.iter().map(|r| r.as_slice()).collect();
+        per_text.push(c.embed(&r)?);
+    }
+    if let Ok(mm) = metrics::multimodality(&per_text, c.opts.mm_draws, &mut rng) {
+        insert(&mut m, "MultiModality", mm);
+    }
+    let note = format!("MultiModality over {} texts x {} generations", per_text.len(), c.opts.mm_gens);
+    rows.push(row("model", gen.len(), m, Some(note)));
+    Ok(Section {
+        name: "Text generation".into(),
+        task: "text".into(),
+        protocol: "test captions (one per clip, 32 distinct keys per group), ground-truth lengths; FID against all single test clips".into(),
+        columns: ["FID", "R@1", "R@2", "R@3", "MM-Dist", "Diversity", "MultiModality"].map(String::from).to_vec(),
+        rows,
+    })
+}
+
+/// Control figures of generated motions against hints.
+fn control_metrics(m: &mut BTreeMap<String, f64>, motions: &[Vec<Pose>], hints: &[&[Pose]], masks: &[Vec<[bool; NUM_JOINTS]>], prefix: &str) -> Result<()> {
+    let samples: Vec<ControlSample> = motions.iter().zip(hints).zip(masks).map(|((g, h), mk)| ControlSample { generated: g, hint: h, mask: mk }).collect();
+    let e = metrics::control_errors(&samples)?;
+    insert(m, &format!("{prefix}error"), e.avg_error);
+    if prefix.is_empty() {
+        insert(m, "traj fail 0.2", e.traj_fail_20cm);
+        insert(m, "traj fail 0.5", e.traj_fail_50cm);
+        insert(m, "loc fail 0.2", e.loc_fail_20cm);
+        insert(m, "loc fail 0.5", e.loc_fail_50cm);
+    }
+    Ok(())
+}
+
+/// Trajectory generation (with text) or in-betweening (with text): hint from the test clip's
+/// joints on `mask_of(i, frames)`.
+#[allow(clippy::too_many_arguments)]
+fn hinted_section(
+    c: &mut Ctx,
+    section: u64,
+    n: usize,
+    task: Task,
+    name: String,
+    protocol: String,
+    error_name: &str,
+    mask_of: &dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]>,
+) -> Result<Section> {
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
+    let picked = c.pick_captioned(n, &mut rng);
+    let captions: Vec<String> = picked.iter().map(|&i| { let cs = &c.set.test[i].captions; cs[rng.random_range(0..cs.len())].clone() }).collect();
+    let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
+    let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
+    let text_emb = c.ev.embed_sentences(&sents)?;
+    let frames: Vec<usize> = picked.iter().map(|&i| clamp_frames(c.set.test[i].features.len()).min(c.set.test[i].features.len())).collect();
+    let masks: Vec<Vec<[bool; NUM_JOINTS]>> = picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| mask_of(k, f, &mut rng)).collect();
+    let hints: Vec<&[Pose]> = picked.iter().map(|&i| c.set.test[i].joints.as_slice()).collect();
+    let score = |c: &Ctx, rows: &[&[FeatureRow]], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
+        let emb = c.embed(rows)?;
+        let mut m = BTreeMap::new();
+        insert(&mut m, "FID", c.fid_real(&emb));
+        if let Ok((r, _)) = metrics::r_precision(&text_emb, &emb, &keys, 32, rng) {
+            insert(&mut m, "R@3", r[2]);
+        }
+        if let Ok(d) = metrics::diversity(&emb, 300, rng) {
+            insert(&mut m, "Diversity", d);
+        }
+        let joints: Vec<Vec<Pose>> = rows.iter().map(|r| joints_of(r)).collect();
+        insert(&mut m, "foot skating", mean(joints.iter().map(|j| metrics::foot_skating_ratio(j, FPS))));
+        control_metrics(&mut m, &joints, &hints, &masks, if error_name == "error" { "" } else { "keyframe " })?;
+        Ok(m)
+    };
+    let mut rows = Vec::new();
+    let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| c.set.test[i].features.as_slice()).collect();
+    rows.push(row("ground truth", gt.len(), score(c, &gt, &mut rng)?, None));
+    let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
+    let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
+    rows.push(row("nearest-neighbour retrieval", nn_rows.len(), score(c, &nn_rows, &mut rng)?, Some("control error over the frames the retrieved clip covers".into())));
+    let mut gen = Vec::new();
+    for k in 0..picked.len() {
+        let i = picked[k];
+        let joints = &c.set.test[i].joints;
+        let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
+        let mut req = Request { text_tokens: Some(c.tokens(&captions[k])?), frames: frames[k], steps: c.opts.steps, seed: c.seed(section, k), ..Default::default() };
+        if keyframe_task {
+            req.keyframes = Some((0..frames[k]).filter(|&t| masks[k][t].iter().any(|&b| b)).collect());
+            req.keyframe_poses = Some(joints[..frames[k]].to_vec());
+        } else {
+            let mut pts = Vec::new();
+            for t in 0..frames[k] {
+                for j in 0..NUM_JOINTS {
+                    if masks[k][t][j] {
+                        pts.push(HintPoint { frame: t, joint: j, position: joints[t][j] });
+                    }
+                }
+            }
+            req.hint_points = Some(pts);
+        }
+        gen.push(c.generate(task, &req)?);
+    }
+    let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
+    rows.push(row("model", g_rows.len(), score(c, &g_rows, &mut rng)?, None));
+    let err_cols: Vec<String> = if error_name == "error" {
+        ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
+    } else {
+        vec!["keyframe error".to_string()]
+    };
+    let mut columns: Vec<String> = ["FID", "R@3", "Diversity", "foot skating"].map(String::from).to_vec();
+    columns.extend(err_cols);
+    Ok(Section { name, task: task.cli_name().into(), protocol, columns, rows })
+}
+
+/// The edit pairs of a section: `n` seeded test pairs of kinds ES, EM, ER, EC whose source and
+/// target fit the model's lengths.
+fn pick_edits(c: &Ctx, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
+    let mut idx: Vec<usize> = (0..c.set.test_pairs.len())
+        .filter(|&k| {
+            let p = &c.set.test_pairs[k];
+            let src_len = p.source_range.map(|r| r[1].saturating_sub(r[0])).unwrap_or(c.set.test[p.source].features.len());
+            matches!(p.kind, PairKind::ES | PairKind::EM | PairKind::ER | PairKind::EC) && !p.texts.is_empty() && (4..=MAX_FRAMES).contains(&src_len) && c.set.test[p.target].features.len() >= MIN_FRAMES
+        })
+        .collect();
+    idx.shuffle(rng);
+    idx.truncate(n);
+    idx
+}
+
+fn source_rows(c: &Ctx, k: usize) -> Vec<FeatureRow> {
+    let p = &c.set.test_pairs[k];
+    let f = &c.set.test[p.source].features;
+    match p.source_range {
+        Some([a, b]) => f[a.min(f.len())..b.min(f.len())].to_vec(),
+        None => f.clone(),
+    }
+}
+
+fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
+    let picked = pick_edits(c, c.opts.edit, &mut rng);
+    if picked.len() < 2 {
+        return Err(EvalError::Data(format!("{} usable test edit pairs", picked.len())));
+    }
+    let targets: Vec<&[FeatureRow]> = picked.iter().map(|&k| { let f = &c.set.test[c.set.test_pairs[k].target].features; &f[..f.len().min(MAX_FRAMES)] }).collect();
+    let sources: Vec<Vec<FeatureRow>> = picked.iter().map(|&k| source_rows(c, k)).collect();
+    let t_emb = c.embed(&targets)?;
+    let s_refs: Vec<&[FeatureRow]> = sources.iter().map(|s| s.as_slice()).collect();
+    let s_emb = c.embed(&s_refs)?;
+    let trajectory = task == Task::TrajectoryEdit;
+    // Trajectory edits: the target's pelvis on every frame.
+    let masks: Vec<Vec<[bool; NUM_JOINTS]>> = targets.iter().map(|t| data::masks::pelvis(t.len())).collect();
+    let hints: Vec<&[Pose]> = picked.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].joints.as_slice()).collect();
+    let score = |rows: &[&[FeatureRow]], emb: &[Vec<f32>], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
+        let mut m = BTreeMap::new();
+        let to_t = metrics::edit_retrieval(emb, &t_emb, 32, rng)?;
+        let to_s = metrics::edit_retrieval(emb, &s_emb, 32, rng)?;
+        for k in 0..3 {
+            insert(&mut m, &format!("->target R@{}", k + 1), to_t.r_at[k]);
+        }
+        insert(&mut m, "->target AvgR", to_t.avg_rank);
+        insert(&mut m, "->source R@1", to_s.r_at[0]);
+        insert(&mut m, "->source AvgR", to_s.avg_rank);
+        insert(&mut m, "FID", metrics::fid(&t_emb, emb).unwrap_or(f64::NAN));
+        if trajectory {
+            let joints: Vec<Vec<Pose>> = rows.iter().map(|r| joints_of(r)).collect();
+            control_metrics(&mut m, &joints, &hints, &masks, "")?;
+        }
+        Ok(m)
+    };
+    let mut rows = Vec::new();
+    rows.push(row("ground truth (target)", targets.len(), score(&targets, &t_emb, &mut rng)?, None));
+    rows.push(row("source itself", s_refs.len(), score(&s_refs, &s_emb, &mut rng)?, None));
+    let mut gen = Vec::new();
+    for (n, &k) in picked.iter().enumerate() {
+        let p = &c.set.test_pairs[k];
+        let frames = clamp_frames(targets[n].len());
+        let mut req = Request { source: Some(sources[n].clone()), frames, steps: c.opts.steps, seed: c.seed(section, n), ..Default::default() };
+        if trajectory {
+            let tj = &c.set.test[p.target].joints;
+            req.hint_points = Some((0..frames.min(tj.len())).map(|t| HintPoint { frame: t, joint: 0, position: tj[t][0] }).collect());
+        } else {
+            let text = p.texts[rng.random_range(0..p.texts.len())].clone();
+            req.text_tokens = Some(c.tokens(&text)?);
+        }
+        gen.push(c.generate(task, &req)?);
+    }
+    let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
+    let g_emb = c.embed(&g_rows)?;
+    rows.push(row("model", g_rows.len(), score(&g_rows, &g_emb, &mut rng)?, None));
+    let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
+    for &k in &picked {
+        *kinds.entry(c.set.test_pairs[k].kind.to_string()).or_default() += 1;
+    }
+    let mut columns: Vec<String> = ["->target R@1", "->target R@2", "->target R@3", "->target AvgR", "->source R@1", "->source AvgR", "FID"].map(String::from).to_vec();
+    if trajectory {
+        columns.push("error".into());
+    }
+    Ok(Section {
+        name: if trajectory { "Trajectory editing" } else { "Text editing" }.into(),
+        task: task.cli_name().into(),
+        protocol: format!(
+            "test edit pairs {kinds:?}; retrieval in batches of {} (cosine); FID against the targets{}",
+            32.min(picked.len()),
+            if trajectory { "; hint: the target's pelvis on every frame" } else { "; one edit text per pair" }
+        ),
+        columns,
+        rows,
+    })
+}
+
+/// Style transfer: SRA/CRA/TSI/FID of the targets and of the content clips themselves; the
+/// model's row only when the checkpoint has a style encoder.
+fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(9, 0));
+    let mut idx: Vec<usize> = (0..c.set.test_pairs.len()).filter(|&k| c.set.test_pairs[k].kind == PairKind::TS && c.set.test_pairs[k].style.is_some()).collect();
+    idx.shuffle(&mut rng);
+    idx.truncate(c.opts.style);
+    let columns: Vec<String> = ["SRA", "CRA", "TSI", "FID"].map(String::from).to_vec();
+    let mut rows = Vec::new();
+    if !idx.is_empty() {
+        let want_style: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
+        let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
+        let styles: HashSet<usize> = want_style.iter().copied().collect();
+        let real: Vec<&[FeatureRow]> = c.set.test.iter().filter(|cl| cl.single && cl.style.is_some_and(|s| styles.contains(&s))).map(|cl| cl.features.as_slice()).collect();
+        let real_emb = c.embed(&real)?;
+        let score = |rows: &[&[FeatureRow]]| -> Result<BTreeMap<String, f64>> {
+            let mut m = BTreeMap::new();
+            insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(rows)?, &want_style)?);
+            insert(&mut m, "CRA", metrics::accuracy(&c.ev.classify_content(rows)?, &want_content)?);
+            let tsi: Vec<f64> = rows.iter().zip(&idx).map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints)).collect::<Result<_>>()?;
+            insert(&mut m, "TSI", mean(tsi.into_iter()));
+            insert(&mut m, "FID", metrics::fid(&real_emb, &c.embed(rows)?).unwrap_or(f64::NAN));
+            Ok(m)
+        };
+        let targets: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].features.as_slice()).collect();
+        rows.push(row("ground truth (target)", targets.len(), score(&targets)?, None));
+        let sources: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].features.as_slice()).collect();
+        rows.push(row("source itself", sources.len(), score(&sources)?, None));
+    }
+    if has_style {
+        rows.push(row("model", 0, BTreeMap::new(), Some("not available: the style encoder's embedding is not wired into the evaluator yet".into())));
+    } else {
+        rows.push(row("model", 0, BTreeMap::new(), Some("not available: checkpoint has no style encoder".into())));
+    }
+    Ok(Section {
+        name: "Style transfer".into(),
+        task: Task::StyleTransfer.cli_name().into(),
+        protocol: format!("{} test TS triplets; SRA: style classifier vs the style clip's label; CRA: content classifier vs the content clip's label; TSI vs the content clip; FID against the test clips of those styles", idx.len()),
+        columns,
+        rows,
+    })
+}
+
+fn figure(s: &Section, method: &str, key: &str) -> Option<f64> {
+    s.rows.iter().find(|r| r.method == method).and_then(|r| r.metrics.get(key).copied())
+}
+
+/// The floor of issue 6, checked on the table.
+pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
+    let find = |name: &str| sections.iter().find(|s| s.name == name);
+    let mut out = Vec::new();
+    let fmt = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_else(|| "n/a".into());
+    if let Some(s) = find("Text generation") {
+        let (fm, fr) = (figure(s, "model", "FID"), figure(s, "nearest-neighbour retrieval", "FID"));
+        let (dm, dr) = (figure(s, "model", "Diversity"), figure(s, "nearest-neighbour retrieval", "Diversity"));
+        let (mm, mr) = (figure(s, "model", "MultiModality"), figure(s, "nearest-neighbour retrieval", "MultiModality"));
+        let (r3, r3g) = (figure(s, "model", "R@3"), figure(s, "ground truth", "R@3"));
+        let a = matches!((fm, fr), (Some(m), Some(r)) if m < r);
+        let b = matches!((dm, dr, mm, mr, r3, r3g), (Some(dm), Some(dr), Some(mm), Some(mr), Some(r3), Some(g)) if dm > dr && mm > mr && (g - r3).abs() <= 0.1);
+        out.push(FloorCheck {
+            check: "text generation: FID below retrieval's, or higher Diversity and MultiModality than retrieval with R@3 within 0.1 of ground truth".into(),
+            pass: a || b,
+            detail: format!("FID {} vs {}; Diversity {} vs {}; MultiModality {} vs {}; R@3 {} vs ground truth {}", fmt(fm), fmt(fr), fmt(dm), fmt(dr), fmt(mm), fmt(mr), fmt(r3), fmt(r3g)),
+        });
+    }
+    if let Some(s) = find("Trajectory generation (pelvis)") {
+        let e = figure(s, "model", "error");
+        let (sk, skg) = (figure(s, "model", "foot skating"), figure(s, "ground truth", "foot skating"));
+        out.push(FloorCheck {
+            check: "trajectory (pelvis): average error <= 0.05 m and foot skating <= ground truth + 0.05".into(),
+            pass: matches!((e, sk, skg), (Some(e), Some(s), Some(g)) if e <= 0.05 && s <= g + 0.05),
+            detail: format!("error {} m; foot skating {} vs ground truth {}", fmt(e), fmt(sk), fmt(skg)),
+        });
+    }
+    if let Some(s) = find("In-betweening (5 keyframes)") {
+        let e = figure(s, "model", "keyframe error");
+        out.push(FloorCheck { check: "in-betweening, 5 keyframes: keyframe error <= 0.05 m".into(), pass: e.is_some_and(|e| e <= 0.05), detail: format!("keyframe error {} m", fmt(e)) });
+    }
+    if let Some(s) = find("Style transfer") {
+        let (sra, cra) = (figure(s, "model", "SRA"), figure(s, "model", "CRA"));
+        let why = s.rows.iter().find(|r| r.method == "model").and_then(|r| r.note.clone()).unwrap_or_default();
+        out.push(FloorCheck {
+            check: "style transfer: SRA and CRA above 50 %".into(),
+            pass: matches!((sra, cra), (Some(a), Some(b)) if a > 50.0 && b > 50.0),
+            detail: if sra.is_some() { format!("SRA {} %, CRA {} %", fmt(sra), fmt(cra)) } else { why },
+        });
+    }
+    for name in ["Text editing", "Trajectory editing"] {
+        if let Some(s) = find(name) {
+            let (m, b) = (figure(s, "model", "->target R@1"), figure(s, "source itself", "->target R@1"));
+            out.push(FloorCheck {
+                check: format!("{}: generated-to-target R@1 above the source-itself baseline", name.to_lowercase()),
+                pass: matches!((m, b), (Some(m), Some(b)) if m > b),
+                detail: format!("R@1 {} vs source itself {}", fmt(m), fmt(b)),
+            });
+        }
+    }
+    out
+}
+
+/// What a run needs besides the options.
+pub struct BenchInputs<'a> {
+    pub set: &'a EvalSet,
+    pub texts: &'a dyn TextTable,
+    pub evaluator: &'a Evaluator,
+    pub evaluator_dir: &'a Path,
+    pub generator: &'a Generator,
+    pub checkpoint_dir: &'a Path,
+}
+
+/// Total samples a run generates (for the progress bar).
+pub fn planned_samples(o: &BenchOptions) -> usize {
+    o.text + o.mm_texts * o.mm_gens + 2 * o.trajectory + 3 * o.inbetween + 2 * o.edit
+}
+
+/// Runs every section and returns the report.
+pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
+    let t0 = Instant::now();
+    let set = inp.set;
+    let singles: Vec<&[FeatureRow]> = set.test.iter().filter(|c| c.single).map(|c| c.features.as_slice()).collect();
+    let real_emb = inp.evaluator.embed_motions(&singles)?;
+    let mut train_captions = Vec::new();
+    for (i, c) in set.train.iter().enumerate() {
+        for s in &c.captions {
+            let v = inp.texts.sentence(s).ok_or_else(|| EvalError::MissingText(s.clone()))?;
+            train_captions.push((v, i));
+        }
+    }
+    if train_captions.is_empty() {
+        return Err(EvalError::Data("no training captions for the retrieval baseline".into()));
+    }
+    let pb = if opts.progress {
+        let pb = indicatif::ProgressBar::new(planned_samples(opts) as u64);
+        pb.set_style(indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})").expect("template").progress_chars("=> "));
+        pb.set_prefix("eval");
+        pb
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let mut c = Ctx { set, texts: inp.texts, ev: inp.evaluator, gen: inp.generator, opts, real_emb, train_captions, sampling: BTreeMap::new(), pb };
+    let mut sections = vec![text_generation(&mut c)?];
+    let cj = CONTROL_JOINTS;
+    sections.push(hinted_section(
+        &mut c,
+        3,
+        opts.trajectory,
+        Task::TextTrajectory,
+        "Trajectory generation (pelvis)".into(),
+        "text + the test clip's pelvis on 100 % of frames".into(),
+        "error",
+        &|_, f, _| data::masks::pelvis(f),
+    )?);
+    sections.push(hinted_section(
+        &mut c,
+        4,
+        opts.trajectory,
+        Task::TextTrajectory,
+        "Trajectory generation (all joints)".into(),
+        format!("text + one control joint of {cj:?} per sample in turn (100 % of frames); figures averaged over the joints"),
+        "error",
+        &|k, f, _| {
+            let mut row = [false; NUM_JOINTS];
+            row[cj[k % cj.len()]] = true;
+            vec![row; f]
+        },
+    )?);
+    for (s, k) in [(5u64, 1usize), (6, 5), (7, 20)] {
+        sections.push(hinted_section(
+            &mut c,
+            s,
+            opts.inbetween,
+            Task::TextInbetween,
+            format!("In-betweening ({k} keyframe{})", if k == 1 { "" } else { "s" }),
+            format!("text + all 22 joints of the test clip on {k} random frames"),
+            "keyframe error",
+            &|_, f, rng| {
+                let keys = rand::seq::index::sample(rng, f, k.min(f)).into_vec();
+                data::masks::keyframes_at(f, &keys)
+            },
+        )?);
+    }
+    sections.push(edit_section(&mut c, 8, Task::TextEdit)?);
+    sections.push(edit_section(&mut c, 10, Task::TrajectoryEdit)?);
+    let has_style = train::checkpoint::style_encoder_files(inp.checkpoint_dir).is_some();
+    sections.push(style_section(&mut c, has_style)?);
+    c.pb.finish_and_clear();
+    let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();
+    let floor = floor_checks(&sections);
+    let ckpt_w = inp.checkpoint_dir.join(mft::checkpoint::WEIGHTS_FILE);
+    let step = train::checkpoint::read_state(inp.checkpoint_dir).ok().map(|s| s.step);
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    Ok(Report {
+        checkpoint: inp.checkpoint_dir.display().to_string(),
+        checkpoint_sha256: file_sha256(&ckpt_w)?,
+        checkpoint_step: step,
+        evaluator: inp.evaluator_dir.display().to_string(),
+        evaluator_sha256: file_sha256(&inp.evaluator_dir.join(crate::evaluator::WEIGHTS_FILE))?,
+        evaluator_quality: inp.evaluator.config.quality.clone(),
+        data_hash: set.data_hash.clone(),
+        date: utc_date(now),
+        options: opts.clone(),
+        sections,
+        aits,
+        floor,
+        seconds: t0.elapsed().as_secs_f64(),
+        threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+    })
+}
+
+fn cell(v: Option<f64>) -> String {
+    match v {
+        None => "–".into(),
+        Some(x) if x.abs() >= 100.0 => format!("{x:.1}"),
+        Some(x) => format!("{x:.3}"),
+    }
+}
+
+/// The report as Markdown (RESULTS.md).
+pub fn markdown(r: &Report) -> String {
+    let mut s = String::new();
+    let o = &r.options;
+    s.push_str("# Results\n\n");
+    s.push_str("Generated by `motionlab eval`; do not edit by hand. Embedding metrics live in our own evaluator's space (docs/EVAL.md): absolute values are not comparable with the paper's tables; compare rows within a table.\n\n");
+    s.push_str(&format!("- checkpoint: `{}` (step {}), model.safetensors sha256 `{}`\n", r.checkpoint, r.checkpoint_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()), r.checkpoint_sha256));
+    s.push_str(&format!("- evaluator: `{}`, evaluator.safetensors sha256 `{}`\n", r.evaluator, r.evaluator_sha256));
+    if let Some(q) = &r.evaluator_quality {
+        s.push_str(&format!(
+            "- evaluator quality on the test split: ground-truth text→motion R@1/2/3 {:.3}/{:.3}/{:.3} ({} rows, groups of 32); style classifier {:.1} %, content classifier {:.1} % ({} labelled clips)\n",
+            q.r_precision[0], q.r_precision[1], q.r_precision[2], q.r_precision_rows, q.style_accuracy, q.content_accuracy, q.labelled_test_clips
+        ));
+    }
+    s.push_str(&format!("- data: manifest sha256 `{}`\n", r.data_hash));
+    s.push_str(&format!(
+        "- date {}, seed {}, mode {}, {} Euler steps, samples: text {} (+ MultiModality {} × {}), trajectory {} per row, in-between {} per row, edits {} per section, style {}; one run (no replications); {:.0} s, RAYON_NUM_THREADS={}\n\n",
+        r.date, o.seed, if o.quick { "--quick" } else { "full" }, o.steps, o.text, o.mm_texts, o.mm_gens, o.trajectory, o.inbetween, o.edit, o.style, r.seconds, r.threads
+    ));
+    for sec in &r.sections {
+        s.push_str(&format!("## {}\n\n{}\n\n", sec.name, sec.protocol));
+        s.push_str(&format!("| method | n | {} | note |\n", sec.columns.join(" | ")));
+        s.push_str(&format!("|---|---|{}---|\n", "---|".repeat(sec.columns.len())));
+        for row in &sec.rows {
+            let cells: Vec<String> = sec.columns.iter().map(|k| cell(row.metrics.get(k).copied())).collect();
+            s.push_str(&format!("| {} | {} | {} | {} |\n", row.method, row.samples, cells.join(" | "), row.note.clone().unwrap_or_default()));
+        }
+        s.push('\n');
+    }
+    s.push_str("## Sampling time per sample\n\nWall time of the Euler loop (all steps and guidance passes) per sample, batch 1, on this machine's CPU; excludes text encoding, joint recovery and the evaluator.\n\n| task | s / sample |\n|---|---|\n");
+    for (k, v) in &r.aits {
+        s.push_str(&format!("| {k} | {v:.3} |\n"));
+    }
+    s.push_str("\n## Floor (issue 6)\n\n| check | result | figures |\n|---|---|---|\n");
+    for f in &r.floor {
+        s.push_str(&format!("| {} | {} | {} |\n", f.check, if f.pass { "pass" } else { "FAIL" }, f.detail));
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn utc_dates() {
+        assert_eq!(utc_date(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc_date(951_782_400), "2000-02-29T00:00:00Z");
+        assert_eq!(utc_date(1_797_150_896), "2026-12-13T08:34:56Z");
+    }
+
+    #[test]
+    fn floor_checks_read_the_table() {
+        let r = |method: &str, kv: &[(&str, f64)]| row(method, 32, kv.iter().map(|(k, v)| (k.to_string(), *v)).collect(), None);
+        let text = Section {
+            name: "Text generation".into(),
+            task: "text".into(),
+            protocol: String::new(),
+            columns: vec![],
+            rows: vec![
+                r("ground truth", &[("R@3", 0.9)]),
+                r("nearest-neighbour retrieval", &[("FID", 1.0), ("Diversity", 5.0), ("MultiModality", 0.0)]),
+                r("model", &[("FID", 2.0), ("Diversity", 6.0), ("MultiModality", 1.0), ("R@3", 0.85)]),
+            ],
+        };
+        let f = floor_checks(&[text.clone()]);
+        assert!(f[0].pass, "second clause: {}", f[0].detail);
+        let mut worse = text;
+        worse.rows[2].metrics.insert("R@3".into(), 0.5);
+        assert!(!floor_checks(&[worse])[0].pass);
+        let traj = Section {
+            name: "Trajectory generation (pelvis)".into(),
+            task: String::new(),
+            protocol: String::new(),
+            columns: vec![],
+            rows: vec![r("ground truth", &[("foot skating", 0.1)]), r("model", &[("error", 0.04), ("foot skating", 0.2)])],
+        };
+        assert!(!floor_checks(&[traj])[0].pass, "skating 0.2 > 0.1 + 0.05");
+    }
+}

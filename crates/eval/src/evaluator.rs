@@ -47,7 +47,7 @@ pub struct FitOptions {
 
 impl Default for FitOptions {
     fn default() -> Self {
-        FitOptions { contrastive_epochs: 12, classifier_epochs: 6, batch: 64, lr: 1e-3, weight_decay: 1e-4, min_crop: 0.7, max_frames: 160, seed: 2026 }
+        FitOptions { contrastive_epochs: 6, classifier_epochs: 5, batch: 64, lr: 1e-3, weight_decay: 1e-4, min_crop: 0.7, max_frames: 160, seed: 2026 }
     }
 }
 

@@ -1,0 +1,135 @@
+//! `motionlab train-eval` (fit the frozen evaluator on the train split) and `motionlab eval`
+//! (score a checkpoint against ground truth and the retrieval baseline; results.json and a
+//! Markdown table).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use data::dataset::PreparedSet;
+use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
+use eval::bench::{self, BenchInputs, BenchOptions};
+use eval::EvalSet;
+use train::generate::Generator;
+use text::EmbeddingCache;
+
+/// Train the evaluator (motion encoder + text head, style and content classifiers) on the
+/// train split of a prepared set and report its quality on the test split.
+#[derive(Args, Debug)]
+pub struct TrainEvalArgs {
+    /// Prepared data directory (`motionlab prepare`); its text_cache.safetensors is read.
+    #[arg(long, default_value = "data-prepared")]
+    pub data: PathBuf,
+    /// Output directory (evaluator.safetensors, evaluator.json).
+    #[arg(short = 'o', long = "out", default_value = "runs/evaluator")]
+    pub out: PathBuf,
+    /// Epochs of the contrastive text-motion model.
+    #[arg(long)]
+    pub contrastive_epochs: Option<usize>,
+    /// Epochs of each classifier.
+    #[arg(long)]
+    pub classifier_epochs: Option<usize>,
+    #[arg(long, default_value_t = 2026)]
+    pub seed: u64,
+    /// Hide the progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn open(data: &Path) -> Result<(EvalSet, EmbeddingCache)> {
+    let prepared = PreparedSet::open(data).with_context(|| format!("cannot open prepared data {}", data.display()))?;
+    let set = EvalSet::from_prepared(&prepared).context("building the evaluation set")?;
+    let path = data.join(crate::cmd_train::TEXT_CACHE);
+    let cache = EmbeddingCache::load(&path).with_context(|| format!("{} (run `motionlab train` once to build it)", path.display()))?;
+    Ok((set, cache))
+}
+
+pub fn train_eval(a: TrainEvalArgs) -> Result<()> {
+    let (set, cache) = open(&a.data)?;
+    let mut opts = FitOptions { seed: a.seed, ..Default::default() };
+    if let Some(e) = a.contrastive_epochs {
+        opts.contrastive_epochs = e;
+    }
+    if let Some(e) = a.classifier_epochs {
+        opts.classifier_epochs = e;
+    }
+    eprintln!("{} train clips, {} test clips; {:?}", set.train.len(), set.test.len(), opts);
+    let mut ev = fit(&set, &cache, &opts, !a.quiet)?;
+    let q = self_quality(&ev, &set, &cache, a.seed)?;
+    ev.set_quality(q.clone());
+    ev.save(&a.out).with_context(|| format!("saving {}", a.out.display()))?;
+    let r = &ev.config.report;
+    println!("evaluator -> {}", a.out.display());
+    println!(
+        "training: contrastive {} steps {:.0} s (loss {:.3} -> {:.3}), style {} steps {:.0} s, content {} steps {:.0} s, RAYON_NUM_THREADS={}",
+        r.contrastive_steps, r.seconds[0], r.contrastive_loss_first, r.contrastive_loss_last_epoch, r.style_steps, r.seconds[1], r.content_steps, r.seconds[2], r.threads
+    );
+    println!(
+        "test split: text->motion R@1/2/3 {:.3}/{:.3}/{:.3} over {} rows (groups of 32), MM-Dist {:.3}, Diversity {:.3}",
+        q.r_precision[0], q.r_precision[1], q.r_precision[2], q.r_precision_rows, q.mm_dist, q.diversity
+    );
+    println!(
+        "classifiers: style {:.1} % (train {:.1} %), content {:.1} % (train {:.1} %) on {} labelled test clips",
+        q.style_accuracy, q.style_accuracy_train, q.content_accuracy, q.content_accuracy_train, q.labelled_test_clips
+    );
+    Ok(())
+}
+
+/// Score a checkpoint on the test split against ground truth and the nearest-neighbour
+/// retrieval baseline: text generation, trajectory (pelvis, all joints), in-betweening (1, 5, 20
+/// keyframes), text editing, trajectory editing, style transfer, sampling time per sample.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Checkpoint directory written by `motionlab train`.
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// Evaluator directory written by `motionlab train-eval`.
+    #[arg(long, default_value = "runs/evaluator")]
+    pub evaluator: PathBuf,
+    /// Prepared data directory.
+    #[arg(long, default_value = "data-prepared")]
+    pub data: PathBuf,
+    /// Few samples and 10 Euler steps: minutes on a CPU (figures are noisy).
+    #[arg(long)]
+    pub quick: bool,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Euler steps (default: 50, or 10 with --quick).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    /// Results as JSON.
+    #[arg(short = 'o', long = "out", default_value = "results.json")]
+    pub out: PathBuf,
+    /// Also write the Markdown table here (e.g. RESULTS.md).
+    #[arg(long)]
+    pub markdown: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+pub fn eval(a: EvalArgs) -> Result<()> {
+    let gen = Generator::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
+    let ev = Evaluator::load(&a.evaluator).with_context(|| format!("--evaluator {}", a.evaluator.display()))?;
+    let (set, cache) = open(&a.data)?;
+    if ev.config.data_hash != set.data_hash {
+        eprintln!("warning: the evaluator was trained on data with manifest hash {}, this data has {}", ev.config.data_hash, set.data_hash);
+    }
+    let mut opts = if a.quick { BenchOptions::quick(a.seed) } else { BenchOptions::full(a.seed) };
+    if let Some(s) = a.steps {
+        opts.steps = s;
+    }
+    opts.progress = !a.quiet;
+    eprintln!("evaluating {} ({} samples planned, {} steps)", a.checkpoint.display(), bench::planned_samples(&opts), opts.steps);
+    let inputs = BenchInputs { set: &set, texts: &cache, evaluator: &ev, evaluator_dir: &a.evaluator, generator: &gen, checkpoint_dir: &a.checkpoint };
+    let report = bench::run(&inputs, &opts)?;
+    let json = serde_json::to_string_pretty(&report)?;
+    std::fs::write(&a.out, json).with_context(|| format!("cannot write {}", a.out.display()))?;
+    let md = bench::markdown(&report);
+    if let Some(p) = &a.markdown {
+        std::fs::write(p, &md).with_context(|| format!("cannot write {}", p.display()))?;
+    }
+    println!("{md}");
+    println!("results -> {}{}", a.out.display(), a.markdown.as_ref().map(|p| format!(", {}", p.display())).unwrap_or_default());
+    Ok(())
+}
