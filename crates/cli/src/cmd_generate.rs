@@ -96,9 +96,14 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         }
         None => None,
     };
-    if a.style.is_some() {
-        bail!("--style: this checkpoint has no style encoder; style tasks need a run trained with style embeddings");
-    }
+    let style = match &a.style {
+        Some(p) => {
+            let m = load_motion(p, None)?;
+            let rows = extract_features(&m.poses, ExtractMode::Hml3d).with_context(|| format!("features of {}", p.display()))?;
+            Some(g.style_embedding(&rows).with_context(|| format!("--style {}", p.display()))?)
+        }
+        None => None,
+    };
     let frames = a.frames.unwrap_or_else(|| source_rows.as_ref().map(|r| r.len()).unwrap_or(120));
     let hint_points = match &a.hint {
         Some(p) => {
@@ -129,7 +134,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         source: source_rows,
         hint_points,
         keyframes,
-        style: None,
+        style,
         frames,
         steps: a.steps,
         guidance: a.guidance.as_deref().map(parse_guidance).transpose()?,

@@ -73,6 +73,11 @@ pub struct TrainArgs {
     /// and uniform for a velocity head. Ignored with --resume (the run keeps its own).
     #[arg(long, default_value = "auto")]
     pub loss_weight: String,
+    /// Style encoder directory (`motionlab train-style`): every clip is embedded once and the
+    /// style tasks (style generation, style transfer) are trained; the checkpoint keeps a copy.
+    /// With --resume the checkpoint's own copy is used when this is not given.
+    #[arg(long)]
+    pub style_encoder: Option<PathBuf>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -146,6 +151,33 @@ pub fn text_cache(data: &Path, texts: &[String], encoder_dir: Option<&Path>) -> 
     Ok(cache)
 }
 
+/// Loads the style encoder (`--style-encoder`, or the checkpoint's own on `--resume`), fills
+/// `set.style_embeddings` with the embedding of every clip, and returns the encoder's files.
+fn style_embeddings(a: &TrainArgs, set: &mut TrainSet) -> Result<Option<(PathBuf, PathBuf)>> {
+    let own = if a.resume { train::checkpoint::style_encoder_files(&a.out) } else { None };
+    let files = match (&a.style_encoder, own) {
+        (Some(dir), own) => {
+            let (w, c) = train::style::encoder_files(dir).with_context(|| format!("--style-encoder {}", dir.display()))?;
+            if let Some((ow, oc)) = own {
+                let same = |x: &Path, y: &Path| std::fs::read(x).ok().zip(std::fs::read(y).ok()).is_some_and(|(p, q)| p == q);
+                if !(same(&w, &ow) && same(&c, &oc)) {
+                    bail!("--style-encoder {}: the checkpoint in {} was trained with another style encoder", dir.display(), a.out.display());
+                }
+            }
+            (w, c)
+        }
+        (None, Some(own)) => own,
+        (None, None) => return Ok(None),
+    };
+    let enc = train::style::load_encoder_files(&files.0, &files.1, &candle_core::Device::Cpu)?;
+    let t0 = std::time::Instant::now();
+    let emb = train::style::embed_set(&enc, set, &mut |_, _| {})?;
+    eprintln!("style embeddings of {} clips from {} in {:.1} s", emb.len(), files.0.display(), t0.elapsed().as_secs_f64());
+    set.style_embeddings = Some(emb);
+    set.validate()?;
+    Ok(Some(files))
+}
+
 pub fn run(a: TrainArgs) -> Result<()> {
     if let Some(code) = reexec_with_tunables(a.no_malloc_tuning)? {
         if code != 0 {
@@ -171,9 +203,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
         (None, false) => bail!("--config is required (mft-tiny, mft-s, mft-l or a JSON file)"),
     };
     let prepared = PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
-    let p = TrainSet::from_prepared(&prepared)?;
+    let mut p = TrainSet::from_prepared(&prepared)?;
     drop(prepared);
     let texts = text_cache(&a.data, &p.set.all_texts(), a.text_encoder.as_deref())?;
+    let style_files = style_embeddings(&a, &mut p.set)?;
     let excluded_style = p.set.style_embeddings.is_none();
 
     let mut opts = TrainOptions::new(&a.out);
@@ -187,6 +220,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.resume = a.resume;
     opts.config_name = config_name.clone();
     opts.val_items = a.val_items;
+    opts.style_encoder = style_files;
     opts.loss_weight = parse_loss_weight(&a.loss_weight, &config)?;
 
     let stop = Arc::new(AtomicBool::new(false));

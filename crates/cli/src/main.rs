@@ -7,6 +7,7 @@ mod cmd_text;
 mod cmd_prepare;
 mod cmd_motion;
 mod cmd_train;
+mod cmd_style;
 mod cmd_generate;
 mod cmd_inspect;
 mod cmd_bench;
@@ -37,6 +38,8 @@ enum Command {
     TextEncoder(cmd_text::TextEncoderArgs),
     /// Train the MFT on prepared data with the Motion Curriculum: --data DIR --config mft-s -o CKPT.
     Train(cmd_train::TrainArgs),
+    /// Train the style encoder on the style labels: --data DIR -o DIR (weights, centroids, report).
+    TrainStyle(cmd_style::TrainStyleArgs),
     /// Generate or edit one motion with a trained checkpoint: --task T --checkpoint DIR -o OUT.
     Generate(cmd_generate::GenerateArgs),
     /// Write a web model directory (manifest, f16 shards, stats, instruction vectors, MiniLM) for the studio.
@@ -59,6 +62,7 @@ fn main() {
         Command::TextEncoder(a) => cmd_text::text_encoder(a),
         Command::Prepare(a) => cmd_prepare::prepare(a),
         Command::Train(a) => cmd_train::run(a),
+        Command::TrainStyle(a) => cmd_style::run(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::ExportWeb(a) => cmd_studio::export(a),
         Command::Studio(a) => cmd_studio::studio(a),

@@ -151,13 +151,17 @@ pub struct Generator {
     pub stats: Stats,
     pub joint_stats: JointStats,
     pub instructions: HashMap<Task, Vec<f32>>,
+    /// The checkpoint's style encoder (`style_encoder.{safetensors,json}`), if the run had one.
+    pub style_encoder: Option<mft::StyleEncoder>,
+    /// Tasks the run could not train (no data for them).
+    pub excluded_tasks: Vec<Task>,
     device: Device,
 }
 
 impl Generator {
     /// Loads a checkpoint written by the trainer; anything else is refused with the reason.
     pub fn load(dir: &Path) -> Result<Self> {
-        checkpoint::read_state(dir)?;
+        let state = checkpoint::read_state(dir)?;
         let device = Device::Cpu;
         let config = mft::checkpoint::read_config(dir)?;
         let wpath = dir.join(mft::checkpoint::WEIGHTS_FILE);
@@ -165,7 +169,24 @@ impl Generator {
         let model = mft::checkpoint::inference_model(&config, &bytes, &device)?;
         let (stats, joint_stats) = checkpoint::load_stats(dir)?;
         let instructions = checkpoint::load_instructions(dir)?;
-        Ok(Generator { config, model, stats, joint_stats, instructions, device })
+        let style_encoder = match checkpoint::style_encoder_files(dir) {
+            Some((w, c)) => Some(crate::style::load_encoder_files(&w, &c, &device)?),
+            None => None,
+        };
+        Ok(Generator { config, model, stats, joint_stats, instructions, style_encoder, excluded_tasks: state.excluded_tasks, device })
+    }
+
+    /// The style embedding of a motion (raw, denormalised feature rows) with the checkpoint's
+    /// style encoder, for the style tasks' `Request::style`.
+    pub fn style_embedding(&self, rows: &[FeatureRow]) -> Result<Vec<f32>> {
+        let enc = self.style_encoder.as_ref().ok_or_else(|| {
+            TrainError::invalid(
+                "style",
+                "this checkpoint has no style encoder (style_encoder.safetensors): the style tasks need a run trained with `motionlab train --style-encoder DIR`",
+            )
+        })?;
+        let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+        Ok(enc.embed_rows(&flat)?)
     }
 
     fn instruction(&self, task: Task) -> Result<Tensor> {
@@ -199,6 +220,9 @@ impl Generator {
         };
         needs(req.text_tokens.is_some(), st.text, "text", "--text")?;
         needs(req.style.is_some(), st.style, "style", "--style")?;
+        if st.style && self.excluded_tasks.contains(&task) {
+            return Err(bad("style", format!("task {task} was not trained in this checkpoint (its run had no style embeddings; train with --style-encoder DIR)")));
+        }
         let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
         let trajectory_task = st.hint && !keyframe_task;
         needs(req.hint_points.is_some(), trajectory_task, "hint", "--hint")?;

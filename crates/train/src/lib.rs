@@ -3,8 +3,9 @@
 //! the text table that feeds token states and instruction vectors ([`texts`]), AdamW with
 //! savable state ([`optim`]), the training loop driven by the Motion Curriculum ([`trainer`]),
 //! loss curves ([`plot`]), checkpoints ([`checkpoint`]) and generation from a checkpoint
-//! ([`generate`]). The style encoder that will feed the style stream is not written yet; until
-//! then [`set::TrainSet::style_embeddings`] is `None` and the style tasks are excluded.
+//! ([`generate`]), and the style encoder's training, files and centroids ([`style`]): a run
+//! given style embeddings ([`set::TrainSet::style_embeddings`]) trains the style tasks, one
+//! without excludes them.
 //!
 //! It must not know about browsers or GPUs beyond candle's device, nor about evaluation
 //! metrics: validation here is the cheap per-task flow loss that steers replay weights.
@@ -16,6 +17,7 @@ pub mod generate;
 pub mod optim;
 pub mod plot;
 pub mod set;
+pub mod style;
 pub mod texts;
 pub mod trainer;
 
