@@ -288,9 +288,17 @@ impl Gpu {
         }
     }
 
-    /// Runs one list of dispatches and waits for them (tests, one-off work).
+    /// Runs one list of dispatches and waits for them (blocking; native only).
     #[cfg(not(target_arch = "wasm32"))]
     pub fn run(&self, dispatches: &[&crate::Dispatch]) -> Result<()> {
+        pollster::block_on(self.run_async(dispatches))
+    }
+
+    /// Runs one list of dispatches and waits until the device has finished them (tests,
+    /// one-off work). Natively this polls the device; in the browser it awaits the queue's
+    /// `onSubmittedWorkDone`, so the page's event loop keeps running.
+    pub async fn run_async(&self, dispatches: &[&crate::Dispatch]) -> Result<()> {
+        self.check("before running kernels")?;
         let mut enc = self.device.create_command_encoder(&Default::default());
         {
             let mut pass = enc.begin_compute_pass(&Default::default());
@@ -298,11 +306,38 @@ impl Gpu {
                 d.encode(self, &mut pass);
             }
         }
-        self.queue.submit(Some(enc.finish()));
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Device { context: "waiting for the queue".into(), message: e.to_string() })?;
+        let done = self.submit_tracked(enc.finish());
+        self.wait(done, "running kernels").await?;
         self.check("running kernels")
+    }
+
+    /// Submits a command buffer and returns a handle that [`Gpu::wait`] resolves once the
+    /// device has finished it.
+    pub(crate) fn submit_tracked(&self, cmd: wgpu::CommandBuffer) -> Submitted {
+        let slot = Oneshot::new();
+        let tx = slot.clone();
+        let index = self.queue.submit(Some(cmd));
+        self.queue.on_submitted_work_done(move || tx.set(()));
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            let _ = self.device.poll(wgpu::PollType::Poll);
+        }
+        Submitted { index, done: slot }
+    }
+
+    /// Waits for a tracked submission: natively by polling the device for it, in the browser
+    /// by awaiting its completion callback.
+    pub(crate) async fn wait(&self, s: Submitted, context: &str) -> Result<()> {
+        #[cfg(not(target_arch = "wasm32"))]
+        {
+            self.device
+                .poll(wgpu::PollType::Wait { submission_index: Some(s.index), timeout: None })
+                .map_err(|e| GpuError::Device { context: context.to_string(), message: e.to_string() })?;
+        }
+        #[cfg(target_arch = "wasm32")]
+        let _ = s.index;
+        s.done.await;
+        self.check(context)
     }
 
     /// Reads a tensor back (blocking; native only).
@@ -344,8 +379,14 @@ impl Gpu {
     }
 }
 
+/// A submission whose completion can be awaited.
+pub(crate) struct Submitted {
+    index: wgpu::SubmissionIndex,
+    done: Oneshot<()>,
+}
+
 /// A one-value channel that can be awaited (map callbacks on native and on the web).
-struct Oneshot<T>(Arc<Mutex<(Option<T>, Option<Waker>)>>);
+pub(crate) struct Oneshot<T>(Arc<Mutex<(Option<T>, Option<Waker>)>>);
 
 impl<T> Clone for Oneshot<T> {
     fn clone(&self) -> Self {

@@ -4,9 +4,10 @@
 //!
 //! The computation follows `mft::Mft::forward` op for op (same parameter names, same chunk
 //! order of the modulations, same masks, joint sequence in `Stream::ALL` order).
-
-// The browser entry points (async sampling) are not written yet; on wasm32 the graph builder is unused.
-#![cfg_attr(target_arch = "wasm32", allow(dead_code))]
+//!
+//! Every entry point is async (`forward_async`, `sample_async`): in the browser, read-back and
+//! completion are promises the page's event loop resolves. Natively the blocking `forward` and
+//! `sample` wrap them with `pollster`.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -520,25 +521,48 @@ impl GpuMft {
         Ok(Plan { dispatches: ds, phi, x_in, v: vout, bytes, _keep: keep })
     }
 
-    /// One forward pass: the predicted velocity (B, T, feature_dim) as a flat row-major vector.
+    /// One forward pass: the predicted velocity (B, T, feature_dim) as a flat row-major vector
+    /// (blocking; native only).
     #[cfg(not(target_arch = "wasm32"))]
     pub fn forward(&self, inp: &MftInput) -> Result<Vec<f32>> {
+        pollster::block_on(self.forward_async(inp))
+    }
+
+    /// One forward pass: the predicted velocity (B, T, feature_dim) as a flat row-major vector.
+    pub async fn forward_async(&self, inp: &MftInput) -> Result<Vec<f32>> {
         let p = self.prepare_input(inp)?;
         let plan = self.plan(&p, None)?;
         let refs: Vec<&Dispatch> = plan.dispatches.iter().collect();
-        self.gpu.run(&refs)?;
-        let v = self.gpu.read(&plan.v)?;
+        self.gpu.run_async(&refs).await?;
+        let v = self.gpu.read_async(&plan.v).await?;
         Ok(strip_padding(&v, p.nb, p.ntok * self.cfg.frames_per_token, p.frames, self.cfg.feature_dim))
+    }
+
+    /// The whole sampler (blocking; native only); see [`GpuMft::sample_async`].
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn sample(&self, req: &SampleRequest, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<(Tensor, SampleStats)> {
+        pollster::block_on(self.sample_async(req, on_step))
     }
 
     /// The whole Euler/CFG sampler on the device, with the semantics of `mft::sample` (same
     /// noise, passes, guidance and step rule). Every step is one command buffer (the φ row copy
     /// plus the recorded forward of all stacked passes plus the fused CFG + Euler kernel);
     /// all steps are queued without waiting and the result (B, frames, C) is read back once.
-    /// `on_step(done, total)` is called as the device completes steps; returning `false` cancels.
-    #[cfg(not(target_arch = "wasm32"))]
-    pub fn sample(&self, req: &SampleRequest, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<(Tensor, SampleStats)> {
-        let t0 = std::time::Instant::now();
+    /// `on_step(done, total)` is called as the device completes steps (the queue runs ahead:
+    /// nothing waits for the callback); returning `false` cancels.
+    pub async fn sample_async(&self, req: &SampleRequest, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<(Tensor, SampleStats)> {
+        self.sample_from_async(req, None, on_step).await
+    }
+
+    /// [`GpuMft::sample_async`] from a given initial noise x_1 (B, frames, C) instead of the
+    /// one `req.seed` draws (a caller that already drew it, e.g. a stepwise CPU sampler).
+    pub async fn sample_from_async(
+        &self,
+        req: &SampleRequest,
+        initial: Option<&Tensor>,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> Result<(Tensor, SampleStats)> {
+        let t0 = web_time::Instant::now();
         let g = &self.gpu;
         let cfg = &self.cfg;
         let (p, b, lambdas) = self.prepare_request(req)?;
@@ -548,7 +572,15 @@ impl GpuMft {
         let len = b * item;
         let passes = req.guidance.passes();
         // State x (b, ntok·fpt, C): the initial noise of mft::sampler::initial_noise.
-        let noise = mft::sampler::initial_noise(req.seed, b, req.frames, cols, &Device::Cpu).map_err(from_mft)?;
+        let noise = match initial {
+            Some(x) => {
+                if x.dims() != [b, req.frames, cols] {
+                    return Err(GpuError::Shape { op: "sample", message: format!("initial noise {:?}, expected [{b}, {}, {cols}]", x.dims(), req.frames) });
+                }
+                x.clone()
+            }
+            None => mft::sampler::initial_noise(req.seed, b, req.frames, cols, &Device::Cpu).map_err(from_mft)?,
+        };
         let noise = pad_frames(&tensor_vec(&noise)?, b, req.frames, p.ntok * fpt, cols);
         let x = g.upload(&noise, "x_state")?;
         let sigma_cur = g.zeros(1, "sigma")?;
@@ -570,7 +602,7 @@ impl GpuMft {
         let phi_table = g.upload(&phi_all, "phi_table")?;
         let sigma_table = g.upload(&tensor_vec(&sig_t)?, "sigma_table")?;
         let setup_s = t0.elapsed().as_secs_f64();
-        let t1 = std::time::Instant::now();
+        let t1 = web_time::Instant::now();
         let mut subs = Vec::with_capacity(steps);
         for i in 0..steps {
             let mut enc = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("euler step") });
@@ -583,19 +615,15 @@ impl GpuMft {
                 }
                 euler.encode(g, &mut pass);
             }
-            subs.push(g.queue.submit(Some(enc.finish())));
-            let _ = g.device.poll(wgpu::PollType::Poll);
+            subs.push(g.submit_tracked(enc.finish()));
         }
         for (i, s) in subs.into_iter().enumerate() {
-            g.device
-                .poll(wgpu::PollType::Wait { submission_index: Some(s), timeout: None })
-                .map_err(|e| GpuError::Device { context: format!("Euler step {}", i + 1), message: e.to_string() })?;
-            g.check("sampling")?;
+            g.wait(s, &format!("Euler step {}", i + 1)).await?;
             if !on_step(i + 1, steps) && i + 1 < steps {
                 return Err(model_err(format!("sampling cancelled before step {} of {steps}", i + 1)));
             }
         }
-        let out = g.read(&x)?;
+        let out = g.read_async(&x).await?;
         let run_s = t1.elapsed().as_secs_f64();
         let out = strip_padding(&out, b, p.ntok * fpt, req.frames, cols);
         let t = Tensor::from_vec(out, (b, req.frames, cols), &Device::Cpu).map_err(from_candle)?;

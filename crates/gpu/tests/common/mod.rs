@@ -1,20 +1,43 @@
 //! Shared test helpers: the device (a missing adapter FAILS unless `MOTIONLAB_GPU_TESTS=skip`),
-//! seeded random data and comparisons.
+//! seeded random data, comparisons, and the test cases shared by the native and browser tests.
 #![allow(dead_code)]
 
-use gpu::{BackendChoice, Gpu};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+/// Prints a line: stderr natively, the browser console (shown by the test runner) in wasm.
+macro_rules! note {
+    ($($t:tt)*) => {{
+        #[cfg(target_arch = "wasm32")]
+        wasm_bindgen_test::console_log!($($t)*);
+        #[cfg(not(target_arch = "wasm32"))]
+        eprintln!($($t)*);
+    }};
+}
+
+pub mod kernel_cases;
+pub mod model_cases;
+
 /// The device for a test, or `None` when GPU tests are explicitly skipped.
-pub fn gpu() -> Option<Gpu> {
+#[cfg(not(target_arch = "wasm32"))]
+pub fn gpu() -> Option<gpu::Gpu> {
     if std::env::var("MOTIONLAB_GPU_TESTS").as_deref() == Ok("skip") {
         eprintln!("MOTIONLAB_GPU_TESTS=skip: GPU test skipped");
         return None;
     }
-    match Gpu::new(BackendChoice::Auto) {
+    match gpu::Gpu::new(gpu::BackendChoice::Auto) {
         Ok(g) => Some(g),
         Err(e) => panic!("no usable GPU adapter ({e}); install mesa-vulkan-drivers or set MOTIONLAB_GPU_TESTS=skip"),
+    }
+}
+
+/// The browser's WebGPU device; a missing adapter fails the test (the runner must start
+/// Chromium with `--enable-unsafe-webgpu`, see `webdriver.json`).
+#[cfg(target_arch = "wasm32")]
+pub async fn web_gpu() -> gpu::Gpu {
+    match gpu::Gpu::new_async(gpu::BackendChoice::Auto).await {
+        Ok(g) => g,
+        Err(e) => panic!("no usable WebGPU adapter ({e}); start Chromium with --enable-unsafe-webgpu (webdriver.json)"),
     }
 }
 

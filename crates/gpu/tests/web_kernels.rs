@@ -1,0 +1,41 @@
+//! The kernel tests of `tests/kernels.rs` in headless Chromium's WebGPU (SwiftShader where
+//! there is no GPU): `cargo test --release -p gpu --target wasm32-unknown-unknown --test web_kernels`
+//! with chromedriver on PATH and `webdriver.json` (the `--enable-unsafe-webgpu` flag) in this crate.
+#![cfg(target_arch = "wasm32")]
+
+mod common;
+
+use wasm_bindgen_test::*;
+
+wasm_bindgen_test_configure!(run_in_browser);
+
+macro_rules! web_tests {
+    ($($name:ident),* $(,)?) => {
+        $(
+            #[wasm_bindgen_test]
+            async fn $name() {
+                let g = common::web_gpu().await;
+                common::kernel_cases::$name(&g).await;
+            }
+        )*
+    };
+}
+
+web_tests!(
+    matmul_matches_cpu_on_odd_sizes_and_activations,
+    matmul_row_maps_accumulate_and_no_bias,
+    matmul_zero_rows_is_a_no_op_and_bad_shapes_are_errors,
+    layer_norm_modulate_matches_cpu,
+    rms_norm_heads_touches_only_its_stream,
+    rope_xpos_matches_design_formula_and_is_relative,
+    pos_add_adds_the_token_row_to_every_head,
+    attention_masked_keys_and_odd_lengths,
+    attention_is_stable_for_huge_logits_and_honours_the_query_range,
+    gelu_and_silu_match_cpu_and_stay_finite,
+    gated_residual_with_and_without_gate,
+    cfg_combine_and_euler_step_for_one_two_three_passes,
+    normalise_then_denormalise_round_trips,
+    adapter_is_reported,
+    data_velocity_per_row_and_shared_sigma,
+    attention_with_a_zero_length_stream_equals_attention_without_it,
+);
