@@ -42,9 +42,9 @@ pub struct TrainArgs {
     /// Stop after this many optimiser steps in this invocation.
     #[arg(long)]
     pub steps: Option<u64>,
-    /// Items per batch (one task per batch).
-    #[arg(long, default_value_t = 32)]
-    pub batch: usize,
+    /// Items per batch (one task per batch) [default: 32, or the checkpoint's with --resume].
+    #[arg(long)]
+    pub batch: Option<usize>,
     /// Minutes between checkpoints.
     #[arg(long, default_value_t = 5.0)]
     pub checkpoint_minutes: f64,
@@ -74,7 +74,8 @@ pub struct TrainArgs {
     #[arg(long, default_value = "auto")]
     pub loss_weight: String,
     /// Style encoder directory (`motionlab train-style`): every clip is embedded once and the
-    /// style tasks (style generation, style transfer) are trained; the checkpoint keeps a copy.
+    /// style tasks (style generation, style transfer) are trained; the checkpoint keeps a copy
+    /// (and of its style_centroids.safetensors, for export-web).
     /// With --resume the checkpoint's own copy is used when this is not given.
     #[arg(long)]
     pub style_encoder: Option<PathBuf>,
@@ -170,6 +171,14 @@ fn style_embeddings(a: &TrainArgs, set: &mut TrainSet) -> Result<Option<(PathBuf
         (None, None) => return Ok(None),
     };
     let enc = train::style::load_encoder_files(&files.0, &files.1, &candle_core::Device::Cpu)?;
+    // The per-label centroids travel with the checkpoint too (export-web ships them).
+    if let Some(dir) = &a.style_encoder {
+        let (from, to) = (dir.join(train::style::CENTROIDS_FILE), a.out.join(train::style::CENTROIDS_FILE));
+        if from.is_file() && from != to {
+            std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+            std::fs::copy(&from, &to).with_context(|| format!("cannot copy {} to {}", from.display(), to.display()))?;
+        }
+    }
     let t0 = std::time::Instant::now();
     let emb = train::style::embed_set(&enc, set, &mut |_, _| {})?;
     eprintln!("style embeddings of {} clips from {} in {:.1} s", emb.len(), files.0.display(), t0.elapsed().as_secs_f64());
@@ -210,7 +219,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
     let excluded_style = p.set.style_embeddings.is_none();
 
     let mut opts = TrainOptions::new(&a.out);
-    opts.batch = a.batch;
+    // A resumed run keeps its batch size, its schedule and its loss weighting unless told otherwise.
+    let resumed = if a.resume { Some(train::checkpoint::read_state(&a.out)?) } else { None };
+    opts.batch = a.batch.or(resumed.as_ref().map(|s| s.batch)).unwrap_or(32);
     opts.max_steps = a.steps;
     opts.max_minutes = a.minutes;
     opts.checkpoint_minutes = a.checkpoint_minutes;
@@ -222,6 +233,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.val_items = a.val_items;
     opts.style_encoder = style_files;
     opts.loss_weight = parse_loss_weight(&a.loss_weight, &config)?;
+    if let Some(s) = &resumed {
+        opts.curriculum = s.curriculum.config.clone();
+        opts.loss_weight = s.loss_weight;
+    }
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -242,7 +257,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         p.set.clips.len(),
         p.set.pairs.len(),
         p.train.clips.len(),
-        a.batch,
+        opts.batch,
         opts.curriculum.schedule_scale,
         opts.loss_weight,
         if excluded_style { "; no style embeddings: style tasks excluded" } else { "" }

@@ -3,7 +3,9 @@
 //! `cargo run --release -p mft --example bench [-- SPEC...]`: the small config (`mft-s`) is
 //! measured as it is and with every extra SPEC given on the command line: a number is a
 //! frames-per-token for mft-s, `DxLxF` a data-head config of width D, L blocks and F frames per
-//! token (e.g. `128x4x4`).
+//! token (e.g. `128x4x4`). `--sample-only` skips the training measurement (for wasm runtimes:
+//! `cargo build --release -p mft --example bench --target wasm32-wasip1`, then run the `.wasm`
+//! under Node's WASI, see `web/bench-wasi.mjs`).
 //! Training: batch 32, 196-frame targets, a 16-token text stream, AdamW. Sampling: one
 //! 196-frame text-to-motion sample, 50 Euler steps, 2 CFG passes stacked in one forward.
 
@@ -35,8 +37,12 @@ fn main() -> mft::Result<()> {
             cfg.parameter_count() as f64 / 1e6
         );
     }
-    let mut specs = vec![("mft-s".to_string(), MftConfig::named("mft-s")?), ("mft-m".to_string(), MftConfig::named("mft-m")?)];
-    for a in std::env::args().skip(1) {
+    let mut specs = vec![
+        ("mft-s".to_string(), MftConfig::named("mft-s")?),
+        ("mft-m".to_string(), MftConfig::named("mft-m")?),
+    ];
+    let sample_only = std::env::args().any(|a| a == "--sample-only");
+    for a in std::env::args().skip(1).filter(|a| a != "--sample-only") {
         let mut cfg = MftConfig::named("mft-s")?;
         let dims: Vec<usize> = a.split('x').filter_map(|v| v.parse().ok()).collect();
         match dims[..] {
@@ -53,7 +59,10 @@ fn main() -> mft::Result<()> {
             }
         }
         cfg.validate()?;
-        specs.push((format!("{}x{}x{}", cfg.d_model, cfg.n_layers, cfg.frames_per_token), cfg));
+        specs.push((
+            format!("{}x{}x{}", cfg.d_model, cfg.n_layers, cfg.frames_per_token),
+            cfg,
+        ));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for (name, cfg) in specs {
@@ -67,25 +76,36 @@ fn main() -> mft::Result<()> {
             target_mask: Tensor::ones((b, t), DType::F32, &dev)?,
             instruction: randn(&mut rng, &[b, 384]),
             source: None,
-            text: Some((randn(&mut rng, &[b, l, 384]), Tensor::ones((b, l), DType::F32, &dev)?)),
+            text: Some((
+                randn(&mut rng, &[b, l, 384]),
+                Tensor::ones((b, l), DType::F32, &dev)?,
+            )),
             hint: None,
             style: None,
         };
-        let mut opt = AdamW::new(varmap.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
-        let loss = flow_loss(&model, &batch, &mut rng)?;
-        opt.backward_step(&loss)?; // warm-up
-        let steps = 3;
-        let start = Instant::now();
-        for _ in 0..steps {
+        if !sample_only {
+            let mut opt = AdamW::new(
+                varmap.all_vars(),
+                ParamsAdamW {
+                    lr: 1e-4,
+                    ..Default::default()
+                },
+            )?;
             let loss = flow_loss(&model, &batch, &mut rng)?;
-            opt.backward_step(&loss)?;
-        }
-        let secs = start.elapsed().as_secs_f64();
-        println!(
+            opt.backward_step(&loss)?; // warm-up
+            let steps = 3;
+            let start = Instant::now();
+            for _ in 0..steps {
+                let loss = flow_loss(&model, &batch, &mut rng)?;
+                opt.backward_step(&loss)?;
+            }
+            let secs = start.elapsed().as_secs_f64();
+            println!(
             "{name} (fpt {fpt}): training {:.2} samples/s (batch {b}, {t} frames, {l} text tokens, {:.2} s/step)",
             (b * steps) as f64 / secs,
             secs / steps as f64
         );
+        }
 
         let req = SampleRequest {
             frames: 196,
@@ -97,7 +117,10 @@ fn main() -> mft::Result<()> {
             uncond_instruction: Some(randn(&mut rng, &[1, 384])),
             source_instruction: None,
             source: None,
-            text: Some((randn(&mut rng, &[1, l, 384]), Tensor::ones((1, l), DType::F32, &dev)?)),
+            text: Some((
+                randn(&mut rng, &[1, l, 384]),
+                Tensor::ones((1, l), DType::F32, &dev)?,
+            )),
             hint: None,
             style: None,
             stack: StackMode::Masked,

@@ -317,6 +317,8 @@ pub fn train(
         }
         state.curriculum.exclude(&excluded);
         state.excluded_tasks = excluded.clone();
+        // The batch size may change between invocations; the state records the latest.
+        state.batch = opts.batch;
     }
     std::fs::create_dir_all(dir).map_err(|e| TrainError::io(dir, e))?;
 
