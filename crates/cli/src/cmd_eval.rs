@@ -64,10 +64,8 @@ pub fn train_eval(a: TrainEvalArgs) -> Result<()> {
         "training: contrastive {} steps {:.0} s (loss {:.3} -> {:.3}), style {} steps {:.0} s, content {} steps {:.0} s, RAYON_NUM_THREADS={}",
         r.contrastive_steps, r.seconds[0], r.contrastive_loss_first, r.contrastive_loss_last_epoch, r.style_steps, r.seconds[1], r.content_steps, r.seconds[2], r.threads
     );
-    println!(
-        "test split: text->motion R@1/2/3 {:.3}/{:.3}/{:.3} over {} rows (groups of 32), MM-Dist {:.3}, Diversity {:.3}",
-        q.r_precision[0], q.r_precision[1], q.r_precision[2], q.r_precision_rows, q.mm_dist, q.diversity
-    );
+    let rp = q.r_precision.map(|r| format!("{:.3}/{:.3}/{:.3}", r[0], r[1], r[2])).unwrap_or_else(|| "n/a (fewer than 32 distinct keys)".into());
+    println!("test split: text->motion R@1/2/3 {rp} over {} rows (groups of 32), MM-Dist {:.3}, Diversity {:.3}", q.r_precision_rows, q.mm_dist, q.diversity);
     println!(
         "classifiers: style {:.1} % (train {:.1} %), content {:.1} % (train {:.1} %) on {} labelled test clips",
         q.style_accuracy, q.style_accuracy_train, q.content_accuracy, q.content_accuracy_train, q.labelled_test_clips

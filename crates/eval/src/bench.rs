@@ -147,8 +147,8 @@ struct Ctx<'a> {
     ev: &'a Evaluator,
     gen: &'a Generator,
     opts: &'a BenchOptions,
-    /// Embeddings of every single test clip: the real set of FID.
-    real_emb: Vec<Vec<f32>>,
+    /// Every single test clip's embedding: the real set of FID, decomposed once.
+    real: Option<metrics::FidReference>,
     /// Sentence vectors of the train captions and the clip each belongs to (retrieval).
     train_captions: Vec<([f32; HIDDEN], usize)>,
     sampling: BTreeMap<String, (f64, usize)>,
@@ -230,7 +230,7 @@ impl Ctx<'_> {
     }
 
     fn fid_real(&self, emb: &[Vec<f32>]) -> f64 {
-        metrics::fid(&self.real_emb, emb).unwrap_or(f64::NAN)
+        self.real.as_ref().and_then(|r| r.fid(emb).ok()).unwrap_or(f64::NAN)
     }
 
     /// Text-motion figures of one row: FID, R@1/2/3 (when 32 distinct keys fit), MM-Dist,
@@ -389,6 +389,7 @@ fn hinted_section(
         if keyframe_task {
             req.keyframes = Some((0..frames[k]).filter(|&t| masks[k][t].iter().any(|&b| b)).collect());
             req.keyframe_poses = Some(joints[..frames[k]].to_vec());
+            req.source = Some(c.set.test[i].features[..frames[k]].to_vec());
         } else {
             let mut pts = Vec::new();
             for t in 0..frames[k] {
@@ -447,6 +448,7 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     let targets: Vec<&[FeatureRow]> = picked.iter().map(|&k| { let f = &c.set.test[c.set.test_pairs[k].target].features; &f[..f.len().min(MAX_FRAMES)] }).collect();
     let sources: Vec<Vec<FeatureRow>> = picked.iter().map(|&k| source_rows(c, k)).collect();
     let t_emb = c.embed(&targets)?;
+    let t_ref = metrics::FidReference::new(&t_emb).ok();
     let s_refs: Vec<&[FeatureRow]> = sources.iter().map(|s| s.as_slice()).collect();
     let s_emb = c.embed(&s_refs)?;
     let trajectory = task == Task::TrajectoryEdit;
@@ -463,7 +465,7 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
         insert(&mut m, "->target AvgR", to_t.avg_rank);
         insert(&mut m, "->source R@1", to_s.r_at[0]);
         insert(&mut m, "->source AvgR", to_s.avg_rank);
-        insert(&mut m, "FID", metrics::fid(&t_emb, emb).unwrap_or(f64::NAN));
+        insert(&mut m, "FID", t_ref.as_ref().and_then(|r| r.fid(emb).ok()).unwrap_or(f64::NAN));
         if trajectory {
             let joints: Vec<Vec<Pose>> = rows.iter().map(|r| joints_of(r)).collect();
             control_metrics(&mut m, &joints, &hints, &masks, "")?;
@@ -525,14 +527,14 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
         let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
         let styles: HashSet<usize> = want_style.iter().copied().collect();
         let real: Vec<&[FeatureRow]> = c.set.test.iter().filter(|cl| cl.single && cl.style.is_some_and(|s| styles.contains(&s))).map(|cl| cl.features.as_slice()).collect();
-        let real_emb = c.embed(&real)?;
+        let real_ref = metrics::FidReference::new(&c.embed(&real)?).ok();
         let score = |rows: &[&[FeatureRow]]| -> Result<BTreeMap<String, f64>> {
             let mut m = BTreeMap::new();
             insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(rows)?, &want_style)?);
             insert(&mut m, "CRA", metrics::accuracy(&c.ev.classify_content(rows)?, &want_content)?);
             let tsi: Vec<f64> = rows.iter().zip(&idx).map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints)).collect::<Result<_>>()?;
             insert(&mut m, "TSI", mean(tsi.into_iter()));
-            insert(&mut m, "FID", metrics::fid(&real_emb, &c.embed(rows)?).unwrap_or(f64::NAN));
+            insert(&mut m, "FID", real_ref.as_ref().and_then(|r| r.fid(&c.embed(rows).ok()?).ok()).unwrap_or(f64::NAN));
             Ok(m)
         };
         let targets: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].features.as_slice()).collect();
@@ -631,7 +633,7 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     let t0 = Instant::now();
     let set = inp.set;
     let singles: Vec<&[FeatureRow]> = set.test.iter().filter(|c| c.single).map(|c| c.features.as_slice()).collect();
-    let real_emb = inp.evaluator.embed_motions(&singles)?;
+    let real = metrics::FidReference::new(&inp.evaluator.embed_motions(&singles)?).ok();
     let mut train_captions = Vec::new();
     for (i, c) in set.train.iter().enumerate() {
         for s in &c.captions {
@@ -650,7 +652,7 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let mut c = Ctx { set, texts: inp.texts, ev: inp.evaluator, gen: inp.generator, opts, real_emb, train_captions, sampling: BTreeMap::new(), pb };
+    let mut c = Ctx { set, texts: inp.texts, ev: inp.evaluator, gen: inp.generator, opts, real, train_captions, sampling: BTreeMap::new(), pb };
     let mut sections = vec![text_generation(&mut c)?];
     let cj = CONTROL_JOINTS;
     sections.push(hinted_section(
@@ -737,9 +739,10 @@ pub fn markdown(r: &Report) -> String {
     s.push_str(&format!("- checkpoint: `{}` (step {}), model.safetensors sha256 `{}`\n", r.checkpoint, r.checkpoint_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()), r.checkpoint_sha256));
     s.push_str(&format!("- evaluator: `{}`, evaluator.safetensors sha256 `{}`\n", r.evaluator, r.evaluator_sha256));
     if let Some(q) = &r.evaluator_quality {
+        let rp = q.r_precision.map(|r| format!("{:.3}/{:.3}/{:.3}", r[0], r[1], r[2])).unwrap_or_else(|| "n/a".into());
         s.push_str(&format!(
-            "- evaluator quality on the test split: ground-truth text→motion R@1/2/3 {:.3}/{:.3}/{:.3} ({} rows, groups of 32); style classifier {:.1} %, content classifier {:.1} % ({} labelled clips)\n",
-            q.r_precision[0], q.r_precision[1], q.r_precision[2], q.r_precision_rows, q.style_accuracy, q.content_accuracy, q.labelled_test_clips
+            "- evaluator quality on the test split: ground-truth text→motion R@1/2/3 {rp} ({} rows, groups of 32); style classifier {:.1} %, content classifier {:.1} % ({} labelled clips)\n",
+            q.r_precision_rows, q.style_accuracy, q.content_accuracy, q.labelled_test_clips
         ));
     }
     s.push_str(&format!("- data: manifest sha256 `{}`\n", r.data_hash));

@@ -70,8 +70,9 @@ pub struct FitReport {
 /// The evaluator's own quality on the test split.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Quality {
-    /// Ground-truth text → motion R-precision top-1/2/3 (groups of 32 with distinct keys).
-    pub r_precision: [f64; 3],
+    /// Ground-truth text → motion R-precision top-1/2/3 (groups of 32 with distinct keys);
+    /// `None` when the test split has fewer than 32 distinct keys.
+    pub r_precision: Option<[f64; 3]>,
     pub r_precision_rows: usize,
     /// MM-Dist and Diversity of the ground-truth test pairs (calibration).
     pub mm_dist: f64,
@@ -357,7 +358,10 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
     let sents: Vec<[f32; HIDDEN]> = test.iter().map(|c| sentence_of(texts, &c.captions[rng.random_range(0..c.captions.len())])).collect::<Result<_>>()?;
     let t = ev.embed_sentences(&sents)?;
     let keys: Vec<String> = test.iter().map(|c| c.key.clone()).collect();
-    let (r, n) = metrics::r_precision(&t, &m, &keys, 32, &mut rng)?;
+    let (r, n) = match metrics::r_precision(&t, &m, &keys, 32, &mut rng) {
+        Ok((r, n)) => (Some(r), n),
+        Err(_) => (None, 0),
+    };
     let acc = |clips: Vec<&EvalClip>| -> Result<(f64, f64, usize)> {
         let rows: Vec<&[FeatureRow]> = clips.iter().map(|c| c.features.as_slice()).collect();
         if rows.is_empty() {

@@ -145,59 +145,97 @@ fn matmul(a: &[f64], b: &[f64], n: usize) -> Vec<f64> {
     out
 }
 
+/// The real side of FID, decomposed once: mean, covariance and its eigendecomposition, so that
+/// many generated sets can be scored against it at the cost of one decomposition each.
+#[derive(Clone, Debug)]
+pub struct FidReference {
+    mu: Vec<f64>,
+    cov: Vec<f64>,
+    eig_values: Vec<f64>,
+    eig_vectors: Vec<f64>,
+    /// Whether Σ_r is singular (fewer rows than dimensions + 1, or a zero eigenvalue).
+    singular: bool,
+}
+
+fn is_singular(e: &[f64]) -> bool {
+    let max = e.iter().cloned().fold(0.0f64, f64::max);
+    e.iter().any(|&x| x <= 1e-12 * max.max(1e-300))
+}
+
+impl FidReference {
+    pub fn new(real: &[Vec<f32>]) -> Result<Self> {
+        let (mu, cov) = mean_cov(real)?;
+        Ok(Self::from_moments(mu, cov, real.len()))
+    }
+
+    /// From a mean and covariance of `n` rows.
+    pub fn from_moments(mu: Vec<f64>, cov: Vec<f64>, n: usize) -> Self {
+        let d = mu.len();
+        let (eig_values, eig_vectors) = symmetric_eigen(&cov, d);
+        let singular = n <= d || is_singular(&eig_values);
+        FidReference { mu, cov, eig_values, eig_vectors, singular }
+    }
+
+    /// Fréchet distance to a Gaussian `(μ_g, Σ_g)` fitted to `n_g` rows (see [`frechet_distance`]).
+    pub fn distance(&self, mu_g: &[f64], cov_g: &[f64], n_g: usize) -> f64 {
+        let d = self.mu.len();
+        let mean_term: f64 = self.mu.iter().zip(mu_g).map(|(a, b)| (a - b).powi(2)).sum();
+        // Σ_g's singularity: too few rows, or a zero diagonal (a constant coordinate) — a
+        // numerically singular but full-rank-sized Σ_g is harmless here since the square roots
+        // come from eigendecompositions with negative round-off clipped.
+        let g_singular = n_g <= d || (0..d).any(|i| cov_g[i * d + i] <= 0.0);
+        let eps = if self.singular || g_singular { 1e-6 } else { 0.0 };
+        let mut cg = cov_g.to_vec();
+        for i in 0..d {
+            cg[i * d + i] += eps;
+        }
+        // S = (Σ_r + εI)^{1/2} = V diag(√(λ + ε)) Vᵀ: the same eigenvectors.
+        let (er, vr) = (&self.eig_values, &self.eig_vectors);
+        let mut s = vec![0.0; d * d];
+        for k in 0..d {
+            let r = (er[k] + eps).max(0.0).sqrt();
+            if r == 0.0 {
+                continue;
+            }
+            for i in 0..d {
+                let vik = vr[i * d + k] * r;
+                if vik == 0.0 {
+                    continue;
+                }
+                for j in 0..d {
+                    s[i * d + j] += vik * vr[j * d + k];
+                }
+            }
+        }
+        let m = matmul(&matmul(&s, &cg, d), &s, d);
+        let (em, _) = symmetric_eigen(&m, d);
+        let tr_sqrt: f64 = em.iter().map(|&x| x.max(0.0).sqrt()).sum();
+        let tr_r: f64 = (0..d).map(|i| self.cov[i * d + i] + eps).sum();
+        let tr_g: f64 = (0..d).map(|i| cg[i * d + i]).sum();
+        (mean_term + tr_r + tr_g - 2.0 * tr_sqrt).max(0.0)
+    }
+
+    /// FID of generated embeddings against this reference.
+    pub fn fid(&self, generated: &[Vec<f32>]) -> Result<f64> {
+        let (mg, cg) = mean_cov(generated)?;
+        if mg.len() != self.mu.len() {
+            return Err(EvalError::invalid("fid", format!("real embeddings have {} values, generated {}", self.mu.len(), mg.len())));
+        }
+        Ok(self.distance(&mg, &cg, generated.len()))
+    }
+}
+
 /// Fréchet distance between two Gaussians `(μ, Σ)` of dimension `d`:
 /// `|μ_r − μ_g|² + tr(Σ_r + Σ_g − 2 (Σ_r^{1/2} Σ_g Σ_r^{1/2})^{1/2})`, with the square roots from
 /// symmetric eigendecompositions (negative round-off eigenvalues clipped to 0) and `1e-6·I`
-/// added to both covariances when either is singular.
-pub fn frechet_distance(mu_r: &[f64], cov_r: &[f64], mu_g: &[f64], cov_g: &[f64]) -> f64 {
-    let d = mu_r.len();
-    let mean_term: f64 = mu_r.iter().zip(mu_g).map(|(a, b)| (a - b).powi(2)).sum();
-    let (mut cr, mut cg) = (cov_r.to_vec(), cov_g.to_vec());
-    let (mut er, mut vr) = symmetric_eigen(&cr, d);
-    let (eg, _) = symmetric_eigen(&cg, d);
-    let singular = |e: &[f64]| {
-        let max = e.iter().cloned().fold(0.0f64, f64::max);
-        e.iter().any(|&x| x <= 1e-12 * max.max(1e-300))
-    };
-    if singular(&er) || singular(&eg) {
-        for i in 0..d {
-            cr[i * d + i] += 1e-6;
-            cg[i * d + i] += 1e-6;
-        }
-        let e = symmetric_eigen(&cr, d);
-        er = e.0;
-        vr = e.1;
-    }
-    // S = V diag(√λ) Vᵀ
-    let mut s = vec![0.0; d * d];
-    for k in 0..d {
-        let r = er[k].max(0.0).sqrt();
-        if r == 0.0 {
-            continue;
-        }
-        for i in 0..d {
-            let vik = vr[i * d + k] * r;
-            for j in 0..d {
-                s[i * d + j] += vik * vr[j * d + k];
-            }
-        }
-    }
-    let m = matmul(&matmul(&s, &cg, d), &s, d);
-    let (em, _) = symmetric_eigen(&m, d);
-    let tr_sqrt: f64 = em.iter().map(|&x| x.max(0.0).sqrt()).sum();
-    let tr_r: f64 = (0..d).map(|i| cr[i * d + i]).sum();
-    let tr_g: f64 = (0..d).map(|i| cg[i * d + i]).sum();
-    (mean_term + tr_r + tr_g - 2.0 * tr_sqrt).max(0.0)
+/// added to both covariances when either is singular. `n_r`, `n_g`: rows each was fitted to.
+pub fn frechet_distance(mu_r: &[f64], cov_r: &[f64], n_r: usize, mu_g: &[f64], cov_g: &[f64], n_g: usize) -> f64 {
+    FidReference::from_moments(mu_r.to_vec(), cov_r.to_vec(), n_r).distance(mu_g, cov_g, n_g)
 }
 
 /// FID between real and generated embeddings (rows of equal width, at least two of each).
 pub fn fid(real: &[Vec<f32>], generated: &[Vec<f32>]) -> Result<f64> {
-    let (mr, cr) = mean_cov(real)?;
-    let (mg, cg) = mean_cov(generated)?;
-    if mr.len() != mg.len() {
-        return Err(EvalError::invalid("fid", format!("real embeddings have {} values, generated {}", mr.len(), mg.len())));
-    }
-    Ok(frechet_distance(&mr, &cr, &mg, &cg))
+    FidReference::new(real)?.fid(generated)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -574,12 +612,18 @@ mod tests {
         let cov_r = [1.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 9.0];
         let cov_g = [4.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 1.0];
         let want = 1.0 + (1.0f64 - 2.0).powi(2) + 0.0 + (3.0f64 - 1.0).powi(2);
-        let got = frechet_distance(&mu_r, &cov_r, &mu_g, &cov_g);
+        let got = frechet_distance(&mu_r, &cov_r, 1000, &mu_g, &cov_g, 1000);
         assert!((got - want).abs() < 1e-9, "{got} vs {want}");
         // A rotated (non-diagonal) pair with equal spectra and means: distance 0 only if equal.
         let c = [2.0, 1.0, 0.0, 1.0, 2.0, 0.0, 0.0, 0.0, 1.0];
-        assert!(frechet_distance(&mu_r, &c, &mu_r, &c) < 1e-9);
-        assert!(frechet_distance(&mu_r, &c, &mu_r, &cov_r) > 0.1);
+        assert!(frechet_distance(&mu_r, &c, 1000, &mu_r, &c, 1000) < 1e-9);
+        assert!(frechet_distance(&mu_r, &c, 1000, &mu_r, &cov_r, 1000) > 0.1);
+        // The reference scores many sets like the one-off function.
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let a = gaussian(&mut rng, 50, 3, &[1.0; 3], &[0.0; 3]);
+        let b = gaussian(&mut rng, 50, 3, &[1.5; 3], &[0.2; 3]);
+        let r = FidReference::new(&a).unwrap();
+        assert_eq!(r.fid(&b).unwrap(), fid(&a, &b).unwrap());
     }
 
     #[test]
