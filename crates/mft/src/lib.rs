@@ -3,8 +3,8 @@
 //! Owns: the model config ([`MftConfig`]), the network ([`Mft`]: one modality path per stream —
 //! target, source, text, hint, style — joint attention with a padding mask, Aligned RoPE + xPos,
 //! Task Instruction Modulation), the rectified-flow loss ([`flow`]), the Euler sampler with
-//! classifier-free guidance ([`sampler`], paper eq. 7 and 8) and safetensors checkpoints
-//! ([`checkpoint`]).
+//! classifier-free guidance ([`sampler`], paper eq. 7 and 8), safetensors checkpoints
+//! ([`checkpoint`]) and the style encoder whose embedding feeds the style stream ([`style`]).
 //!
 //! Knows nothing of motion file formats, the dataset, text tokenisation or browsers: every input
 //! is a tensor (normalised features, MiniLM token states, instruction vectors) supplied by the

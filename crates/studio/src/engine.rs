@@ -451,3 +451,47 @@ impl Generation {
         Ok(JointMotion::new(motion::FPS, features::recover_joints(&rows)))
     }
 }
+
+/// Web model file of the style encoder: f16 weights with its input statistics `stats.{mean,std}`.
+pub const STYLE_ENCODER_FILE: &str = "style_encoder.safetensors";
+/// Web model file of the style encoder's config ([`mft::StyleEncoderConfig`] as JSON).
+pub const STYLE_ENCODER_CONFIG: &str = "style_encoder.json";
+/// Web model file of the per-style-label centroids: one unit 256-d vector per label name.
+pub const STYLE_CENTROIDS_FILE: &str = "style_centroids.safetensors";
+
+/// Loads the style encoder of a web model directory (f16 or f32 weights, strictly checked).
+pub fn load_style_encoder(config_json: &[u8], weights: &[u8]) -> Result<mft::StyleEncoder> {
+    let s = std::str::from_utf8(config_json)
+        .map_err(|e| StudioError::File { file: STYLE_ENCODER_CONFIG.into(), reason: e.to_string() })?;
+    let cfg = mft::StyleEncoderConfig::from_json(s)
+        .map_err(|e| StudioError::File { file: STYLE_ENCODER_CONFIG.into(), reason: e.to_string() })?;
+    Ok(mft::StyleEncoder::from_safetensors(&cfg, weights, &Device::Cpu)?)
+}
+
+/// The unit style embedding of a clip given as raw (not normalised) feature rows, e.g. the rows
+/// of a dropped BVH; the encoder normalises with its own statistics. It is the `style` input
+/// of the style tasks.
+pub fn style_embedding(enc: &mft::StyleEncoder, rows: &[FeatureRow]) -> Result<Vec<f32>> {
+    if enc.config().feature_dim != FEATURE_DIM {
+        return Err(bad("style encoder", format!("takes {} features per frame, clips have {FEATURE_DIM}", enc.config().feature_dim)));
+    }
+    let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+    Ok(enc.embed_rows(&flat)?)
+}
+
+/// Reads `style_centroids.safetensors`: (label name, unit vector of `dim` values), sorted by name.
+pub fn parse_style_centroids(bytes: &[u8], dim: usize) -> Result<Vec<(String, Vec<f32>)>> {
+    let t = candle_core::safetensors::load_buffer(bytes, &Device::Cpu)?;
+    let mut names: Vec<String> = t.keys().cloned().collect();
+    names.sort();
+    let mut t = t;
+    let mut out = Vec::with_capacity(names.len());
+    for n in names {
+        let v = take_vec(&mut t, STYLE_CENTROIDS_FILE, &n, dim)?;
+        out.push((n, v));
+    }
+    if out.is_empty() {
+        return Err(StudioError::File { file: STYLE_CENTROIDS_FILE.into(), reason: "no centroids".into() });
+    }
+    Ok(out)
+}

@@ -1,6 +1,9 @@
 //! Writing a web model directory (native only): `manifest.json`, `mft.f16.safetensors`,
 //! `stats.safetensors`, `instructions.safetensors` (precomputed so the page never encodes task
-//! instructions) and `minilm/` (f16 weights, `tokenizer.json`, `config.json`).
+//! instructions) and `minilm/` (f16 weights, `tokenizer.json`, `config.json`); when the
+//! checkpoint has a style encoder (`motionlab train --style-encoder`), also
+//! `style_encoder.safetensors` (f16), `style_encoder.json` and, when present,
+//! `style_centroids.safetensors` (per style label, for picking a style by name).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -95,6 +98,27 @@ pub fn encode_instructions(minilm: &Path) -> Result<Vec<u8>> {
     save_tensors(&map)
 }
 
+/// The style encoder files of a checkpoint for the web directory, checked by loading them:
+/// weights converted to f16, config, and centroids when the checkpoint has them. None when the
+/// checkpoint has no style encoder.
+pub fn style_files(ckpt: &Path) -> Result<Vec<(String, Vec<u8>)>> {
+    let (w, c) = (ckpt.join(STYLE_ENCODER_FILE), ckpt.join(STYLE_ENCODER_CONFIG));
+    if !(w.is_file() && c.is_file()) {
+        return Ok(Vec::new());
+    }
+    let (weights, config) = (read(&w)?, read(&c)?);
+    let half = convert_safetensors(&weights, DType::F16)?;
+    let enc = load_style_encoder(&config, &half)?;
+    let mut out = vec![(STYLE_ENCODER_FILE.to_string(), half), (STYLE_ENCODER_CONFIG.to_string(), config)];
+    let cp = ckpt.join(STYLE_CENTROIDS_FILE);
+    if cp.is_file() {
+        let cents = read(&cp)?;
+        parse_style_centroids(&cents, enc.config().embed_dim)?;
+        out.push((STYLE_CENTROIDS_FILE.to_string(), cents));
+    }
+    Ok(out)
+}
+
 /// Writes the web model directory `opts.out` and returns its manifest.
 pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     let (config, weights, origin, ckpt) = match &opts.weights {
@@ -129,6 +153,9 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
         (STATS_FILE.into(), stats),
         (INSTRUCTIONS_FILE.into(), instructions),
     ];
+    if let Some(dir) = &ckpt {
+        files.extend(style_files(dir)?);
+    }
     for (dst, src) in [(MINILM_WEIGHTS, "model.f16.safetensors"), (MINILM_TOKENIZER, "tokenizer.json"), (MINILM_CONFIG, "config.json")] {
         files.push((dst.into(), read(&opts.minilm.join(src))?));
     }
@@ -147,4 +174,50 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     // Read back exactly as the page does.
     Manifest::from_json(json.as_bytes())?;
     Ok(manifest)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A checkpoint directory holding only a (random) style encoder and centroids.
+    fn style_ckpt(name: &str) -> (PathBuf, mft::StyleEncoder) {
+        let dir = std::env::temp_dir().join(format!("studio-style-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let cfg = mft::StyleEncoderConfig::tiny();
+        let vm = VarMap::new();
+        let enc = mft::StyleEncoder::init_seeded(&vm, &cfg, 4, &Device::Cpu).unwrap();
+        std::fs::write(dir.join(STYLE_ENCODER_FILE), mft::checkpoint::weights_to_bytes(&vm).unwrap()).unwrap();
+        std::fs::write(dir.join(STYLE_ENCODER_CONFIG), serde_json::to_string(&cfg).unwrap()).unwrap();
+        let mut v = vec![0f32; 256];
+        v[0] = 1.0;
+        let cents = HashMap::from([("elderly".to_string(), Tensor::from_vec(v.clone(), 256, &Device::Cpu).unwrap()), ("happy".to_string(), Tensor::from_vec(v, 256, &Device::Cpu).unwrap())]);
+        std::fs::write(dir.join(STYLE_CENTROIDS_FILE), save_tensors(&cents).unwrap()).unwrap();
+        (dir, enc)
+    }
+
+    #[test]
+    fn style_encoder_exports_as_f16_and_embeds_like_the_f32_one() {
+        let (dir, enc) = style_ckpt("export");
+        let files = style_files(&dir).unwrap();
+        let names: Vec<&str> = files.iter().map(|f| f.0.as_str()).collect();
+        assert_eq!(names, [STYLE_ENCODER_FILE, STYLE_ENCODER_CONFIG, STYLE_CENTROIDS_FILE]);
+        let f32_bytes = std::fs::metadata(dir.join(STYLE_ENCODER_FILE)).unwrap().len() as f64;
+        assert!((files[0].1.len() as f64) < 0.6 * f32_bytes, "weights are not f16");
+        let web = load_style_encoder(&files[1].1, &files[0].1).unwrap();
+        let rows: Vec<FeatureRow> = (0..60).map(|t| std::array::from_fn(|k| ((t * 7 + k) % 13) as f32 * 0.1 - 0.6)).collect();
+        let a = style_embedding(&web, &rows).unwrap();
+        let b = style_embedding(&enc, &rows).unwrap();
+        assert_eq!(a.len(), 256);
+        let cos: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        assert!(cos > 0.999, "f16 export changes the embedding: cosine {cos}");
+        let c = parse_style_centroids(&files[2].1, 256).unwrap();
+        assert_eq!(c.iter().map(|x| x.0.as_str()).collect::<Vec<_>>(), ["elderly", "happy"]);
+        assert!(parse_style_centroids(&files[2].1, 128).is_err());
+        // A checkpoint without a style encoder exports none.
+        std::fs::remove_file(dir.join(STYLE_ENCODER_FILE)).unwrap();
+        assert!(style_files(&dir).unwrap().is_empty());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
