@@ -18,12 +18,15 @@
 //!
 //! Size: DESIGN G3 names 4 layers of d = 256 ([`StyleEncoderConfig::design`]). The shipped
 //! encoder is [`StyleEncoderConfig::small`] (2 layers, d = 128, 4 heads, FF 512, 2 frames per
-//! token): it must be trained on one shared CPU core within about ten minutes, and a training
-//! step of the design size costs about 8× as much (4× the width², 2× the layers, 2× the
-//! tokens), so the design size would see an eighth of the samples in the same time. Its measured
-//! accuracy is in the training report (`report.json` beside the weights, written by
-//! `train::style`). ReLU (PyTorch's `TransformerEncoderLayer` default) rather than GELU, because
-//! candle's GELU is a scalar loop.
+//! token): it must be trained on one shared CPU core within about ten minutes, and by its FLOP
+//! count a training step of the design size costs about 8× as much (4× the width², 2× the
+//! layers, 2× the tokens; estimated, not timed), so it would see an eighth of the samples in the
+//! same time. Measured for the small size (`motionlab train-style --data data-prepared -o
+//! runs/style-encoder --steps 500`, one thread, 600 s, 64 crops of 40-120 frames per step):
+//! nearest-train-centroid style accuracy 97.8 % on the validation clips and 94.0 % on the test
+//! clips (label-balanced 87.6 % / 82.8 %: the rare dataset-1 styles have 2-8 clips per split);
+//! the run's `report.json` has the per-label figures. ReLU (PyTorch's `TransformerEncoderLayer`
+//! default) rather than GELU, because candle's GELU is a scalar loop.
 //!
 //! Knows nothing of files or datasets: weights come from a [`VarBuilder`] or safetensors bytes.
 //! Builds for `wasm32-unknown-unknown` (the studio embeds dropped style clips in the page).
