@@ -16,6 +16,10 @@ use motion::{JointMotion, Pose, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
+/// The GPU backend (a child module because it reads a generation's passes and conditions).
+#[path = "gpu_backend.rs"]
+pub mod gpu_backend;
+
 /// Value of [`Manifest::format`].
 pub const FORMAT: &str = "motionlab-web/1";
 /// Shortest and longest target (frames at 20 fps): 2 to 9.8 s.

@@ -4,6 +4,10 @@
 
 use wasm_bindgen::prelude::*;
 
+use std::cell::RefCell;
+use std::rc::Rc;
+
+use crate::engine::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
 use crate::engine::{self, Generation, Inputs, Manifest, Recipe, StudioError, WebModel};
 use crate::flat::{from_flat, to_flat};
 use crate::share;
@@ -18,13 +22,25 @@ pub fn start() {
     console_error_panic_hook::set_once();
 }
 
-/// The studio session: the model, the text encoder and the generation in progress.
+/// The backend state shared with the futures of `init_gpu` and `run_gpu`.
+struct GpuState {
+    engine: Option<Rc<GpuEngine>>,
+    info: BackendInfo,
+    /// The f16 weights kept from `load` until `init_gpu` uploads them.
+    weights: Option<Vec<u8>>,
+    /// A generation finished on the GPU (or handed back on fallback): (generation id, state).
+    finished: Option<(u64, Generation)>,
+}
+
+/// The studio session: the model, the text encoder, the backend and the generation in progress.
 #[wasm_bindgen]
 pub struct Studio {
     manifest: Manifest,
     model: Option<WebModel>,
     encoder: Option<text::TextEncoder>,
     gen: Option<Generation>,
+    gen_id: u64,
+    gpu: Rc<RefCell<GpuState>>,
 }
 
 #[wasm_bindgen]
@@ -32,7 +48,9 @@ impl Studio {
     /// Parses `manifest.json`.
     #[wasm_bindgen(constructor)]
     pub fn new(manifest_json: &[u8]) -> Result<Studio, JsError> {
-        Ok(Studio { manifest: Manifest::from_json(manifest_json).map_err(js)?, model: None, encoder: None, gen: None })
+        let gpu = GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
+        let manifest = Manifest::from_json(manifest_json).map_err(js)?;
+        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)) })
     }
 
     /// The files to fetch: JSON `[{name, bytes, sha256}]`.
@@ -53,7 +71,73 @@ impl Studio {
         m.verify(engine::MINILM_CONFIG, minilm_config).map_err(js)?;
         self.model = Some(WebModel::from_files(m, mft, stats, instructions).map_err(js)?);
         self.encoder = Some(text::TextEncoder::from_bytes(minilm, tokenizer, minilm_config).map_err(js)?);
+        self.gpu.borrow_mut().weights = Some(mft.to_vec());
         Ok(())
+    }
+
+    /// Tries the GPU backend (after `load`): a WebGPU adapter with the limits the kernels need,
+    /// and the weights uploaded. Resolves to the backend JSON (see [`Studio::backend`]); on any
+    /// failure the CPU path stays in use and the JSON's `reason` says why.
+    pub fn init_gpu(&self) -> js_sys::Promise {
+        let state = self.gpu.clone();
+        let config = self.manifest.config.clone();
+        wasm_bindgen_futures::future_to_promise(async move {
+            let weights = state.borrow_mut().weights.take();
+            let info = match weights {
+                None => BackendInfo::cpu("the model is not loaded yet"),
+                Some(w) => match GpuEngine::open(&config, &w, gpu::BackendChoice::Auto).await {
+                    Ok(e) => {
+                        let info = e.info().clone();
+                        state.borrow_mut().engine = Some(Rc::new(e));
+                        info
+                    }
+                    Err(reason) => BackendInfo::cpu(reason),
+                },
+            };
+            let json = info.to_json();
+            state.borrow_mut().info = info;
+            Ok(JsValue::from_str(&json))
+        })
+    }
+
+    /// The backend in use as JSON `{kind, name, reason}`: kind `"webgpu"` with the adapter's
+    /// name, or `"cpu"` with name `"CPU (candle)"` and the reason the GPU is not used.
+    pub fn backend(&self) -> String {
+        self.gpu.borrow().info.to_json()
+    }
+
+    /// Runs the generation begun with `begin` on the GPU, all steps queued at once;
+    /// `on_step(done, total)` is called as steps complete (return `false` to cancel). Resolves
+    /// to `"done"` (then call `finish`), `"cancelled"`, or `"fallback"`: the GPU failed (the
+    /// reason is in `backend()`), the CPU path is used from now on, and the generation is
+    /// ready for `step()`.
+    pub fn run_gpu(&mut self, on_step: js_sys::Function) -> Result<js_sys::Promise, JsError> {
+        let engine = self.gpu.borrow().engine.clone().ok_or_else(|| js("the GPU backend is not in use (see backend())"))?;
+        let mut gen = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
+        let state = self.gpu.clone();
+        let id = self.gen_id;
+        Ok(wasm_bindgen_futures::future_to_promise(async move {
+            let mut cb = |a: usize, b: usize| {
+                let r = on_step.call2(&JsValue::NULL, &JsValue::from(a as u32), &JsValue::from(b as u32));
+                // Only an explicit `false` cancels (a callback returning nothing continues).
+                !matches!(r, Ok(v) if v.as_bool() == Some(false))
+            };
+            let outcome = engine.run(&mut gen, &mut cb).await;
+            let mut st = state.borrow_mut();
+            let status = match outcome {
+                Ok(()) => "done",
+                Err(GpuRunError::Cancelled { .. }) => "cancelled",
+                Err(GpuRunError::Failed(reason)) => {
+                    st.engine = None;
+                    st.info = BackendInfo::cpu(format!("{} failed: {reason}", st.info.name));
+                    "fallback"
+                }
+            };
+            if status != "cancelled" {
+                st.finished = Some((id, gen));
+            }
+            Ok(JsValue::from_str(status))
+        }))
     }
 
     /// Starts a generation from a recipe (JSON, see [`Recipe`]); `source` is the current motion
@@ -73,31 +157,49 @@ impl Studio {
             inputs.text_tokens = Some((tok, l));
         }
         self.gen = Some(Generation::new(model, &recipe, &inputs).map_err(js)?);
+        self.gen_id += 1;
+        self.gpu.borrow_mut().finished = None;
         Ok(())
     }
 
-    /// One Euler step; true when done.
+    /// One Euler step on the CPU; true when done.
     pub fn step(&mut self) -> Result<bool, JsError> {
+        self.reclaim_gpu_generation();
         let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
         let g = self.gen.as_mut().ok_or_else(|| js("no generation in progress"))?;
         g.step(model).map_err(js)
     }
 
     /// `[done, total]` steps of the generation in progress.
-    pub fn progress(&self) -> Vec<u32> {
+    pub fn progress(&mut self) -> Vec<u32> {
+        self.reclaim_gpu_generation();
         self.gen.as_ref().map(|g| { let (a, b) = g.progress(); vec![a as u32, b as u32] }).unwrap_or_default()
     }
 
     /// Drops the generation in progress.
     pub fn cancel(&mut self) {
         self.gen = None;
+        self.gpu.borrow_mut().finished = None;
     }
 
     /// The finished motion (flat joint positions).
     pub fn finish(&mut self) -> Result<Vec<f32>, JsError> {
+        self.reclaim_gpu_generation();
         let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
         let g = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
         Ok(to_flat(&g.finish(model).map_err(js)?))
+    }
+}
+
+impl Studio {
+    /// Takes back the generation a GPU run finished (or handed back on fallback).
+    fn reclaim_gpu_generation(&mut self) {
+        let done = self.gpu.borrow_mut().finished.take();
+        if let Some((id, g)) = done {
+            if id == self.gen_id && self.gen.is_none() {
+                self.gen = Some(g);
+            }
+        }
     }
 }
 
