@@ -138,7 +138,13 @@ impl Gpu {
         let info = adapter.get_info();
         let name = info.name.clone();
         let summary = AdapterSummary {
-            name: if info.name.is_empty() { format!("{:?} adapter", info.backend) } else { info.name.clone() },
+            // Browsers hide the adapter's description unless asked for developer features.
+            name: match (info.name.is_empty(), info.backend, info.device_type) {
+                (false, ..) => info.name.clone(),
+                (true, wgpu::Backend::BrowserWebGpu, wgpu::DeviceType::Cpu) => "WebGPU adapter (software fallback)".into(),
+                (true, wgpu::Backend::BrowserWebGpu, _) => "WebGPU adapter".into(),
+                (true, b, _) => format!("{b:?} adapter"),
+            },
             backend: format!("{:?}", info.backend),
             device_type: format!("{:?}", info.device_type),
             driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),

@@ -16,7 +16,7 @@ use candle_core::{DType, Device, Tensor};
 use mft::model::Stream;
 use mft::{Guidance, MftConfig, MftInput, Prediction, ResidualMode, SampleRequest, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
 
-use crate::kernels::{rope_table, Activation, Dispatch, MatmulArgs, RowMap};
+use crate::kernels::{rope_table, Activation, Dispatch, MatmulArgs, Op, RowMap};
 use crate::{Gpu, GpuError, GpuTensor, Result};
 
 const LN_EPS: f32 = 1e-6;
@@ -629,6 +629,39 @@ impl GpuMft {
         let t = Tensor::from_vec(out, (b, req.frames, cols), &Device::Cpu).map_err(from_candle)?;
         let activation_bytes = plan.bytes + (phi_table.len() + sigma_table.len() + x.len() + fmask.len() + 1) as u64 * 4;
         Ok((t, SampleStats { setup_s, run_s, activation_bytes }))
+    }
+
+    /// Where the device time of one Euler step goes: the step's recorded dispatches grouped
+    /// by kernel kind, each group submitted on its own `reps` times and waited for. Returns
+    /// (kernel, dispatches per step, seconds per step) in [`Op::ALL`] order, kinds the step does
+    /// not use left out. The values computed are meaningless (kinds run out of order); only
+    /// the times are.
+    pub async fn profile_step_async(&self, req: &SampleRequest, reps: usize) -> Result<Vec<(Op, usize, f64)>> {
+        let g = &self.gpu;
+        let (p, b, lambdas) = self.prepare_request(req)?;
+        let cols = self.cfg.feature_dim;
+        let len = b * p.ntok * self.cfg.frames_per_token * cols;
+        let x = g.zeros(len, "x_state")?;
+        let sigma_cur = g.upload(&[0.5], "sigma")?;
+        let plan = self.plan(&p, Some(&StepState { x: &x, sigma: &sigma_cur }))?;
+        let fmask = g.upload(&p.frame_mask[..len / cols], "frame_mask")?;
+        let euler = g.cfg_euler(&plan.v, &fmask, &x, &plan.x_in, len, cols, req.guidance.passes(), lambdas.0, lambdas.1, 0.1)?;
+        let mut all: Vec<&Dispatch> = plan.dispatches.iter().collect();
+        all.push(&euler);
+        let mut out = Vec::new();
+        for op in Op::ALL {
+            let group: Vec<&Dispatch> = all.iter().copied().filter(|d| d.op() == op).collect();
+            if group.is_empty() {
+                continue;
+            }
+            g.run_async(&group).await?; // warm-up
+            let t0 = web_time::Instant::now();
+            for _ in 0..reps.max(1) {
+                g.run_async(&group).await?;
+            }
+            out.push((op, group.len(), t0.elapsed().as_secs_f64() / reps.max(1) as f64));
+        }
+        Ok(out)
     }
 
     /// Stacks the passes of a request along the batch exactly as `mft::sample` does in

@@ -66,9 +66,17 @@ impl GpuEngine {
     /// Opens the first adapter of `choice` that has what the kernels need and uploads the
     /// model's weights (`mft.f16.safetensors` of the web model directory, converted to f32).
     /// The error text is the reason to show beside the CPU fallback.
-    pub async fn open(config: &MftConfig, mft_f16: &[u8], choice: gpu::BackendChoice) -> std::result::Result<GpuEngine, String> {
+    ///
+    /// A software adapter (device type CPU: SwiftShader in a browser without a GPU, lavapipe
+    /// natively) is refused unless `allow_software`: in headless Chromium an mft-tiny sample
+    /// (196 frames, 10 steps, CFG) took 38.1 s on SwiftShader's WebGPU against 1.2 s on the
+    /// wasm CPU path (`crates/gpu/tests/web_model.rs`).
+    pub async fn open(config: &MftConfig, mft_f16: &[u8], choice: gpu::BackendChoice, allow_software: bool) -> std::result::Result<GpuEngine, String> {
         let g = gpu::Gpu::new_async(choice).await.map_err(|e| e.to_string())?;
         let adapter = g.adapter().clone();
+        if adapter.device_type == "Cpu" && !allow_software {
+            return Err(format!("{} is a software adapter (no GPU): the candle CPU path is faster", adapter.name));
+        }
         let weights = convert_safetensors(mft_f16, DType::F32).map_err(|e| e.to_string())?;
         let model = gpu::GpuMft::from_bytes(g, config, &weights).map_err(|e| format!("{}: {e}", adapter.name))?;
         let kind = match adapter.backend.as_str() {
@@ -199,7 +207,7 @@ mod tests {
         if std::env::var("MOTIONLAB_GPU_TESTS").as_deref() == Ok("skip") {
             return None;
         }
-        Some(pollster::block_on(GpuEngine::open(&m.config, f16, gpu::BackendChoice::Auto)).expect("a GPU adapter (lavapipe in CI)"))
+        Some(pollster::block_on(GpuEngine::open(&m.config, f16, gpu::BackendChoice::Auto, true)).expect("a GPU adapter (lavapipe in CI)"))
     }
 
     #[test]
@@ -248,15 +256,23 @@ mod tests {
     #[test]
     fn no_adapter_is_a_reason_for_the_cpu_path() {
         let (m, f16) = web_model();
-        let r = pollster::block_on(GpuEngine::open(&m.config, &f16, gpu::BackendChoice::Only(gpu::wgpu::Backends::empty())));
+        let r = pollster::block_on(GpuEngine::open(&m.config, &f16, gpu::BackendChoice::Only(gpu::wgpu::Backends::empty()), true));
         let reason = r.err().expect("no backend, no adapter");
         assert!(reason.contains("no GPU adapter"), "{reason}");
         let info = BackendInfo::cpu(reason);
         assert!(!info.is_gpu());
         assert!(info.to_json().contains("\"name\":\"CPU (candle)\""), "{}", info.to_json());
-        // A damaged shard is a reason too, not a panic.
+        // A damaged shard is a reason too, not a panic; a software adapter is refused unless allowed.
         if std::env::var("MOTIONLAB_GPU_TESTS").as_deref() != Ok("skip") {
-            let r = pollster::block_on(GpuEngine::open(&m.config, &f16[..f16.len() / 2], gpu::BackendChoice::Auto));
+            let soft = gpu::Gpu::new(gpu::BackendChoice::Auto).unwrap().adapter().device_type == "Cpu";
+            let r = pollster::block_on(GpuEngine::open(&m.config, &f16, gpu::BackendChoice::Auto, false));
+            if soft {
+                let reason = r.err().expect("software adapters are refused by default");
+                assert!(reason.contains("software adapter"), "{reason}");
+            } else {
+                assert!(r.is_ok());
+            }
+            let r = pollster::block_on(GpuEngine::open(&m.config, &f16[..f16.len() / 2], gpu::BackendChoice::Auto, true));
             assert!(r.is_err());
         }
     }

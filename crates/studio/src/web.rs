@@ -77,15 +77,17 @@ impl Studio {
 
     /// Tries the GPU backend (after `load`): a WebGPU adapter with the limits the kernels need,
     /// and the weights uploaded. Resolves to the backend JSON (see [`Studio::backend`]); on any
-    /// failure the CPU path stays in use and the JSON's `reason` says why.
-    pub fn init_gpu(&self) -> js_sys::Promise {
+    /// failure the CPU path stays in use and the JSON's `reason` says why. A software adapter
+    /// (SwiftShader, no GPU) is refused unless `allow_software` (it is ~30x slower than the
+    /// CPU path; for tests).
+    pub fn init_gpu(&self, allow_software: bool) -> js_sys::Promise {
         let state = self.gpu.clone();
         let config = self.manifest.config.clone();
         wasm_bindgen_futures::future_to_promise(async move {
             let weights = state.borrow_mut().weights.take();
             let info = match weights {
                 None => BackendInfo::cpu("the model is not loaded yet"),
-                Some(w) => match GpuEngine::open(&config, &w, gpu::BackendChoice::Auto).await {
+                Some(w) => match GpuEngine::open(&config, &w, gpu::BackendChoice::Auto, allow_software).await {
                     Ok(e) => {
                         let info = e.info().clone();
                         state.borrow_mut().engine = Some(Rc::new(e));
