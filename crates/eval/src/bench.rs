@@ -522,12 +522,14 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
     idx.truncate(c.opts.style);
     let columns: Vec<String> = ["SRA", "CRA", "TSI", "FID"].map(String::from).to_vec();
     let mut rows = Vec::new();
+    let mut style_real: Option<metrics::FidReference> = None;
     if !idx.is_empty() {
         let want_style: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
         let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
         let styles: HashSet<usize> = want_style.iter().copied().collect();
         let real: Vec<&[FeatureRow]> = c.set.test.iter().filter(|cl| cl.single && cl.style.is_some_and(|s| styles.contains(&s))).map(|cl| cl.features.as_slice()).collect();
         let real_ref = metrics::FidReference::new(&c.embed(&real)?).ok();
+        style_real = real_ref.clone();
         let score = |rows: &[&[FeatureRow]]| -> Result<BTreeMap<String, f64>> {
             let mut m = BTreeMap::new();
             insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(rows)?, &want_style)?);
@@ -542,10 +544,45 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
         let sources: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].features.as_slice()).collect();
         rows.push(row("source itself", sources.len(), score(&sources)?, None));
     }
-    if has_style {
-        rows.push(row("model", 0, BTreeMap::new(), Some("not available: the style encoder's embedding is not wired into the evaluator yet".into())));
-    } else {
+    if !has_style {
         rows.push(row("model", 0, BTreeMap::new(), Some("not available: checkpoint has no style encoder".into())));
+    } else if !idx.is_empty() {
+        // Content clip through the source stream, the style clip's embedding as the style.
+        let mut gen = Vec::new();
+        let mut refused = None;
+        for (n, &k) in idx.iter().enumerate() {
+            let p = &c.set.test_pairs[k];
+            let content = &c.set.test[p.source].features;
+            let content = &content[..content.len().min(MAX_FRAMES)];
+            let style_rows = &c.set.test[p.style.unwrap_or(0)].features;
+            let emb = c.gen.style_embedding(style_rows)?;
+            let req = Request { source: Some(content.to_vec()), style: Some(emb), frames: clamp_frames(content.len()), steps: c.opts.steps, seed: c.seed(9, n), ..Default::default() };
+            match c.generate(Task::StyleTransfer, &req) {
+                Ok(r) => gen.push(r),
+                Err(EvalError::Train(e)) => {
+                    refused = Some(e.to_string());
+                    break;
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        match refused {
+            Some(why) => rows.push(row("model", 0, BTreeMap::new(), Some(format!("not available: {why}")))),
+            None => {
+                let g: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
+                let want_style: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
+                let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
+                let mut m = BTreeMap::new();
+                insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(&g)?, &want_style)?);
+                insert(&mut m, "CRA", metrics::accuracy(&c.ev.classify_content(&g)?, &want_content)?);
+                let tsi: Vec<f64> = g.iter().zip(&idx).map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints)).collect::<Result<_>>()?;
+                insert(&mut m, "TSI", mean(tsi.into_iter()));
+                if let Some(r) = &style_real {
+                    insert(&mut m, "FID", r.fid(&c.embed(&g)?).unwrap_or(f64::NAN));
+                }
+                rows.push(row("model", g.len(), m, None));
+            }
+        }
     }
     Ok(Section {
         name: "Style transfer".into(),
@@ -625,7 +662,7 @@ pub struct BenchInputs<'a> {
 
 /// Total samples a run generates (for the progress bar).
 pub fn planned_samples(o: &BenchOptions) -> usize {
-    o.text + o.mm_texts * o.mm_gens + 2 * o.trajectory + 3 * o.inbetween + 2 * o.edit
+    o.text + o.mm_texts * o.mm_gens + 2 * o.trajectory + 3 * o.inbetween + 2 * o.edit + o.style
 }
 
 /// Runs every section and returns the report.
@@ -696,7 +733,7 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     }
     sections.push(edit_section(&mut c, 8, Task::TextEdit)?);
     sections.push(edit_section(&mut c, 10, Task::TrajectoryEdit)?);
-    let has_style = train::checkpoint::style_encoder_files(inp.checkpoint_dir).is_some();
+    let has_style = inp.generator.style_encoder.is_some();
     sections.push(style_section(&mut c, has_style)?);
     c.pb.finish_and_clear();
     let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();
