@@ -337,6 +337,9 @@ fn control_metrics(m: &mut BTreeMap<String, f64>, motions: &[Vec<Pose>], hints: 
     Ok(())
 }
 
+/// The hint mask of sample `k` of `frames` frames.
+type MaskFn<'a> = dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]> + 'a;
+
 /// Trajectory generation (with text) or in-betweening (with text): hint from the test clip's
 /// joints on `mask_of(i, frames)`.
 #[allow(clippy::too_many_arguments)]
@@ -348,7 +351,7 @@ fn hinted_section(
     name: String,
     protocol: String,
     error_name: &str,
-    mask_of: &dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]>,
+    mask_of: &MaskFn<'_>,
 ) -> Result<Section> {
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
     let picked = c.pick_captioned(n, &mut rng);
@@ -833,7 +836,7 @@ mod tests {
                 r("model", &[("FID", 2.0), ("Diversity", 6.0), ("MultiModality", 1.0), ("R@3", 0.85)]),
             ],
         };
-        let f = floor_checks(&[text.clone()]);
+        let f = floor_checks(std::slice::from_ref(&text));
         assert!(f[0].pass, "second clause: {}", f[0].detail);
         let mut worse = text;
         worse.rows[2].metrics.insert("R@3".into(), 0.5);
