@@ -1,11 +1,14 @@
-// Page glue: DOM, controls, Canvas 2D viewport. Model, sampling, BVH/JSON and share links are
-// in the wasm module (crates/studio). Nothing read from a link or a file is inserted as HTML.
-import init, { Studio, import_bvh, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
+// Page glue: DOM, controls, camera input. The 3D viewport (wgpu: WebGPU, else WebGL2), model,
+// sampling, BVH/JSON, mapping reports and share links are in the wasm module (crates/studio);
+// a Canvas-2D drawing remains for browsers where neither WebGPU nor WebGL2 starts. Nothing read
+// from a link or a file is inserted as HTML (textContent only).
+import init, { Studio, create_viewport, import_bvh_report, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
 
 const $ = (id) => document.getElementById(id);
 const J = 22, FPS = 20;
 const CHAIN = [[0, 2, 5, 8, 11], [0, 1, 4, 7, 10], [0, 3, 6, 9, 12, 15], [9, 14, 17, 19, 21], [9, 13, 16, 18, 20]];
-const state = { ready: false, frame: 0, frames: 0, playing: true, lastGenMs: null, generations: 0, drawn: 0, error: null, firstMotionMs: null };
+const state = { ready: false, frame: 0, frames: 0, playing: true, lastGenMs: null, generations: 0, drawn: 0, error: null, firstMotionMs: null,
+  viewport: null, viewportWhy: '', rendered: 0, cacheHits: 0, cacheStored: 0, report: null, importError: null };
 window.__studio = state;
 const t0 = performance.now();
 
@@ -16,6 +19,8 @@ let path = [];           // sketched pelvis path [[x, z], ...]
 const history = [];      // {motion, recipe, label}
 let historyIndex = -1;
 let cancelRequested = false;
+let sceneVersion = 0;    // bumped when a motion or a condition shown in the viewport changes
+const params = new URLSearchParams(location.search);
 
 function showMessage(text) {
   const m = $('message');
@@ -40,34 +45,84 @@ async function fetchWithProgress(url, expected, onBytes) {
   return buf;
 }
 
+// Model files are kept in the Cache API under their sha256, so a second visit reads them
+// from disk; the wasm side checks every file's sha256 again when it loads them.
+const CACHE = 'motionlab-models-v1';
+async function openCache() {
+  try { return self.caches ? await caches.open(CACHE) : null; } catch { return null; }
+}
+async function fetchCached(cache, url, f, onBytes) {
+  const key = new URL(`${url}?sha256=${f.sha256}`, location.href).href;
+  if (cache) {
+    try {
+      const hit = await cache.match(key);
+      if (hit) {
+        const b = new Uint8Array(await hit.arrayBuffer());
+        if (b.length === f.bytes) { onBytes(b.length); state.cacheHits += 1; return { bytes: b, key, cached: true }; }
+        await cache.delete(key);
+      }
+    } catch { /* a broken cache entry: fetch again */ }
+  }
+  const b = await fetchWithProgress(url, f.bytes, onBytes);
+  if (cache) {
+    try { await cache.put(key, new Response(b, { headers: { 'content-type': 'application/octet-stream' } })); state.cacheStored += 1; } catch { /* quota: not cached */ }
+  }
+  return { bytes: b, key, cached: false };
+}
+
 async function loadModel() {
-  const params = new URLSearchParams(location.search);
   const name = (params.get('model') || 'default').replace(/[^A-Za-z0-9_.-]/g, '');
   const base = `web/models/${name}/`;
-  const mr = await fetch(base + 'manifest.json');
+  const mr = await fetch(base + 'manifest.json', { cache: 'no-cache' });
   if (!mr.ok) throw new Error(`no model at ${base} (run: motionlab export-web)`);
   studio = new Studio(new Uint8Array(await mr.arrayBuffer()));
   const files = JSON.parse(studio.files());
   const desc = JSON.parse(studio.describe());
   const total = files.reduce((a, f) => a + f.bytes, 0);
-  let got = 0;
   const bar = $('loadbar');
-  const out = {};
-  for (const f of files) {
-    out[f.name] = await fetchWithProgress(base + f.name, f.bytes, (n) => {
-      got += n; bar.value = got / total;
-      $('loadtext').textContent = `Loading ${desc.name}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`;
-    });
+  let cache = await openCache();
+  for (let attempt = 0; ; attempt++) {
+    let got = 0;
+    const out = {};
+    const keys = new Set();
+    let fromCache = 0;
+    for (const f of files) {
+      const r = await fetchCached(cache, base + f.name, f, (n) => {
+        got += n; bar.value = got / total;
+        $('loadtext').textContent = `Loading ${desc.name}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`;
+      });
+      out[f.name] = r.bytes; keys.add(r.key); if (r.cached) fromCache += 1;
+    }
+    $('loadtext').textContent = 'Preparing model…';
+    await new Promise((r) => setTimeout(r, 0));
+    try {
+      studio.load(out['mft.f16.safetensors'], out['stats.safetensors'], out['instructions.safetensors'],
+        out['minilm/model.f16.safetensors'], out['minilm/tokenizer.json'], out['minilm/config.json']);
+    } catch (e) {
+      // A damaged cached copy: drop the cache and download once more.
+      if (fromCache > 0 && attempt === 0) { await caches.delete(CACHE); cache = await openCache(); continue; }
+      throw e;
+    }
+    if (cache) {           // forget other versions of this model's files
+      const prefix = new URL(base, location.href).href;
+      try { for (const req of await cache.keys()) if (req.url.startsWith(prefix) && !keys.has(req.url)) await cache.delete(req); } catch { /* best effort */ }
+    }
+    break;
   }
-  $('loadtext').textContent = 'Preparing model…';
-  await new Promise((r) => setTimeout(r, 0));
-  studio.load(out['mft.f16.safetensors'], out['stats.safetensors'], out['instructions.safetensors'],
-    out['minilm/model.f16.safetensors'], out['minilm/tokenizer.json'], out['minilm/config.json']);
   $('loading').hidden = true;
-  const trained = desc.trained ? '' : ' · untrained weights';
-  $('badge').textContent = `backend: CPU (candle, wasm) · ${desc.name}${trained}`;
   state.ready = true;
   state.model = desc;
+  updateBadge();
+}
+
+function updateBadge() {
+  const parts = [];
+  if (state.model) parts.push('backend: CPU (candle, wasm)');
+  else parts.push('backend: loading…');
+  if (state.viewport) parts.push(`viewport: ${state.viewport}${view.adapter ? ` (${view.adapter})` : ''}`);
+  if (state.model) parts.push(`${state.model.name}${state.model.trained ? '' : ' · untrained weights'}`);
+  $('badge').textContent = parts.join(' · ');
+  $('badge').dataset.viewport = state.viewport || '';
 }
 
 // ---------- recipe ----------
@@ -87,6 +142,12 @@ function recipeFromControls() {
     r.path = path.map((p, i) => [Math.round(i * (frames - 1) / (n - 1)), p[0], p[1]]);
   }
   return r;
+}
+
+// Pinned frames shown as keyframe markers (while an in-betweening task is chosen).
+function shownKeyframes() {
+  if ($('task').value !== 'inbetween') return [];
+  return $('keyframes').value.split(',').map((x) => parseInt(x.trim(), 10)).filter((n) => Number.isFinite(n) && n >= 0 && n < state.frames);
 }
 
 function applyRecipe(r) {
@@ -135,7 +196,7 @@ async function generate() {
 
 // ---------- history ----------
 function setCurrent(m) {
-  current = m; state.frames = m ? m.length / (J * 3) : 0; state.frame = 0;
+  current = m; state.frames = m ? m.length / (J * 3) : 0; state.frame = 0; sceneVersion += 1;
   $('scrub').max = Math.max(0, state.frames - 1); $('scrub').value = 0;
 }
 function pushHistory(motion, recipe, label) {
@@ -155,7 +216,7 @@ function renderHistory() {
 function undo() {
   if (historyIndex <= 0) return;
   historyIndex -= 1; const h = history[historyIndex];
-  setCurrent(h.motion); applyRecipe(h.recipe); source = null; renderHistory();
+  setCurrent(h.motion); applyRecipe(h.recipe); source = null; sceneVersion += 1; renderHistory();
 }
 
 // ---------- share links ----------
@@ -187,13 +248,30 @@ function openLink() {
 }
 
 // ---------- import / export ----------
+// The mapping report of a dropped or imported BVH, as text (what `motionlab inspect` prints).
+function showReport(text, isError) {
+  const box = $('reportbox');
+  $('report').textContent = text;           // text only: the file is untrusted
+  box.classList.toggle('error', isError);
+  box.hidden = !text;
+}
 async function importFile(file) {
+  const name = String(file.name || 'file').slice(0, 100);
   try {
     if (file.size > 50e6) throw new Error('file is larger than 50 MB');
-    const m = import_bvh(await file.text());
+    const imp = import_bvh_report(await file.text(), name);
+    const report = imp.report();
+    const m = imp.motion();
+    state.report = report; state.importError = null;
+    showReport(report.text, false);
     source = m;
-    pushHistory(m, { task: 'import', text: file.name.slice(0, 100) }, `imported ${file.name}`.slice(0, 60));
-  } catch (e) { showMessage(`Could not import ${file.name}: ${e.message || e}`); }
+    pushHistory(m, { task: 'import', text: name }, `imported ${name}`.slice(0, 60));
+  } catch (e) {
+    const msg = `Could not import ${name}: ${e.message || e}`;
+    state.importError = msg; state.report = null;
+    showReport(msg, true);
+    showMessage(msg);
+  }
 }
 function download(name, text) {
   const a = document.createElement('a');
@@ -201,10 +279,65 @@ function download(name, text) {
   a.download = name; a.click(); setTimeout(() => URL.revokeObjectURL(a.href), 1000);
 }
 
-// ---------- viewport (Canvas 2D, perspective camera) ----------
+// ---------- viewport ----------
+// The camera is the page's (orbit with the mouse, zoom with the wheel, follows the pelvis); the
+// 3D viewport and the 2D fallback project with the same eye and vertical field of view (0.9 rad).
 const cam = { yaw: 0.6, pitch: 0.35, dist: 5, target: [0, 0.9, 0] };
-const canvas = $('viewport');
-const ctx = canvas.getContext('2d');
+let canvas = $('viewport');
+let ctx = null;                 // Canvas 2D context (fallback only)
+const view = { gpu: null, adapter: '', uploaded: -1, key: '' };
+
+// A canvas keeps the first kind of context it gave out: each new try gets a fresh canvas.
+function freshCanvas() {
+  const fresh = canvas.cloneNode(false);
+  canvas.replaceWith(fresh); canvas = fresh;
+  if (wiredCanvas) wireCanvas();
+}
+
+async function setupViewport(skip = []) {
+  const wanted = (params.get('viewport') || 'auto').toLowerCase();
+  const order = (wanted === 'webgpu' || wanted === 'webgl2') ? [wanted] : wanted === '2d' ? [] : ['webgpu', 'webgl2'];
+  const why = [];
+  view.gpu = null; view.key = ''; view.uploaded = -1;
+  for (const kind of order.filter((k) => !skip.includes(k))) {
+    let pending = Promise.reject(new Error('not started'));
+    pending.catch(() => {});
+    try {
+      // A browser can leave a WebGPU device hanging: give each backend a few seconds.
+      pending = create_viewport(canvas, kind);
+      let timer;
+      const vp = await Promise.race([pending, new Promise((_, reject) => { timer = setTimeout(() => reject(new Error(`${kind}: no answer in 5 s`)), 5000); })]);
+      clearTimeout(timer);
+      if (!vp) throw new Error(`${kind}: no viewport`);
+      view.gpu = vp; view.adapter = vp.adapter(); state.viewport = vp.backend(); state.viewportSamples = vp.samples();
+      break;
+    } catch (e) {
+      why.push(String(e.message || e)); freshCanvas();
+      pending.then((late) => late.free()).catch(() => {});   // one that answers after its time is dropped
+    }
+  }
+  if (wanted === '2d') why.push('the 2D view was asked for (?viewport=2d)');
+  state.viewportWhy = why.join('; ');
+  if (!view.gpu) {
+    ctx = canvas.getContext('2d'); view.adapter = '';
+    state.viewport = '2D';
+    const note = $('viewnote');
+    note.textContent = `3D viewport unavailable: ${state.viewportWhy}. Showing a simple 2D view instead.`;
+    note.hidden = false;
+  } else if (why.length) console.info(`viewport: ${state.viewport} (${why.join('; ')})`);
+  updateBadge();
+}
+
+// The browser took the device away while drawing: try the remaining backends on a fresh canvas.
+let recovering = false;
+async function recoverViewport() {
+  if (recovering) return;
+  recovering = true;
+  const lostKind = state.viewport === 'WebGPU' ? 'webgpu' : 'webgl2';
+  view.gpu = null; freshCanvas();
+  await setupViewport(lostKind === 'webgpu' ? ['webgpu'] : ['webgpu', 'webgl2']);
+  recovering = false;
+}
 
 function basis() {
   const cp = Math.cos(cam.pitch), sp = Math.sin(cam.pitch), cy = Math.cos(cam.yaw), sy = Math.sin(cam.yaw);
@@ -249,10 +382,32 @@ function drawShadow(m, f, B) {
   ctx.fillStyle = g; ctx.save(); ctx.translate(c[0], c[1]); ctx.scale(1, 0.4); ctx.translate(-c[0], -c[1]);
   ctx.beginPath(); ctx.arc(c[0], c[1], 0.45 * c[3] / c[2], 0, 7); ctx.fill(); ctx.restore();
 }
+function drawGpu() {
+  const vp = view.gpu;
+  if (vp.is_lost()) { recoverViewport(); return; }
+  const dpr = Math.min(window.devicePixelRatio || 1, 2);
+  const w = Math.max(1, Math.round(canvas.clientWidth * dpr)), h = Math.max(1, Math.round(w * 560 / 900));
+  if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; vp.resize(w, h); }
+  if (view.uploaded !== sceneVersion) {
+    vp.set_target(current || new Float32Array(0));
+    vp.set_source(source && source !== current ? source : new Float32Array(0));
+    vp.set_path(new Float32Array(path.flat()));
+    vp.set_keyframes(new Uint32Array(shownKeyframes()));
+    view.uploaded = sceneVersion;
+  }
+  vp.set_camera(cam.yaw, cam.pitch, cam.dist, cam.target[0], cam.target[1], cam.target[2]);
+  const key = `${state.frame}|${cam.yaw}|${cam.pitch}|${cam.dist}|${cam.target.join(',')}|${sceneVersion}|${w}x${h}`;
+  if (key !== view.key && vp.render(state.frame)) { view.key = key; state.rendered += 1; }
+}
+
 function draw() {
+  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], 0.9, p[2]]; }
+  $('framecounter').textContent = `${state.frames ? state.frame + 1 : 0} / ${state.frames}`;
+  if (view.gpu) { drawGpu(); return; }
+  if (recovering) return;
+  if (!ctx) return;
   ctx.clearRect(0, 0, canvas.width, canvas.height);
   state.drawn = 0;
-  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], 0.9, p[2]]; }
   const B = basis();
   ctx.strokeStyle = '#b0b8bd'; ctx.lineWidth = 1;
   const cx = Math.round(cam.target[0]), cz = Math.round(cam.target[2]);
@@ -271,9 +426,13 @@ function draw() {
   if (current && state.frames > 0) {
     drawShadow(current, state.frame, B);
     drawFigure(current, state.frame, B, 1, '#c62828');
-    if (state.recipeKeyframes) { /* keyframe markers drawn via pinned frames below */ }
+    ctx.strokeStyle = '#2e7d32'; ctx.lineWidth = 3;          // keyframe markers: crosses on the floor
+    for (const k of shownKeyframes()) {
+      const q = joint(current, k, 0), a = project([q[0] - 0.1, 0.01, q[2]], B), b = project([q[0] + 0.1, 0.01, q[2]], B);
+      const c = project([q[0], 0.01, q[2] - 0.1], B), d = project([q[0], 0.01, q[2] + 0.1], B);
+      if (a && b && c && d) { ctx.beginPath(); ctx.moveTo(a[0], a[1]); ctx.lineTo(b[0], b[1]); ctx.moveTo(c[0], c[1]); ctx.lineTo(d[0], d[1]); ctx.stroke(); }
+    }
   }
-  $('framecounter').textContent = `${state.frames ? state.frame + 1 : 0} / ${state.frames}`;
 }
 
 let last = performance.now(), acc = 0;
@@ -302,20 +461,27 @@ function floorPoint(ev) {
   return [B.eye[0] + t * d[0], B.eye[2] + t * d[2]];
 }
 
-function wire() {
+let wiredCanvas = false;
+function wireCanvas() {
+  wiredCanvas = true;
   let drag = null;
   canvas.addEventListener('pointerdown', (e) => {
-    if (e.shiftKey) { const p = floorPoint(e); path = p ? [p] : []; drag = 'sketch'; } else drag = [e.clientX, e.clientY];
+    if (e.shiftKey) { const p = floorPoint(e); path = p ? [p] : []; sceneVersion += 1; drag = 'sketch'; } else drag = [e.clientX, e.clientY];
     canvas.setPointerCapture(e.pointerId);
   });
   canvas.addEventListener('pointermove', (e) => {
-    if (drag === 'sketch') { const p = floorPoint(e); if (p) path.push(p); }
+    if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); sceneVersion += 1; } }
     else if (drag) { cam.yaw -= (e.clientX - drag[0]) * 0.01; cam.pitch = Math.min(1.4, Math.max(0.05, cam.pitch + (e.clientY - drag[1]) * 0.01)); drag = [e.clientX, e.clientY]; }
   });
   canvas.addEventListener('pointerup', () => { drag = null; });
   canvas.addEventListener('wheel', (e) => { e.preventDefault(); cam.dist = Math.min(30, Math.max(1.5, cam.dist * Math.exp(e.deltaY * 0.001))); }, { passive: false });
   canvas.addEventListener('dragover', (e) => e.preventDefault());
   canvas.addEventListener('drop', (e) => { e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) importFile(f); });
+}
+
+function wire() {
+  $('task').addEventListener('change', () => { sceneVersion += 1; });
+  $('keyframes').addEventListener('input', () => { sceneVersion += 1; });
   $('bvhfile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f); });
   $('generate').onclick = generate;
   $('cancel').onclick = () => { cancelRequested = true; };
@@ -335,9 +501,18 @@ function wire() {
 async function main() {
   wire();
   $('play').textContent = 'Pause';
-  requestAnimationFrame(tick);
   try {
     await init();
+  } catch (e) {
+    state.error = String(e.message || e);
+    showMessage(`Could not start: ${state.error}`);
+  }
+  if (!state.error) await setupViewport();
+  else { ctx = canvas.getContext('2d'); state.viewport = '2D'; updateBadge(); }
+  wireCanvas();
+  requestAnimationFrame(tick);
+  if (state.error) return;
+  try {
     openLink();
     await loadModel();
   } catch (e) {
@@ -346,5 +521,6 @@ async function main() {
   }
 }
 // Test hooks (read-only state plus the two actions a test drives).
-window.__studioApi = { generate, share, undo, exportBvh: () => export_bvh(current), current: () => current };
+window.__studioApi = { generate, share, undo, exportBvh: () => export_bvh(current), current: () => current,
+  setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); sceneVersion += 1; } };
 main();

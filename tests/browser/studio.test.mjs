@@ -1,10 +1,12 @@
 // Headless Chromium tests of the studio page. Needs: web/pkg/ (wasm-bindgen output) and a web
 // model directory web/models/$STUDIO_MODEL (default test-tiny, e.g. `motionlab export-web
-// --random mft-tiny -o web/models/test-tiny`). Serves the repository root with python3's
+// --random mft-tiny -o web/models/test-tiny`), and the shared data ($MOTIONLAB_SHARED, default
+// ../shared beside the repository) for a real BVH. Serves the repository root with python3's
 // http.server. Screenshots go to $STUDIO_SCREENSHOTS (default tests/browser/screenshots).
 import { chromium } from 'playwright-core';
 import { spawn } from 'node:child_process';
-import { mkdirSync } from 'node:fs';
+import { mkdirSync, readFileSync } from 'node:fs';
+import { inflateSync } from 'node:zlib';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 
@@ -13,6 +15,7 @@ const root = path.resolve(here, '../..');
 const model = process.env.STUDIO_MODEL || 'test-tiny';
 const shots = process.env.STUDIO_SCREENSHOTS || path.join(here, 'screenshots');
 const port = Number(process.env.STUDIO_PORT || 8799);
+const shared = process.env.MOTIONLAB_SHARED || path.resolve(root, '../shared');
 mkdirSync(shots, { recursive: true });
 
 let failures = 0;
@@ -35,6 +38,7 @@ async function openPage(url) {
   let bytes = 0;
   page.on('console', (m) => { if (m.type() === 'error') errors.push(m.text()); });
   page.on('pageerror', (e) => errors.push(String(e)));
+  page.on('crash', () => { errors.push('the page crashed'); console.log(`info page crashed: ${url}`); });
   page.on('response', (r) => { const n = Number(r.headers()['content-length'] || 0); bytes += n; });
   const t0 = Date.now();
   await page.goto(url);
@@ -52,13 +56,70 @@ async function generate(page, task, text, steps, seconds) {
   return page.evaluate(() => ({ ...window.__studio, message: document.getElementById('message').hidden ? '' : document.getElementById('message').textContent }));
 }
 
-// Counts pixels of the figure's colour (red) on the viewport canvas.
-const figurePixels = (page) => page.$eval('#viewport', (c) => {
-  const d = c.getContext('2d').getImageData(0, 0, c.width, c.height).data;
-  let n = 0;
-  for (let i = 0; i < d.length; i += 4) if (d[i] > 150 && d[i + 1] < 80 && d[i + 2] < 80 && d[i + 3] > 200) n++;
-  return n;
-});
+// PNG (8-bit RGB or RGBA, as Chromium writes screenshots) → RGBA pixels.
+function decodePng(buf) {
+  let off = 8, w = 0, h = 0, depth = 0, type = 0;
+  const idat = [];
+  while (off < buf.length) {
+    const len = buf.readUInt32BE(off), kind = buf.toString('ascii', off + 4, off + 8), data = buf.subarray(off + 8, off + 8 + len);
+    if (kind === 'IHDR') { w = data.readUInt32BE(0); h = data.readUInt32BE(4); depth = data[8]; type = data[9]; if (data[12] !== 0) throw new Error('interlaced PNG'); }
+    else if (kind === 'IDAT') idat.push(data);
+    else if (kind === 'IEND') break;
+    off += 12 + len;
+  }
+  if (depth !== 8 || (type !== 6 && type !== 2)) throw new Error(`PNG depth ${depth} colour type ${type} not handled`);
+  const bpp = type === 6 ? 4 : 3, stride = w * bpp, raw = inflateSync(Buffer.concat(idat));
+  const out = Buffer.alloc(w * h * 4);
+  let prev = Buffer.alloc(stride);
+  for (let y = 0; y < h; y++) {
+    const filter = raw[y * (stride + 1)], line = raw.subarray(y * (stride + 1) + 1, (y + 1) * (stride + 1)), cur = Buffer.alloc(stride);
+    for (let x = 0; x < stride; x++) {
+      const a = x >= bpp ? cur[x - bpp] : 0, b = prev[x], c = x >= bpp ? prev[x - bpp] : 0;
+      let v = line[x];
+      if (filter === 1) v += a; else if (filter === 2) v += b; else if (filter === 3) v += (a + b) >> 1;
+      else if (filter === 4) { const p = a + b - c, pa = Math.abs(p - a), pb = Math.abs(p - b), pc = Math.abs(p - c); v += pa <= pb && pa <= pc ? a : (pb <= pc ? b : c); }
+      cur[x] = v & 255;
+    }
+    for (let x = 0; x < w; x++) for (let k = 0; k < 4; k++) out[(y * w + x) * 4 + k] = k < bpp ? cur[x * bpp + k] : 255;
+    prev = cur;
+  }
+  return { w, h, data: out };
+}
+
+// Pixel statistics of the viewport as the screen shows it (a screenshot of the element works for
+// WebGPU, WebGL2 and 2D canvases alike): figure-red pixels, luminance spread, distinct colours.
+async function viewportStats(page, file) {
+  const png = await page.locator('#viewport').screenshot(file ? { path: path.join(shots, file) } : {});
+  const { w, h, data } = decodePng(png);
+  let red = 0, sum = 0, sum2 = 0;
+  const colours = new Set();
+  for (let i = 0; i < w * h * 4; i += 4) {
+    const r = data[i], g = data[i + 1], b = data[i + 2];
+    if (r > 90 && r > 1.6 * g && r > 1.6 * b) red++;
+    const l = 0.3 * r + 0.59 * g + 0.11 * b;
+    sum += l; sum2 += l * l;
+    colours.add((r >> 3) << 10 | (g >> 3) << 5 | (b >> 3));
+  }
+  const n = w * h, mean = sum / n;
+  return { w, h, red, std: Math.sqrt(Math.max(0, sum2 / n - mean * mean)), colours: colours.size };
+}
+
+// Drops a file on the viewport the way a browser does (a drop event with a DataTransfer).
+async function dropFile(page, name, text) {
+  await page.evaluate(([n, t]) => {
+    const dt = new DataTransfer();
+    dt.items.add(new File([t], n, { type: 'text/plain' }));
+    document.getElementById('viewport').dispatchEvent(new DragEvent('drop', { dataTransfer: dt, bubbles: true, cancelable: true }));
+  }, [name, text]);
+}
+
+const badgeViewport = (page) => page.$eval('#badge', (b) => ({ text: b.textContent, kind: b.dataset.viewport }));
+
+// A chain of three joints: a BVH the importer must refuse as not a humanoid.
+const CHAIN_BVH = ['HIERARCHY', 'ROOT Base', '{', '  OFFSET 0 0 0', '  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation',
+  '  JOINT Link1', '  {', '    OFFSET 0 10 0', '    CHANNELS 3 Zrotation Xrotation Yrotation', '    JOINT Link2', '    {', '      OFFSET 0 10 0',
+  '      CHANNELS 3 Zrotation Xrotation Yrotation', '      End Site', '      {', '        OFFSET 0 10 0', '      }', '    }', '  }', '}',
+  'MOTION', 'Frames: 2', 'Frame Time: 0.033333', '0 0 0 0 0 0 0 0 0 0 0 0', '0 0 0 0 10 0 0 0 0 0 0 0', ''].join('\n');
 
 try {
   // 1. Load, generate from text, see a figure.
@@ -66,14 +127,21 @@ try {
   await page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
   const loadMs = Date.now() - t0;
   check(await page.evaluate(() => window.__studio.ready), 'page loads the model');
+  const b1 = await badgeViewport(page);
+  check(['WebGPU', 'WebGL2'].includes(b1.kind) && b1.text.includes(`viewport: ${b1.kind}`), `3D viewport initialises; badge "${b1.text}"`);
+  const why = await page.evaluate(() => window.__studio.viewportWhy);
+  if (why) console.log(`info backends refused before ${b1.kind}: ${why}`);
+  const empty = await viewportStats(page);
+  check(empty.red === 0 && empty.std > 1, `empty viewport: floor and grid, no figure (std ${empty.std.toFixed(1)}, ${empty.red} red pixels)`);
   await page.screenshot({ path: path.join(shots, '1-loaded.png') });
   const s1 = await generate(page, 'text', 'a person walks forward', 4, 4);
   const firstMotionMs = Date.now() - t0;
   check(s1.generations === 1 && !s1.message, `text generation completes (${s1.message || 'no error'})`);
   check(s1.frames === 80, `80 frames for 4 s (got ${s1.frames})`);
   await page.waitForTimeout(300);
-  const px = await figurePixels(page);
-  check(px > 50, `viewport shows the figure (${px} figure pixels)`);
+  const st = await viewportStats(page, '2-viewport-after-generation.png');
+  check(st.red > 200 && st.std > 5 && st.colours > 50, `viewport shows the figure after a generation (${st.red} figure pixels of ${st.w}×${st.h}, luminance std ${st.std.toFixed(1)}, ${st.colours} colours)`);
+  check((await page.evaluate(() => window.__studio.rendered)) > 0, 'the 3D viewport rendered frames');
   const counter = await page.textContent('#framecounter');
   check(/^\d+ \/ 80$/.test(counter), `frame counter reads "${counter}"`);
   const travel = await page.evaluate(() => {
@@ -136,7 +204,73 @@ try {
     if (want === 'damaged') await p3.page.screenshot({ path: path.join(shots, '6-broken-link.png') });
     await p3.page.close();
   }
+  // 7. A real BVH from the shared data, dropped on the viewport: the mapping report appears.
+  const walk = readFileSync(path.join(shared, 'data/bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh'), 'utf8');
+  await dropFile(page, 'dataset-1_walk_active_001.bvh', walk);
+  await page.waitForFunction(() => document.querySelectorAll('#history li').length === 6 || window.__studio.importError, null, { timeout: 30000 });
+  const report = await page.textContent('#report');
+  const visible = await page.evaluate(() => !document.getElementById('reportbox').hidden);
+  check(visible && /^pelvis\s+Hips\s+name$/m.test(report), `dropped BVH shows the mapping report with Hips → pelvis (${report.split('\n').find((l) => l.startsWith('pelvis')) || 'no pelvis row'})`);
+  check(/^unit: /m.test(report) && /^up axis: /m.test(report) && /^frame time: /m.test(report) && /^frames: \d+/m.test(report) && /^duration: /m.test(report) && /^warnings?: /m.test(report),
+    'report names unit, up axis, frame time, frames, duration and warnings');
+  const rep = await page.evaluate(() => window.__studio.report);
+  check(rep && rep.mapping.joints.length === 22 && rep.mapping.joints[0].joint === 'pelvis' && rep.mapping.joints[0].source === 'Hips', 'structured report: 22 rows, pelvis from Hips');
+  await page.waitForTimeout(200);
+  const st2 = await viewportStats(page);
+  check(st2.red > 200, `the dropped walk is drawn (${st2.red} figure pixels)`);
+  await page.screenshot({ path: path.join(shots, '7-bvh-drop-report.png'), fullPage: true });
+
+  // 7b. A non-humanoid BVH shows the importer's error; nothing is added to the history.
+  await dropFile(page, 'chain.bvh', CHAIN_BVH);
+  await page.waitForFunction(() => window.__studio.importError, null, { timeout: 30000 });
+  const err = await page.textContent('#report');
+  const isErr = await page.evaluate(() => document.getElementById('reportbox').classList.contains('error'));
+  check(isErr && err.includes('not a humanoid') && err.includes('chain.bvh'), `non-humanoid BVH shows the error (${err.slice(0, 120)}…)`);
+  check((await page.$$('#history li')).length === 6, 'the refused file is not added to the history');
+  await page.screenshot({ path: path.join(shots, '7b-non-humanoid.png'), fullPage: true });
+  // A file name is shown as text, never as HTML.
+  await dropFile(page, '<img src=x onerror=window.__xss=1>.bvh', CHAIN_BVH);
+  await page.waitForFunction(() => window.__studio.importError && window.__studio.importError.includes('<img'), null, { timeout: 30000 });
+  check((await page.$$('#reportbox img, #message img')).length === 0 && !(await page.evaluate(() => window.__xss)), 'a file name with markup stays text');
+
   check(errors.length === 0, `no console errors on the main page (${errors.join(' | ')})`);
+
+  await p2.page.close();
+  await page.close();
+
+  // 8. The WebGL2 path and the 2D fallback (asked for with ?viewport=), each drawing a dropped BVH.
+  for (const [mode, want] of [['webgl2', 'WebGL2'], ['2d', '2D']]) {
+    const p4 = await openPage(`${base}&viewport=${mode}`);
+    await p4.page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    const b = await badgeViewport(p4.page);
+    check(b.kind === want && b.text.includes(`viewport: ${want}`), `?viewport=${mode}: badge "${b.text}"`);
+    if (want === '2D') check(!(await p4.page.evaluate(() => document.getElementById('viewnote').hidden)), '2D fallback says why the 3D viewport is not used');
+    await dropFile(p4.page, 'walk.bvh', walk);
+    await p4.page.waitForFunction(() => window.__studio.frames > 0 || window.__studio.importError, null, { timeout: 30000 });
+    await p4.page.waitForTimeout(300);
+    const s5 = await viewportStats(p4.page, `8-viewport-${mode}.png`);
+    check(s5.red > 100 && s5.std > 5, `${want} viewport draws the figure (${s5.red} figure pixels, std ${s5.std.toFixed(1)})`);
+    check(p4.errors.length === 0, `no console errors with ?viewport=${mode} (${p4.errors.join(' | ')})`);
+    await p4.page.close();
+  }
+
+  // 9. Second visit: the model files come from the Cache API, not the network.
+  const ctx = await browser.newContext({ viewport: { width: 1300, height: 800 } });
+  const visit = async () => {
+    const pg = await ctx.newPage();
+    let modelBytes = 0;
+    pg.on('response', (r) => { if (r.url().includes(`/web/models/${model}/`) && !r.url().endsWith('manifest.json')) modelBytes += Number(r.headers()['content-length'] || 0); });
+    const t = Date.now();
+    await pg.goto(base);
+    await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    const r = { modelBytes, ms: Date.now() - t, hits: await pg.evaluate(() => window.__studio.cacheHits), stored: await pg.evaluate(() => window.__studio.cacheStored) };
+    await pg.close();
+    return r;
+  };
+  const v1 = await visit(), v2 = await visit();
+  console.log(`info first visit: ${v1.modelBytes} model bytes over the network, ${v1.stored} files cached, ready in ${v1.ms} ms; second visit: ${v2.modelBytes} bytes, ${v2.hits} cache hits, ready in ${v2.ms} ms`);
+  check(v1.modelBytes > 0 && v2.modelBytes === 0 && v2.hits === v1.stored && v2.hits > 0, 'a second visit reads the model from the cache');
+  await ctx.close();
 } catch (e) {
   console.log(`FAIL ${e.stack || e}`);
   failures += 1;

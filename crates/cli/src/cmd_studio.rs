@@ -135,8 +135,58 @@ pub fn build_wasm(root: &Path) -> Result<()> {
         Command::new("wasm-bindgen").args(["--target", "web", "--out-dir"]).arg(root.join("web/pkg")).arg(&wasm),
         "wasm-bindgen",
     )?;
-    let size = std::fs::metadata(root.join("web/pkg/studio_bg.wasm")).map(|m| m.len()).unwrap_or(0);
+    let out = root.join("web/pkg/studio_bg.wasm");
+    let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
     eprintln!("web/pkg/studio_bg.wasm: {size} bytes ({:.0} s)", t0.elapsed().as_secs_f64());
+    optimise_wasm(root, &out)
+}
+
+/// The oldest binaryen whose output of wasm-bindgen 0.2.130 modules loads (108 breaks them).
+const WASM_OPT_MIN_VERSION: u32 = 116;
+
+/// A usable `wasm-opt`: $MOTIONLAB_WASM_OPT, npm's binaryen under tests/browser or the root, then PATH.
+fn find_wasm_opt(root: &Path) -> std::result::Result<(PathBuf, u32), String> {
+    let mut candidates: Vec<PathBuf> = std::env::var_os("MOTIONLAB_WASM_OPT").map(PathBuf::from).into_iter().collect();
+    candidates.push(root.join("tests/browser/node_modules/.bin/wasm-opt"));
+    candidates.push(root.join("node_modules/.bin/wasm-opt"));
+    candidates.push(PathBuf::from("wasm-opt"));
+    let mut seen = Vec::new();
+    for c in candidates {
+        let Ok(o) = Command::new(&c).arg("--version").output() else { continue };
+        let text = String::from_utf8_lossy(&o.stdout).to_string();
+        // "wasm-opt version 132 (version_132)"
+        let v = text.split_whitespace().skip_while(|w| *w != "version").nth(1).and_then(|w| w.parse::<u32>().ok());
+        match v {
+            Some(v) if v >= WASM_OPT_MIN_VERSION => return Ok((c, v)),
+            Some(v) => seen.push(format!("{} is version {v}, older than {WASM_OPT_MIN_VERSION}", c.display())),
+            None => seen.push(format!("{} printed no version", c.display())),
+        }
+    }
+    Err(if seen.is_empty() { "no wasm-opt found".into() } else { seen.join("; ") })
+}
+
+/// Shrinks the wasm with binaryen's `wasm-opt -Oz` when a recent one is installed
+/// (`npm install` in tests/browser brings binaryen 132); otherwise says how to get one and
+/// leaves the module as wasm-bindgen wrote it.
+fn optimise_wasm(root: &Path, wasm: &Path) -> Result<()> {
+    let (tool, version) = match find_wasm_opt(root) {
+        Ok(t) => t,
+        Err(why) => {
+            eprintln!("skipping wasm-opt ({why}); for a smaller download: (cd tests/browser && npm ci), or set MOTIONLAB_WASM_OPT");
+            return Ok(());
+        }
+    };
+    let before = std::fs::metadata(wasm).map(|m| m.len()).unwrap_or(0);
+    let tmp = wasm.with_extension("opt.wasm");
+    eprintln!("wasm-opt {version} -Oz ({})…", tool.display());
+    let t0 = Instant::now();
+    run(
+        Command::new(&tool).arg("-Oz").args(["--enable-bulk-memory", "--enable-nontrapping-float-to-int", "--enable-sign-ext", "--enable-mutable-globals", "--enable-reference-types", "--enable-multivalue"]).arg(wasm).arg("-o").arg(&tmp),
+        "wasm-opt",
+    )?;
+    std::fs::rename(&tmp, wasm).with_context(|| format!("replacing {}", wasm.display()))?;
+    let after = std::fs::metadata(wasm).map(|m| m.len()).unwrap_or(0);
+    eprintln!("web/pkg/studio_bg.wasm: {before} -> {after} bytes after wasm-opt ({:.0} s)", t0.elapsed().as_secs_f64());
     Ok(())
 }
 
@@ -151,6 +201,9 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         bail!("web/pkg/studio.js is missing: run without --no-build first");
     }
     let model_dir = root.join("web/models").join(&a.model);
+    if model_dir.join("manifest.json").is_file() {
+        complete_text_encoder(&model_dir)?;
+    }
     if !model_dir.join("manifest.json").is_file() {
         let default_ckpt = root.join("runs/mft-s");
         let ckpt = a.checkpoint.clone().or_else(|| default_ckpt.join("config.json").is_file().then_some(default_ckpt));
@@ -169,6 +222,36 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         return Ok(());
     }
     serve(&root, a.port, &a.model)
+}
+
+/// A model directory shipped in the repository lists the text encoder's files but does not
+/// carry them (`motionlab text-encoder` makes them again): copies each missing one from the
+/// installed encoder and checks it against the manifest's sha256.
+fn complete_text_encoder(model_dir: &Path) -> Result<()> {
+    use studio::engine::{Manifest, MINILM_CONFIG, MINILM_TOKENIZER, MINILM_WEIGHTS};
+    let mpath = model_dir.join("manifest.json");
+    let manifest = Manifest::from_json(&std::fs::read(&mpath).with_context(|| format!("reading {}", mpath.display()))?)
+        .with_context(|| format!("{}", mpath.display()))?;
+    let minilm = text::weights::default_dir();
+    for (name, src) in [(MINILM_WEIGHTS, text::weights::MODEL_F16), (MINILM_TOKENIZER, text::weights::TOKENIZER), (MINILM_CONFIG, text::weights::CONFIG)] {
+        let dst = model_dir.join(name);
+        if manifest.file(name).is_none() || dst.is_file() {
+            continue;
+        }
+        let from = minilm.join(src);
+        let bytes = std::fs::read(&from).with_context(|| {
+            format!("{} needs the text encoder: run `motionlab text-encoder` first ({} is missing)", model_dir.display(), from.display())
+        })?;
+        manifest.verify(name, &bytes).with_context(|| {
+            format!("the installed text encoder ({}) is not the one {} was exported with", from.display(), model_dir.display())
+        })?;
+        if let Some(parent) = dst.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+        std::fs::write(&dst, &bytes).with_context(|| format!("writing {}", dst.display()))?;
+        eprintln!("{}: text encoder file {name} copied from {}", model_dir.display(), from.display());
+    }
+    Ok(())
 }
 
 fn mime(path: &Path) -> &'static str {

@@ -8,6 +8,7 @@
 pub mod engine;
 pub mod flat;
 pub mod share;
+pub mod viewport;
 
 #[cfg(not(target_arch = "wasm32"))]
 pub mod export;
