@@ -189,3 +189,28 @@ pub fn inference_model(config: &MftConfig, weights: &[u8], device: &Device) -> R
         .collect();
     Mft::new(VarBuilder::from_tensors(tensors, DType::F32, device), config)
 }
+
+/// [`inference_model`] for weights stored in a narrower float type (the web export's f16): every
+/// f16/bf16 tensor is widened to f32, then loaded as strictly as [`inference_model`] does.
+pub fn inference_model_widened(config: &MftConfig, weights: &[u8], device: &Device) -> Result<Mft> {
+    config.validate()?;
+    let mut tensors = parse_weights(weights, device)?;
+    for (name, t) in tensors.iter_mut() {
+        if matches!(t.dtype(), DType::F16 | DType::BF16) {
+            *t = t
+                .to_dtype(DType::F32)
+                .map_err(|e| MftError::CheckpointTensor { tensor: name.clone(), reason: e.to_string() })?;
+        }
+    }
+    let varmap = VarMap::new();
+    Mft::init_zeros(&varmap, config, device)?;
+    load_into_varmap(&varmap, tensors)?;
+    let plain: HashMap<String, Tensor> = varmap
+        .data()
+        .lock()
+        .expect("varmap lock")
+        .iter()
+        .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+        .collect();
+    Mft::new(VarBuilder::from_tensors(plain, DType::F32, device), config)
+}

@@ -144,6 +144,13 @@ pub struct Request {
     pub seed: u64,
 }
 
+/// The manifest of a web model directory (`motionlab export-web`).
+pub const WEB_MANIFEST: &str = "manifest.json";
+/// The format string of a web model directory's manifest.
+pub const WEB_FORMAT: &str = "motionlab-web/1";
+/// The f16 MFT weights of a web model directory.
+pub const WEB_WEIGHTS: &str = "mft.f16.safetensors";
+
 /// A loaded checkpoint ready to sample.
 pub struct Generator {
     pub config: MftConfig,
@@ -159,8 +166,13 @@ pub struct Generator {
 }
 
 impl Generator {
-    /// Loads a checkpoint written by the trainer; anything else is refused with the reason.
+    /// Loads a checkpoint written by the trainer, or a web model directory written by
+    /// `motionlab export-web` (its f16 weights widened to f32, every file checked against the
+    /// manifest's sha256); anything else is refused with the reason.
     pub fn load(dir: &Path) -> Result<Self> {
+        if !dir.join(checkpoint::STATE_FILE).exists() && dir.join(WEB_MANIFEST).exists() {
+            return Self::load_web(dir);
+        }
         let state = checkpoint::read_state(dir)?;
         let device = Device::Cpu;
         let config = mft::checkpoint::read_config(dir)?;
@@ -174,6 +186,48 @@ impl Generator {
             None => None,
         };
         Ok(Generator { config, model, stats, joint_stats, instructions, style_encoder, excluded_tasks: state.excluded_tasks, device })
+    }
+
+    fn load_web(dir: &Path) -> Result<Self> {
+        use sha2::{Digest, Sha256};
+        let device = Device::Cpu;
+        let mpath = dir.join(WEB_MANIFEST);
+        let bad = |m: String| TrainError::checkpoint(&mpath, m);
+        let text = std::fs::read(&mpath).map_err(|e| TrainError::io(&mpath, e))?;
+        let manifest: serde_json::Value = serde_json::from_slice(&text).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let format = manifest.get("format").and_then(|f| f.as_str()).unwrap_or("");
+        if format != WEB_FORMAT {
+            return Err(bad(format!("format {format:?}, expected {WEB_FORMAT:?}")));
+        }
+        let config: MftConfig = serde_json::from_value(manifest.get("config").cloned().unwrap_or_default())
+            .map_err(|e| bad(format!("config: {e}")))?;
+        config.validate()?;
+        let files = manifest.get("files").and_then(|f| f.as_array()).ok_or_else(|| bad("no files list".into()))?;
+        // Reads a listed file and checks its size and sha256.
+        let read_listed = |name: &str| -> Result<Vec<u8>> {
+            let entry = files
+                .iter()
+                .find(|f| f.get("name").and_then(|n| n.as_str()) == Some(name))
+                .ok_or_else(|| bad(format!("does not list {name}")))?;
+            let path = dir.join(name);
+            let bytes = std::fs::read(&path).map_err(|e| TrainError::io(&path, e))?;
+            let want = entry.get("sha256").and_then(|h| h.as_str()).unwrap_or("");
+            let got: String = Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect();
+            if got != want {
+                return Err(TrainError::checkpoint(&path, format!("sha256 {got} differs from the manifest's {want} (damaged or replaced file)")));
+            }
+            Ok(bytes)
+        };
+        let model = mft::checkpoint::inference_model_widened(&config, &read_listed(WEB_WEIGHTS)?, &device)?;
+        read_listed(checkpoint::STATS_FILE)?;
+        read_listed(checkpoint::INSTRUCTIONS_FILE)?;
+        let (stats, joint_stats) = checkpoint::load_stats(dir)?;
+        let instructions = checkpoint::load_instructions(dir)?;
+        let style_encoder = match checkpoint::style_encoder_files(dir) {
+            Some((w, c)) => Some(crate::style::load_encoder_files(&w, &c, &device)?),
+            None => None,
+        };
+        Ok(Generator { config, model, stats, joint_stats, instructions, style_encoder, excluded_tasks: Vec::new(), device })
     }
 
     /// The style embedding of a motion (raw, denormalised feature rows) with the checkpoint's
