@@ -109,6 +109,13 @@ async function loadModel() {
     }
     break;
   }
+  // The GPU path (WebGPU compute) when a hardware adapter is there; the CPU path otherwise.
+  // `?gpu=software` also accepts a software adapter (SwiftShader: correct but ~30x slower).
+  try {
+    state.backend = JSON.parse(await studio.init_gpu(new URLSearchParams(location.search).get('gpu') === 'software'));
+  } catch (e) {
+    state.backend = { kind: 'cpu', name: 'CPU (candle)', reason: `${e.message || e}` };
+  }
   $('loading').hidden = true;
   state.ready = true;
   state.model = desc;
@@ -117,11 +124,14 @@ async function loadModel() {
 
 function updateBadge() {
   const parts = [];
-  if (state.model) parts.push('backend: CPU (candle, wasm)');
+  const be = state.backend;
+  if (state.model && be && be.kind !== 'cpu') parts.push(`backend: WebGPU (${be.name})`);
+  else if (state.model) parts.push('backend: CPU (candle, wasm)');
   else parts.push('backend: loading…');
   if (state.viewport) parts.push(`viewport: ${state.viewport}${view.adapter ? ` (${view.adapter})` : ''}`);
   if (state.model) parts.push(`${state.model.name}${state.model.trained ? '' : ' · untrained weights'}`);
   $('badge').textContent = parts.join(' · ');
+  $('badge').title = be && be.kind === 'cpu' && be.reason ? `GPU not used: ${be.reason}` : '';
   $('badge').dataset.viewport = state.viewport || '';
 }
 
@@ -172,7 +182,20 @@ async function generate() {
   const start = performance.now();
   try {
     studio.begin(JSON.stringify(recipe), needsSource ? current : new Float32Array(0));
-    for (;;) {
+    let onGpu = 'cpu';
+    if (state.backend && state.backend.kind !== 'cpu') {
+      onGpu = await studio.run_gpu((a, b) => {
+        $('genbar').value = a / b; $('genstatus').textContent = `step ${a} / ${b} (GPU)`;
+        return !cancelRequested;
+      });
+      if (onGpu === 'cancelled') { $('genstatus').textContent = 'cancelled'; return; }
+      if (onGpu === 'fallback') {
+        state.backend = JSON.parse(studio.backend());
+        updateBadge();
+        showMessage(`The GPU failed (${state.backend.reason}); continuing on the CPU.`);
+      }
+    }
+    for (; onGpu !== 'done';) {
       const done = studio.step();
       const [a, b] = studio.progress();
       $('genbar').value = a / b; $('genstatus').textContent = `step ${a} / ${b}`;
