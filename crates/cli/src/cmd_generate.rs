@@ -12,7 +12,7 @@ use train::generate::{parse_guidance, parse_hint_json, parse_keyframes, Generato
 
 use crate::cmd_motion::{load_motion, save_motion};
 
-/// Generate or edit a motion with a checkpoint written by `motionlab train`.
+/// Generate or edit a motion with the default model or a checkpoint written by `motionlab train`.
 ///
 /// Tasks and their inputs: text (--text); trajectory (--hint); inbetween (--source, --keyframes:
 /// the keyframe poses are taken from the source motion); style (--style); text-edit (--source,
@@ -66,9 +66,10 @@ pub struct GenerateArgs {
     /// Seed of the initial noise: one seed gives one motion.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Checkpoint directory written by `motionlab train`.
+    /// Checkpoint directory written by `motionlab train`, or a web model directory
+    /// (`motionlab export-web`) [default: the shipped web/models/default].
     #[arg(long)]
-    pub checkpoint: PathBuf,
+    pub checkpoint: Option<PathBuf>,
     /// Installed MiniLM directory (default: .cache/minilm of the workspace).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
@@ -83,7 +84,8 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     if !matches!(ext.as_str(), "bvh" | "json" | "npy") {
         bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
     }
-    let g = Generator::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
+    let checkpoint = a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
+    let g = Generator::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
 
     let source_rows = match &a.source {
         Some(p) => {

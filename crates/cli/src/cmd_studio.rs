@@ -37,7 +37,7 @@ pub struct ExportWebArgs {
     pub output: PathBuf,
 }
 
-fn workspace_root() -> PathBuf {
+pub fn workspace_root() -> PathBuf {
     let cwd = std::env::current_dir().unwrap_or_default();
     if cwd.join("index.html").is_file() && cwd.join("crates/studio").is_dir() {
         return cwd;
@@ -86,7 +86,7 @@ pub struct StudioArgs {
     #[arg(long, default_value = "default")]
     pub model: String,
     /// Checkpoint to export when web/models/<model> does not exist
-    /// [default: runs/mft-s if it holds a checkpoint, else a randomly initialised mft-s].
+    /// [default: runs/default if it holds a checkpoint, else a randomly initialised mft-s].
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
     /// Skip building the wasm app (use the web/pkg/ already there).
@@ -205,7 +205,7 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         complete_text_encoder(&model_dir)?;
     }
     if !model_dir.join("manifest.json").is_file() {
-        let default_ckpt = root.join("runs/mft-s");
+        let default_ckpt = root.join("runs/default");
         let ckpt = a.checkpoint.clone().or_else(|| default_ckpt.join("config.json").is_file().then_some(default_ckpt));
         let (weights, what) = match ckpt {
             Some(c) => (WeightsSource::Checkpoint(c.clone()), format!("checkpoint {}", c.display())),
