@@ -109,17 +109,25 @@ async function loadModel() {
     }
     break;
   }
-  // The GPU path (WebGPU compute) when a hardware adapter is there; the CPU path otherwise.
-  // `?gpu=software` also accepts a software adapter (SwiftShader: correct but ~30x slower).
-  try {
-    state.backend = JSON.parse(await studio.init_gpu(new URLSearchParams(location.search).get('gpu') === 'software'));
-  } catch (e) {
-    state.backend = { kind: 'cpu', name: 'CPU (candle)', reason: `${e.message || e}` };
-  }
   $('loading').hidden = true;
   state.ready = true;
   state.model = desc;
   updateBadge();
+  initGpu();
+}
+
+// The GPU path (WebGPU compute) when a hardware adapter is there; the CPU path until then and
+// otherwise. Runs after the page is ready, so a slow or silent adapter never blocks it.
+// `?gpu=software` also accepts a software adapter (SwiftShader: correct but ~30x slower).
+function initGpu() {
+  const cpu = (reason) => ({ kind: 'cpu', name: 'CPU (candle)', reason });
+  if (!navigator.gpu) { state.backend = cpu('this browser has no WebGPU'); updateBadge(); return; }
+  const allow = new URLSearchParams(location.search).get('gpu') === 'software';
+  const timeout = new Promise((r) => setTimeout(() => r(null), 10000));
+  Promise.race([studio.init_gpu(allow), timeout])
+    .then((json) => { state.backend = json ? JSON.parse(json) : cpu('the GPU did not answer within 10 s'); })
+    .catch((e) => { state.backend = cpu(`${e.message || e}`); })
+    .finally(updateBadge);
 }
 
 function updateBadge() {
