@@ -178,9 +178,12 @@ pub fn load_expecting(dir: &Path, expected: &MftConfig, device: &Device) -> Resu
 /// An inference-only model straight from safetensors bytes (no `VarMap`), validated strictly.
 pub fn inference_model(config: &MftConfig, weights: &[u8], device: &Device) -> Result<Mft> {
     let loaded = from_bytes(config, weights, device)?;
-    // Rebuild on plain tensors so the model holds no trainable variables.
-    let tensors: HashMap<String, Tensor> = loaded
-        .varmap
+    detached_model(&loaded.varmap, config, device)
+}
+
+/// Rebuilds a model on plain tensors copied out of `varmap`, so it holds no trainable variables.
+fn detached_model(varmap: &VarMap, config: &MftConfig, device: &Device) -> Result<Mft> {
+    let tensors: HashMap<String, Tensor> = varmap
         .data()
         .lock()
         .expect("varmap lock")
@@ -205,12 +208,5 @@ pub fn inference_model_widened(config: &MftConfig, weights: &[u8], device: &Devi
     let varmap = VarMap::new();
     Mft::init_zeros(&varmap, config, device)?;
     load_into_varmap(&varmap, tensors)?;
-    let plain: HashMap<String, Tensor> = varmap
-        .data()
-        .lock()
-        .expect("varmap lock")
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
-        .collect();
-    Mft::new(VarBuilder::from_tensors(plain, DType::F32, device), config)
+    detached_model(&varmap, config, device)
 }
