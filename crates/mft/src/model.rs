@@ -540,10 +540,11 @@ impl Mft {
 
 /// A `VarBuilder` backend that creates missing parameters in a `VarMap` from a seeded ChaCha
 /// generator, so that initial weights are reproducible.
-struct SeededInit {
-    varmap: VarMap,
-    rng: Mutex<ChaCha8Rng>,
-    zeros: bool,
+/// Shared by the MFT and the style encoder.
+pub(crate) struct SeededInit {
+    pub(crate) varmap: VarMap,
+    pub(crate) rng: Mutex<ChaCha8Rng>,
+    pub(crate) zeros: bool,
 }
 
 impl candle_nn::var_builder::SimpleBackend for SeededInit {

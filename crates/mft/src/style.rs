@@ -36,9 +36,10 @@ use std::sync::Mutex;
 
 use candle_core::{DType, Device, Module, Shape, Tensor, D};
 use candle_nn::{Init, Linear, VarBuilder, VarMap};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use crate::model::SeededInit;
 use crate::ops;
 use crate::{MftError, Result};
 
@@ -414,47 +415,3 @@ impl StyleEncoder {
     }
 }
 
-/// A `VarBuilder` backend that creates missing parameters in a `VarMap` from a seeded ChaCha
-/// generator (or zeros, before a checkpoint overwrites them).
-struct SeededInit {
-    varmap: VarMap,
-    rng: Mutex<ChaCha8Rng>,
-    zeros: bool,
-}
-
-impl candle_nn::var_builder::SimpleBackend for SeededInit {
-    fn get(&self, s: Shape, name: &str, h: Init, dtype: DType, dev: &Device) -> candle_core::Result<Tensor> {
-        let mut data = self.varmap.data().lock().expect("varmap lock");
-        if let Some(v) = data.get(name) {
-            if v.shape() != &s {
-                candle_core::bail!("shape mismatch on {name}: {s:?} <> {:?}", v.shape());
-            }
-            return Ok(v.as_tensor().clone());
-        }
-        let n = s.elem_count();
-        let mut rng = self.rng.lock().expect("rng lock");
-        let vals: Vec<f32> = match h {
-            _ if self.zeros => vec![0.0; n],
-            Init::Const(c) => vec![c as f32; n],
-            Init::Uniform { lo, up } => (0..n).map(|_| rng.random_range(lo..up) as f32).collect(),
-            other => candle_core::bail!("seeded init does not support {other:?} for {name}"),
-        };
-        let t = Tensor::from_vec(vals, s, dev)?.to_dtype(dtype)?;
-        let var = candle_core::Var::from_tensor(&t)?;
-        let out = var.as_tensor().clone();
-        data.insert(name.to_string(), var);
-        Ok(out)
-    }
-
-    fn get_unchecked(&self, name: &str, _dtype: DType, _dev: &Device) -> candle_core::Result<Tensor> {
-        let data = self.varmap.data().lock().expect("varmap lock");
-        match data.get(name) {
-            Some(v) => Ok(v.as_tensor().clone()),
-            None => candle_core::bail!("cannot find tensor {name}"),
-        }
-    }
-
-    fn contains_tensor(&self, name: &str) -> bool {
-        self.varmap.data().lock().expect("varmap lock").contains_key(name)
-    }
-}
