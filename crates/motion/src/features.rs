@@ -418,7 +418,7 @@ pub fn recover_joints(rows: &[FeatureRow]) -> Vec<Pose> {
 }
 
 /// `qrot(qinv(q), v)` for `q = (cos θ, 0, sin θ, 0)` (θ is the cumulated half angle).
-fn yaw_inv_rotate(theta: f64, v: DVec) -> DVec {
+pub(crate) fn yaw_inv_rotate(theta: f64, v: DVec) -> DVec {
     let (w, y) = (theta.cos(), -theta.sin());
     // v + 2·(w·(u × v) + u × (u × v)), u = (0, y, 0).
     let uv = [y * v[2], 0.0, -y * v[0]];

@@ -5,6 +5,7 @@
 //! It must not know about models, tensors, training or browsers: it is plain Rust with no
 //! ML dependencies, and it builds for `wasm32-unknown-unknown`.
 
+pub mod constraints;
 pub mod error;
 pub mod features;
 pub mod io;
