@@ -210,12 +210,28 @@ fn pass_velocities<M: VelocityModel + ?Sized>(
     }
 }
 
+/// A correction of the denoised estimate, applied after every Euler step's guidance: gets
+/// `x̂₀ = x_σ − σ·v` (B, frames, C) and σ, returns the corrected `x̂₀` (same shape), e.g. its
+/// projection onto hard constraints. The step then follows the corrected estimate.
+pub type Correction<'a> = dyn FnMut(&Tensor, f64) -> Result<Tensor> + 'a;
+
 /// Runs the Euler sampler. `on_step(done, total)` is called after every step; returning `false`
 /// stops sampling with [`MftError::Cancelled`]. Returns the sample at σ = 0: (B, frames, C).
 pub fn sample<M: VelocityModel + ?Sized>(
     model: &M,
     req: &SampleRequest,
     on_step: &mut dyn FnMut(usize, usize) -> bool,
+) -> Result<Tensor> {
+    sample_corrected(model, req, on_step, None)
+}
+
+/// [`sample`] with an optional [`Correction`] of the denoised estimate: with it, each Euler step
+/// is `x ← x − Δσ·(x − c(x̂₀))/σ`, so the last step (σ = Δσ) lands on the corrected estimate.
+pub fn sample_corrected<M: VelocityModel + ?Sized>(
+    model: &M,
+    req: &SampleRequest,
+    on_step: &mut dyn FnMut(usize, usize) -> bool,
+    mut correct: Option<&mut Correction<'_>>,
 ) -> Result<Tensor> {
     let bad = |what: &'static str, message: String| MftError::Input { what, message };
     if req.steps == 0 || req.steps > 10_000 {
@@ -269,6 +285,17 @@ pub fn sample<M: VelocityModel + ?Sized>(
             Guidance::None => v[0].clone(),
             Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c)?,
             Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c)?,
+        };
+        let v = match correct.as_mut() {
+            Some(c) => {
+                let x0 = (&x - (&v * sigma)?)?;
+                let x0 = c(&x0, sigma)?;
+                if x0.dims() != x.dims() {
+                    return Err(MftError::Shape { what: "corrected estimate", expected: format!("{:?}", x.dims()), got: format!("{:?}", x0.dims()) });
+                }
+                ((&x - x0)? / sigma)?
+            }
+            None => v,
         };
         x = (x - (v * dt)?)?;
         if !on_step(i + 1, n) && i + 1 < n {

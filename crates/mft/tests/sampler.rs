@@ -5,7 +5,7 @@ mod common;
 use candle_core::{DType, Device, Tensor};
 use common::*;
 use mft::sampler::{cfg_editing, cfg_generation, initial_noise};
-use mft::{sample, Guidance, MftError, MftInput, SampleRequest, StackMode, VelocityModel};
+use mft::{sample, sample_corrected, Guidance, MftError, MftInput, SampleRequest, StackMode, VelocityModel};
 
 /// A velocity field defined by a closure on the state and σ.
 struct Field<F: Fn(&Tensor, f32) -> Tensor>(F);
@@ -59,6 +59,41 @@ fn euler_follows_the_exact_flow_of_a_linear_field() {
     let exact = (x1 * (-a).exp()).unwrap();
     let rel = max_abs_diff(&out, &exact) / max_abs(&exact);
     assert!(rel < 1e-3, "relative error {rel}");
+}
+
+#[test]
+fn a_correction_of_the_estimate_steers_the_sample_onto_it() {
+    // The field pulls toward x0, the correction replaces channel 3 of the estimate with 2.5:
+    // the sample is x0 everywhere else and exactly 2.5 on channel 3.
+    let x0 = randn(9, &[1, 12, 263]);
+    let field = Field(|x: &Tensor, s: f32| ((x - &x0).unwrap() / s as f64).unwrap());
+    let req = request(12, 20, Guidance::None, 4);
+    let mut seen = Vec::new();
+    let mut fix = |est: &Tensor, sigma: f64| -> mft::Result<Tensor> {
+        seen.push(sigma);
+        let mut v = est.flatten_all()?.to_vec1::<f32>()?;
+        for row in v.chunks_exact_mut(263) {
+            row[3] = 2.5;
+        }
+        Ok(Tensor::from_vec(v, est.dims(), est.device())?)
+    };
+    let out = sample_corrected(&field, &req, &mut |_, _| true, Some(&mut fix)).unwrap();
+    assert_eq!(seen.len(), 20, "called once per Euler step");
+    assert!((seen[0] - 1.0).abs() < 1e-12 && (seen[19] - 0.05).abs() < 1e-9, "{seen:?}");
+    let o = out.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let e = x0.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    for (k, (a, b)) in o.iter().zip(&e).enumerate() {
+        let want = if k % 263 == 3 { 2.5 } else { *b };
+        assert!((a - want).abs() < 1e-4, "entry {k}: {a} vs {want}");
+    }
+    // An identity correction changes nothing.
+    let plain = sample(&field, &req, &mut |_, _| true).unwrap();
+    let mut same = |est: &Tensor, _s: f64| -> mft::Result<Tensor> { Ok(est.clone()) };
+    let ident = sample_corrected(&field, &req, &mut |_, _| true, Some(&mut same)).unwrap();
+    assert!(max_abs_diff(&plain, &ident) < 1e-5);
+    // A correction of the wrong shape is an error, not a panic.
+    let mut bad = |est: &Tensor, _s: f64| -> mft::Result<Tensor> { Ok(est.narrow(1, 0, 2)?) };
+    assert!(sample_corrected(&field, &req, &mut |_, _| true, Some(&mut bad)).is_err());
 }
 
 #[test]
