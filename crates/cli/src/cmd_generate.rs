@@ -66,6 +66,10 @@ pub struct GenerateArgs {
     /// Seed of the initial noise: one seed gives one motion.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Let the hint only condition the model (the paper's setting) instead of also projecting
+    /// every Euler step's estimate onto the hint's points and keyframes, which meets them exactly.
+    #[arg(long)]
+    pub no_hint_projection: bool,
     /// Checkpoint directory written by `motionlab train`, or a web model directory
     /// (`motionlab export-web`) [default: the shipped web/models/default].
     #[arg(long)]
@@ -141,6 +145,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         steps: a.steps,
         guidance: a.guidance.as_deref().map(parse_guidance).transpose()?,
         seed: a.seed,
+        hint_projection: !a.no_hint_projection,
     };
     let t0 = std::time::Instant::now();
     let rows = g.generate(task, &req, &mut |_, _| true)?;

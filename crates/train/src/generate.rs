@@ -26,7 +26,8 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use data::masks::{self, HINT_DIM};
 use data::task::{CfgRule, Task};
-use mft::sampler::{sample, Guidance, SampleRequest, StackMode};
+use mft::sampler::{sample, sample_corrected, Guidance, SampleRequest, StackMode};
+use motion::constraints::JointTarget;
 use mft::{Mft, MftConfig};
 use motion::features::{FeatureRow, JointStats, Stats, FEATURE_DIM};
 use motion::skeleton::JOINT_NAMES;
@@ -142,6 +143,10 @@ pub struct Request {
     /// Guidance scales: one (λ_C, or both for edits) or two (λ_S, λ_C); `None`: Table 12.
     pub guidance: Option<Vec<f64>>,
     pub seed: u64,
+    /// Hint projection: after every Euler step, move the denoised estimate onto the hint's
+    /// points and keyframes ([`motion::constraints`]), so the result meets them exactly. Off,
+    /// the hint only conditions the model (the paper's setting).
+    pub hint_projection: bool,
 }
 
 /// The manifest of a web model directory (`motionlab export-web`).
@@ -387,10 +392,42 @@ impl Generator {
         })
     }
 
+    /// The hint's controlled points and keyframe poses as joint targets (checked by `build`).
+    fn joint_targets(&self, req: &Request) -> Vec<JointTarget> {
+        let mut out: Vec<JointTarget> = req
+            .hint_points
+            .iter()
+            .flatten()
+            .map(|p| JointTarget { frame: p.frame, joint: p.joint, position: p.position })
+            .collect();
+        if let (Some(keys), Some(poses)) = (&req.keyframes, &req.keyframe_poses) {
+            for &k in keys.iter().filter(|&&k| k < poses.len()) {
+                out.extend((0..NUM_JOINTS).map(|j| JointTarget { frame: k, joint: j, position: poses[k][j] }));
+            }
+        }
+        out
+    }
+
     /// Generates one motion: denormalised feature rows `(frames, 263)`.
     pub fn generate(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Vec<FeatureRow>> {
         let sreq = self.build(task, req)?;
-        let x = sample(&self.model, &sreq, on_step)?;
+        let targets = if req.hint_projection { self.joint_targets(req) } else { Vec::new() };
+        let x = if targets.is_empty() {
+            sample(&self.model, &sreq, on_step)?
+        } else {
+            // x̂₀ (1, T, 263) normalised → raw rows → projected → normalised again.
+            let mut project = |x0: &Tensor, _sigma: f64| -> mft::Result<Tensor> {
+                let v = x0.flatten_all()?.to_vec1::<f32>()?;
+                let mut rows: Vec<FeatureRow> = v
+                    .chunks_exact(FEATURE_DIM)
+                    .map(|r| std::array::from_fn(|i| r[i] * self.stats.std[i] + self.stats.mean[i]))
+                    .collect();
+                motion::constraints::project_onto_targets(&mut rows, &targets)
+                    .map_err(|e| mft::MftError::Input { what: "hint projection", message: e.to_string() })?;
+                Tensor::from_vec(self.normalise(&rows), x0.dims(), x0.device()).map_err(Into::into)
+            };
+            sample_corrected(&self.model, &sreq, on_step, Some(&mut project))?
+        };
         let v = x.squeeze(0)?.flatten_all()?.to_vec1::<f32>()?;
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             return Err(TrainError::invalid("sample", format!("non-finite value at entry {i}")));

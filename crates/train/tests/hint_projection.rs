@@ -1,0 +1,59 @@
+//! Hint projection with the shipped default model: a pelvis path along +X (which the model, facing
+//! +Z at frame 0, does not follow by itself at this training stage) is met exactly with
+//! projection; keyframes too. Without projection the same request still samples.
+
+use data::task::Task;
+use motion::features::recover_joints;
+use train::generate::{Generator, HintPoint, Request};
+
+fn default_model() -> Generator {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default");
+    Generator::load(&dir).expect("the shipped default model loads")
+}
+
+fn pelvis_error(rows: &[motion::features::FeatureRow], points: &[HintPoint]) -> f32 {
+    let joints = recover_joints(rows);
+    let mut worst = 0f32;
+    for p in points {
+        let q = joints[p.frame][p.joint];
+        let d = ((q[0] - p.position[0]).powi(2) + (q[1] - p.position[1]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt();
+        worst = worst.max(d);
+    }
+    worst
+}
+
+#[test]
+fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
+    let g = default_model();
+    let frames = 60;
+    let points: Vec<HintPoint> = (0..frames).map(|f| HintPoint { frame: f, joint: 0, position: [f as f32 * 0.025, 0.93, 0.0] }).collect();
+    let mut req = Request { hint_points: Some(points.clone()), frames, steps: 8, seed: 3, ..Default::default() };
+    let plain = g.generate(Task::Trajectory, &req, &mut |_, _| true).unwrap();
+    req.hint_projection = true;
+    let projected = g.generate(Task::Trajectory, &req, &mut |_, _| true).unwrap();
+    let (e_plain, e_proj) = (pelvis_error(&plain, &points), pelvis_error(&projected, &points));
+    assert!(e_proj < 2e-3, "projected: worst pelvis error {e_proj} m");
+    assert!(e_plain > 10.0 * e_proj, "the plain sample differs: {e_plain} m (projection must be what meets the path)");
+    assert!(projected.iter().flatten().all(|v| v.is_finite()));
+
+    // In-betweening: keyframes 0, 30 and 59 of a motion the model generated itself, moved 0.4 m.
+    let src = recover_joints(&plain);
+    let mut poses = src.clone();
+    for p in poses.iter_mut() {
+        for j in p.iter_mut() {
+            j[0] += 0.4;
+        }
+    }
+    poses[0] = src[0]; // frame 0 stays at the origin (the representation pins it)
+    let keys = vec![0, 30, 59];
+    let req = Request { keyframes: Some(keys.clone()), keyframe_poses: Some(poses.clone()), source: Some(plain.clone()), frames, steps: 8, seed: 4, hint_projection: true, ..Default::default() };
+    let out = g.generate(Task::Inbetween, &req, &mut |_, _| true).unwrap();
+    let joints = recover_joints(&out);
+    for &k in &keys {
+        for j in 0..22 {
+            let (a, b) = (joints[k][j], poses[k][j]);
+            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            assert!(d < 2e-3, "keyframe {k} joint {j}: {d} m");
+        }
+    }
+}
