@@ -14,7 +14,7 @@ use std::time::Instant;
 
 use data::pairs::PairKind;
 use data::task::Task;
-use motion::features::{recover_joints, FeatureRow, FEATURE_DIM};
+use motion::features::{recover_joints, FeatureRow};
 use motion::skeleton::CONTROL_JOINTS;
 use motion::{Pose, FPS, NUM_JOINTS};
 use rand::seq::SliceRandom;
@@ -187,21 +187,17 @@ impl Ctx<'_> {
     }
 
     /// One sample: denormalised rows; the sampling time is booked under `task`.
+    /// Timed under the task's name, or `<task> + hint projection` when the request projects.
     fn generate(&mut self, task: Task, req: &Request) -> Result<Vec<FeatureRow>> {
-        let sreq = self.gen.build(task, req)?;
         let t0 = Instant::now();
-        let x = mft::sampler::sample(&self.gen.model, &sreq, &mut |_, _| true).map_err(train::TrainError::from)?;
+        let rows = self.gen.generate(task, req, &mut |_, _| true)?;
         let secs = t0.elapsed().as_secs_f64();
-        let e = self.sampling.entry(task.cli_name().to_string()).or_insert((0.0, 0));
+        let key = if req.hint_projection { format!("{} + hint projection", task.cli_name()) } else { task.cli_name().to_string() };
+        let e = self.sampling.entry(key).or_insert((0.0, 0));
         e.0 += secs;
         e.1 += 1;
         self.pb.inc(1);
-        let v = x.squeeze(0)?.flatten_all()?.to_vec1::<f32>()?;
-        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-            return Err(EvalError::invalid("sample", format!("{task}: non-finite value at entry {i}")));
-        }
-        let st = &self.gen.stats;
-        Ok(v.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i] * st.std[i] + st.mean[i])).collect())
+        Ok(rows)
     }
 
     fn embed(&self, motions: &[&[FeatureRow]]) -> Result<Vec<Vec<f32>>> {
@@ -337,6 +333,9 @@ fn control_metrics(m: &mut BTreeMap<String, f64>, motions: &[Vec<Pose>], hints: 
     Ok(())
 }
 
+/// The note of the rows sampled with hint projection.
+const PROJECTION_NOTE: &str = "same seeds; every Euler step's estimate projected onto the hint (the sampler meets it by construction: the error column checks the projection, FID and foot skating the motion around it)";
+
 /// The hint mask of sample `k` of `frames` frames.
 type MaskFn<'a> = dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]> + 'a;
 
@@ -384,6 +383,7 @@ fn hinted_section(
     let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
     rows.push(row("nearest-neighbour retrieval", nn_rows.len(), score(c, &nn_rows, &mut rng)?, Some("control error over the frames the retrieved clip covers".into())));
     let mut gen = Vec::new();
+    let mut projected = Vec::new();
     for k in 0..picked.len() {
         let i = picked[k];
         let joints = &c.set.test[i].joints;
@@ -405,9 +405,13 @@ fn hinted_section(
             req.hint_points = Some(pts);
         }
         gen.push(c.generate(task, &req)?);
+        req.hint_projection = true;
+        projected.push(c.generate(task, &req)?);
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
     rows.push(row("model", g_rows.len(), score(c, &g_rows, &mut rng)?, None));
+    let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
+    rows.push(row("model + hint projection", p_rows.len(), score(c, &p_rows, &mut rng)?, Some(PROJECTION_NOTE.into())));
     let err_cols: Vec<String> = if error_name == "error" {
         ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
     } else {
@@ -479,6 +483,7 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     rows.push(row("ground truth (target)", targets.len(), score(&targets, &t_emb, &mut rng)?, None));
     rows.push(row("source itself", s_refs.len(), score(&s_refs, &s_emb, &mut rng)?, None));
     let mut gen = Vec::new();
+    let mut projected = Vec::new();
     for (n, &k) in picked.iter().enumerate() {
         let p = &c.set.test_pairs[k];
         let frames = clamp_frames(targets[n].len());
@@ -491,10 +496,19 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
             req.text_tokens = Some(c.tokens(&text)?);
         }
         gen.push(c.generate(task, &req)?);
+        if trajectory {
+            req.hint_projection = true;
+            projected.push(c.generate(task, &req)?);
+        }
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
     let g_emb = c.embed(&g_rows)?;
     rows.push(row("model", g_rows.len(), score(&g_rows, &g_emb, &mut rng)?, None));
+    if trajectory {
+        let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
+        let p_emb = c.embed(&p_rows)?;
+        rows.push(row("model + hint projection", p_rows.len(), score(&p_rows, &p_emb, &mut rng)?, Some(PROJECTION_NOTE.into())));
+    }
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
     for &k in &picked {
         *kinds.entry(c.set.test_pairs[k].kind.to_string()).or_default() += 1;
@@ -618,18 +632,29 @@ pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
             detail: format!("FID {} vs {}; Diversity {} vs {}; MultiModality {} vs {}; R@3 {} vs ground truth {}", fmt(fm), fmt(fr), fmt(dm), fmt(dr), fmt(mm), fmt(mr), fmt(r3), fmt(r3g)),
         });
     }
-    if let Some(s) = find("Trajectory generation (pelvis)") {
-        let e = figure(s, "model", "error");
-        let (sk, skg) = (figure(s, "model", "foot skating"), figure(s, "ground truth", "foot skating"));
-        out.push(FloorCheck {
-            check: "trajectory (pelvis): average error <= 0.05 m and foot skating <= ground truth + 0.05".into(),
-            pass: matches!((e, sk, skg), (Some(e), Some(s), Some(g)) if e <= 0.05 && s <= g + 0.05),
-            detail: format!("error {} m; foot skating {} vs ground truth {}", fmt(e), fmt(sk), fmt(skg)),
-        });
-    }
-    if let Some(s) = find("In-betweening (5 keyframes)") {
-        let e = figure(s, "model", "keyframe error");
-        out.push(FloorCheck { check: "in-betweening, 5 keyframes: keyframe error <= 0.05 m".into(), pass: e.is_some_and(|e| e <= 0.05), detail: format!("keyframe error {} m", fmt(e)) });
+    // The hinted floors are checked on the plain model and, separately, with hint projection.
+    for (method, suffix) in [("model", ""), ("model + hint projection", ", with hint projection")] {
+        if let Some(s) = find("Trajectory generation (pelvis)") {
+            let e = figure(s, method, "error");
+            let (sk, skg) = (figure(s, method, "foot skating"), figure(s, "ground truth", "foot skating"));
+            if e.is_some() || method == "model" {
+                out.push(FloorCheck {
+                    check: format!("trajectory (pelvis){suffix}: average error <= 0.05 m and foot skating <= ground truth + 0.05"),
+                    pass: matches!((e, sk, skg), (Some(e), Some(s), Some(g)) if e <= 0.05 && s <= g + 0.05),
+                    detail: format!("error {} m; foot skating {} vs ground truth {}", fmt(e), fmt(sk), fmt(skg)),
+                });
+            }
+        }
+        if let Some(s) = find("In-betweening (5 keyframes)") {
+            let e = figure(s, method, "keyframe error");
+            if e.is_some() || method == "model" {
+                out.push(FloorCheck {
+                    check: format!("in-betweening, 5 keyframes{suffix}: keyframe error <= 0.05 m"),
+                    pass: e.is_some_and(|e| e <= 0.05),
+                    detail: format!("keyframe error {} m", fmt(e)),
+                });
+            }
+        }
     }
     if let Some(s) = find("Style transfer") {
         let (sra, cra) = (figure(s, "model", "SRA"), figure(s, "model", "CRA"));
@@ -665,7 +690,8 @@ pub struct BenchInputs<'a> {
 
 /// Total samples a run generates (for the progress bar).
 pub fn planned_samples(o: &BenchOptions) -> usize {
-    o.text + o.mm_texts * o.mm_gens + 2 * o.trajectory + 3 * o.inbetween + 2 * o.edit + o.style
+    // Hinted sections and the trajectory edit run twice: plain and with hint projection.
+    o.text + o.mm_texts * o.mm_gens + 4 * o.trajectory + 6 * o.inbetween + 3 * o.edit + o.style
 }
 
 /// Runs every section and returns the report.
