@@ -29,6 +29,13 @@ pub struct TrainEvalArgs {
     /// Epochs of each classifier.
     #[arg(long)]
     pub classifier_epochs: Option<usize>,
+    /// Peak learning rate of the classifiers.
+    #[arg(long)]
+    pub classifier_lr: Option<f64>,
+    /// Label balancing of the classifiers' batches: clips drawn ∝ n(label)^-balance (0: none,
+    /// 1: every label equally often).
+    #[arg(long)]
+    pub balance: Option<f64>,
     #[arg(long, default_value_t = 2026)]
     pub seed: u64,
     /// Hide the progress bars.
@@ -53,6 +60,12 @@ pub fn train_eval(a: TrainEvalArgs) -> Result<()> {
     if let Some(e) = a.classifier_epochs {
         opts.classifier_epochs = e;
     }
+    if let Some(lr) = a.classifier_lr {
+        opts.classifier.lr = lr;
+    }
+    if let Some(x) = a.balance {
+        opts.classifier.balance = x;
+    }
     eprintln!("{} train clips, {} test clips; {:?}", set.train.len(), set.test.len(), opts);
     let mut ev = fit(&set, &cache, &opts, !a.quiet)?;
     let q = self_quality(&ev, &set, &cache, a.seed)?;
@@ -70,6 +83,8 @@ pub fn train_eval(a: TrainEvalArgs) -> Result<()> {
         "classifiers: style {:.1} % (train {:.1} %), content {:.1} % (train {:.1} %) on {} labelled test clips",
         q.style_accuracy, q.style_accuracy_train, q.content_accuracy, q.content_accuracy_train, q.labelled_test_clips
     );
+    let pct = |v: Option<f64>| v.map(|v| format!("{v:.1} %")).unwrap_or_else(|| "n/a".into());
+    println!("classifiers, mean per-label recall on the test clips: style {}, content {}", pct(q.style_accuracy_balanced), pct(q.content_accuracy_balanced));
     Ok(())
 }
 

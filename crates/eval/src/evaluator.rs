@@ -43,11 +43,65 @@ pub struct FitOptions {
     /// Longest crop (rows) seen in training.
     pub max_frames: usize,
     pub seed: u64,
+    /// How the classifiers are trained (absent in configs written before it existed: those
+    /// classifiers trained with [`ClassifierOptions::legacy`]).
+    #[serde(default = "ClassifierOptions::legacy")]
+    pub classifier: ClassifierOptions,
 }
 
 impl Default for FitOptions {
     fn default() -> Self {
-        FitOptions { contrastive_epochs: 6, classifier_epochs: 5, batch: 64, lr: 1e-3, weight_decay: 1e-4, min_crop: 0.7, max_frames: 160, seed: 2026 }
+        FitOptions {
+            contrastive_epochs: 6,
+            classifier_epochs: 12,
+            batch: 64,
+            lr: 1e-3,
+            weight_decay: 1e-4,
+            min_crop: 0.7,
+            max_frames: 160,
+            seed: 2026,
+            classifier: ClassifierOptions::default(),
+        }
+    }
+}
+
+/// The classifiers' optimiser schedule and sampling.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ClassifierOptions {
+    /// Peak learning rate (AdamW).
+    pub lr: f64,
+    /// Linear warm-up steps from lr/10 to `lr`.
+    pub warmup_steps: usize,
+    /// The learning rate decays along a cosine to `lr · final_lr_fraction` at the last step
+    /// (1 keeps it constant).
+    pub final_lr_fraction: f64,
+    /// Label balancing of the sampled batches: a clip is drawn with probability proportional to
+    /// `n(label)^-balance`, `n(label)` being how many training clips carry its label (0: every
+    /// clip equally often; 1: every label equally often).
+    pub balance: f64,
+}
+
+impl Default for ClassifierOptions {
+    fn default() -> Self {
+        ClassifierOptions { lr: 2e-3, warmup_steps: 40, final_lr_fraction: 0.05, balance: 0.5 }
+    }
+}
+
+impl ClassifierOptions {
+    /// The schedule of the first evaluators: constant 1e-3, shuffled epochs without balancing.
+    pub fn legacy() -> Self {
+        ClassifierOptions { lr: 1e-3, warmup_steps: 0, final_lr_fraction: 1.0, balance: 0.0 }
+    }
+
+    /// Learning rate at `step` of `total`.
+    pub fn lr_at(&self, step: usize, total: usize) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (0.1 + 0.9 * step as f64 / self.warmup_steps as f64);
+        }
+        let span = total.saturating_sub(self.warmup_steps).max(1);
+        let p = ((step - self.warmup_steps) as f64 / span as f64).min(1.0);
+        let f = self.final_lr_fraction;
+        self.lr * (f + (1.0 - f) * 0.5 * (1.0 + (std::f64::consts::PI * p).cos()))
     }
 }
 
@@ -84,6 +138,12 @@ pub struct Quality {
     /// The same on the train split (to see over-fitting).
     pub style_accuracy_train: f64,
     pub content_accuracy_train: f64,
+    /// Mean per-label recall (%) on the labelled test clips (labels present there); absent in
+    /// configs written before it was measured.
+    #[serde(default)]
+    pub style_accuracy_balanced: Option<f64>,
+    #[serde(default)]
+    pub content_accuracy_balanced: Option<f64>,
     pub seed: u64,
 }
 
@@ -198,40 +258,22 @@ pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bo
         return Err(EvalError::Data(format!("{} labelled training clips, fewer than one batch of {}", labelled.len(), opts.batch)));
     }
     report.labelled_clips = labelled.len();
-    let train_classifier = |net: &ConvNet, params: &Params, label: &dyn Fn(&EvalClip) -> usize, name: &str, rng: &mut ChaCha8Rng| -> Result<(usize, f64)> {
-        let mut opt = AdamW::new(vars(params), adam(opts.lr))?;
-        let steps_per_epoch = labelled.len() / opts.batch;
-        let pb = bar((opts.classifier_epochs * steps_per_epoch) as u64, name, progress);
-        let mut order: Vec<usize> = (0..labelled.len()).collect();
-        let (mut steps, mut last) = (0, f64::NAN);
-        for epoch in 0..opts.classifier_epochs {
-            order.shuffle(rng);
-            let mut losses = Vec::new();
-            for chunk in order.chunks_exact(opts.batch) {
-                let rows: Vec<&[FeatureRow]> = chunk.iter().map(|&i| crop(&labelled[i].features, opts.min_crop, opts.max_frames, rng)).collect();
-                let y: Vec<u32> = chunk.iter().map(|&i| label(labelled[i]) as u32).collect();
-                let b = motion_batch(&rows, &stats)?;
-                let logits = net.forward(&b.x, &b.lens)?;
-                let loss = candle_nn::loss::cross_entropy(&logits, &Tensor::new(y, &Device::Cpu)?)?;
-                opt.backward_step(&loss)?;
-                let l = loss.to_scalar::<f32>()? as f64;
-                losses.push(l);
-                steps += 1;
-                pb.inc(1);
-                pb.set_message(format!("epoch {} loss {l:.3}", epoch + 1));
-            }
-            last = mean_f64(&losses);
-        }
-        pb.finish();
-        Ok((steps, last))
-    };
     let t1 = Instant::now();
-    let (s, l) = train_classifier(&nets.style, &nets.style_params, &|c| c.style.unwrap_or(0), "style", &mut rng)?;
+    let clf = |net: &ConvNet, params: &Params, label: &dyn Fn(&EvalClip) -> usize, name: &str, rng: &mut ChaCha8Rng| {
+        let bar = bar((opts.classifier_epochs * (labelled.len() / opts.batch)) as u64, name, progress);
+        let r = train_classifier(net, params, &labelled, label, &stats, opts, rng, &|l, step, epoch| {
+            bar.inc(1);
+            bar.set_message(format!("epoch {epoch} loss {l:.3} (step {step})"));
+        });
+        bar.finish();
+        r
+    };
+    let (s, l) = clf(&nets.style, &nets.style_params, &|c| c.style.unwrap_or(0), "style", &mut rng)?;
     report.style_steps = s;
     report.style_loss_last_epoch = l;
     report.seconds[1] = t1.elapsed().as_secs_f64();
     let t2 = Instant::now();
-    let (s, l) = train_classifier(&nets.content, &nets.content_params, &|c| c.content.unwrap_or(0), "content", &mut rng)?;
+    let (s, l) = clf(&nets.content, &nets.content_params, &|c| c.content.unwrap_or(0), "content", &mut rng)?;
     report.content_steps = s;
     report.content_loss_last_epoch = l;
     report.seconds[2] = t2.elapsed().as_secs_f64();
@@ -249,6 +291,95 @@ pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bo
         quality: None,
     };
     Ok(Evaluator { config, nets, stats })
+}
+
+/// Trains one classifier `net` (its parameters `params`) with cross-entropy on random crops of
+/// `clips` labelled by `label`, for `opts.classifier_epochs · ⌊clips / batch⌋` AdamW steps with
+/// the schedule and label balancing of `opts.classifier`. `step` is called after every step with
+/// (loss, step, epoch), both counted from 1. Returns the steps done and the mean loss of the
+/// last epoch.
+#[allow(clippy::too_many_arguments)]
+pub fn train_classifier(
+    net: &ConvNet,
+    params: &Params,
+    clips: &[&EvalClip],
+    label: &dyn Fn(&EvalClip) -> usize,
+    stats: &Stats,
+    opts: &FitOptions,
+    rng: &mut ChaCha8Rng,
+    step: &dyn Fn(f64, usize, usize),
+) -> Result<(usize, f64)> {
+    let co = &opts.classifier;
+    if clips.len() < opts.batch || !(co.lr > 0.0 && co.balance.is_finite() && co.final_lr_fraction >= 0.0) {
+        return Err(EvalError::invalid("classifier", format!("{} clips for batches of {}, options {co:?}", clips.len(), opts.batch)));
+    }
+    let vars = params.vars.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>();
+    let mut opt = AdamW::new(vars, ParamsAdamW { lr: co.lr, weight_decay: opts.weight_decay, ..Default::default() })?;
+    let sampler = LabelSampler::new(&clips.iter().map(|c| label(c)).collect::<Vec<_>>(), co.balance);
+    let steps_per_epoch = clips.len() / opts.batch;
+    let total = opts.classifier_epochs * steps_per_epoch;
+    let mut order: Vec<usize> = (0..clips.len()).collect();
+    let (mut steps, mut last) = (0, f64::NAN);
+    for epoch in 0..opts.classifier_epochs {
+        order.shuffle(rng);
+        let mut losses = Vec::new();
+        for k in 0..steps_per_epoch {
+            let chunk: Vec<usize> = if co.balance == 0.0 { order[k * opts.batch..(k + 1) * opts.batch].to_vec() } else { (0..opts.batch).map(|_| sampler.draw(rng)).collect() };
+            let rows: Vec<&[FeatureRow]> = chunk.iter().map(|&i| crop(&clips[i].features, opts.min_crop, opts.max_frames, rng)).collect();
+            let y: Vec<u32> = chunk.iter().map(|&i| label(clips[i]) as u32).collect();
+            let b = motion_batch(&rows, stats)?;
+            let logits = net.forward(&b.x, &b.lens)?;
+            let loss = candle_nn::loss::cross_entropy(&logits, &Tensor::new(y, &Device::Cpu)?)?;
+            opt.set_learning_rate(co.lr_at(steps, total));
+            opt.backward_step(&loss)?;
+            let l = loss.to_scalar::<f32>()? as f64;
+            losses.push(l);
+            steps += 1;
+            step(l, steps, epoch + 1);
+        }
+        last = mean_f64(&losses);
+    }
+    Ok((steps, last))
+}
+
+/// Draws clip indices with probability proportional to `n(label)^-balance`.
+struct LabelSampler {
+    /// Cumulative weights, one per clip.
+    cumulative: Vec<f64>,
+}
+
+impl LabelSampler {
+    fn new(labels: &[usize], balance: f64) -> Self {
+        let mut count: HashMap<usize, usize> = HashMap::new();
+        labels.iter().for_each(|l| *count.entry(*l).or_default() += 1);
+        let mut acc = 0.0;
+        let cumulative = labels
+            .iter()
+            .map(|l| {
+                acc += (count[l] as f64).powf(-balance);
+                acc
+            })
+            .collect();
+        LabelSampler { cumulative }
+    }
+
+    fn draw<R: Rng>(&self, rng: &mut R) -> usize {
+        let total = *self.cumulative.last().expect("at least one clip");
+        let u = rng.random_range(0.0..total);
+        self.cumulative.partition_point(|&c| c <= u).min(self.cumulative.len() - 1)
+    }
+}
+
+/// Mean per-label recall (%) over the labels present in `expected`.
+pub fn balanced_accuracy(predicted: &[usize], expected: &[usize]) -> Result<f64> {
+    metrics::accuracy(predicted, expected)?;
+    let mut per: HashMap<usize, (usize, usize)> = HashMap::new();
+    for (p, e) in predicted.iter().zip(expected) {
+        let v = per.entry(*e).or_default();
+        v.0 += usize::from(p == e);
+        v.1 += 1;
+    }
+    Ok(100.0 * per.values().map(|(h, n)| *h as f64 / *n as f64).sum::<f64>() / per.len() as f64)
 }
 
 /// Symmetric InfoNCE over `(B, D)` unit text and motion embeddings with temperature [`TAU`];
@@ -362,19 +493,20 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
         Ok((r, n)) => (Some(r), n),
         Err(_) => (None, 0),
     };
-    let acc = |clips: Vec<&EvalClip>| -> Result<(f64, f64, usize)> {
+    // (style %, content %, clips, balanced style %, balanced content %)
+    let acc = |clips: Vec<&EvalClip>| -> Result<(f64, f64, usize, Option<f64>, Option<f64>)> {
         let rows: Vec<&[FeatureRow]> = clips.iter().map(|c| c.features.as_slice()).collect();
         if rows.is_empty() {
-            return Ok((f64::NAN, f64::NAN, 0));
+            return Ok((f64::NAN, f64::NAN, 0, None, None));
         }
         let s = ev.classify_style(&rows)?;
         let k = ev.classify_content(&rows)?;
         let ys: Vec<usize> = clips.iter().map(|c| c.style.unwrap_or(0)).collect();
         let yk: Vec<usize> = clips.iter().map(|c| c.content.unwrap_or(0)).collect();
-        Ok((metrics::accuracy(&s, &ys)?, metrics::accuracy(&k, &yk)?, clips.len()))
+        Ok((metrics::accuracy(&s, &ys)?, metrics::accuracy(&k, &yk)?, clips.len(), Some(balanced_accuracy(&s, &ys)?), Some(balanced_accuracy(&k, &yk)?)))
     };
-    let (sa, ca, nl) = acc(set.test.iter().filter(|c| c.single && c.style.is_some() && c.content.is_some()).collect())?;
-    let (sat, cat, _) = acc(set.train.iter().filter(|c| c.style.is_some() && c.content.is_some()).collect())?;
+    let (sa, ca, nl, sb, cb) = acc(set.test.iter().filter(|c| c.single && c.style.is_some() && c.content.is_some()).collect())?;
+    let (sat, cat, _, _, _) = acc(set.train.iter().filter(|c| c.style.is_some() && c.content.is_some()).collect())?;
     Ok(Quality {
         r_precision: r,
         r_precision_rows: n,
@@ -385,6 +517,8 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
         labelled_test_clips: nl,
         style_accuracy_train: sat,
         content_accuracy_train: cat,
+        style_accuracy_balanced: sb,
+        content_accuracy_balanced: cb,
         seed,
     })
 }
@@ -393,5 +527,75 @@ impl Evaluator {
     /// Records the quality in the config (saved with [`Evaluator::save`]).
     pub fn set_quality(&mut self, q: Quality) {
         self.config.quality = Some(q);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::models::{ConvNetConfig, ConvSpec, MOTION_DIM};
+
+    #[test]
+    fn the_sampler_balances_labels_as_asked() {
+        let labels: Vec<usize> = (0..100).map(|i| usize::from(i >= 90)).collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let share = |balance: f64, rng: &mut ChaCha8Rng| {
+            let s = LabelSampler::new(&labels, balance);
+            (0..20_000).filter(|_| labels[s.draw(rng)] == 1).count() as f64 / 20_000.0
+        };
+        assert!((share(0.0, &mut rng) - 0.1).abs() < 0.015);
+        assert!((share(1.0, &mut rng) - 0.5).abs() < 0.015);
+        // n^-1/2: 10·10^-½ / (10·10^-½ + 90·90^-½) = 0.25
+        assert!((share(0.5, &mut rng) - 0.25).abs() < 0.015);
+    }
+
+    #[test]
+    fn the_schedule_warms_up_and_decays() {
+        let o = ClassifierOptions { lr: 1.0, warmup_steps: 10, final_lr_fraction: 0.1, balance: 0.0 };
+        assert!((o.lr_at(0, 110) - 0.1).abs() < 1e-12);
+        assert!((o.lr_at(10, 110) - 1.0).abs() < 1e-12);
+        assert!((o.lr_at(60, 110) - 0.55).abs() < 1e-12);
+        assert!((o.lr_at(110, 110) - 0.1).abs() < 1e-12);
+        let c = ClassifierOptions::legacy();
+        assert_eq!(c.lr_at(0, 10), c.lr_at(9, 10));
+        assert_eq!(balanced_accuracy(&[0, 0, 0, 1], &[0, 0, 0, 0]).unwrap(), 75.0);
+        assert_eq!(balanced_accuracy(&[0, 0, 0, 0], &[0, 0, 0, 1]).unwrap(), 50.0);
+    }
+
+    /// Three labels told apart only by the frequency of an oscillation in a few columns: a
+    /// classifier trained with the default schedule must fit them (it did not while the
+    /// convolutions' gradients were wrong).
+    #[test]
+    fn a_classifier_learns_a_separable_toy_task() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let clips: Vec<EvalClip> = (0..48)
+            .map(|i| {
+                let label = i % 3;
+                let len = rng.random_range(40..60);
+                let phase: f32 = rng.random_range(0.0..6.28);
+                let features: Vec<FeatureRow> = (0..len)
+                    .map(|t| {
+                        std::array::from_fn(|k| {
+                            let noise: f32 = rng.random_range(-0.5..0.5);
+                            if k < 8 { (t as f32 * 0.25 * (label + 1) as f32 + phase + k as f32).sin() + noise } else { noise }
+                        })
+                    })
+                    .collect();
+                EvalClip { id: format!("c{i}"), joints: vec![[[0.0; 3]; motion::NUM_JOINTS]; len], features, captions: vec![], content: Some(0), style: Some(label), key: format!("k{i}"), single: true }
+            })
+            .collect();
+        let refs: Vec<&EvalClip> = clips.iter().collect();
+        let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
+        let cfg = ConvNetConfig { layers: vec![ConvSpec { out: 16, kernel: 5, stride: 2 }, ConvSpec { out: 16, kernel: 3, stride: 1 }], out: 3 };
+        let mut p = Params::default();
+        let net = ConvNet::new(&cfg, MOTION_DIM, "toy", &mut p, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+        let opts = FitOptions { classifier_epochs: 15, batch: 8, classifier: ClassifierOptions { warmup_steps: 5, ..Default::default() }, ..Default::default() };
+        let (steps, last) = train_classifier(&net, &p, &refs, &|c| c.style.unwrap(), &stats, &opts, &mut rng, &|_, _, _| {}).unwrap();
+        assert_eq!(steps, 15 * 6);
+        let b = motion_batch(&refs.iter().map(|c| c.features.as_slice()).collect::<Vec<_>>(), &stats).unwrap();
+        let pred: Vec<usize> = net.forward(&b.x, &b.lens).unwrap().argmax(1).unwrap().to_vec1::<u32>().unwrap().into_iter().map(|v| v as usize).collect();
+        let truth: Vec<usize> = refs.iter().map(|c| c.style.unwrap()).collect();
+        let acc = metrics::accuracy(&pred, &truth).unwrap();
+        assert!(acc >= 95.0 && last < 0.8, "train accuracy {acc} %, last-epoch loss {last}");
     }
 }

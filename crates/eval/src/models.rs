@@ -527,7 +527,7 @@ mod tests {
             let eps = 1e-3f32;
             let mut worst = 0f32;
             for i in 0..w0.len() {
-                let mut at = |d: f32| {
+                let at = |d: f32| {
                     let mut w = w0.clone();
                     w[i] += d;
                     var.set(&Tensor::from_vec(w, dims.clone(), &Device::Cpu).unwrap()).unwrap();
