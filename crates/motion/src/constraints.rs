@@ -26,6 +26,16 @@ pub struct JointTarget {
     pub frame: usize,
     pub joint: usize,
     pub position: [f32; 3],
+    /// Whether the height (`position[1]`) is a constraint too; `false` for a path drawn on the
+    /// floor, whose height is only a placeholder.
+    pub height: bool,
+}
+
+impl JointTarget {
+    /// A point constrained in all three coordinates.
+    pub fn at(frame: usize, joint: usize, position: [f32; 3]) -> Self {
+        JointTarget { frame, joint, position, height: true }
+    }
 }
 
 /// `qrot(q, v)` for `q = (cos θ, 0, sin θ, 0)`: the inverse of `yaw_inv_rotate(θ, ·)`.
@@ -71,7 +81,9 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
     let mut pelvis: Vec<&JointTarget> = targets.iter().filter(|t| t.joint == 0).collect();
     pelvis.sort_by_key(|t| t.frame);
     for t in &pelvis {
-        rows[t.frame][3] = t.position[1];
+        if t.height {
+            rows[t.frame][3] = t.position[1];
+        }
         if t.frame == 0 {
             continue;
         }
@@ -119,13 +131,10 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
         .collect();
     for t in targets.iter().filter(|t| t.joint > 0) {
         let f = t.frame;
-        let rel = [
-            t.position[0] as f64 - track[f][0],
-            t.position[1] as f64,
-            t.position[2] as f64 - track[f][1],
-        ];
-        let r = yaw_rotate(theta[f], rel);
         let c = RIC.start + 3 * (t.joint - 1);
+        let y = if t.height { t.position[1] } else { rows[f][c + 1] };
+        let rel = [t.position[0] as f64 - track[f][0], y as f64, t.position[2] as f64 - track[f][1]];
+        let r = yaw_rotate(theta[f], rel);
         rows[f][c] = r[0] as f32;
         rows[f][c + 1] = r[1] as f32;
         rows[f][c + 2] = r[2] as f32;
@@ -165,25 +174,12 @@ mod tests {
     fn pelvis_path_is_met_on_every_constrained_frame() {
         let mut rows = turning_walk(60);
         // A straight line along +X, 2 m in 60 frames, at 0.95 m height, on every 3rd frame.
-        let targets: Vec<JointTarget> = (0..60)
-            .step_by(3)
-            .map(|f| JointTarget {
-                frame: f,
-                joint: 0,
-                position: [f as f32 / 30.0, 0.95, 0.0],
-            })
-            .collect();
+        let targets: Vec<JointTarget> = (0..60).step_by(3).map(|f| JointTarget::at(f, 0, [f as f32 / 30.0, 0.95, 0.0])).collect();
         let before = recover_joints(&rows);
         project_onto_targets(&mut rows, &targets).unwrap();
         let after = recover_joints(&rows);
         for t in &targets {
-            assert!(
-                dist(after[t.frame][0], t.position) < 1e-4,
-                "frame {}: {:?} vs {:?}",
-                t.frame,
-                after[t.frame][0],
-                t.position
-            );
+            assert!(dist(after[t.frame][0], t.position) < 1e-4, "frame {}: {:?} vs {:?}", t.frame, after[t.frame][0], t.position);
         }
         // It really moved: before, the walk went along +Z.
         assert!(dist(before[57][0], targets[19].position) > 1.0);
@@ -199,52 +195,43 @@ mod tests {
         let mut rows = turning_walk(50);
         let before = recover_joints(&rows);
         let goal = [before[20][0][0] + 1.0, 0.9, before[20][0][2]];
-        project_onto_targets(
-            &mut rows,
-            &[JointTarget {
-                frame: 20,
-                joint: 0,
-                position: goal,
-            }],
-        )
-        .unwrap();
+        project_onto_targets(&mut rows, &[JointTarget::at(20, 0, goal)]).unwrap();
         let after = recover_joints(&rows);
         assert!(dist(after[20][0], goal) < 1e-4);
         // Half-way to frame 20 the track moved by half the offset; after it, by all of it.
         assert!((after[10][0][0] - before[10][0][0] - 0.5).abs() < 1e-4);
         assert!((after[40][0][0] - before[40][0][0] - 1.0).abs() < 1e-4);
-        assert!(
-            after[0][0][0].abs() < 1e-6 && after[0][0][2].abs() < 1e-6,
-            "the root starts at the origin"
-        );
+        assert!(after[0][0][0].abs() < 1e-6 && after[0][0][2].abs() < 1e-6, "the root starts at the origin");
     }
 
     #[test]
     fn a_hand_and_a_full_keyframe_are_met_with_the_root_moved() {
         let mut rows = turning_walk(40);
-        let mut targets = vec![JointTarget {
-            frame: 5,
-            joint: 21,
-            position: [0.4, 1.5, 0.2],
-        }];
+        let mut targets = vec![JointTarget::at(5, 21, [0.4, 1.5, 0.2])];
         // A keyframe: all 22 joints on frame 30, a pose 0.5 m to the side of the current one.
         let key = recover_joints(&rows)[30];
         for (j, p) in key.iter().enumerate() {
-            targets.push(JointTarget {
-                frame: 30,
-                joint: j,
-                position: [p[0] + 0.5, p[1], p[2] - 0.2],
-            });
+            targets.push(JointTarget::at(30, j, [p[0] + 0.5, p[1], p[2] - 0.2]));
         }
         project_onto_targets(&mut rows, &targets).unwrap();
         let after = recover_joints(&rows);
         for t in &targets {
-            assert!(
-                dist(after[t.frame][t.joint], t.position) < 1e-4,
-                "joint {} frame {}",
-                t.joint,
-                t.frame
-            );
+            assert!(dist(after[t.frame][t.joint], t.position) < 1e-4, "joint {} frame {}", t.joint, t.frame);
+        }
+    }
+
+    #[test]
+    fn a_floor_path_leaves_the_height_alone() {
+        let mut rows = turning_walk(30);
+        let heights: Vec<f32> = rows.iter().map(|r| r[3]).collect();
+        let targets: Vec<JointTarget> =
+            (0..30).map(|f| JointTarget { frame: f, joint: 0, position: [0.0, 5.0, f as f32 * 0.02], height: false }).collect();
+        project_onto_targets(&mut rows, &targets).unwrap();
+        let after = recover_joints(&rows);
+        for t in &targets {
+            let p = after[t.frame][0];
+            assert!((p[0] - t.position[0]).abs() < 1e-4 && (p[2] - t.position[2]).abs() < 1e-4, "frame {}", t.frame);
+            assert_eq!(p[1], heights[t.frame], "height kept on frame {}", t.frame);
         }
     }
 
@@ -252,33 +239,9 @@ mod tests {
     fn bad_targets_are_refused_and_none_change_nothing() {
         let mut rows = turning_walk(10);
         let orig = rows.clone();
-        assert!(project_onto_targets(
-            &mut rows,
-            &[JointTarget {
-                frame: 10,
-                joint: 0,
-                position: [0.0; 3]
-            }]
-        )
-        .is_err());
-        assert!(project_onto_targets(
-            &mut rows,
-            &[JointTarget {
-                frame: 1,
-                joint: 22,
-                position: [0.0; 3]
-            }]
-        )
-        .is_err());
-        assert!(project_onto_targets(
-            &mut rows,
-            &[JointTarget {
-                frame: 1,
-                joint: 3,
-                position: [f32::NAN, 0.0, 0.0]
-            }]
-        )
-        .is_err());
+        assert!(project_onto_targets(&mut rows, &[JointTarget::at(10, 0, [0.0; 3])]).is_err());
+        assert!(project_onto_targets(&mut rows, &[JointTarget::at(1, 22, [0.0; 3])]).is_err());
+        assert!(project_onto_targets(&mut rows, &[JointTarget::at(1, 3, [f32::NAN, 0.0, 0.0])]).is_err());
         project_onto_targets(&mut rows, &[]).unwrap();
         assert_eq!(rows, orig);
     }

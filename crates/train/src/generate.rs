@@ -398,11 +398,11 @@ impl Generator {
             .hint_points
             .iter()
             .flatten()
-            .map(|p| JointTarget { frame: p.frame, joint: p.joint, position: p.position })
+            .map(|p| JointTarget::at(p.frame, p.joint, p.position))
             .collect();
         if let (Some(keys), Some(poses)) = (&req.keyframes, &req.keyframe_poses) {
             for &k in keys.iter().filter(|&&k| k < poses.len()) {
-                out.extend((0..NUM_JOINTS).map(|j| JointTarget { frame: k, joint: j, position: poses[k][j] }));
+                out.extend((0..NUM_JOINTS).map(|j| JointTarget::at(k, j, poses[k][j])));
             }
         }
         out
