@@ -11,6 +11,7 @@ use data::masks::{self, HINT_DIM};
 use data::task::{CfgRule, Task};
 use mft::sampler::{cfg_editing, cfg_generation, initial_noise, Guidance};
 use mft::{Mft, MftConfig, MftInput};
+use motion::constraints::JointTarget;
 use motion::features::{self, ExtractMode, FeatureRow, JointStats, Stats, FEATURE_DIM};
 use motion::{JointMotion, Pose, NUM_JOINTS};
 use serde::{Deserialize, Serialize};
@@ -210,6 +211,10 @@ impl WebModel {
         Ok(Tensor::from_vec(v.clone(), (1, TEXT_DIM), &self.device)?)
     }
 
+    fn denormalise(&self, v: &[f32]) -> Vec<FeatureRow> {
+        v.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i] * self.stats.std[i] + self.stats.mean[i])).collect()
+    }
+
     fn normalise(&self, rows: &[FeatureRow]) -> Vec<f32> {
         rows.iter().flat_map(|r| (0..FEATURE_DIM).map(move |i| (r[i] - self.stats.mean[i]) / self.stats.std[i])).collect()
     }
@@ -238,6 +243,10 @@ pub struct Recipe {
     /// point is the dataset's mean pelvis height.
     #[serde(default)]
     pub path: Vec<(usize, f32, f32)>,
+    /// Let the path and keyframes only condition the model, instead of also projecting every
+    /// Euler step's estimate onto them (which meets them exactly; see `motion::constraints`).
+    #[serde(default)]
+    pub no_hint_projection: bool,
 }
 
 /// The inputs of one generation besides the recipe.
@@ -265,6 +274,8 @@ pub struct Generation {
     source: Option<(Tensor, Tensor)>,
     text: Option<(Tensor, Tensor)>,
     hint: Option<(Tensor, Tensor)>,
+    /// Hint projection targets (empty: none).
+    targets: Vec<JointTarget>,
     steps: usize,
     done: usize,
 }
@@ -325,6 +336,7 @@ impl Generation {
         } else {
             None
         };
+        let mut targets = Vec::new();
         let hint = if st.hint {
             let mut mask = vec![[false; NUM_JOINTS]; frames];
             let mut poses: Vec<Pose> = vec![[[0f32; 3]; NUM_JOINTS]; frames];
@@ -339,6 +351,7 @@ impl Generation {
                     }
                     mask[k] = [true; NUM_JOINTS];
                     poses[k] = src[k];
+                    targets.extend((0..NUM_JOINTS).map(|j| JointTarget::at(k, j, src[k][j])));
                 }
             } else {
                 if recipe.path.len() < 2 {
@@ -350,6 +363,8 @@ impl Generation {
                     }
                     mask[f][0] = true;
                     poses[f][0] = [x, m.joint_stats.mean[0][1], z];
+                    // A floor path: the height is the hint's placeholder, not a constraint.
+                    targets.push(JointTarget { frame: f, joint: 0, position: poses[f][0], height: false });
                 }
             }
             let (rows, valid) = masks::build_hint(&poses, &mask, &m.joint_stats.mean, &m.joint_stats.std)?;
@@ -394,6 +409,7 @@ impl Generation {
             source,
             text,
             hint,
+            targets: if recipe.no_hint_projection { Vec::new() } else { targets },
             steps: recipe.steps,
             done: 0,
         })
@@ -426,14 +442,27 @@ impl Generation {
             };
             v.push(m.model.forward(&input)?);
         }
-        let v = match self.guidance {
+        let mut v = match self.guidance {
             Guidance::None => v[0].clone(),
             Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c)?,
             Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c)?,
         };
+        if !self.targets.is_empty() {
+            // Hint projection: follow the denoised estimate moved onto the targets.
+            let x0 = (&self.x - (&v * sigma)?)?;
+            let x0 = self.project(m, &x0)?;
+            v = ((&self.x - x0)? / sigma)?;
+        }
         self.x = (&self.x - (v * dt)?)?;
         self.done += 1;
         Ok(self.done == self.steps)
+    }
+
+    /// A normalised estimate (1, frames, 263) moved onto the hint projection targets.
+    fn project(&self, m: &WebModel, x: &Tensor) -> Result<Tensor> {
+        let mut rows = m.denormalise(&x.flatten_all()?.to_vec1::<f32>()?);
+        motion::constraints::project_onto_targets(&mut rows, &self.targets).map_err(|e| bad("hint", e.to_string()))?;
+        Ok(Tensor::from_vec(m.normalise(&rows), x.dims(), x.device())?)
     }
 
     /// The raw sample at σ = 0 (1, frames, 263), normalised.
@@ -450,8 +479,10 @@ impl Generation {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             return Err(bad("sample", format!("non-finite value at entry {i}")));
         }
-        let rows: Vec<FeatureRow> =
-            v.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i] * m.stats.std[i] + m.stats.mean[i])).collect();
+        let mut rows = m.denormalise(&v);
+        // The stepwise sampler already landed on the targets; a whole-loop (GPU) sample has not
+        // been projected during its steps, so it is projected once here.
+        motion::constraints::project_onto_targets(&mut rows, &self.targets).map_err(|e| bad("hint", e.to_string()))?;
         Ok(JointMotion::new(motion::FPS, features::recover_joints(&rows)))
     }
 }

@@ -113,6 +113,31 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
         Generation::new(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) }),
         Err(StudioError::Input { what: "keyframes", .. })
     ));
+    // A drawn floor path and pinned keyframes are met exactly (hint projection), the path's
+    // placeholder height is not forced; without projection the random model ignores them.
+    let path: Vec<(usize, f32, f32)> = (0..60).step_by(5).map(|f| (f, 0.03 * f as f32, -0.01 * f as f32)).collect();
+    let traj = Recipe { task: "trajectory".into(), frames: 60, steps: 3, seed: 2, path: path.clone(), ..Default::default() };
+    let run = |r: &Recipe, inputs: &Inputs| {
+        let mut g = Generation::new(&m, r, inputs).unwrap();
+        while !g.step(&m).unwrap() {}
+        g.finish(&m).unwrap()
+    };
+    let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
+    let met = run(&traj, &Inputs::default());
+    for &(f, x, z) in &path {
+        assert!(off(met.poses[f][0], x, z) < 1e-3, "path point on frame {f}: {:?}", met.poses[f][0]);
+    }
+    let free = run(&Recipe { no_hint_projection: true, ..traj.clone() }, &Inputs::default());
+    assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05), "without projection the path is only a condition");
+    let inb = Recipe { task: "inbetween".into(), frames: 59, steps: 3, seed: 2, keyframes: vec![0, 20, 58], ..Default::default() };
+    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) });
+    for &k in &[0usize, 20, 58] {
+        for j in 0..22 {
+            let (a, b) = (pinned.poses[k][j], walked.poses[k][j]);
+            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            assert!(d < 1e-3, "keyframe {k} joint {j}: {d} m");
+        }
+    }
     let unfinished = Generation::new(&m, &recipe, &Inputs::default()).unwrap();
     assert!(matches!(unfinished.finish(&m), Err(StudioError::Cancelled { step: 0, steps: 4 })));
     std::fs::remove_dir_all(&dir).ok();
