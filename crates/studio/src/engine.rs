@@ -58,6 +58,9 @@ pub enum StudioError {
     Share(#[from] crate::share::ShareError),
     #[error("cancelled after step {step} of {steps}")]
     Cancelled { step: usize, steps: usize },
+    /// A style task on a model whose directory has no style encoder.
+    #[error("model {model:?} has no style encoder ({STYLE_ENCODER_FILE} is not in its directory): the style tasks need a model exported from a run trained with `motionlab train --style-encoder DIR`")]
+    NoStyleEncoder { model: String },
 }
 
 pub type Result<T> = std::result::Result<T, StudioError>;
@@ -112,6 +115,11 @@ impl Manifest {
 
     pub fn file(&self, name: &str) -> Option<&ManifestFile> {
         self.files.iter().find(|f| f.name == name)
+    }
+
+    /// Whether the directory has a style encoder (the style tasks need one).
+    pub fn has_style_encoder(&self) -> bool {
+        self.file(STYLE_ENCODER_FILE).is_some() && self.file(STYLE_ENCODER_CONFIG).is_some()
     }
 
     /// Total bytes of all listed files.
@@ -221,9 +229,14 @@ impl WebModel {
 }
 
 /// What the user asked for.
+///
+/// The edits that keep the current motion's timing (`masked`, `trajectory-edit`,
+/// `text-trajectory-edit`, `style-transfer`) generate as many frames as the current motion has
+/// feature frames (its poses less one); `frames` is not used by them.
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct Recipe {
-    /// Task CLI name (`text`, `unconditional`, `text-edit`, `inbetween`, `masked`, `trajectory`, …).
+    /// Task CLI name (`text`, `unconditional`, `text-edit`, `inbetween`, `masked`, `trajectory`,
+    /// `trajectory-edit`, `style-transfer`, …).
     pub task: String,
     #[serde(default)]
     pub text: String,
@@ -247,6 +260,14 @@ pub struct Recipe {
     /// Euler step's estimate onto them (which meets them exactly; see `motion::constraints`).
     #[serde(default)]
     pub no_hint_projection: bool,
+    /// Style tasks: the style label (a name of the model's `style_centroids`), or empty when the
+    /// style comes from a clip (`style_clip`).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub style: String,
+    /// Style tasks: the file name of the clip whose style embedding is used (when `style` is
+    /// empty). The clip itself is not part of the recipe, so a link cannot carry it.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub style_clip: String,
 }
 
 /// The inputs of one generation besides the recipe.
@@ -256,6 +277,9 @@ pub struct Inputs {
     pub text_tokens: Option<(Vec<f32>, usize)>,
     /// The current motion (joint positions), for edits, keyframes and range regeneration.
     pub source: Option<Vec<Pose>>,
+    /// Style embedding (style_dim values, unit length) for the style tasks; see
+    /// [`StyleLibrary::resolve`].
+    pub style: Option<Vec<f32>>,
 }
 
 struct Pass {
@@ -274,8 +298,13 @@ pub struct Generation {
     source: Option<(Tensor, Tensor)>,
     text: Option<(Tensor, Tensor)>,
     hint: Option<(Tensor, Tensor)>,
+    /// Style embedding (1, style_dim) and its mask (1).
+    style: Option<(Tensor, Tensor)>,
     /// Hint projection targets (empty: none).
     targets: Vec<JointTarget>,
+    /// Path edits: where the current motion's canonical frame lies in the page's frame (the
+    /// result is placed there, so it meets the path as drawn over the current motion).
+    frame: Option<TrackFrame>,
     steps: usize,
     done: usize,
 }
@@ -288,9 +317,8 @@ impl Generation {
     /// Checks the recipe against the task and prepares the sampler state (seeded noise).
     pub fn new(m: &WebModel, recipe: &Recipe, inputs: &Inputs) -> Result<Generation> {
         let task = task_by_name(&recipe.task)?;
-        let supported = [Task::Unconditional, Task::Text, Task::TextEdit, Task::Inbetween, Task::TextInbetween, Task::MaskedReconstruction, Task::Trajectory, Task::TextTrajectory];
-        if !supported.contains(&task) {
-            return Err(bad("task", format!("task {} is not offered by the studio yet", task.cli_name())));
+        if task == Task::Reconstruction {
+            return Err(bad("task", "reconstruction only reproduces its source; it is not offered by the studio"));
         }
         if recipe.steps == 0 || recipe.steps > 1000 {
             return Err(bad("steps", format!("{} Euler steps; 1 to 1000 allowed", recipe.steps)));
@@ -298,6 +326,10 @@ impl Generation {
         let dev = &m.device;
         let st = task.streams();
         let source_poses = inputs.source.as_deref();
+        let path_edit = matches!(task, Task::TrajectoryEdit | Task::TextTrajectoryEdit);
+        // Path edits: the current motion's frame and its canonical positions (what the model sees).
+        let mut track: Option<TrackFrame> = None;
+        let mut canonical_source: Vec<Pose> = Vec::new();
         // Source features (edits, masked reconstruction).
         let mut frames = recipe.frames;
         let source = if st.source {
@@ -305,7 +337,11 @@ impl Generation {
             if poses.len() < 5 || poses.len() > MAX_FRAMES + 1 {
                 return Err(bad("source", format!("the current motion has {} frames; 5 to {} allowed", poses.len(), MAX_FRAMES + 1)));
             }
-            let rows = features::extract_features(poses, ExtractMode::Hml3d)?;
+            let (rows, canonical) = features::process(poses, ExtractMode::Hml3d)?;
+            if path_edit {
+                track = Some(TrackFrame::between(poses, &canonical));
+                canonical_source = canonical;
+            }
             let ts = rows.len();
             let mut data = m.normalise(&rows);
             let mut mask = vec![1f32; ts];
@@ -318,6 +354,9 @@ impl Generation {
                     mask[f] = 0.0;
                     data[f * FEATURE_DIM..(f + 1) * FEATURE_DIM].fill(0.0);
                 }
+            }
+            // Edits that keep the current motion's timing generate its length.
+            if matches!(task, Task::MaskedReconstruction | Task::TrajectoryEdit | Task::TextTrajectoryEdit | Task::StyleTransfer) {
                 frames = ts;
             }
             Some((Tensor::from_vec(data, (1, ts, FEATURE_DIM), dev)?, Tensor::from_vec(mask, (1, ts), dev)?))
@@ -357,12 +396,16 @@ impl Generation {
                 if recipe.path.len() < 2 {
                     return Err(bad("path", "draw a pelvis path of at least two points"));
                 }
+                // A path edit keeps the current motion's pelvis height as the placeholder.
+                let height = |f: usize| canonical_source.get(f).map(|p| p[0][1]).unwrap_or(m.joint_stats.mean[0][1]);
                 for &(f, x, z) in &recipe.path {
                     if f >= frames || !x.is_finite() || !z.is_finite() || x.abs() > 100.0 || z.abs() > 100.0 {
-                        return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the clip or the 100 m floor")));
+                        return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the clip ({frames} frames) or the 100 m floor")));
                     }
+                    // Drawn over the current motion: into its canonical frame.
+                    let (x, z) = track.as_ref().map(|t| t.to_canonical(x, z)).unwrap_or((x, z));
                     mask[f][0] = true;
-                    poses[f][0] = [x, m.joint_stats.mean[0][1], z];
+                    poses[f][0] = [x, height(f), z];
                     // A floor path: the height is the hint's placeholder, not a constraint.
                     targets.push(JointTarget { frame: f, joint: 0, position: poses[f][0], height: false });
                 }
@@ -371,6 +414,15 @@ impl Generation {
             let data: Vec<f32> = rows.iter().flatten().copied().collect();
             let v: Vec<f32> = valid.iter().map(|&b| b as u8 as f32).collect();
             Some((Tensor::from_vec(data, (1, frames, HINT_DIM), dev)?, Tensor::from_vec(v, (1, frames), dev)?))
+        } else {
+            None
+        };
+        let style = if st.style {
+            let e = inputs.style.as_ref().ok_or_else(|| bad("style", format!("task {} needs a style: choose a style label or drop a BVH as the style clip", task.cli_name())))?;
+            if e.len() != m.config.style_dim || e.iter().any(|v| !v.is_finite()) {
+                return Err(bad("style", format!("the style embedding has {} values, the model takes {} finite ones", e.len(), m.config.style_dim)));
+            }
+            Some((Tensor::from_vec(e.clone(), (1, e.len()), dev)?, Tensor::ones(1, DType::F32, dev)?))
         } else {
             None
         };
@@ -409,7 +461,9 @@ impl Generation {
             source,
             text,
             hint,
+            style,
             targets: if recipe.no_hint_projection { Vec::new() } else { targets },
+            frame: track,
             steps: recipe.steps,
             done: 0,
         })
@@ -438,7 +492,7 @@ impl Generation {
                 source: if p.with_source { self.source.clone() } else { None },
                 text: if p.with_conditions { self.text.clone() } else { None },
                 hint: if p.with_conditions { self.hint.clone() } else { None },
-                style: None,
+                style: if p.with_conditions { self.style.clone() } else { None },
             };
             v.push(m.model.forward(&input)?);
         }
@@ -483,7 +537,77 @@ impl Generation {
         // The stepwise sampler already landed on the targets; a whole-loop (GPU) sample has not
         // been projected during its steps, so it is projected once here.
         motion::constraints::project_onto_targets(&mut rows, &self.targets).map_err(|e| bad("hint", e.to_string()))?;
-        Ok(JointMotion::new(motion::FPS, features::recover_joints(&rows)))
+        let mut poses = features::recover_joints(&rows);
+        if let Some(t) = &self.frame {
+            poses.iter_mut().for_each(|p| t.place(p));
+        }
+        Ok(JointMotion::new(motion::FPS, poses))
+    }
+}
+
+/// Where a motion's canonical frame (features: first pelvis above the origin, facing +Z, root
+/// track scaled to the reference skeleton) lies on the floor of the motion's own frame: a yaw,
+/// a root-track scale and the first pelvis position. Maps drawn path points into the canonical
+/// frame and generated poses back.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackFrame {
+    /// First pelvis (x, z) in the motion's frame.
+    origin: (f32, f32),
+    /// Yaw as a unit complex number `cos + i·sin` acting on `x + i·z` (motion → canonical).
+    rot: (f32, f32),
+    /// Root-track scale (motion → canonical).
+    scale: f32,
+}
+
+impl TrackFrame {
+    /// The frame of `poses` given their canonical positions (`features::process`).
+    pub fn between(poses: &[Pose], canonical: &[Pose]) -> TrackFrame {
+        let dir = |p: &Pose| features::facing_direction(p).map(|d| (d[0], d[2]));
+        let rot = match (poses.first().and_then(dir), canonical.first().and_then(dir)) {
+            // rot = f_canonical / f_motion (both unit).
+            (Some((a, b)), Some((c, d))) => (c * a + d * b, d * a - c * b),
+            _ => (1.0, 0.0),
+        };
+        let origin = poses.first().map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0));
+        let mut t = TrackFrame { origin, rot, scale: 1.0 };
+        // Least-squares root-track scale of the rotated track onto the canonical one.
+        let (mut uu, mut ug) = (0f64, 0f64);
+        for (p, g) in poses.iter().zip(canonical) {
+            let (ux, uz) = t.to_canonical(p[0][0], p[0][2]);
+            uu += (ux * ux + uz * uz) as f64;
+            ug += (ux * g[0][0] + uz * g[0][2]) as f64;
+        }
+        if uu > 1e-2 && ug > 0.0 {
+            t.scale = ((ug / uu) as f32).clamp(0.5, 2.0);
+        }
+        t
+    }
+
+    /// A floor point of the motion's frame in the canonical frame.
+    pub fn to_canonical(&self, x: f32, z: f32) -> (f32, f32) {
+        let (dx, dz) = (x - self.origin.0, z - self.origin.1);
+        let (c, s) = self.rot;
+        (self.scale * (c * dx - s * dz), self.scale * (s * dx + c * dz))
+    }
+
+    /// A canonical floor point in the motion's frame.
+    pub fn from_canonical(&self, x: f32, z: f32) -> (f32, f32) {
+        let (x, z) = (x / self.scale, z / self.scale);
+        let (c, s) = self.rot;
+        (self.origin.0 + c * x + s * z, self.origin.1 - s * x + c * z)
+    }
+
+    /// Moves a canonical pose into the motion's frame: the pelvis by [`Self::from_canonical`],
+    /// the other joints rigidly with it (rotated, not scaled); heights are kept.
+    pub fn place(&self, p: &mut Pose) {
+        let root = p[0];
+        let (rx, rz) = self.from_canonical(root[0], root[2]);
+        let (c, s) = self.rot;
+        for v in p.iter_mut() {
+            let (dx, dz) = (v[0] - root[0], v[2] - root[2]);
+            v[0] = rx + c * dx + s * dz;
+            v[2] = rz - s * dx + c * dz;
+        }
     }
 }
 
@@ -529,4 +653,87 @@ pub fn parse_style_centroids(bytes: &[u8], dim: usize) -> Result<Vec<(String, Ve
         return Err(StudioError::File { file: STYLE_CENTROIDS_FILE.into(), reason: "no centroids".into() });
     }
     Ok(out)
+}
+
+/// The style side of a web model directory: its style encoder (the style of a dropped clip)
+/// and the per-label centroids (a style picked by name).
+pub struct StyleLibrary {
+    encoder: mft::StyleEncoder,
+    /// (label, unit vector), sorted by label.
+    labels: Vec<(String, Vec<f32>)>,
+}
+
+impl StyleLibrary {
+    /// Loads the style encoder (`style_encoder.json`, `style_encoder.safetensors`) and, when the
+    /// manifest lists them, the centroids; every file is checked against the manifest. A
+    /// directory without a style encoder is [`StudioError::NoStyleEncoder`].
+    pub fn from_files(manifest: &Manifest, config_json: &[u8], weights: &[u8], centroids: Option<&[u8]>) -> Result<StyleLibrary> {
+        if !manifest.has_style_encoder() {
+            return Err(StudioError::NoStyleEncoder { model: manifest.name.clone() });
+        }
+        manifest.verify(STYLE_ENCODER_CONFIG, config_json)?;
+        manifest.verify(STYLE_ENCODER_FILE, weights)?;
+        let encoder = load_style_encoder(config_json, weights)?;
+        let dim = encoder.config().embed_dim;
+        if dim != manifest.config.style_dim {
+            return Err(StudioError::File { file: STYLE_ENCODER_CONFIG.into(), reason: format!("embeds into {dim} values, the model takes {}", manifest.config.style_dim) });
+        }
+        let labels = match (manifest.file(STYLE_CENTROIDS_FILE), centroids) {
+            (None, _) => Vec::new(),
+            (Some(_), None) => return Err(StudioError::File { file: STYLE_CENTROIDS_FILE.into(), reason: "listed in the manifest but not given".into() }),
+            (Some(_), Some(b)) => {
+                manifest.verify(STYLE_CENTROIDS_FILE, b)?;
+                parse_style_centroids(b, dim)?
+            }
+        };
+        Ok(StyleLibrary { encoder, labels })
+    }
+
+    /// The style labels, sorted.
+    pub fn labels(&self) -> Vec<String> {
+        self.labels.iter().map(|(n, _)| n.clone()).collect()
+    }
+
+    /// The centroid of a style label.
+    pub fn label_embedding(&self, label: &str) -> Result<Vec<f32>> {
+        self.labels.iter().find(|(n, _)| n == label).map(|(_, v)| v.clone()).ok_or_else(|| {
+            let names = self.labels();
+            bad("style", format!("unknown style label {label:?}; this model has {}", if names.is_empty() { "none".into() } else { names.join(", ") }))
+        })
+    }
+
+    /// The style embedding of a clip of joint positions (20 fps, e.g. a dropped BVH); a clip
+    /// longer than the encoder's window is embedded by its central window.
+    pub fn clip_embedding(&self, poses: &[Pose]) -> Result<Vec<f32>> {
+        if poses.len() < 5 {
+            return Err(bad("style clip", format!("{} frames; a style clip needs at least 5", poses.len())));
+        }
+        // A 60 s clip at most is read (the encoder uses its central window anyway).
+        let keep = poses.len().min(1200);
+        let start = (poses.len() - keep) / 2;
+        let rows = features::extract_features(&poses[start..start + keep], ExtractMode::Hml3d)?;
+        style_embedding(&self.encoder, &rows)
+    }
+
+    /// The style input of a recipe: `None` for tasks without a style stream; the centroid of
+    /// `recipe.style` when it names a label; else `clip` (the embedding of the clip named
+    /// `recipe.style_clip`). `library` is `None` when the model has no style encoder
+    /// ([`StudioError::NoStyleEncoder`] for a style task).
+    pub fn resolve(library: Option<&StyleLibrary>, model_name: &str, recipe: &Recipe, clip: Option<&[f32]>) -> Result<Option<Vec<f32>>> {
+        let task = task_by_name(&recipe.task)?;
+        if !task.streams().style {
+            return Ok(None);
+        }
+        let lib = library.ok_or_else(|| StudioError::NoStyleEncoder { model: model_name.to_string() })?;
+        if !recipe.style.is_empty() {
+            return lib.label_embedding(&recipe.style).map(Some);
+        }
+        if recipe.style_clip.is_empty() {
+            return Err(bad("style", "choose a style label or drop a BVH as the style clip"));
+        }
+        match clip {
+            Some(e) => Ok(Some(e.to_vec())),
+            None => Err(bad("style", format!("the style clip {:?} is not loaded (a link cannot carry it): drop it again", recipe.style_clip))),
+        }
+    }
 }

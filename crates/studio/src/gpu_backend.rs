@@ -146,7 +146,7 @@ impl Generation {
             source: self.source.clone(),
             text: self.text.clone(),
             hint: self.hint.clone(),
-            style: None,
+            style: self.style.clone(),
             stack: StackMode::Masked,
         };
         Ok((req, self.x.clone()))
@@ -200,7 +200,7 @@ mod tests {
 
     fn text_inputs() -> Inputs {
         let l = 5;
-        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None }
+        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: None }
     }
 
     fn engine(m: &WebModel, f16: &[u8]) -> Option<GpuEngine> {

@@ -1,6 +1,7 @@
 //! The web model directory end to end: export a randomly initialised mft-tiny with statistics
 //! from dataset BVH clips, load it as the page does, and check the stepwise sampler against
-//! `mft::sampler::sample`.
+//! `mft::sampler::sample`; the style tasks with the shipped default model's style encoder, and
+//! trajectory editing of a motion's pelvis path.
 
 use std::path::PathBuf;
 
@@ -91,18 +92,18 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let e = enc.encode("a person walks forward").unwrap();
     let l = e.ids.len();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None };
+    let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None, style: None };
     let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
     let mut g = Generation::new(&m, &rec, &inputs).unwrap();
     while !g.step(&m).unwrap() {}
     let walked = g.finish(&m).unwrap();
     let edit = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
-    let mut g = Generation::new(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()) }).unwrap();
+    let mut g = Generation::new(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 60);
     // Regenerating a range keeps the length; in-betweening pins poses.
     let masked = Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
-    let mut g = Generation::new(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) }).unwrap();
+    let mut g = Generation::new(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 59);
     // Bad recipes are typed errors.
@@ -110,7 +111,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     assert!(matches!(Generation::new(&m, &bad, &inputs), Err(StudioError::Input { what: "frames", .. })));
     let bad = Recipe { task: "inbetween".into(), frames: 60, steps: 2, keyframes: vec![100], ..Default::default() };
     assert!(matches!(
-        Generation::new(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) }),
+        Generation::new(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }),
         Err(StudioError::Input { what: "keyframes", .. })
     ));
     // A drawn floor path and pinned keyframes are met exactly (hint projection), the path's
@@ -130,7 +131,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let free = run(&Recipe { no_hint_projection: true, ..traj.clone() }, &Inputs::default());
     assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05), "without projection the path is only a condition");
     let inb = Recipe { task: "inbetween".into(), frames: 59, steps: 3, seed: 2, keyframes: vec![0, 20, 58], ..Default::default() };
-    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()) });
+    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None });
     for &k in &[0usize, 20, 58] {
         for j in 0..22 {
             let (a, b) = (pinned.poses[k][j], walked.poses[k][j]);
@@ -141,4 +142,196 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let unfinished = Generation::new(&m, &recipe, &Inputs::default()).unwrap();
     assert!(matches!(unfinished.finish(&m), Err(StudioError::Cancelled { step: 0, steps: 4 })));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn run(m: &WebModel, r: &Recipe, inputs: &Inputs) -> motion::JointMotion {
+    let mut g = Generation::new(m, r, inputs).unwrap();
+    let mut n = 0;
+    while !g.step(m).unwrap() {
+        n += 1;
+    }
+    assert_eq!(n + 1, r.steps, "one call per Euler step");
+    g.finish(m).unwrap()
+}
+
+fn walk_poses() -> Vec<motion::Pose> {
+    let p = shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_happy_001.bvh");
+    let m = motion::io::bvh::import_bvh(&std::fs::read_to_string(p).unwrap()).unwrap();
+    assert!(m.poses.len() > 81, "{} frames", m.poses.len());
+    m.poses[..81].to_vec()
+}
+
+fn max_diff(a: &motion::JointMotion, b: &motion::JointMotion) -> f32 {
+    a.poses.iter().flatten().flatten().zip(b.poses.iter().flatten().flatten()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max)
+}
+
+/// Adds the shipped default model's style encoder and centroids to an exported directory's
+/// manifest (and files), as `export-web` does for a checkpoint with a style encoder.
+fn with_default_style(dir: &std::path::Path, man: &Manifest) -> Manifest {
+    let default = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../web/models/default"));
+    let dm = Manifest::from_json(&std::fs::read(default.join("manifest.json")).unwrap()).unwrap();
+    let mut man = man.clone();
+    for name in [STYLE_ENCODER_FILE, STYLE_ENCODER_CONFIG, STYLE_CENTROIDS_FILE] {
+        std::fs::copy(default.join(name), dir.join(name)).unwrap();
+        man.files.push(dm.file(name).unwrap().clone());
+    }
+    man
+}
+
+#[test]
+fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
+    let dir = std::env::temp_dir().join(format!("studio-style-{}", std::process::id()));
+    let man = export(&dir);
+    let m = load(&dir);
+    let r = |n: &str| std::fs::read(dir.join(n)).unwrap();
+    let source = walk_poses();
+    let st = |style: &str, clip: &str| Recipe {
+        task: "style-transfer".into(),
+        frames: 0,
+        steps: 3,
+        seed: 4,
+        style: style.into(),
+        style_clip: clip.into(),
+        ..Default::default()
+    };
+
+    // The exported mft-tiny has no style encoder: a typed error, both when loading the
+    // style side and when resolving a style task's input.
+    assert!(!man.has_style_encoder());
+    let e = StyleLibrary::from_files(&man, b"{}", b"", None).err().unwrap();
+    assert!(matches!(&e, StudioError::NoStyleEncoder { model } if model == &man.name), "{e}");
+    assert!(e.to_string().contains("no style encoder"), "{e}");
+    let e = StyleLibrary::resolve(None, &man.name, &st("happy", ""), None).unwrap_err();
+    assert!(matches!(e, StudioError::NoStyleEncoder { .. }), "{e}");
+    // Tasks without a style stream need no library.
+    assert_eq!(StyleLibrary::resolve(None, &man.name, &Recipe { task: "text".into(), ..Default::default() }, None).unwrap(), None);
+    // A style task with no style input is a typed error of the generation too.
+    let no_style = Inputs { source: Some(source.clone()), ..Default::default() };
+    assert!(matches!(Generation::new(&m, &st("", ""), &no_style), Err(StudioError::Input { what: "style", .. })));
+
+    // With the shipped style encoder and centroids in the directory.
+    let man = with_default_style(&dir, &man);
+    assert!(man.has_style_encoder());
+    let lib = StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &r(STYLE_ENCODER_FILE), Some(&r(STYLE_CENTROIDS_FILE))).unwrap();
+    let labels = lib.labels();
+    assert!(labels.len() >= 10 && labels.contains(&"happy".to_string()) && labels.contains(&"exhausted".to_string()), "{labels:?}");
+    // A damaged encoder file is refused by its sha256; centroids listed but not given too.
+    let mut w = r(STYLE_ENCODER_FILE);
+    w[100] ^= 1;
+    assert!(matches!(StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &w, Some(&r(STYLE_CENTROIDS_FILE))), Err(StudioError::File { .. })));
+    assert!(StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &r(STYLE_ENCODER_FILE), None).is_err());
+
+    let happy = StyleLibrary::resolve(Some(&lib), &man.name, &st("happy", ""), None).unwrap().unwrap();
+    let tired = StyleLibrary::resolve(Some(&lib), &man.name, &st("exhausted", ""), None).unwrap().unwrap();
+    let norm = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+    assert_eq!(happy.len(), 256);
+    assert!((norm(&happy) - 1.0).abs() < 1e-3 && happy != tired);
+    let e = StyleLibrary::resolve(Some(&lib), &man.name, &st("sleepy-ish", ""), None).unwrap_err();
+    assert!(e.to_string().contains("unknown style label") && e.to_string().contains("happy"), "{e}");
+    // A clip's style: the embedding of a dropped BVH through the shipped encoder.
+    let tired_clip = motion::io::bvh::import_bvh(
+        &std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_tired_001.bvh")).unwrap(),
+    )
+    .unwrap();
+    let clip = lib.clip_embedding(&tired_clip.poses).unwrap();
+    assert!((norm(&clip) - 1.0).abs() < 1e-3, "clip embedding norm {}", norm(&clip));
+    let cos = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
+    eprintln!("tired walk clip: cosine to the exhausted centroid {:.3}, to the happy one {:.3}", cos(&clip, &tired), cos(&clip, &happy));
+    assert!(cos(&clip, &tired) > cos(&clip, &happy), "the tired walk's style is nearer the exhausted centroid than the happy one");
+    assert!(lib.clip_embedding(&tired_clip.poses[..3]).is_err());
+    let e = StyleLibrary::resolve(Some(&lib), &man.name, &st("", "walk_tired.bvh"), None).unwrap_err();
+    assert!(e.to_string().contains("not loaded"), "{e}");
+    let from_clip = StyleLibrary::resolve(Some(&lib), &man.name, &st("", "walk_tired.bvh"), Some(&clip)).unwrap().unwrap();
+    assert_eq!(from_clip, clip);
+
+    // Style transfer of the walk runs to the end with the source's length; the style reaches
+    // the model (another style, same seed: another motion).
+    let inputs = |style: Vec<f32>| Inputs { source: Some(source.clone()), style: Some(style), ..Default::default() };
+    let a = run(&m, &st("happy", ""), &inputs(happy.clone()));
+    assert_eq!(a.poses.len(), source.len() - 1);
+    assert!(a.poses.iter().flatten().flatten().all(|v| v.is_finite()));
+    let b = run(&m, &st("exhausted", ""), &inputs(tired.clone()));
+    let c = run(&m, &st("", "walk_tired.bvh"), &inputs(clip.clone()));
+    assert!(max_diff(&a, &b) > 1e-4 && max_diff(&b, &c) > 1e-4, "the style changes the result: {} {}", max_diff(&a, &b), max_diff(&b, &c));
+    assert_eq!(max_diff(&a, &run(&m, &st("happy", ""), &inputs(happy.clone()))), 0.0, "seeded");
+    // A wrong-sized embedding is a typed error.
+    assert!(matches!(Generation::new(&m, &st("happy", ""), &inputs(vec![0.1; 10])), Err(StudioError::Input { what: "style", .. })));
+    // Style-based generation (style only) takes the recipe's length.
+    let g = run(&m, &Recipe { task: "style".into(), frames: 50, steps: 2, seed: 1, style: "happy".into(), ..Default::default() }, &Inputs { style: Some(happy), ..Default::default() });
+    assert_eq!(g.poses.len(), 50);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn trajectory_edit_meets_the_edited_pelvis_path() {
+    let dir = std::env::temp_dir().join(format!("studio-trajedit-{}", std::process::id()));
+    export(&dir);
+    let m = load(&dir);
+    let source = walk_poses();
+    let ts = source.len() - 1;
+    // The current motion's pelvis path, bent sideways more and more (as a drag would).
+    let path: Vec<(usize, f32, f32)> = (0..ts).step_by(2).map(|f| {
+        let p = source[f][0];
+        (f, p[0] + 0.5 * (f as f32 / ts as f32).powi(2), p[2])
+    }).collect();
+    let edit = Recipe { task: "trajectory-edit".into(), frames: 120, steps: 3, seed: 5, path: path.clone(), ..Default::default() };
+    let inputs = Inputs { source: Some(source.clone()), ..Default::default() };
+    let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
+    let out = run(&m, &edit, &inputs);
+    assert_eq!(out.poses.len(), ts, "an edit keeps the current motion's length, not `frames`");
+    let worst = path.iter().map(|&(f, x, z)| off(out.poses[f][0], x, z)).fold(0f32, f32::max);
+    eprintln!("trajectory edit with projection: worst pelvis error {:.2} mm over {} path points", worst * 1000.0, path.len());
+    assert!(worst < 1e-3, "worst path error {worst} m");
+    // The end of the edited path is 0.5 m beside the source: the result moved with it.
+    let last = path.last().unwrap();
+    assert!(off(out.poses[last.0][0], source[last.0][0][0], source[last.0][0][2]) > 0.3);
+    // Without projection the untrained model only takes the path as a condition.
+    let free = run(&m, &Recipe { no_hint_projection: true, ..edit.clone() }, &inputs);
+    assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05));
+    // With text.
+    let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).unwrap();
+    let e = enc.encode("walk to the right").unwrap();
+    let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let tinputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: Some(source.clone()), style: None };
+    let tr = run(&m, &Recipe { task: "text-trajectory-edit".into(), text: "walk to the right".into(), ..edit.clone() }, &tinputs);
+    let worst = path.iter().map(|&(f, x, z)| off(tr.poses[f][0], x, z)).fold(0f32, f32::max);
+    assert!(tr.poses.len() == ts && worst < 1e-3, "text-trajectory-edit: {} frames, worst {worst} m", tr.poses.len());
+    // Bad inputs: no current motion, a path point beyond the current motion, too few points.
+    assert!(matches!(Generation::new(&m, &edit, &Inputs::default()), Err(StudioError::Input { what: "source", .. })));
+    let beyond = Recipe { path: vec![(0, 0.0, 0.0), (ts, 1.0, 1.0)], ..edit.clone() };
+    assert!(matches!(Generation::new(&m, &beyond, &inputs), Err(StudioError::Input { what: "path", .. })));
+    let one = Recipe { path: vec![(0, 0.0, 0.0)], ..edit.clone() };
+    assert!(matches!(Generation::new(&m, &one, &inputs), Err(StudioError::Input { what: "path", .. })));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn new_recipes_round_trip_through_a_share_link() {
+    let poses = walk_poses();
+    let motion = motion::JointMotion::new(20.0, poses[..80].to_vec());
+    let recipes = [
+        Recipe { task: "style-transfer".into(), steps: 10, seed: 3, style: "happy".into(), ..Default::default() },
+        Recipe { task: "style-transfer".into(), steps: 10, seed: 3, style_clip: "walk_tired.bvh".into(), guidance: vec![1.5, 2.0], ..Default::default() },
+        Recipe { task: "style".into(), frames: 80, steps: 10, style: "old".into(), ..Default::default() },
+        Recipe {
+            task: "text-trajectory-edit".into(),
+            text: "walk to the right".into(),
+            steps: 10,
+            seed: 9,
+            path: (0..64).map(|i| (i, 0.012 * i as f32, -0.345 + 0.02 * i as f32)).collect(),
+            ..Default::default()
+        },
+    ];
+    for r in &recipes {
+        let json = serde_json::to_string(r).unwrap();
+        let frag = studio::share::encode(&motion, &json).unwrap();
+        let back = studio::share::decode(&frag).unwrap();
+        let r2: Recipe = serde_json::from_str(&back.recipe).unwrap();
+        assert_eq!(&r2, r, "{json}");
+        eprintln!("{}: recipe {} bytes, link {} characters", r.task, json.len(), frag.len() + 1);
+    }
+    // Recipes without the style fields (older links) still read; empty style fields are not written.
+    let old: Recipe = serde_json::from_str(r#"{"task":"text","frames":80,"steps":10,"seed":1}"#).unwrap();
+    assert!(old.style.is_empty() && old.style_clip.is_empty());
+    assert!(!serde_json::to_string(&old).unwrap().contains("style"));
 }
