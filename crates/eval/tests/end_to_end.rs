@@ -188,7 +188,11 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     assert!(get("Text generation", "model", "R@1").is_none());
     let style = report.sections.iter().find(|s| s.name == "Style transfer").unwrap();
     assert_eq!(style.rows.last().unwrap().note.as_deref(), Some("not available: checkpoint has no style encoder"));
-    assert_eq!(report.floor.len(), 6);
+    // Hint projection meets the hint by construction (up to f32 rounding of the features).
+    assert!(get("Trajectory generation (pelvis)", "model + hint projection", "error").unwrap() < 1e-3);
+    assert!(get("In-betweening (5 keyframes)", "model + hint projection", "keyframe error").unwrap() < 1e-3);
+    // Six floor checks, the two hinted ones again with hint projection.
+    assert_eq!(report.floor.len(), 8);
     assert!(!report.floor.iter().find(|f| f.check.starts_with("style transfer")).unwrap().pass);
     assert_eq!(report.checkpoint_sha256, bench::file_sha256(&ckpt.join("model.safetensors")).unwrap());
     assert!(report.aits.contains_key("text") && report.aits.contains_key("text-edit"));
