@@ -8,7 +8,8 @@ const $ = (id) => document.getElementById(id);
 const J = 22, FPS = 20;
 const CHAIN = [[0, 2, 5, 8, 11], [0, 1, 4, 7, 10], [0, 3, 6, 9, 12, 15], [9, 14, 17, 19, 21], [9, 13, 16, 18, 20]];
 const state = { ready: false, frame: 0, frames: 0, playing: true, lastGenMs: null, generations: 0, drawn: 0, error: null, firstMotionMs: null,
-  viewport: null, viewportWhy: '', rendered: 0, cacheHits: 0, cacheStored: 0, report: null, importError: null };
+  viewport: null, viewportWhy: '', rendered: 0, cacheHits: 0, cacheStored: 0, report: null, importError: null,
+  styleLabels: [], styleWhy: '', styleClip: '' };
 window.__studio = state;
 const t0 = performance.now();
 
@@ -16,6 +17,12 @@ let studio = null;
 let current = null;      // Float32Array frames*66
 let source = null;       // translucent source motion
 let path = [];           // sketched pelvis path [[x, z], ...]
+// Tasks that work on the current motion (it is their source, or their keyframes' poses).
+const SOURCE_TASKS = ['text-edit', 'inbetween', 'masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
+// Edits that keep the current motion's length (one frame less: its feature frames).
+const KEEP_LENGTH = ['masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
+const STYLE_TASKS = ['style', 'style-transfer'];
+const PATH_EDIT_TASKS = ['trajectory-edit', 'text-trajectory-edit'];
 const history = [];      // {motion, recipe, label}
 let historyIndex = -1;
 let cancelRequested = false;
@@ -81,6 +88,7 @@ async function loadModel() {
   const total = files.reduce((a, f) => a + f.bytes, 0);
   const bar = $('loadbar');
   let cache = await openCache();
+  let loaded = null;
   for (let attempt = 0; ; attempt++) {
     let got = 0;
     const out = {};
@@ -107,13 +115,69 @@ async function loadModel() {
       const prefix = new URL(base, location.href).href;
       try { for (const req of await cache.keys()) if (req.url.startsWith(prefix) && !keys.has(req.url)) await cache.delete(req); } catch { /* best effort */ }
     }
+    loaded = out;
     break;
   }
+  setupStyles(studio.has_style_encoder() ? loaded : null);
   $('loading').hidden = true;
   state.ready = true;
   state.model = desc;
   updateBadge();
   initGpu();
+}
+
+// The style picker: the model's style labels, plus "from a dropped BVH". A model without a
+// style encoder offers no style task (the options are disabled and say why).
+function setupStyles(files) {
+  let why = '';
+  if (files) {
+    try {
+      state.styleLabels = JSON.parse(studio.load_style(files['style_encoder.json'], files['style_encoder.safetensors'],
+        files['style_centroids.safetensors'] || new Uint8Array(0)));
+    } catch (e) { why = String(e.message || e); }
+  } else why = studio.style_unavailable();
+  const sel = $('style');
+  for (const l of state.styleLabels) {
+    const o = document.createElement('option'); o.value = l; o.textContent = l; sel.insertBefore(o, sel.lastElementChild);
+  }
+  if (state.styleLabels.length) sel.value = state.styleLabels.includes(state.pendingStyle) ? state.pendingStyle : state.styleLabels[0];
+  state.styleWhy = why;
+  for (const o of $('task').options) {
+    if (!STYLE_TASKS.includes(o.value)) continue;
+    o.disabled = !!why; o.hidden = !!why;
+    if (why) o.title = why;
+  }
+  if (why && STYLE_TASKS.includes($('task').value)) $('task').value = 'text';
+  $('stylerow').hidden = !!why;
+  if (why) console.info(`style tasks unavailable: ${why}`);
+  updateTaskControls();
+}
+
+// Shows the controls the chosen task uses.
+function updateTaskControls() {
+  const t = $('task').value;
+  $('stylerow').hidden = !!state.styleWhy || !STYLE_TASKS.includes(t);
+}
+
+function styleClipNote() {
+  $('stylenote').textContent = state.styleClip ? `Style clip: ${state.styleClip} (a link cannot carry it; it stays in this page only).`
+    : 'Style clip: none yet (drop a BVH on the viewport while “from a dropped BVH” is chosen).';
+}
+function takesStyleClip() {
+  return STYLE_TASKS.includes($('task').value) && $('style').value === '__clip__' && !state.styleWhy;
+}
+
+// "Edit the path": the sketch becomes the current motion's pelvis path (one point per target
+// frame of the edit), ready to bend or redraw.
+function editPath() {
+  if (!current) { showMessage('Edit the path works on the current motion: generate or import one first.'); return; }
+  const n = state.frames - 1;
+  path = [];
+  for (let f = 0; f < n; f++) { const p = joint(current, f, 0); path.push([p[0], p[2]]); }
+  if (!PATH_EDIT_TASKS.includes($('task').value)) $('task').value = 'trajectory-edit';
+  updateTaskControls();
+  sceneVersion += 1;
+  showMessage('');
 }
 
 // The GPU path (WebGPU compute) when a hardware adapter is there; the CPU path until then and
@@ -149,15 +213,27 @@ function recipeFromControls() {
   const guidance = g ? g.split(',').map(Number) : [];
   const kf = $('keyframes').value.split(',').map((s) => parseInt(s.trim(), 10)).filter((n) => Number.isFinite(n));
   const rg = $('range').value.split('-').map((s) => parseInt(s.trim(), 10));
-  const frames = Math.round(parseFloat($('length').value) * FPS);
+  const task = $('task').value;
+  // Edits that keep the current motion's length generate its feature frames.
+  const frames = KEEP_LENGTH.includes(task) && current ? state.frames - 1 : Math.round(parseFloat($('length').value) * FPS);
   const r = {
     task: $('task').value, text: $('text').value, frames,
     steps: parseInt($('steps').value, 10) || 10, guidance, seed: parseInt($('seed').value, 10) || 0,
     keyframes: kf, range: rg.length === 2 && rg.every(Number.isFinite) ? rg : null, path: [],
   };
   if (r.task.includes('trajectory') && path.length > 1) {
-    const n = path.length;
-    r.path = path.map((p, i) => [Math.round(i * (frames - 1) / (n - 1)), p[0], p[1]]);
+    // At most 64 points (evenly along the sketch) in millimetres, so a link carries the recipe.
+    const n = path.length, k = Math.min(n, 64);
+    const mm = (v) => Math.round(v * 1000) / 1000;
+    const seen = new Set();
+    for (let i = 0; i < k; i++) {
+      const j = k === 1 ? 0 : Math.round(i * (n - 1) / (k - 1));
+      const f = Math.round(j * (frames - 1) / (n - 1));
+      if (!seen.has(f)) { seen.add(f); r.path.push([f, mm(path[j][0]), mm(path[j][1])]); }
+    }
+  }
+  if (STYLE_TASKS.includes(r.task)) {
+    if ($('style').value === '__clip__') r.style_clip = state.styleClip; else r.style = $('style').value;
   }
   return r;
 }
@@ -176,14 +252,28 @@ function applyRecipe(r) {
   if (Number.isFinite(r.steps)) $('steps').value = r.steps;
   if (Number.isFinite(r.seed)) $('seed').value = r.seed;
   if (Array.isArray(r.guidance)) $('guidance').value = r.guidance.filter(Number.isFinite).join(',');
-  if (Number.isFinite(r.frames)) { $('length').value = (r.frames / FPS).toFixed(1); $('lengthval').textContent = `${(r.frames / FPS).toFixed(1)} s`; }
+  if (Array.isArray(r.path) && r.path.length > 1 && r.path.length <= 4096) {
+    const p = r.path.filter((q) => Array.isArray(q) && Number.isFinite(q[1]) && Number.isFinite(q[2])).map((q) => [q[1], q[2]]);
+    if (p.length > 1) { path = p; sceneVersion += 1; }
+  }
+  if (typeof r.style === 'string' && r.style) {
+    if (state.styleLabels.includes(r.style)) $('style').value = r.style;
+    else if (!state.ready) state.pendingStyle = r.style;       // a link opened before the labels load
+  }
+  if (typeof r.style_clip === 'string' && r.style_clip) $('style').value = '__clip__';
+  updateTaskControls();
+  if (!KEEP_LENGTH.includes(r.task) && Number.isFinite(r.frames)) { $('length').value = (r.frames / FPS).toFixed(1); $('lengthval').textContent = `${(r.frames / FPS).toFixed(1)} s`; }
 }
 
 // ---------- generation ----------
 async function generate() {
   if (!state.ready) return;
   const recipe = recipeFromControls();
-  const needsSource = ['text-edit', 'inbetween', 'masked'].includes(recipe.task);
+  const needsSource = SOURCE_TASKS.includes(recipe.task);
+  if (STYLE_TASKS.includes(recipe.task) && state.styleWhy) { showMessage(`Style tasks are not available: ${state.styleWhy}`); return; }
+  if (recipe.style_clip === '' && STYLE_TASKS.includes(recipe.task) && !recipe.style) {
+    showMessage('Choose a style, or drop a BVH on the viewport as the style clip.'); return;
+  }
   if (needsSource && !current) { showMessage('This task works on the current motion: generate or import one first.'); return; }
   showMessage('');
   $('generate').disabled = true; $('cancel').disabled = false; cancelRequested = false;
@@ -217,7 +307,8 @@ async function generate() {
     if (state.firstMotionMs === null) state.firstMotionMs = performance.now() - t0;
     $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s`;
     source = needsSource ? current : null;
-    pushHistory(m, recipe, `${recipe.task}: ${recipe.text || ''}`.slice(0, 60));
+    const what = STYLE_TASKS.includes(recipe.task) ? (recipe.style || recipe.style_clip) : (recipe.text || '');
+    pushHistory(m, recipe, `${recipe.task}: ${what}`.slice(0, 60));
   } catch (e) {
     showMessage(`Generation failed: ${e.message || e}`);
   } finally {
@@ -258,6 +349,9 @@ function share() {
     const frag = share_encode(current, JSON.stringify(h ? h.recipe : {}));
     const url = `${location.origin}${location.pathname}${location.search}#${frag}`;
     $('sharelink').value = url; state.linkLength = url.length;
+    if (h && h.recipe && h.recipe.style_clip) {
+      showMessage(`The link carries the motion and its recipe, but not the style clip ${h.recipe.style_clip}: a style from a dropped BVH cannot be in a link.`);
+    }
     window.history.replaceState(null, '', `#${frag}`);
     if (navigator.clipboard) navigator.clipboard.writeText(url).catch(() => {});
   } catch (e) { showMessage(`Could not make a link: ${e.message || e}`); }
@@ -272,6 +366,9 @@ function openLink() {
     applyRecipe(recipe);
     pushHistory(s.motion(), recipe, 'shared link');
     state.fromLink = true;
+    if (recipe && typeof recipe.style_clip === 'string' && recipe.style_clip) {
+      showMessage(`This motion's style came from a dropped BVH (${recipe.style_clip.slice(0, 100)}), which a link cannot carry: drop that file again to redo the transfer.`);
+    }
   } catch (e) {
     showMessage(`This link could not be opened: ${e.message || e}. The studio works as usual.`);
     state.linkError = String(e.message || e);
@@ -286,13 +383,21 @@ function showReport(text, isError) {
   box.classList.toggle('error', isError);
   box.hidden = !text;
 }
-async function importFile(file) {
+// `asStyle`: the file becomes the style clip of the style tasks instead of the current motion.
+async function importFile(file, asStyle = false) {
   const name = String(file.name || 'file').slice(0, 100);
   try {
     if (file.size > 50e6) throw new Error('file is larger than 50 MB');
     const imp = import_bvh_report(await file.text(), name);
     const report = imp.report();
     const m = imp.motion();
+    if (asStyle) {
+      studio.set_style_clip(m, name);
+      state.styleClip = name; $('style').value = '__clip__'; styleClipNote();
+      state.report = report; state.importError = null;
+      showReport(report.text, false);
+      return;
+    }
     state.report = report; state.importError = null;
     showReport(report.text, false);
     source = m;
@@ -492,26 +597,47 @@ function floorPoint(ev) {
   return [B.eye[0] + t * d[0], B.eye[2] + t * d[2]];
 }
 
+// The path point within 0.3 m of a floor point (-1: none).
+function nearestPathPoint(p) {
+  let best = -1, bd = 0.3;
+  path.forEach((q, i) => { const d = Math.hypot(q[0] - p[0], q[1] - p[1]); if (d < bd) { bd = d; best = i; } });
+  return best;
+}
+// Moves path point k by (dx, dz) and its neighbours by less (Gaussian falloff along the path).
+function bendPath(k, dx, dz) {
+  const s = Math.max(3, path.length / 8);
+  path = path.map((q, i) => { const w = Math.exp(-0.5 * ((i - k) / s) ** 2); return [q[0] + w * dx, q[1] + w * dz]; });
+  sceneVersion += 1;
+}
+
 let wiredCanvas = false;
 function wireCanvas() {
   wiredCanvas = true;
   let drag = null;
   canvas.addEventListener('pointerdown', (e) => {
-    if (e.shiftKey) { const p = floorPoint(e); path = p ? [p] : []; sceneVersion += 1; drag = 'sketch'; } else drag = [e.clientX, e.clientY];
+    if (e.shiftKey) {
+      const p = floorPoint(e);
+      const near = p && PATH_EDIT_TASKS.includes($('task').value) ? nearestPathPoint(p) : -1;
+      if (near >= 0) drag = { bend: near, last: p };             // bend the path around that point
+      else { path = p ? [p] : []; sceneVersion += 1; drag = 'sketch'; }
+    } else drag = [e.clientX, e.clientY];
     canvas.setPointerCapture(e.pointerId);
   });
   canvas.addEventListener('pointermove', (e) => {
     if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); sceneVersion += 1; } }
+    else if (drag && drag.bend !== undefined) { const p = floorPoint(e); if (p) { bendPath(drag.bend, p[0] - drag.last[0], p[1] - drag.last[1]); drag.last = p; } }
     else if (drag) { cam.yaw -= (e.clientX - drag[0]) * 0.01; cam.pitch = Math.min(1.4, Math.max(0.05, cam.pitch + (e.clientY - drag[1]) * 0.01)); drag = [e.clientX, e.clientY]; }
   });
   canvas.addEventListener('pointerup', () => { drag = null; });
   canvas.addEventListener('wheel', (e) => { e.preventDefault(); cam.dist = Math.min(30, Math.max(1.5, cam.dist * Math.exp(e.deltaY * 0.001))); }, { passive: false });
   canvas.addEventListener('dragover', (e) => e.preventDefault());
-  canvas.addEventListener('drop', (e) => { e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) importFile(f); });
+  canvas.addEventListener('drop', (e) => { e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) importFile(f, takesStyleClip()); });
 }
 
 function wire() {
-  $('task').addEventListener('change', () => { sceneVersion += 1; });
+  $('task').addEventListener('change', () => { sceneVersion += 1; updateTaskControls(); });
+  $('stylefile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f, true); });
+  $('editpath').onclick = editPath;
   $('keyframes').addEventListener('input', () => { sceneVersion += 1; });
   $('bvhfile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f); });
   $('generate').onclick = generate;
@@ -531,6 +657,7 @@ function wire() {
 
 async function main() {
   wire();
+  updateTaskControls();
   $('play').textContent = 'Pause';
   try {
     await init();
@@ -552,6 +679,8 @@ async function main() {
   }
 }
 // Test hooks (read-only state plus the two actions a test drives).
-window.__studioApi = { generate, share, undo, exportBvh: () => export_bvh(current), current: () => current,
+window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current), current: () => current,
+  path: () => path.map((q) => q.slice()),
+  recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
   setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); sceneVersion += 1; } };
 main();

@@ -4,8 +4,8 @@
 // ../shared beside the repository) for a real BVH. Serves the repository root with python3's
 // http.server. Screenshots go to $STUDIO_SCREENSHOTS (default tests/browser/screenshots).
 import { chromium } from 'playwright-core';
-import { spawn } from 'node:child_process';
-import { mkdirSync, readFileSync } from 'node:fs';
+import { spawn, execFileSync } from 'node:child_process';
+import { existsSync, mkdirSync, readFileSync } from 'node:fs';
 import { inflateSync } from 'node:zlib';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -16,7 +16,13 @@ const model = process.env.STUDIO_MODEL || 'test-tiny';
 const shots = process.env.STUDIO_SCREENSHOTS || path.join(here, 'screenshots');
 const port = Number(process.env.STUDIO_PORT || 8799);
 const shared = process.env.MOTIONLAB_SHARED || path.resolve(root, '../shared');
+// The style steps use the shipped default model (it has a style encoder; test-tiny has none).
+const styleModel = process.env.STUDIO_STYLE_MODEL || 'default';
 mkdirSync(shots, { recursive: true });
+if (styleModel === 'default' && !existsSync(path.join(root, 'web/models/default/minilm/model.f16.safetensors'))) {
+  // The repository ships the default model without its text-encoder files: complete it.
+  execFileSync(path.join(root, 'target/release/motionlab'), ['studio', '--no-serve', '--no-build', '--model', 'default'], { cwd: root, stdio: 'inherit' });
+}
 
 let failures = 0;
 function check(cond, what) {
@@ -170,11 +176,34 @@ try {
   await page.click('#undo');
   check((await page.evaluate(() => window.__studio.frames)) === s3.frames, 'undo returns to the previous motion');
 
+  // 3b. Trajectory editing: "Edit the path" pre-fills the sketch with the current motion's
+  // pelvis path; bend it (as a Shift+drag near it does) and edit; the result meets the new path.
+  const noStyle = await page.evaluate(() => ({ why: window.__studio.styleWhy, disabled: document.querySelector('#task option[value="style-transfer"]').disabled,
+    hidden: document.getElementById('stylerow').hidden }));
+  check(noStyle.disabled && noStyle.hidden && noStyle.why.includes('no style encoder'), `a model without a style encoder disables the style tasks ("${noStyle.why.slice(0, 80)}…")`);
+  await page.click('#editpath');
+  const pre = await page.evaluate(() => ({ path: window.__studioApi.path(), m: Array.from(window.__studioApi.current()), task: document.getElementById('task').value }));
+  const nCur = pre.m.length / 66;
+  const preOk = pre.path.length === nCur - 1 && pre.path.every((q, f) => Math.hypot(q[0] - pre.m[f * 66], q[1] - pre.m[f * 66 + 2]) < 1e-6);
+  check(preOk && pre.task === 'trajectory-edit', `"Edit the path" pre-fills the sketch with the pelvis path (${pre.path.length} points for ${nCur} frames, task ${pre.task})`);
+  await page.evaluate(() => window.__studioApi.bendPath(60, 0.6, -0.3));
+  const bent = await page.evaluate(() => window.__studioApi.path());
+  const moved = Math.hypot(bent[60][0] - pre.path[60][0], bent[60][1] - pre.path[60][1]);
+  check(Math.abs(moved - Math.hypot(0.6, 0.3)) < 1e-6 && Math.hypot(bent[0][0] - pre.path[0][0], bent[0][1] - pre.path[0][1]) < 0.05, `bending moves the grabbed point ${moved.toFixed(3)} m and barely the start`);
+  const s3b = await generate(page, 'trajectory-edit', '', 3, 4);
+  const te = await page.evaluate(() => ({ m: Array.from(window.__studioApi.current()), r: window.__studioApi.recipe() }));
+  let teWorst = 0;
+  for (const [f, x, z] of te.r.path) teWorst = Math.max(teWorst, Math.hypot(te.m[f * 66] - x, te.m[f * 66 + 2] - z));
+  check(s3b.generations === 5 && !s3b.message && te.m.length / 66 === nCur - 1, `trajectory edit completes with the current motion's length (${s3b.message || `${te.m.length / 66} frames`})`);
+  check(te.r.path.length > 10 && teWorst < 0.002, `the trajectory edit meets the edited path (worst pelvis error ${(teWorst * 1000).toFixed(2)} mm over ${te.r.path.length} points)`);
+  await page.waitForTimeout(300);
+  await page.screenshot({ path: path.join(shots, '3b-trajectory-edit.png') });
+
   // 4. BVH export, then import of that BVH through the page.
   const bvh = await page.evaluate(() => window.__studioApi.exportBvh());
   check(bvh.startsWith('HIERARCHY'), 'BVH export');
   await page.setInputFiles('#bvhfile', { name: 'roundtrip.bvh', mimeType: 'text/plain', buffer: Buffer.from(bvh) });
-  await page.waitForFunction(() => document.querySelectorAll('#history li').length === 5, null, { timeout: 30000 });
+  await page.waitForFunction(() => document.querySelectorAll('#history li').length === 6, null, { timeout: 30000 });
   check(true, 'exported BVH imports again');
   await page.screenshot({ path: path.join(shots, '4-bvh-import.png') });
 
@@ -207,7 +236,7 @@ try {
   // 7. A real BVH from the shared data, dropped on the viewport: the mapping report appears.
   const walk = readFileSync(path.join(shared, 'data/bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh'), 'utf8');
   await dropFile(page, 'dataset-1_walk_active_001.bvh', walk);
-  await page.waitForFunction(() => document.querySelectorAll('#history li').length === 6 || window.__studio.importError, null, { timeout: 30000 });
+  await page.waitForFunction(() => document.querySelectorAll('#history li').length === 7 || window.__studio.importError, null, { timeout: 30000 });
   const report = await page.textContent('#report');
   const visible = await page.evaluate(() => !document.getElementById('reportbox').hidden);
   check(visible && /^pelvis\s+Hips\s+name$/m.test(report), `dropped BVH shows the mapping report with Hips → pelvis (${report.split('\n').find((l) => l.startsWith('pelvis')) || 'no pelvis row'})`);
@@ -226,7 +255,7 @@ try {
   const err = await page.textContent('#report');
   const isErr = await page.evaluate(() => document.getElementById('reportbox').classList.contains('error'));
   check(isErr && err.includes('not a humanoid') && err.includes('chain.bvh'), `non-humanoid BVH shows the error (${err.slice(0, 120)}…)`);
-  check((await page.$$('#history li')).length === 6, 'the refused file is not added to the history');
+  check((await page.$$('#history li')).length === 7, 'the refused file is not added to the history');
   await page.screenshot({ path: path.join(shots, '7b-non-humanoid.png'), fullPage: true });
   // A file name is shown as text, never as HTML.
   await dropFile(page, '<img src=x onerror=window.__xss=1>.bvh', CHAIN_BVH);
@@ -252,6 +281,51 @@ try {
     check(s5.red > 100 && s5.std > 5, `${want} viewport draws the figure (${s5.red} figure pixels, std ${s5.std.toFixed(1)})`);
     check(p4.errors.length === 0, `no console errors with ?viewport=${mode} (${p4.errors.join(' | ')})`);
     await p4.page.close();
+  }
+
+  // 8b. Style transfer with the shipped model's style encoder: a style label, then the style of
+  // a dropped BVH; a link keeps the label and says that a dropped clip cannot be carried.
+  {
+    const sp = await openPage(`http://127.0.0.1:${port}/index.html?model=${styleModel}`);
+    await sp.page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 180000 });
+    const labels = await sp.page.evaluate(() => window.__studio.styleLabels);
+    const opts = await sp.page.$$eval('#style option', (os) => os.map((o) => o.value));
+    check(labels.length >= 10 && labels.includes('happy') && opts.includes('happy') && opts.includes('__clip__'),
+      `the style picker lists the model's ${labels.length} style labels and "from a dropped BVH"`);
+    const g0 = await generate(sp.page, 'text', 'a person walks forward', 2, 3);
+    check(g0.generations === 1 && !g0.message, `a motion to restyle (${g0.message || `${g0.frames} frames`})`);
+    await sp.page.selectOption('#task', 'style-transfer');
+    check(!(await sp.page.evaluate(() => document.getElementById('stylerow').hidden)), 'the style picker shows for style transfer');
+    await sp.page.selectOption('#style', 'happy');
+    const g1 = await generate(sp.page, 'style-transfer', '', 3, 3);
+    const r1 = await sp.page.evaluate(() => window.__studioApi.recipe());
+    check(g1.generations === 2 && !g1.message && g1.frames === g0.frames - 1 && r1.style === 'happy', `style transfer (label happy) completes (${g1.message || `${g1.frames} frames`})`);
+    await sp.page.waitForTimeout(300);
+    await sp.page.screenshot({ path: path.join(shots, '8b-style-transfer-label.png') });
+    await sp.page.click('#share');
+    const slink = await sp.page.inputValue('#sharelink');
+    const sp2 = await openPage(slink);
+    await sp2.page.waitForFunction(() => window.__studio.ready && window.__studio.fromLink, null, { timeout: 180000 });
+    const restored = await sp2.page.evaluate(() => ({ task: document.getElementById('task').value, style: document.getElementById('style').value }));
+    check(restored.task === 'style-transfer' && restored.style === 'happy', `a link restores the style transfer's recipe (task ${restored.task}, style ${restored.style})`);
+    await sp2.page.close();
+    // The style of a dropped BVH: the file becomes the style clip, not the current motion.
+    await sp.page.selectOption('#style', '__clip__');
+    const tired = readFileSync(path.join(shared, 'data/bandai-namco/dataset-1/data/dataset-1_walk_tired_001.bvh'), 'utf8');
+    await dropFile(sp.page, 'dataset-1_walk_tired_001.bvh', tired);
+    await sp.page.waitForFunction(() => window.__studio.styleClip || window.__studio.importError, null, { timeout: 30000 });
+    const clipState = await sp.page.evaluate(() => ({ clip: window.__studio.styleClip, n: document.querySelectorAll('#history li').length, note: document.getElementById('stylenote').textContent }));
+    check(clipState.clip === 'dataset-1_walk_tired_001.bvh' && clipState.n === 2 && clipState.note.includes('cannot carry'), `a dropped BVH becomes the style clip (${clipState.note})`);
+    const g2 = await generate(sp.page, 'style-transfer', '', 3, 3);
+    const r2 = await sp.page.evaluate(() => window.__studioApi.recipe());
+    check(g2.generations === 3 && !g2.message && r2.style_clip === clipState.clip, `style transfer from the dropped clip completes (${g2.message || `${g2.frames} frames`})`);
+    await sp.page.click('#share');
+    const smsg = await sp.page.textContent('#message');
+    check(smsg.includes('cannot be in a link') && (await sp.page.inputValue('#sharelink')).includes('#m1.'), `sharing says the dropped style clip is not in the link (${smsg.slice(0, 90)})`);
+    await sp.page.waitForTimeout(300);
+    await sp.page.screenshot({ path: path.join(shots, '8c-style-transfer-clip.png') });
+    check(sp.errors.length === 0, `no console errors on the style page (${sp.errors.join(' | ')})`);
+    await sp.page.close();
   }
 
   // 9. Second visit: the model files come from the Cache API, not the network.

@@ -8,7 +8,7 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use crate::engine::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
-use crate::engine::{self, Generation, Inputs, Manifest, Recipe, StudioError, WebModel};
+use crate::engine::{self, Generation, Inputs, Manifest, Recipe, StudioError, StyleLibrary, WebModel};
 use crate::flat::{from_flat, to_flat};
 use crate::share;
 use motion::JointMotion;
@@ -41,6 +41,10 @@ pub struct Studio {
     gen: Option<Generation>,
     gen_id: u64,
     gpu: Rc<RefCell<GpuState>>,
+    /// The style encoder and centroids (models that have them; see `load_style`).
+    style: Option<StyleLibrary>,
+    /// The style clip: its file name and style embedding (`set_style_clip`).
+    style_clip: Option<(String, Vec<f32>)>,
 }
 
 #[wasm_bindgen]
@@ -50,7 +54,7 @@ impl Studio {
     pub fn new(manifest_json: &[u8]) -> Result<Studio, JsError> {
         let gpu = GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
         let manifest = Manifest::from_json(manifest_json).map_err(js)?;
-        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)) })
+        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)), style: None, style_clip: None })
     }
 
     /// The files to fetch: JSON `[{name, bytes, sha256}]`.
@@ -72,6 +76,41 @@ impl Studio {
         self.model = Some(WebModel::from_files(m, mft, stats, instructions).map_err(js)?);
         self.encoder = Some(text::TextEncoder::from_bytes(minilm, tokenizer, minilm_config).map_err(js)?);
         self.gpu.borrow_mut().weights = Some(mft.to_vec());
+        Ok(())
+    }
+
+    /// Whether the model directory has a style encoder (the style tasks need one).
+    pub fn has_style_encoder(&self) -> bool {
+        self.manifest.has_style_encoder()
+    }
+
+    /// Loads the style encoder and centroids (`style_encoder.json`, `style_encoder.safetensors`,
+    /// `style_centroids.safetensors` or empty when the manifest lists none), each checked
+    /// against the manifest. Returns the style labels as a JSON array. A model without a
+    /// style encoder fails with the reason the style tasks are not available.
+    pub fn load_style(&mut self, config_json: &[u8], weights: &[u8], centroids: &[u8]) -> Result<String, JsError> {
+        let c = if centroids.is_empty() { None } else { Some(centroids) };
+        let lib = StyleLibrary::from_files(&self.manifest, config_json, weights, c).map_err(js)?;
+        let labels = serde_json::to_string(&lib.labels()).expect("serialises");
+        self.style = Some(lib);
+        Ok(labels)
+    }
+
+    /// Why the style tasks cannot run (empty when they can).
+    pub fn style_unavailable(&self) -> String {
+        match &self.style {
+            Some(_) => String::new(),
+            None => StudioError::NoStyleEncoder { model: self.manifest.name.clone() }.to_string(),
+        }
+    }
+
+    /// Makes a motion (flat joint positions, 20 fps; e.g. a dropped BVH) the style clip of the
+    /// style tasks, under its file name (the recipe's `style_clip`).
+    pub fn set_style_clip(&mut self, flat: &[f32], name: &str) -> Result<(), JsError> {
+        let lib = self.style.as_ref().ok_or_else(|| js(self.style_unavailable()))?;
+        let poses = from_flat(flat).map_err(js)?;
+        let e = lib.clip_embedding(&poses).map_err(js)?;
+        self.style_clip = Some((name.chars().take(200).collect(), e));
         Ok(())
     }
 
@@ -158,6 +197,8 @@ impl Studio {
             let tok = e.tokens.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(js)?;
             inputs.text_tokens = Some((tok, l));
         }
+        let clip = self.style_clip.as_ref().filter(|(n, _)| *n == recipe.style_clip).map(|(_, e)| e.as_slice());
+        inputs.style = StyleLibrary::resolve(self.style.as_ref(), &self.manifest.name, &recipe, clip).map_err(js)?;
         self.gen = Some(Generation::new(model, &recipe, &inputs).map_err(js)?);
         self.gen_id += 1;
         self.gpu.borrow_mut().finished = None;
