@@ -200,7 +200,7 @@ mod tests {
 
     fn text_inputs() -> Inputs {
         let l = 5;
-        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: None }
+        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()) }
     }
 
     fn engine(m: &WebModel, f16: &[u8]) -> Option<GpuEngine> {
@@ -216,7 +216,8 @@ mod tests {
         let Some(e) = engine(&m, &f16) else { return };
         assert!(e.info().is_gpu() && !e.info().name.is_empty() && e.info().reason.is_empty(), "{:?}", e.info());
         assert!(e.weight_bytes() > 0);
-        for task in ["text", "unconditional"] {
+        // `style` checks that the whole-loop request carries the style stream.
+        for task in ["text", "unconditional", "style"] {
             let recipe = Recipe { task: task.into(), frames: 43, steps: 4, seed: 9, ..Default::default() };
             let mut cpu = Generation::new(&m, &recipe, &text_inputs()).unwrap();
             while !cpu.step(&m).unwrap() {}
