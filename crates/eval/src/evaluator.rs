@@ -494,7 +494,8 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
         Err(_) => (None, 0),
     };
     // (style %, content %, clips, balanced style %, balanced content %)
-    let acc = |clips: Vec<&EvalClip>| -> Result<(f64, f64, usize, Option<f64>, Option<f64>)> {
+    type Accuracies = (f64, f64, usize, Option<f64>, Option<f64>);
+    let acc = |clips: Vec<&EvalClip>| -> Result<Accuracies> {
         let rows: Vec<&[FeatureRow]> = clips.iter().map(|c| c.features.as_slice()).collect();
         if rows.is_empty() {
             return Ok((f64::NAN, f64::NAN, 0, None, None));
@@ -572,7 +573,7 @@ mod tests {
             .map(|i| {
                 let label = i % 3;
                 let len = rng.random_range(40..60);
-                let phase: f32 = rng.random_range(0.0..6.28);
+                let phase: f32 = rng.random_range(0.0..std::f32::consts::TAU);
                 let features: Vec<FeatureRow> = (0..len)
                     .map(|t| {
                         std::array::from_fn(|k| {
