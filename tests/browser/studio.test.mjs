@@ -324,6 +324,11 @@ try {
     check(smsg.includes('cannot be in a link') && (await sp.page.inputValue('#sharelink')).includes('#m1.'), `sharing says the dropped style clip is not in the link (${smsg.slice(0, 90)})`);
     await sp.page.waitForTimeout(300);
     await sp.page.screenshot({ path: path.join(shots, '8c-style-transfer-clip.png') });
+    // Style-based generation (style only), with a label, takes the length slider.
+    await sp.page.selectOption('#style', 'proud');
+    const g3 = await generate(sp.page, 'style', '', 2, 2.5);
+    const r3 = await sp.page.evaluate(() => window.__studioApi.recipe());
+    check(g3.generations === 4 && !g3.message && g3.frames === 50 && r3.style === 'proud', `style-based generation (proud) completes (${g3.message || `${g3.frames} frames`})`);
     check(sp.errors.length === 0, `no console errors on the style page (${sp.errors.join(' | ')})`);
     await sp.page.close();
   }
