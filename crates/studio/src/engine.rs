@@ -59,11 +59,36 @@ pub enum StudioError {
     #[error("cancelled after step {step} of {steps}")]
     Cancelled { step: usize, steps: usize },
     /// A style task on a model whose directory has no style encoder.
+    /// A path for a joint the studio does not offer (see [`PATH_JOINTS`]).
+    #[error("path joint {name:?} is not offered; choose one of {}", PATH_JOINTS.join(", "))]
+    UnknownJoint { name: String },
+    /// A path's frame window that is empty or reaches past the target.
+    #[error("path window: frames {start}..{end} are not a non-empty window inside the target's {frames} frames")]
+    PathWindow { start: usize, end: usize, frames: usize },
+    /// In-betweening from a library clip whose poses were not given.
+    #[error("keyframe clip {name:?}: its poses are not loaded (load the clip before generating)")]
+    NoKeyframeClip { name: String },
     #[error("model {model:?} has no style encoder ({STYLE_ENCODER_FILE} is not in its directory): the style tasks need a model exported from a run trained with `motionlab train --style-encoder DIR`")]
     NoStyleEncoder { model: String },
 }
 
 pub type Result<T> = std::result::Result<T, StudioError>;
+
+/// Joints a sketched path may control (names of `motion::skeleton::JOINT_NAMES`): pelvis, head,
+/// wrists and feet.
+pub const PATH_JOINTS: [&str; 6] = ["pelvis", "head", "left_wrist", "right_wrist", "left_foot", "right_foot"];
+
+/// The joint index of a path joint's name (empty: the pelvis).
+pub fn path_joint_index(name: &str) -> Result<usize> {
+    let name = if name.is_empty() { "pelvis" } else { name };
+    if !PATH_JOINTS.contains(&name) {
+        return Err(StudioError::UnknownJoint { name: name.to_string() });
+    }
+    motion::skeleton::JOINT_NAMES.iter().position(|n| *n == name).ok_or_else(|| StudioError::UnknownJoint { name: name.to_string() })
+}
+
+/// Longest library clip accepted for keyframes (poses at 20 fps, 60 s).
+pub const MAX_KEYFRAME_CLIP: usize = 1200;
 
 fn bad(what: &'static str, message: impl Into<String>) -> StudioError {
     StudioError::Input { what, message: message.into() }
@@ -252,10 +277,24 @@ pub struct Recipe {
     /// Frames `[start, end)` of the current motion to regenerate (masked reconstruction).
     #[serde(default)]
     pub range: Option<(usize, usize)>,
-    /// Pelvis trajectory: (frame, x, z) points on the floor, metres; the pelvis height of each
-    /// point is the dataset's mean pelvis height.
+    /// Trajectory: (frame, x, z) points on the floor, metres, of the joint `path_joint`; the
+    /// height of each point is a placeholder (the dataset's mean height of that joint, or the
+    /// current motion's for path edits), not a constraint.
     #[serde(default)]
     pub path: Vec<(usize, f32, f32)>,
+    /// The joint the path controls: one of [`PATH_JOINTS`]; empty for the pelvis (recipes
+    /// written before other joints were offered).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub path_joint: String,
+    /// Frames `[start, end)` of the target the path applies to (its points lie inside); `None`:
+    /// the whole target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_window: Option<(usize, usize)>,
+    /// In-betweening: the name of the library clip whose poses are pinned (its poses come as
+    /// [`Inputs::source`] and are moved into the model's canonical frame); empty: the current
+    /// motion's poses, as they are.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub keyframe_clip: String,
     /// Let the path and keyframes only condition the model, instead of also projecting every
     /// Euler step's estimate onto them (which meets them exactly; see `motion::constraints`).
     #[serde(default)]
@@ -275,7 +314,9 @@ pub struct Recipe {
 pub struct Inputs {
     /// Text token states (L × 384, row-major) and L.
     pub text_tokens: Option<(Vec<f32>, usize)>,
-    /// The current motion (joint positions), for edits, keyframes and range regeneration.
+    /// The current motion (joint positions), for edits, keyframes and range regeneration; for
+    /// in-betweening from a library clip (`Recipe::keyframe_clip`), that clip's poses (20 fps,
+    /// as imported).
     pub source: Option<Vec<Pose>>,
     /// Style embedding (style_dim values, unit length) for the style tasks; see
     /// [`StyleLibrary::resolve`].
@@ -302,6 +343,11 @@ pub struct Generation {
     style: Option<(Tensor, Tensor)>,
     /// Hint projection targets (empty: none).
     targets: Vec<JointTarget>,
+    /// Path edits of a joint other than the pelvis: (target index, x, z) as drawn in the current
+    /// motion's frame. Their canonical positions depend on the estimate's pelvis on that frame
+    /// (the root track is scaled when placed back, the body is not), so they are resolved
+    /// against each estimate before it is projected.
+    drawn: Vec<(usize, f32, f32)>,
     /// Path edits: where the current motion's canonical frame lies in the page's frame (the
     /// result is placed there, so it meets the path as drawn over the current motion).
     frame: Option<TrackFrame>,
@@ -376,11 +422,24 @@ impl Generation {
             None
         };
         let mut targets = Vec::new();
+        let mut drawn = Vec::new();
         let hint = if st.hint {
             let mut mask = vec![[false; NUM_JOINTS]; frames];
             let mut poses: Vec<Pose> = vec![[[0f32; 3]; NUM_JOINTS]; frames];
             if matches!(task, Task::Inbetween | Task::TextInbetween) {
-                let src = source_poses.ok_or_else(|| bad("keyframes", "in-betweening pins poses of the current motion; there is none"))?;
+                // A library clip is moved into the canonical frame (retargeted, at the origin,
+                // facing +Z), where the model's own motions live.
+                let clip_canonical;
+                let src: &[Pose] = if recipe.keyframe_clip.is_empty() {
+                    source_poses.ok_or_else(|| bad("keyframes", "in-betweening pins poses of the current motion; there is none"))?
+                } else {
+                    let clip = source_poses.ok_or_else(|| StudioError::NoKeyframeClip { name: recipe.keyframe_clip.clone() })?;
+                    if clip.len() < 2 || clip.len() > MAX_KEYFRAME_CLIP {
+                        return Err(bad("keyframe clip", format!("{:?} has {} frames; 2 to {MAX_KEYFRAME_CLIP} allowed", recipe.keyframe_clip, clip.len())));
+                    }
+                    clip_canonical = features::process(clip, ExtractMode::Hml3d)?.1;
+                    &clip_canonical
+                };
                 if recipe.keyframes.is_empty() {
                     return Err(bad("keyframes", "pin at least one frame"));
                 }
@@ -393,21 +452,38 @@ impl Generation {
                     targets.extend((0..NUM_JOINTS).map(|j| JointTarget::at(k, j, src[k][j])));
                 }
             } else {
+                let j = path_joint_index(&recipe.path_joint)?;
                 if recipe.path.len() < 2 {
-                    return Err(bad("path", "draw a pelvis path of at least two points"));
+                    return Err(bad("path", format!("draw a {} path of at least two points", motion::skeleton::JOINT_NAMES[j])));
                 }
-                // A path edit keeps the current motion's pelvis height as the placeholder.
-                let height = |f: usize| canonical_source.get(f).map(|p| p[0][1]).unwrap_or(m.joint_stats.mean[0][1]);
+                let (w0, w1) = recipe.path_window.unwrap_or((0, frames));
+                if w0 >= w1 || w1 > frames {
+                    return Err(StudioError::PathWindow { start: w0, end: w1, frames });
+                }
+                // A path edit keeps the current motion's height of the joint as the placeholder.
+                let height = |f: usize| canonical_source.get(f).map(|p| p[j][1]).unwrap_or(m.joint_stats.mean[j][1]);
                 for &(f, x, z) in &recipe.path {
                     if f >= frames || !x.is_finite() || !z.is_finite() || x.abs() > 100.0 || z.abs() > 100.0 {
                         return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the clip ({frames} frames) or the 100 m floor")));
                     }
-                    // Drawn over the current motion: into its canonical frame.
-                    let (x, z) = track.as_ref().map(|t| t.to_canonical(x, z)).unwrap_or((x, z));
-                    mask[f][0] = true;
-                    poses[f][0] = [x, height(f), z];
+                    if !(w0..w1).contains(&f) {
+                        return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the path window {w0}..{w1}")));
+                    }
+                    // Drawn over the current motion: into its canonical frame (a joint other
+                    // than the pelvis relative to the current motion's pelvis on that frame).
+                    let (px, pz) = (x, z);
+                    let (x, z) = match (&track, j) {
+                        (Some(t), 0) => t.to_canonical(x, z),
+                        (Some(t), _) => {
+                            drawn.push((targets.len(), px, pz));
+                            t.joint_to_canonical(x, z, canonical_source.get(f).map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0)))
+                        }
+                        (None, _) => (x, z),
+                    };
+                    mask[f][j] = true;
+                    poses[f][j] = [x, height(f), z];
                     // A floor path: the height is the hint's placeholder, not a constraint.
-                    targets.push(JointTarget { frame: f, joint: 0, position: poses[f][0], height: false });
+                    targets.push(JointTarget { frame: f, joint: j, position: poses[f][j], height: false });
                 }
             }
             let (rows, valid) = masks::build_hint(&poses, &mask, &m.joint_stats.mean, &m.joint_stats.std)?;
@@ -463,6 +539,7 @@ impl Generation {
             hint,
             style,
             targets: if recipe.no_hint_projection { Vec::new() } else { targets },
+            drawn: if recipe.no_hint_projection { Vec::new() } else { drawn },
             frame: track,
             steps: recipe.steps,
             done: 0,
@@ -515,8 +592,27 @@ impl Generation {
     /// A normalised estimate (1, frames, 263) moved onto the hint projection targets.
     fn project(&self, m: &WebModel, x: &Tensor) -> Result<Tensor> {
         let mut rows = m.denormalise(&x.flatten_all()?.to_vec1::<f32>()?);
-        motion::constraints::project_onto_targets(&mut rows, &self.targets).map_err(|e| bad("hint", e.to_string()))?;
+        self.project_rows(&mut rows)?;
         Ok(Tensor::from_vec(m.normalise(&rows), x.dims(), x.device())?)
+    }
+
+    /// Moves denormalised rows onto the targets; drawn targets of a path edit are first put
+    /// where [`TrackFrame::place`] takes them to the drawn point, given the rows' pelvis track
+    /// (which projecting a joint other than the pelvis leaves as it is).
+    fn project_rows(&self, rows: &mut [FeatureRow]) -> Result<()> {
+        let mut targets = std::borrow::Cow::Borrowed(&self.targets);
+        if let (Some(t), false) = (&self.frame, self.drawn.is_empty()) {
+            let roots: Vec<(f32, f32)> = features::recover_joints(rows).iter().map(|p| (p[0][0], p[0][2])).collect();
+            let ts = targets.to_mut();
+            for &(i, x, z) in &self.drawn {
+                let root = roots.get(ts[i].frame).copied().unwrap_or((0.0, 0.0));
+                let (cx, cz) = t.joint_to_canonical(x, z, root);
+                ts[i].position[0] = cx;
+                ts[i].position[2] = cz;
+            }
+        }
+        motion::constraints::project_onto_targets(rows, &targets).map_err(|e| bad("hint", e.to_string()))?;
+        Ok(())
     }
 
     /// The raw sample at σ = 0 (1, frames, 263), normalised.
@@ -536,7 +632,7 @@ impl Generation {
         let mut rows = m.denormalise(&v);
         // The stepwise sampler already landed on the targets; a whole-loop (GPU) sample has not
         // been projected during its steps, so it is projected once here.
-        motion::constraints::project_onto_targets(&mut rows, &self.targets).map_err(|e| bad("hint", e.to_string()))?;
+        self.project_rows(&mut rows)?;
         let mut poses = features::recover_joints(&rows);
         if let Some(t) = &self.frame {
             poses.iter_mut().for_each(|p| t.place(p));
@@ -588,6 +684,17 @@ impl TrackFrame {
         let (dx, dz) = (x - self.origin.0, z - self.origin.1);
         let (c, s) = self.rot;
         (self.scale * (c * dx - s * dz), self.scale * (s * dx + c * dz))
+    }
+
+    /// A floor point of a joint other than the pelvis in the canonical frame, such that
+    /// [`Self::place`] puts it back where it was drawn when the pelvis of that frame is at
+    /// `root` (canonical x, z): the root track is scaled, the body is not. Exact for a scale of
+    /// one; otherwise off by the pelvis's move times `1 − 1/scale`, so a generation resolves it
+    /// against each estimate's pelvis.
+    pub fn joint_to_canonical(&self, x: f32, z: f32, root: (f32, f32)) -> (f32, f32) {
+        let (cx, cz) = self.to_canonical(x, z);
+        let k = 1.0 - 1.0 / self.scale;
+        (cx / self.scale + root.0 * k, cz / self.scale + root.1 * k)
     }
 
     /// A canonical floor point in the motion's frame.

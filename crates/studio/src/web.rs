@@ -253,6 +253,16 @@ pub fn import_bvh(text: &str) -> Result<Vec<f32>, JsError> {
     Ok(to_flat(&m))
 }
 
+/// Flat positions → the same poses in the model's canonical frame (retargeted onto its
+/// skeleton, first pelvis above the origin, facing +Z): the poses in-betweening pins when its
+/// keyframes come from a library clip (`Recipe::keyframe_clip`).
+#[wasm_bindgen]
+pub fn canonical_motion(flat: &[f32]) -> Result<Vec<f32>, JsError> {
+    let poses = from_flat(flat).map_err(js)?;
+    let (_, g) = motion::features::process(&poses, motion::features::ExtractMode::Hml3d).map_err(js)?;
+    Ok(to_flat(&JointMotion::new(motion::FPS, g)))
+}
+
 /// Flat positions → BVH text (animatable 22-joint rig).
 #[wasm_bindgen]
 pub fn export_bvh(flat: &[f32]) -> Result<String, JsError> {

@@ -335,3 +335,161 @@ fn new_recipes_round_trip_through_a_share_link() {
     assert!(old.style.is_empty() && old.style_clip.is_empty());
     assert!(!serde_json::to_string(&old).unwrap().contains("style"));
 }
+
+#[test]
+fn a_hand_or_head_path_over_a_frame_window_is_met_and_the_pelvis_stays_free() {
+    let dir = std::env::temp_dir().join(format!("studio-joint-path-{}", std::process::id()));
+    export(&dir);
+    let m = load(&dir);
+    let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
+    // A left-hand path over frames 20..50 of a 60-frame target, one point every 3 frames.
+    let path: Vec<(usize, f32, f32)> = (20..50).step_by(3).map(|f| (f, 0.4 + 0.02 * (f - 20) as f32, 0.3 - 0.01 * (f - 20) as f32)).collect();
+    let hand = Recipe {
+        task: "trajectory".into(),
+        frames: 60,
+        steps: 3,
+        seed: 5,
+        path: path.clone(),
+        path_joint: "left_wrist".into(),
+        path_window: Some((20, 50)),
+        ..Default::default()
+    };
+    let wrist = motion::skeleton::JOINT_NAMES.iter().position(|n| *n == "left_wrist").unwrap();
+    assert_eq!(wrist, 20);
+    let out = run(&m, &hand, &Inputs::default());
+    let worst = path.iter().map(|&(f, x, z)| off(out.poses[f][wrist], x, z)).fold(0f32, f32::max);
+    eprintln!("left-wrist path with projection: worst error {:.3} mm over {} points", worst * 1000.0, path.len());
+    assert!(worst < 1e-3, "worst left-wrist error {worst} m");
+    // The path controls the hand, not the pelvis: the pelvis is nowhere near the hand's path.
+    let pelvis_off = path.iter().map(|&(f, x, z)| off(out.poses[f][0], x, z)).fold(f32::INFINITY, f32::min);
+    assert!(pelvis_off > 0.05, "the pelvis was moved onto the hand's path ({pelvis_off} m)");
+    // The same recipe for the pelvis moves the pelvis instead.
+    let pel = run(&m, &Recipe { path_joint: String::new(), ..hand.clone() }, &Inputs::default());
+    assert!(path.iter().all(|&(f, x, z)| off(pel.poses[f][0], x, z) < 1e-3));
+    // Without projection the untrained model only takes the hand path as a condition.
+    let free = run(&m, &Recipe { no_hint_projection: true, ..hand.clone() }, &Inputs::default());
+    assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][wrist], x, z) > 0.05));
+
+    // A head path drawn over the current motion (trajectory edit) on frames 10..40.
+    let source = walk_poses();
+    let ts = source.len() - 1;
+    let head = 15;
+    let hpath: Vec<(usize, f32, f32)> =
+        (10..40).step_by(2).map(|f| (f, source[f][head][0] + 0.01 * (f - 10) as f32, source[f][head][2])).collect();
+    let edit = Recipe {
+        task: "trajectory-edit".into(),
+        steps: 3,
+        seed: 2,
+        path: hpath.clone(),
+        path_joint: "head".into(),
+        path_window: Some((10, 40)),
+        ..Default::default()
+    };
+    let inputs = Inputs { source: Some(source.clone()), ..Default::default() };
+    let out = run(&m, &edit, &inputs);
+    assert_eq!(out.poses.len(), ts);
+    let worst = hpath.iter().map(|&(f, x, z)| off(out.poses[f][head], x, z)).fold(0f32, f32::max);
+    eprintln!("head path edit with projection: worst error {:.2} mm over {} points", worst * 1000.0, hpath.len());
+    assert!(worst < 1e-3, "worst head error {worst} m");
+
+    // Bad inputs are typed errors: an unknown joint, a window outside the clip or empty, a
+    // point outside the window.
+    match Generation::new(&m, &Recipe { path_joint: "left_elbow".into(), ..hand.clone() }, &Inputs::default()) {
+        Err(StudioError::UnknownJoint { name }) => assert_eq!(name, "left_elbow"),
+        other => panic!("expected UnknownJoint, got {:?}", other.err()),
+    }
+    assert!(matches!(
+        Generation::new(&m, &Recipe { path_joint: "tail".into(), ..hand.clone() }, &Inputs::default()),
+        Err(StudioError::UnknownJoint { .. })
+    ));
+    assert!(matches!(
+        Generation::new(&m, &Recipe { path_window: Some((20, 61)), ..hand.clone() }, &Inputs::default()),
+        Err(StudioError::PathWindow { start: 20, end: 61, frames: 60 })
+    ));
+    assert!(matches!(
+        Generation::new(&m, &Recipe { path_window: Some((30, 30)), ..hand.clone() }, &Inputs::default()),
+        Err(StudioError::PathWindow { .. })
+    ));
+    assert!(matches!(
+        Generation::new(&m, &Recipe { path_window: Some((25, 50)), ..hand.clone() }, &Inputs::default()),
+        Err(StudioError::Input { what: "path", .. })
+    ));
+    for j in PATH_JOINTS {
+        assert_eq!(motion::skeleton::JOINT_NAMES[path_joint_index(j).unwrap()], j);
+    }
+    assert_eq!(path_joint_index("").unwrap(), 0);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn inbetweening_pins_the_poses_of_a_library_clip() {
+    let dir = std::env::temp_dir().join(format!("studio-library-{}", std::process::id()));
+    export(&dir);
+    let m = load(&dir);
+    let lib = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../web/library"));
+    let index: serde_json::Value = serde_json::from_slice(&std::fs::read(lib.join("index.json")).unwrap()).unwrap();
+    let clips = index["clips"].as_array().unwrap();
+    assert!((3..=4).contains(&clips.len()));
+    let total: u64 = clips.iter().map(|c| std::fs::metadata(lib.join(c["file"].as_str().unwrap())).unwrap().len()).sum();
+    assert!(total < 1_000_000, "library is {total} bytes");
+    for c in clips {
+        let text = std::fs::read_to_string(lib.join(c["file"].as_str().unwrap())).unwrap();
+        let clip = motion::io::bvh::import_bvh(&text).unwrap();
+        assert!(clip.poses.len() >= 50, "{}: {} frames", c["file"], clip.poses.len());
+    }
+    let text = std::fs::read_to_string(lib.join(clips[0]["file"].as_str().unwrap())).unwrap();
+    let clip = motion::io::bvh::import_bvh(&text).unwrap().poses;
+    let keys = vec![0usize, 25, 49];
+    let recipe = Recipe {
+        task: "inbetween".into(),
+        frames: 60,
+        steps: 3,
+        seed: 8,
+        keyframes: keys.clone(),
+        keyframe_clip: clips[0]["file"].as_str().unwrap().into(),
+        ..Default::default()
+    };
+    let out = run(&m, &recipe, &Inputs { source: Some(clip.clone()), ..Default::default() });
+    // The pinned poses are the clip's, in the model's canonical frame.
+    let (_, canonical) = motion::features::process(&clip, motion::features::ExtractMode::Hml3d).unwrap();
+    for &k in &keys {
+        for j in 0..22 {
+            let (a, b) = (out.poses[k][j], canonical[k][j]);
+            let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+            assert!(d < 1e-3, "keyframe {k} joint {j}: {d} m");
+        }
+    }
+    // Relative poses match the clip as imported (the canonical frame only moves and turns it).
+    let span = |p: &motion::Pose| {
+        let d = |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        d(p[20], p[21])
+    };
+    assert!((span(&out.poses[25]) - span(&canonical[25])).abs() < 1e-3);
+    assert!(span(&canonical[25]) > 0.1);
+    // Without its poses, or with a keyframe beyond the clip: typed errors.
+    assert!(matches!(Generation::new(&m, &recipe, &Inputs::default()), Err(StudioError::NoKeyframeClip { .. })));
+    let short = Inputs { source: Some(clip[..30].to_vec()), ..Default::default() };
+    assert!(matches!(Generation::new(&m, &recipe, &short), Err(StudioError::Input { what: "keyframes", .. })));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn recipes_without_the_joint_path_fields_still_read() {
+    // A recipe written before paths of other joints, windows and library keyframes.
+    let old: Recipe = serde_json::from_str(r#"{"task":"trajectory","frames":80,"steps":10,"seed":1,"path":[[0,0.0,0.0],[79,1.0,0.5]]}"#).unwrap();
+    assert!(old.path_joint.is_empty() && old.path_window.is_none() && old.keyframe_clip.is_empty());
+    assert_eq!(path_joint_index(&old.path_joint).unwrap(), 0);
+    let json = serde_json::to_string(&old).unwrap();
+    assert!(!json.contains("path_joint") && !json.contains("path_window") && !json.contains("keyframe_clip"), "{json}");
+    // A new recipe round-trips through a share link with its fields.
+    let poses = walk_poses();
+    let motion = motion::JointMotion::new(20.0, poses[..60].to_vec());
+    let r = Recipe { path_joint: "right_wrist".into(), path_window: Some((10, 70)), ..old.clone() };
+    let frag = studio::share::encode(&motion, &serde_json::to_string(&r).unwrap()).unwrap();
+    let back: Recipe = serde_json::from_str(&studio::share::decode(&frag).unwrap().recipe).unwrap();
+    assert_eq!(back, r);
+    let k = Recipe { task: "inbetween".into(), keyframes: vec![0, 40], keyframe_clip: "dataset-1_bye_normal_001.bvh".into(), ..old };
+    let frag = studio::share::encode(&motion, &serde_json::to_string(&k).unwrap()).unwrap();
+    let back: Recipe = serde_json::from_str(&studio::share::decode(&frag).unwrap().recipe).unwrap();
+    assert_eq!(back, k);
+}
