@@ -2,7 +2,7 @@
 // sampling, BVH/JSON, mapping reports and share links are in the wasm module (crates/studio);
 // a Canvas-2D drawing remains for browsers where neither WebGPU nor WebGL2 starts. Nothing read
 // from a link or a file is inserted as HTML (textContent only).
-import init, { Studio, create_viewport, import_bvh_report, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
+import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
 
 const $ = (id) => document.getElementById(id);
 const J = 22, FPS = 20;
@@ -16,13 +16,17 @@ const t0 = performance.now();
 let studio = null;
 let current = null;      // Float32Array frames*66
 let source = null;       // translucent source motion
-let path = [];           // sketched pelvis path [[x, z], ...]
+let path = [];           // sketched path of the chosen joint [[x, z], ...]
 // Tasks that work on the current motion (it is their source, or their keyframes' poses).
 const SOURCE_TASKS = ['text-edit', 'inbetween', 'masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
 // Edits that keep the current motion's length (one frame less: its feature frames).
 const KEEP_LENGTH = ['masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
 const STYLE_TASKS = ['style', 'style-transfer'];
 const PATH_EDIT_TASKS = ['trajectory-edit', 'text-trajectory-edit'];
+// Joints a path may control (names of the 22-joint skeleton) and their indices.
+const PATH_JOINTS = { pelvis: 0, head: 15, left_wrist: 20, right_wrist: 21, left_foot: 10, right_foot: 11 };
+// The keyframe library (web/library/index.json) and the clips loaded from it (name -> poses).
+const library = { clips: [], loaded: new Map(), why: '' };
 const history = [];      // {motion, recipe, label}
 let historyIndex = -1;
 let cancelRequested = false;
@@ -156,6 +160,8 @@ function setupStyles(files) {
 // Shows the controls the chosen task uses.
 function updateTaskControls() {
   const t = $('task').value;
+  $('kfrow').hidden = t !== 'inbetween';
+  $('pathrow').hidden = !t.includes('trajectory');
   $('stylerow').hidden = !!state.styleWhy || !STYLE_TASKS.includes(t);
 }
 
@@ -173,7 +179,9 @@ function editPath() {
   if (!current) { showMessage('Edit the path works on the current motion: generate or import one first.'); return; }
   const n = state.frames - 1;
   path = [];
-  for (let f = 0; f < n; f++) { const p = joint(current, f, 0); path.push([p[0], p[2]]); }
+  const j = PATH_JOINTS[$('pathjoint').value] ?? 0;
+  const w = pathWindow(n);
+  for (let f = w ? w[0] : 0; f < (w ? w[1] : n); f++) { const p = joint(current, f, j); path.push([p[0], p[2]]); }
   if (!PATH_EDIT_TASKS.includes($('task').value)) $('task').value = 'trajectory-edit';
   updateTaskControls();
   sceneVersion += 1;
@@ -208,6 +216,45 @@ function updateBadge() {
 }
 
 // ---------- recipe ----------
+// The path's frame window `[start, end)` from its text (`start-end`, end exclusive), or null
+// for the whole clip; a window past the clip is kept, so the engine names the problem.
+function pathWindow(frames) {
+  const t = $('pathwindow').value.trim();
+  if (!t) return null;
+  const w = t.split('-').map((v) => parseInt(v.trim(), 10));
+  return w.length === 2 && w.every(Number.isFinite) ? w : [0, frames];
+}
+
+// A library clip's poses (imported once, through the same BVH importer as a dropped file).
+async function libraryClip(name) {
+  if (library.loaded.has(name)) return library.loaded.get(name);
+  const entry = library.clips.find((c) => c.file === name);
+  if (!entry) throw new Error(`the keyframe library has no clip ${name}`);
+  const r = await fetch(`web/library/${encodeURIComponent(entry.file)}`);
+  if (!r.ok) throw new Error(`web/library/${entry.file}: HTTP ${r.status}`);
+  const m = import_bvh(await r.text());
+  library.loaded.set(name, m);
+  return m;
+}
+
+async function loadLibrary() {
+  try {
+    const r = await fetch('web/library/index.json');
+    if (!r.ok) throw new Error(`HTTP ${r.status}`);
+    const idx = await r.json();
+    library.clips = (Array.isArray(idx.clips) ? idx.clips : []).filter((c) => c && typeof c.file === 'string' && /^[\w.-]+\.bvh$/.test(c.file));
+    for (const c of library.clips) {
+      const o = document.createElement('option');
+      o.value = c.file; o.textContent = `library: ${String(c.label || c.file).slice(0, 60)}`;
+      $('kfsource').appendChild(o);
+    }
+    if (state.pendingKeyframeClip && library.clips.some((c) => c.file === state.pendingKeyframeClip)) $('kfsource').value = state.pendingKeyframeClip;
+  } catch (e) {
+    library.why = `the keyframe library could not be read (${e.message || e})`;
+  }
+  state.libraryClips = library.clips.map((c) => c.file);
+}
+
 function recipeFromControls() {
   const g = $('guidance').value.trim();
   const guidance = g ? g.split(',').map(Number) : [];
@@ -222,16 +269,22 @@ function recipeFromControls() {
     keyframes: kf, range: rg.length === 2 && rg.every(Number.isFinite) ? rg : null, path: [],
   };
   if (r.task.includes('trajectory') && path.length > 1) {
+    // The joint and the frame window the path applies to; its points are spread over the window.
+    if ($('pathjoint').value !== 'pelvis') r.path_joint = $('pathjoint').value;
+    const w = pathWindow(frames);
+    if (w) r.path_window = w;
+    const [w0, w1] = w || [0, frames];
     // At most 64 points (evenly along the sketch) in millimetres, so a link carries the recipe.
     const n = path.length, k = Math.min(n, 64);
     const mm = (v) => Math.round(v * 1000) / 1000;
     const seen = new Set();
     for (let i = 0; i < k; i++) {
       const j = k === 1 ? 0 : Math.round(i * (n - 1) / (k - 1));
-      const f = Math.round(j * (frames - 1) / (n - 1));
+      const f = w0 + Math.round(j * Math.max(0, w1 - 1 - w0) / (n - 1));
       if (!seen.has(f)) { seen.add(f); r.path.push([f, mm(path[j][0]), mm(path[j][1])]); }
     }
   }
+  if (r.task === 'inbetween' && $('kfsource').value) r.keyframe_clip = $('kfsource').value;
   if (STYLE_TASKS.includes(r.task)) {
     if ($('style').value === '__clip__') r.style_clip = state.styleClip; else r.style = $('style').value;
   }
@@ -261,6 +314,12 @@ function applyRecipe(r) {
     else if (!state.ready) state.pendingStyle = r.style;       // a link opened before the labels load
   }
   if (typeof r.style_clip === 'string' && r.style_clip) $('style').value = '__clip__';
+  $('pathjoint').value = typeof r.path_joint === 'string' && r.path_joint in PATH_JOINTS ? r.path_joint : 'pelvis';
+  $('pathwindow').value = Array.isArray(r.path_window) && r.path_window.length === 2 && r.path_window.every(Number.isFinite) ? r.path_window.join('-') : '';
+  if (typeof r.keyframe_clip === 'string' && r.keyframe_clip) {
+    if (library.clips.some((c) => c.file === r.keyframe_clip)) $('kfsource').value = r.keyframe_clip;
+    else state.pendingKeyframeClip = r.keyframe_clip;           // a link opened before the library loads
+  } else if (r.task === 'inbetween') $('kfsource').value = '';
   updateTaskControls();
   if (!KEEP_LENGTH.includes(r.task) && Number.isFinite(r.frames)) { $('length').value = (r.frames / FPS).toFixed(1); $('lengthval').textContent = `${(r.frames / FPS).toFixed(1)} s`; }
 }
@@ -269,7 +328,9 @@ function applyRecipe(r) {
 async function generate() {
   if (!state.ready) return;
   const recipe = recipeFromControls();
-  const needsSource = SOURCE_TASKS.includes(recipe.task);
+  // In-betweening from a library clip pins that clip's poses instead of the current motion's.
+  const fromLibrary = !!recipe.keyframe_clip;
+  const needsSource = SOURCE_TASKS.includes(recipe.task) && !fromLibrary;
   if (STYLE_TASKS.includes(recipe.task) && state.styleWhy) { showMessage(`Style tasks are not available: ${state.styleWhy}`); return; }
   if (recipe.style_clip === '' && STYLE_TASKS.includes(recipe.task) && !recipe.style) {
     showMessage('Choose a style, or drop a BVH on the viewport as the style clip.'); return;
@@ -279,7 +340,8 @@ async function generate() {
   $('generate').disabled = true; $('cancel').disabled = false; cancelRequested = false;
   const start = performance.now();
   try {
-    studio.begin(JSON.stringify(recipe), needsSource ? current : new Float32Array(0));
+    const given = fromLibrary ? await libraryClip(recipe.keyframe_clip) : needsSource ? current : new Float32Array(0);
+    studio.begin(JSON.stringify(recipe), given);
     let onGpu = 'cpu';
     if (state.backend && state.backend.kind !== 'cpu') {
       onGpu = await studio.run_gpu((a, b) => {
@@ -307,7 +369,8 @@ async function generate() {
     if (state.firstMotionMs === null) state.firstMotionMs = performance.now() - t0;
     $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s`;
     source = needsSource ? current : null;
-    const what = STYLE_TASKS.includes(recipe.task) ? (recipe.style || recipe.style_clip) : (recipe.text || '');
+    const what = STYLE_TASKS.includes(recipe.task) ? (recipe.style || recipe.style_clip)
+      : fromLibrary ? `poses of ${recipe.keyframe_clip}` : recipe.path_joint ? `${recipe.path_joint} path ${recipe.text || ''}` : (recipe.text || '');
     pushHistory(m, recipe, `${recipe.task}: ${what}`.slice(0, 60));
   } catch (e) {
     showMessage(`Generation failed: ${e.message || e}`);
@@ -671,6 +734,7 @@ async function main() {
   requestAnimationFrame(tick);
   if (state.error) return;
   try {
+    await loadLibrary();
     openLink();
     await loadModel();
   } catch (e) {

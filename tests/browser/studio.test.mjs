@@ -333,6 +333,85 @@ try {
     await sp.page.close();
   }
 
+  // 10. Paths of other joints over a frame window, and in-betweening from a library clip.
+  {
+    const jp = await openPage(base);
+    await jp.page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    const offOf = (m, f, j, x, z) => Math.hypot(m[f * 66 + 3 * j] - x, m[f * 66 + 3 * j + 2] - z);
+    // A left-hand path, sketched as a line, over frames 10..50 of a 3 s clip.
+    await jp.page.selectOption('#task', 'trajectory');
+    const rowShown = await jp.page.evaluate(() => !document.getElementById('pathrow').hidden);
+    await jp.page.selectOption('#pathjoint', 'left_wrist');
+    await jp.page.fill('#pathwindow', '10-50');
+    await jp.page.evaluate(() => window.__studioApi.setPath(Array.from({ length: 30 }, (_, i) => [0.3 + 0.03 * i, 0.2 - 0.01 * i])));
+    const h = await generate(jp.page, 'trajectory', '', 3, 3);
+    const hr = await jp.page.evaluate(() => ({ m: Array.from(window.__studioApi.current()), r: window.__studioApi.recipe() }));
+    let hWorst = 0, pelvisNear = Infinity;
+    for (const [f, x, z] of hr.r.path) { hWorst = Math.max(hWorst, offOf(hr.m, f, 20, x, z)); pelvisNear = Math.min(pelvisNear, offOf(hr.m, f, 0, x, z)); }
+    const inWindow = hr.r.path.every(([f]) => f >= 10 && f < 50) && hr.r.path[0][0] === 10 && hr.r.path[hr.r.path.length - 1][0] === 49;
+    check(rowShown && !h.message && h.frames === 60 && hr.r.path_joint === 'left_wrist' && inWindow && JSON.stringify(hr.r.path_window) === '[10,50]',
+      `a left-hand path over frames 10..50 generates (${h.message || `${h.frames} frames, ${hr.r.path.length} points on frames ${hr.r.path[0][0]}..${hr.r.path[hr.r.path.length - 1][0]}`})`);
+    check(hWorst < 0.002 && pelvisNear > 0.05, `the result meets the hand path (worst left-wrist error ${(hWorst * 1000).toFixed(2)} mm), the pelvis stays off it (nearest ${pelvisNear.toFixed(3)} m)`);
+    await jp.page.waitForTimeout(300);
+    await jp.page.screenshot({ path: path.join(shots, '10a-hand-path.png') });
+    // A head path with text over the whole clip.
+    await jp.page.selectOption('#pathjoint', 'head');
+    await jp.page.fill('#pathwindow', '');
+    await jp.page.evaluate(() => window.__studioApi.setPath(Array.from({ length: 40 }, (_, i) => [0.5 * Math.sin(i / 10), 0.04 * i])));
+    const hd = await generate(jp.page, 'text-trajectory', 'a person walks forward', 3, 3);
+    const hdr = await jp.page.evaluate(() => ({ m: Array.from(window.__studioApi.current()), r: window.__studioApi.recipe() }));
+    let hdWorst = 0;
+    for (const [f, x, z] of hdr.r.path) hdWorst = Math.max(hdWorst, offOf(hdr.m, f, 15, x, z));
+    check(!hd.message && hdr.r.path_joint === 'head' && !('path_window' in hdr.r) && hdr.r.path.length > 10 && hdWorst < 0.002,
+      `a head path with text completes and meets the path (${hd.message || `worst head error ${(hdWorst * 1000).toFixed(2)} mm over ${hdr.r.path.length} points`})`);
+    await jp.page.waitForTimeout(300);
+    await jp.page.screenshot({ path: path.join(shots, '10b-head-path.png') });
+    // A window past the clip is the engine's typed error, shown on the page.
+    await jp.page.fill('#pathwindow', '10-90');
+    const bad = await generate(jp.page, 'trajectory', '', 2, 3);
+    check(bad.message.includes('path window') && bad.generations === hd.generations, `a window past the clip is refused ("${bad.message.slice(0, 90)}")`);
+    await jp.page.fill('#pathwindow', '');
+
+    // In-betweening: pinned poses from the first library clip instead of the current motion.
+    await jp.page.selectOption('#task', 'inbetween');
+    const lib = await jp.page.evaluate(() => ({ clips: window.__studio.libraryClips, shown: !document.getElementById('kfrow').hidden,
+      options: Array.from(document.querySelectorAll('#kfsource option')).map((o) => o.value) }));
+    check(lib.shown && lib.clips.length >= 3 && lib.clips.every((c) => lib.options.includes(c)), `the keyframe library lists ${lib.clips.length} clips (${lib.clips.join(', ')})`);
+    const clipName = lib.clips[0];
+    await jp.page.selectOption('#kfsource', clipName);
+    await jp.page.fill('#keyframes', '0,30,55');
+    const before = await jp.page.evaluate(() => Array.from(window.__studioApi.current()));
+    const ib = await generate(jp.page, 'inbetween', '', 3, 3);
+    const ibr = await jp.page.evaluate(async (name) => {
+      const mod = await import('/web/pkg/studio.js');
+      const clip = mod.import_bvh(await (await fetch(`web/library/${name}`)).text());
+      return { m: Array.from(window.__studioApi.current()), r: window.__studioApi.recipe(), canon: Array.from(mod.canonical_motion(clip)) };
+    }, clipName);
+    let pinWorst = 0, fromCurrent = 0;
+    for (const k of [0, 30, 55]) {
+      for (let j = 0; j < 22; j++) {
+        const a = ibr.m.slice(k * 66 + 3 * j, k * 66 + 3 * j + 3), b = ibr.canon.slice(k * 66 + 3 * j, k * 66 + 3 * j + 3);
+        pinWorst = Math.max(pinWorst, Math.hypot(a[0] - b[0], a[1] - b[1], a[2] - b[2]));
+        const c = before.slice(k * 66 + 3 * j, k * 66 + 3 * j + 3);
+        fromCurrent = Math.max(fromCurrent, Math.hypot(a[0] - c[0], a[1] - c[1], a[2] - c[2]));
+      }
+    }
+    check(!ib.message && ib.frames === 60 && ibr.r.keyframe_clip === clipName, `in-betweening with library clip ${clipName} completes (${ib.message || `${ib.frames} frames`})`);
+    check(pinWorst < 0.002 && fromCurrent > 0.05, `the pinned frames take the clip's poses (worst joint error ${(pinWorst * 1000).toFixed(2)} mm; ${fromCurrent.toFixed(2)} m from the previous motion's)`);
+    await jp.page.waitForTimeout(300);
+    await jp.page.screenshot({ path: path.join(shots, '10c-inbetween-library.png') });
+    // A link carries the joint, window and clip name; opening it restores the controls.
+    await jp.page.click('#share');
+    const link = await jp.page.inputValue('#sharelink');
+    const p4 = await openPage(link);
+    await p4.page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    const restored = await p4.page.evaluate(() => ({ task: document.getElementById('task').value, kf: document.getElementById('kfsource').value }));
+    check(restored.task === 'inbetween' && restored.kf === clipName, `a link restores in-betweening from ${restored.kf}`);
+    await p4.page.close();
+    check(jp.errors.length === 0, `no console errors on the joint-path page (${jp.errors.join(' | ')})`);
+    await jp.page.close();
+  }
+
   // 9. Second visit: the model files come from the Cache API, not the network.
   const ctx = await browser.newContext({ viewport: { width: 1300, height: 800 } });
   const visit = async () => {
