@@ -453,13 +453,12 @@ fn inbetweening_pins_the_poses_of_a_library_clip() {
     // The pinned poses are the clip's, in the model's canonical frame.
     let (_, canonical) = motion::features::process(&clip, motion::features::ExtractMode::Hml3d).unwrap();
     for &k in &keys {
-        for j in 0..22 {
-            let (a, b) = (out.poses[k][j], canonical[k][j]);
+        for (j, (a, b)) in out.poses[k].iter().zip(&canonical[k]).enumerate() {
             let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
             assert!(d < 1e-3, "keyframe {k} joint {j}: {d} m");
         }
     }
-    // Relative poses match the clip as imported (the canonical frame only moves and turns it).
+    // A pinned frame is a real pose (the wrists apart), the same as the canonical clip's.
     let span = |p: &motion::Pose| {
         let d = |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
         d(p[20], p[21])
