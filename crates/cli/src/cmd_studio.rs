@@ -218,10 +218,50 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         }
         export_web(&ExportOptions { weights, minilm, stats_bvh: default_stats_bvh(), out: model_dir.clone() })?;
     }
+    write_library(&root)?;
     if a.no_serve {
         return Ok(());
     }
     serve(&root, a.port, &a.model)
+}
+
+/// The keyframe library's clips: CMU ASF/AMC trials of the shared sample (trial, label). The
+/// Bandai-Namco files must not be shipped in a public build, so the library is made from the
+/// CMU sample, converted to BVH by the motion core.
+const LIBRARY: [(&str, &str); 4] = [("02_01", "walk"), ("07_05", "slow walk"), ("09_06", "run"), ("05_03", "dance: sideways arabesque, turn step")];
+
+/// Writes `web/library/` (the keyframe library, index.json + BVH) from the shared CMU sample
+/// when it is missing; a made-again folder, kept out of git.
+fn write_library(root: &Path) -> Result<()> {
+    let dir = root.join("web/library");
+    if dir.join("index.json").is_file() {
+        return Ok(());
+    }
+    let shared = std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| root.join("../shared"));
+    let subjects = shared.join("data/cmu-asfamc/subjects");
+    if !subjects.is_dir() {
+        eprintln!("no keyframe library: {} is missing (the page then offers only the current motion's poses)", subjects.display());
+        return Ok(());
+    }
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let mut clips = Vec::new();
+    for (trial, label) in LIBRARY {
+        let subject = trial.split('_').next().unwrap_or_default();
+        let sdir = subjects.join(subject);
+        let m = crate::cmd_motion::load_motion(&sdir.join(format!("{trial}.amc")), Some(&sdir.join(format!("{subject}.asf"))))?;
+        let file = format!("cmu-{trial}.bvh");
+        crate::cmd_motion::save_motion(&m, &dir.join(&file))?;
+        clips.push(serde_json::json!({ "file": file, "label": format!("{label} (CMU {trial})"), "frames": m.len(), "fps": m.fps }));
+    }
+    let index = serde_json::json!({ "format": "motionlab-library/1", "clips": clips });
+    std::fs::write(dir.join("index.json"), serde_json::to_string_pretty(&index)?).with_context(|| format!("cannot write {}/index.json", dir.display()))?;
+    std::fs::write(
+        dir.join("README.md"),
+        "# Keyframe library\n\nMade by `motionlab studio` from the CMU Graphics Lab Motion Capture sample (ASF/AMC converted to BVH\nby the motion core); the studio offers these clips as the source of pinned poses for in-betweening.\n\nThe data used in this project was obtained from mocap.cs.cmu.edu. The database was created with funding\nfrom NSF EIA-0196217.\n",
+    )
+    .with_context(|| format!("cannot write {}/README.md", dir.display()))?;
+    eprintln!("keyframe library: {} clips from {} -> {}", clips.len(), subjects.display(), dir.display());
+    Ok(())
 }
 
 /// A model directory shipped in the repository lists the text encoder's files but does not
