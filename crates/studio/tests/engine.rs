@@ -28,6 +28,14 @@ fn export(out: &std::path::Path) -> Manifest {
     .expect("export")
 }
 
+/// A fresh mft-tiny export in a per-test temporary directory, loaded.
+fn exported(name: &str) -> (PathBuf, WebModel) {
+    let dir = std::env::temp_dir().join(format!("studio-{name}-{}", std::process::id()));
+    export(&dir);
+    let m = load(&dir);
+    (dir, m)
+}
+
 fn load(dir: &std::path::Path) -> WebModel {
     let m = Manifest::from_json(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
     let r = |n: &str| std::fs::read(dir.join(n)).unwrap();
@@ -264,9 +272,7 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
 
 #[test]
 fn trajectory_edit_meets_the_edited_pelvis_path() {
-    let dir = std::env::temp_dir().join(format!("studio-trajedit-{}", std::process::id()));
-    export(&dir);
-    let m = load(&dir);
+    let (dir, m) = exported("trajedit");
     let source = walk_poses();
     let ts = source.len() - 1;
     // The current motion's pelvis path, bent sideways more and more (as a drag would).
@@ -338,9 +344,7 @@ fn new_recipes_round_trip_through_a_share_link() {
 
 #[test]
 fn a_hand_or_head_path_over_a_frame_window_is_met_and_the_pelvis_stays_free() {
-    let dir = std::env::temp_dir().join(format!("studio-joint-path-{}", std::process::id()));
-    export(&dir);
-    let m = load(&dir);
+    let (dir, m) = exported("joint-path");
     let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
     // A left-hand path over frames 20..50 of a 60-frame target, one point every 3 frames.
     let path: Vec<(usize, f32, f32)> = (20..50).step_by(3).map(|f| (f, 0.4 + 0.02 * (f - 20) as f32, 0.3 - 0.01 * (f - 20) as f32)).collect();
@@ -423,9 +427,7 @@ fn a_hand_or_head_path_over_a_frame_window_is_met_and_the_pelvis_stays_free() {
 
 #[test]
 fn inbetweening_pins_the_poses_of_a_library_clip() {
-    let dir = std::env::temp_dir().join(format!("studio-library-{}", std::process::id()));
-    export(&dir);
-    let m = load(&dir);
+    let (dir, m) = exported("library");
     // A library clip is a BVH the page imports; `motionlab studio` makes the library from the CMU
     // sample, so this test takes a dataset BVH of the same kind from the shared data.
     let name = "dataset-1_walk-left_normal_001.bvh";
