@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::curriculum::CurriculumConfig;
 use data::dataset::PreparedSet;
+use data::task::Task;
 use mft::MftConfig;
 use text::{EmbeddingCache, TextEncoder};
 use train::set::TrainSet;
@@ -79,6 +80,10 @@ pub struct TrainArgs {
     /// With --resume the checkpoint's own copy is used when this is not given.
     #[arg(long)]
     pub style_encoder: Option<PathBuf>,
+    /// Train a specialist on these tasks only (comma-separated task names, e.g. `text`), without
+    /// the curriculum, for the unified-against-specialist comparison. A new run only.
+    #[arg(long, value_delimiter = ',')]
+    pub tasks: Vec<Task>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -233,6 +238,10 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.val_items = a.val_items;
     opts.style_encoder = style_files;
     opts.loss_weight = parse_loss_weight(&a.loss_weight, &config)?;
+    if a.resume && !a.tasks.is_empty() {
+        bail!("--tasks applies to a new run; a resumed run keeps its own schedule");
+    }
+    opts.specialist = a.tasks.clone();
     if let Some(s) = &resumed {
         opts.curriculum = s.curriculum.config.clone();
         opts.loss_weight = s.loss_weight;
@@ -251,8 +260,9 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .context("cannot install the Ctrl-C handler")?;
     }
     eprintln!(
-        "training {} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}, loss weight {:?}{}",
+        "training {}{} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}, loss weight {:?}{}",
         config_name.as_deref().unwrap_or("custom config"),
+        if a.tasks.is_empty() { String::new() } else { format!(" as a specialist on {:?}", a.tasks.iter().map(|t| t.cli_name()).collect::<Vec<_>>()) },
         config.parameter_count(),
         p.set.clips.len(),
         p.set.pairs.len(),

@@ -291,13 +291,29 @@ pub struct Curriculum {
     /// emptied "new" pool falls back to the old one.
     #[serde(default)]
     pub excluded: std::collections::BTreeSet<Task>,
+    /// A specialist's tasks: when not empty the schedule has no phases; every batch is one of
+    /// these tasks by replay weight, except the unconditional batches (`p_unconditional`) that
+    /// classifier-free guidance needs.
+    #[serde(default)]
+    pub only: std::collections::BTreeSet<Task>,
 }
 
 impl Curriculum {
     pub fn new(config: CurriculumConfig) -> Result<Self, CurriculumError> {
         config.validate()?;
         let floor = config.weight_floor;
-        Ok(Curriculum { config, replay: ReplayWeights::new(floor), excluded: Default::default() })
+        Ok(Curriculum { config, replay: ReplayWeights::new(floor), excluded: Default::default(), only: Default::default() })
+    }
+
+    /// A specialist's schedule: only `tasks` (plus unconditional batches for guidance), no
+    /// curriculum. Used for the unified-against-specialist comparison (paper Table 6).
+    pub fn specialise(&mut self, tasks: &[Task]) {
+        self.only.extend(tasks.iter().copied());
+    }
+
+    /// Whether this is a specialist's schedule.
+    pub fn is_specialist(&self) -> bool {
+        !self.only.is_empty()
     }
 
     /// Removes tasks from every pool.
@@ -316,8 +332,15 @@ impl Curriculum {
     /// The task of the next batch, given how many samples were trained on before it.
     /// Unconditional generation and reconstruction are the fallback when every pool is excluded.
     pub fn draw<R: Rng + ?Sized>(&self, samples_seen: u64, rng: &mut R) -> Task {
-        let phase = self.phase_at(samples_seen);
         let c = &self.config;
+        if self.is_specialist() {
+            let pool = self.keep(self.only.iter().copied().collect());
+            if pool.is_empty() || rng.random::<f64>() < c.p_unconditional {
+                return Task::Unconditional;
+            }
+            return self.replay.draw(&pool, rng);
+        }
+        let phase = self.phase_at(samples_seen);
         let new = self.keep(phase.new_tasks());
         let old = self.keep(phase.old_tasks());
         if phase == Phase::Pretrain {
@@ -340,6 +363,9 @@ impl Curriculum {
 
     /// The tasks validation scores in a phase (active and not excluded).
     pub fn tasks_to_validate(&self, samples_seen: u64) -> Vec<Task> {
+        if self.is_specialist() {
+            return self.keep(self.only.iter().copied().collect());
+        }
         self.keep(self.phase_at(samples_seen).active_tasks())
     }
 }
@@ -459,6 +485,33 @@ mod tests {
         }
         assert!(text > 500, "old pool (incl. text) takes the new task's share: {text}");
         assert!(!c.tasks_to_validate(stage2).contains(&Task::Style));
+    }
+
+    #[test]
+    fn a_specialist_draws_its_task_and_guidance_batches_only() {
+        let mut c = Curriculum::new(cfg(1.0)).unwrap();
+        c.specialise(&[Task::Text]);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let n = 20_000;
+        let mut uncond = 0;
+        // The same mix in what would be pre-training and in a late stage: no phases.
+        for at in [0, 1500 * VIRTUAL_EPOCH_SAMPLES] {
+            for _ in 0..n / 2 {
+                match c.draw(at, &mut rng) {
+                    Task::Text => {}
+                    Task::Unconditional => uncond += 1,
+                    other => panic!("a text specialist drew {other}"),
+                }
+            }
+        }
+        assert!((uncond as f64 / n as f64 - 0.05).abs() < 0.01, "{uncond}");
+        assert_eq!(c.tasks_to_validate(0), vec![Task::Text]);
+        // Survives a checkpoint round trip; an old state without the field reads as unified.
+        let json = serde_json::to_string(&c).unwrap();
+        assert!(serde_json::from_str::<Curriculum>(&json).unwrap().is_specialist());
+        let mut v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        v.as_object_mut().unwrap().remove("only");
+        assert!(!serde_json::from_value::<Curriculum>(v).unwrap().is_specialist());
     }
 
     #[test]

@@ -66,6 +66,9 @@ pub struct TrainOptions {
     pub style_encoder: Option<(PathBuf, PathBuf)>,
     /// Per-item weighting of the flow loss of a new run (a resumed run keeps its own).
     pub loss_weight: LossWeight,
+    /// A new run trains a specialist on these tasks only (no curriculum); empty = the unified
+    /// model. A resumed run keeps its own schedule.
+    pub specialist: Vec<Task>,
 }
 
 impl TrainOptions {
@@ -87,6 +90,7 @@ impl TrainOptions {
             progress: true,
             style_encoder: None,
             loss_weight: LossWeight::Uniform,
+            specialist: Vec::new(),
         }
     }
 }
@@ -233,7 +237,16 @@ fn vars_of(varmap: &VarMap) -> HashMap<String, Var> {
 
 /// Phase label without commas (it goes into a CSV column).
 fn phase_key(c: &Curriculum, samples: u64) -> String {
-    c.phase_at(samples).label().replace(',', ";")
+    phase_label(c, samples).replace(',', ";")
+}
+
+/// The schedule's phase, or the specialist's tasks.
+fn phase_label(c: &Curriculum, samples: u64) -> String {
+    if c.is_specialist() {
+        let names: Vec<&str> = c.only.iter().map(|t| t.cli_name()).collect();
+        return format!("specialist ({})", names.join("+"));
+    }
+    c.phase_at(samples).label()
 }
 
 /// Trains (or resumes) a model on `set`, drawing batches from `train_sel` and validating on
@@ -292,6 +305,10 @@ pub fn train(
         let opt = AdamW::new(&vars_of(&varmap), opts.adamw.clone())?;
         let mut curriculum = Curriculum::new(opts.curriculum.clone())?;
         curriculum.exclude(&excluded);
+        if let Some(t) = opts.specialist.iter().find(|t| excluded.contains(t)) {
+            return Err(TrainError::Data(format!("the training data cannot serve the specialist's task {t}")));
+        }
+        curriculum.specialise(&opts.specialist);
         let state = TrainState {
             format: FORMAT.to_string(),
             step: 0,
@@ -437,7 +454,7 @@ pub fn train(
             state.step,
             steps_now as f64 / elapsed.max(1e-9),
             sps,
-            state.curriculum.phase_at(state.samples_seen).label(),
+            phase_label(&state.curriculum, state.samples_seen),
             task,
             loss_v
         );
