@@ -8,6 +8,7 @@
 pub mod constraints;
 pub mod error;
 pub mod features;
+pub mod footlock;
 pub mod io;
 pub mod mirror;
 pub mod quat;

@@ -1,0 +1,374 @@
+//! Foot locking: a clean-up of generated feature rows that holds a foot still while it is on
+//! the floor, the way animators fix foot sliding by hand.
+//!
+//! A foot is *planted* on every frame its toe joint is below [`FootLock::height`]. Over each run
+//! of planted frames the toe's ground position is pinned to the run's mean; for
+//! [`FootLock::blend`] frames before and after a run the shift fades out linearly, so the foot
+//! does not jump when it leaves or meets the floor. The shift moves the ankle and the toe
+//! together, and the knee is re-solved by two-bone IK from the hip (thigh and shin keep their
+//! lengths; the knee bends in the plane it had). A shift the leg cannot reach is shortened to
+//! the leg's reach.
+//!
+//! Only the root-relative positions (`ric`) of the knee, ankle and toe change, with their local
+//! velocities and the foot-contact channels; the root, the other joints, the heading and the
+//! rotation channels are left as they are. Joint positions recovered from the rows
+//! ([`crate::features::recover_joints`]) are what the studio plays and exports.
+//!
+//! A leg with a constrained (hinted) knee, ankle or toe anywhere near a run keeps that run as it
+//! is, so foot locking never moves a point the user pinned.
+
+use crate::constraints::JointTarget;
+use crate::features::{recover_joints, yaw_inv_rotate, FeatureRow, CONTACTS, LOCAL_VEL, RIC};
+use crate::skeleton::NUM_JOINTS;
+use crate::{MotionError, Pose, Result};
+
+/// Settings of [`lock_feet`].
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FootLock {
+    /// A toe below this height (metres) is planted.
+    pub height: f32,
+    /// Frames over which the shift fades in before and out after a run.
+    pub blend: usize,
+    /// Shortest run of planted frames that is locked.
+    pub min_run: usize,
+}
+
+impl Default for FootLock {
+    /// 5 cm (the floor band of the foot-skating ratio), 3 frames of blend, runs of 2 frames.
+    fn default() -> Self {
+        FootLock { height: 0.05, blend: 3, min_run: 2 }
+    }
+}
+
+/// What [`lock_feet`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FootLockReport {
+    /// Runs of planted frames that were locked, over both feet.
+    pub runs: usize,
+    /// Runs left alone because a hint constrains that leg near them.
+    pub kept_for_hints: usize,
+    /// Frames whose leg was moved (blend frames included), over both feet.
+    pub frames_moved: usize,
+    /// Frames where the leg could not reach the pinned position and the shift was shortened.
+    pub unreachable: usize,
+}
+
+/// One leg: hip, knee, ankle, toe, and the contact channels of its ankle and toe.
+struct Leg {
+    hip: usize,
+    knee: usize,
+    ankle: usize,
+    toe: usize,
+    contacts: [usize; 2],
+}
+
+const LEGS: [Leg; 2] = [
+    Leg { hip: 1, knee: 4, ankle: 7, toe: 10, contacts: [0, 1] },
+    Leg { hip: 2, knee: 5, ankle: 8, toe: 11, contacts: [2, 3] },
+];
+
+fn sub(a: [f32; 3], b: [f32; 3]) -> [f64; 3] {
+    [(a[0] - b[0]) as f64, (a[1] - b[1]) as f64, (a[2] - b[2]) as f64]
+}
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Two-bone IK: the knee and ankle that put the ankle as close to `goal` as a thigh of `l1` and
+/// a shin of `l2` allow, bending in the plane of the current `knee`. Returns (knee, ankle,
+/// whether the goal was out of reach).
+fn two_bone(hip: [f32; 3], knee: [f32; 3], goal: [f64; 3], l1: f64, l2: f64) -> ([f64; 3], [f64; 3], bool) {
+    let h = [hip[0] as f64, hip[1] as f64, hip[2] as f64];
+    let to_goal = [goal[0] - h[0], goal[1] - h[1], goal[2] - h[2]];
+    let dist = norm(to_goal).max(1e-9);
+    let u = [to_goal[0] / dist, to_goal[1] / dist, to_goal[2] / dist];
+    let (lo, hi) = ((l1 - l2).abs() + 1e-6, l1 + l2 - 1e-6);
+    let d = dist.clamp(lo, hi);
+    let unreachable = (d - dist).abs() > 1e-4;
+    // The bend direction: the current knee's offset, perpendicular to the hip-goal line.
+    let k = sub(knee, hip);
+    let along = dot(k, u);
+    let mut p = [k[0] - along * u[0], k[1] - along * u[1], k[2] - along * u[2]];
+    let pn = norm(p);
+    if pn < 1e-9 {
+        // A straight leg: bend forward-ish, perpendicular to u.
+        let f = if u[2].abs() < 0.9 { [0.0, 0.0, 1.0] } else { [1.0, 0.0, 0.0] };
+        let a = dot(f, u);
+        p = [f[0] - a * u[0], f[1] - a * u[1], f[2] - a * u[2]];
+    }
+    let pn = norm(p).max(1e-12);
+    let p = [p[0] / pn, p[1] / pn, p[2] / pn];
+    let cos = ((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d)).clamp(-1.0, 1.0);
+    let sin = (1.0 - cos * cos).sqrt();
+    let knee = [0, 1, 2].map(|i| h[i] + l1 * (cos * u[i] + sin * p[i]));
+    let ankle = [0, 1, 2].map(|i| h[i] + d * u[i]);
+    (knee, ankle, unreachable)
+}
+
+/// Runs `[start, end]` (inclusive) of consecutive frames where `planted` holds, at least
+/// `min_run` long.
+fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
+    let mut out = Vec::new();
+    let mut t = 0;
+    while t < planted.len() {
+        if !planted[t] {
+            t += 1;
+            continue;
+        }
+        let s = t;
+        while t < planted.len() && planted[t] {
+            t += 1;
+        }
+        if t - s >= min_run.max(1) {
+            out.push((s, t - 1));
+        }
+    }
+    out
+}
+
+/// Holds planted feet still in `rows` (denormalised features); see the module doc. `keep` are
+/// the hint's targets, whose legs are not moved near their frames. Errors on non-finite settings;
+/// rows of fewer than two frames are left as they are.
+pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
+    if !(opts.height.is_finite() && opts.height > 0.0) || opts.blend > 1000 {
+        return Err(MotionError::invalid("foot lock", format!("height {} must be positive and blend {} at most 1000 frames", opts.height, opts.blend)));
+    }
+    let n = rows.len();
+    let mut report = FootLockReport::default();
+    if n < 2 {
+        return Ok(report);
+    }
+    let poses: Vec<Pose> = recover_joints(rows);
+    let mut theta = vec![0f64; n];
+    for t in 1..n {
+        theta[t] = theta[t - 1] + rows[t - 1][0] as f64;
+    }
+    let mut moved: Vec<Pose> = poses.clone();
+    let b = opts.blend;
+    for leg in &LEGS {
+        let planted: Vec<bool> = poses.iter().map(|p| p[leg.toe][1] < opts.height).collect();
+        // Per frame: the planar shift of the foot and its weight (1 inside a run).
+        let mut shift: Vec<Option<([f64; 2], f64)>> = vec![None; n];
+        for (s, e) in runs_of(&planted, opts.min_run) {
+            let (lo, hi) = (s.saturating_sub(b), (e + b).min(n - 1));
+            let hinted = keep.iter().any(|k| (lo..=hi).contains(&k.frame) && [leg.knee, leg.ankle, leg.toe].contains(&k.joint));
+            if hinted {
+                report.kept_for_hints += 1;
+                continue;
+            }
+            report.runs += 1;
+            let len = (e - s + 1) as f64;
+            let pin = [
+                (s..=e).map(|t| poses[t][leg.toe][0] as f64).sum::<f64>() / len,
+                (s..=e).map(|t| poses[t][leg.toe][2] as f64).sum::<f64>() / len,
+            ];
+            let d = |t: usize| [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64];
+            for (t, slot) in shift.iter_mut().enumerate().take(hi + 1).skip(lo) {
+                let (delta, w) = if t < s {
+                    (d(s), 1.0 - (s - t) as f64 / (b + 1) as f64)
+                } else if t > e {
+                    (d(e), 1.0 - (t - e) as f64 / (b + 1) as f64)
+                } else {
+                    (d(t), 1.0)
+                };
+                // Where two runs' blends meet, the nearer run (higher weight) wins.
+                if slot.is_none_or(|(_, w0)| w > w0) {
+                    *slot = Some(([delta[0] * w, delta[1] * w], w));
+                }
+            }
+            for t in s..=e {
+                for &c in &leg.contacts {
+                    rows[t][CONTACTS.start + c] = 1.0;
+                }
+            }
+        }
+        for (t, s) in shift.iter().enumerate() {
+            let Some((delta, _)) = *s else { continue };
+            if delta[0].abs() < 1e-9 && delta[1].abs() < 1e-9 {
+                continue;
+            }
+            let p = &poses[t];
+            let l1 = norm(sub(p[leg.knee], p[leg.hip]));
+            let l2 = norm(sub(p[leg.ankle], p[leg.knee]));
+            if l1 < 1e-6 || l2 < 1e-6 {
+                continue;
+            }
+            let a = p[leg.ankle];
+            // Out of reach: shorten the planar shift (keeping the ankle's height) to the largest
+            // s·delta, s = 1, 63/64, …, 0, whose goal the leg reaches: |l1 − l2| ≤ |w + s·δ| ≤
+            // l1 + l2 with w = ankle − hip (s = 0 always is: the frame's own ankle).
+            let w = sub(a, p[leg.hip]);
+            let (lo, hi) = ((l1 - l2).abs() + 1e-5, l1 + l2 - 1e-5);
+            let reachable = |s: f64| (lo..=hi).contains(&norm([w[0] + s * delta[0], w[1], w[2] + s * delta[1]]));
+            let s = (0..=64).rev().map(|k| k as f64 / 64.0).find(|&s| reachable(s)).unwrap_or(0.0);
+            report.unreachable += (s < 1.0) as usize;
+            let goal = [a[0] as f64 + s * delta[0], a[1] as f64, a[2] as f64 + s * delta[1]];
+            let (knee, ankle, _) = two_bone(p[leg.hip], p[leg.knee], goal, l1, l2);
+            report.frames_moved += 1;
+            let toe = [0, 1, 2].map(|i| p[leg.toe][i] as f64 + ankle[i] - a[i] as f64);
+            moved[t][leg.knee] = knee.map(|v| v as f32);
+            moved[t][leg.ankle] = ankle.map(|v| v as f32);
+            moved[t][leg.toe] = toe.map(|v| v as f32);
+        }
+    }
+    // Write the moved joints back: root-relative in the facing frame, as the features store them.
+    for t in 0..n {
+        let root = poses[t][0];
+        for leg in &LEGS {
+            for j in [leg.knee, leg.ankle, leg.toe] {
+                if moved[t][j] == poses[t][j] {
+                    continue;
+                }
+                let rel = [(moved[t][j][0] - root[0]) as f64, moved[t][j][1] as f64, (moved[t][j][2] - root[2]) as f64];
+                let r = yaw_inv_rotate(-theta[t], rel);
+                let c = RIC.start + 3 * (j - 1);
+                rows[t][c..c + 3].copy_from_slice(&r.map(|v| v as f32));
+            }
+        }
+    }
+    // Local velocities of the moved joints (row t: the step to frame t+1, in frame t's facing).
+    for t in 0..n - 1 {
+        for leg in &LEGS {
+            for j in [leg.knee, leg.ankle, leg.toe] {
+                if moved[t][j] == poses[t][j] && moved[t + 1][j] == poses[t + 1][j] {
+                    continue;
+                }
+                let v = yaw_inv_rotate(-theta[t], sub(moved[t + 1][j], moved[t][j]));
+                let c = LOCAL_VEL.start + 3 * j;
+                rows[t][c..c + 3].copy_from_slice(&v.map(|x| x as f32));
+            }
+        }
+    }
+    debug_assert!(moved.iter().all(|p| p.len() == NUM_JOINTS));
+    Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::FEATURE_DIM;
+
+    /// A figure standing at the origin, turning by `yaw` per frame, whose left foot slides 2 cm
+    /// per frame sideways on the floor for frames 10..30 and is lifted (0.2 m) elsewhere; the
+    /// right foot stands on the floor.
+    fn sliding_left_foot(n: usize, yaw: f32) -> Vec<FeatureRow> {
+        (0..n)
+            .map(|t| {
+                let mut r = [0f32; FEATURE_DIM];
+                r[0] = yaw;
+                r[3] = 0.9;
+                let slide = if (10..30).contains(&t) { 0.02 * (t as f32 - 10.0) } else { 0.0 };
+                let lift = if (10..30).contains(&t) { 0.0 } else { 0.2 };
+                let mut set = |j: usize, p: [f32; 3]| {
+                    let c = RIC.start + 3 * (j - 1);
+                    r[c..c + 3].copy_from_slice(&p);
+                };
+                set(1, [0.1, 0.9, 0.0]);
+                set(2, [-0.1, 0.9, 0.0]);
+                set(4, [0.1 + slide * 0.5, 0.5 + lift * 0.5, 0.15]);
+                set(5, [-0.1, 0.5, 0.05]);
+                set(7, [0.1 + slide, 0.1 + lift, 0.0]);
+                set(8, [-0.1, 0.1, 0.0]);
+                set(10, [0.1 + slide, 0.02 + lift, 0.12]);
+                set(11, [-0.1, 0.02, 0.12]);
+                for j in [3, 6, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21] {
+                    set(j, [0.0, 1.0 + 0.02 * j as f32, 0.0]);
+                }
+                r
+            })
+            .collect()
+    }
+
+    fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    }
+    fn planar(a: [f32; 3], b: [f32; 3]) -> f32 {
+        ((a[0] - b[0]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+    }
+
+    #[test]
+    fn a_sliding_planted_foot_is_held_still_with_its_bone_lengths() {
+        let mut rows = sliding_left_foot(40, 0.0);
+        let before = recover_joints(&rows);
+        assert!(planar(before[29][10], before[10][10]) > 0.3, "the fixture slides");
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        let after = recover_joints(&rows);
+        assert_eq!(r.runs, 2, "{r:?}"); // the left foot's slide and the right foot's stand
+        // The planted toe stays within 1 mm of one point over the run.
+        for t in 10..30 {
+            assert!(planar(after[t][10], after[10][10]) < 1e-3, "frame {t}: {:?} vs {:?}", after[t][10], after[10][10]);
+            // Thigh and shin keep their lengths.
+            for (a, b) in [(1, 4), (4, 7)] {
+                let (l0, l1) = (dist(before[t][a], before[t][b]), dist(after[t][a], after[t][b]));
+                assert!((l0 - l1).abs() < 1e-3, "frame {t} bone {a}-{b}: {l0} -> {l1}");
+            }
+            // Heights are kept.
+            assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4);
+        }
+        // The rest of the body, and the right leg that did not slide, do not move.
+        for t in 0..40 {
+            for j in [0, 1, 2, 3, 9, 15, 20, 21, 5, 8, 11] {
+                assert!(dist(after[t][j], before[t][j]) < 1e-4, "frame {t} joint {j}");
+            }
+        }
+        // Far from the run (beyond the blend), the lifted foot is untouched.
+        for t in (0..6).chain(34..40) {
+            assert!(dist(after[t][10], before[t][10]) < 1e-5, "frame {t}");
+        }
+        // The contact channels say planted over the run, and local velocity follows the pin.
+        assert!(rows[15][CONTACTS.start] == 1.0 && rows[15][CONTACTS.start + 1] == 1.0);
+        let c = LOCAL_VEL.start + 3 * 10;
+        assert!(rows[15][c].abs() < 1e-3 && rows[15][c + 2].abs() < 1e-3, "{:?}", &rows[15][c..c + 3]);
+    }
+
+    #[test]
+    fn a_hinted_leg_is_not_moved_and_settings_are_checked() {
+        let mut rows = sliding_left_foot(40, 0.01);
+        let before = rows.clone();
+        let p = recover_joints(&rows)[20][10];
+        let r = lock_feet(&mut rows, &[JointTarget::at(20, 10, p)], &FootLock::default()).unwrap();
+        assert_eq!(r.kept_for_hints, 1, "{r:?}");
+        let c = RIC.start + 3 * 9;
+        for t in 0..40 {
+            assert_eq!(&rows[t][c..c + 3], &before[t][c..c + 3], "frame {t}");
+        }
+        assert!(lock_feet(&mut rows, &[], &FootLock { height: f32::NAN, ..Default::default() }).is_err());
+        assert_eq!(lock_feet(&mut rows[..1], &[], &FootLock::default()).unwrap(), FootLockReport::default());
+    }
+
+    #[test]
+    fn feet_in_the_air_and_out_of_reach_shifts() {
+        // Every frame lifted: nothing is planted, nothing moves.
+        let mut rows: Vec<FeatureRow> = sliding_left_foot(40, 0.01).into_iter().take(10).collect();
+        let c = RIC.start + 3 * 10;
+        for r in rows.iter_mut() {
+            r[c + 1] = 0.3;
+            r[RIC.start + 3 * 11 + 1] = 0.3;
+        }
+        let before = rows.clone();
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        assert_eq!(r.runs, 0);
+        assert_eq!(rows, before);
+        // A 3 m slide cannot be undone by a 0.8 m leg: shortened, bones still intact.
+        let mut rows = sliding_left_foot(40, 0.01);
+        for (t, r) in rows.iter_mut().enumerate().take(30).skip(10) {
+            for j in [7, 10] {
+                r[RIC.start + 3 * (j - 1)] += 0.15 * (t as f32 - 10.0);
+            }
+        }
+        let before = recover_joints(&rows);
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        assert!(r.unreachable > 0, "{r:?}");
+        let after = recover_joints(&rows);
+        for t in 10..30 {
+            // The foot stays on the floor: the shift was shortened, not the height changed.
+            assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4, "frame {t}");
+            let (l0, l1) = (dist(before[t][4], before[t][1]), dist(after[t][4], after[t][1]));
+            assert!((l0 - l1).abs() < 1e-3, "frame {t}");
+            assert!(after[t].iter().flatten().all(|v| v.is_finite()));
+        }
+    }
+}
