@@ -110,6 +110,13 @@ pub struct EvalArgs {
     /// Euler steps (default: 50, or 10 with --quick).
     #[arg(long)]
     pub steps: Option<usize>,
+    /// Run only these sections (comma-separated: text, trajectory, inbetween, text-edit,
+    /// trajectory-edit, style) [default: all].
+    #[arg(long, value_delimiter = ',')]
+    pub sections: Vec<String>,
+    /// Text-generation samples (default: 512, or 32 with --quick).
+    #[arg(long)]
+    pub text_samples: Option<usize>,
     /// Results as JSON.
     #[arg(short = 'o', long = "out", default_value = "results.json")]
     pub out: PathBuf,
@@ -132,6 +139,11 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     if let Some(s) = a.steps {
         opts.steps = s;
     }
+    if let Some(n) = a.text_samples {
+        opts.text = n;
+    }
+    opts.sections = a.sections.clone();
+    opts.check_sections()?;
     opts.progress = !a.quiet;
     eprintln!("evaluating {} ({} samples planned, {} steps)", a.checkpoint.display(), bench::planned_samples(&opts), opts.steps);
     let inputs = BenchInputs { set: &set, texts: &cache, evaluator: &ev, evaluator_dir: &a.evaluator, generator: &gen, checkpoint_dir: &a.checkpoint };

@@ -70,6 +70,10 @@ pub struct GenerateArgs {
     /// every Euler step's estimate onto the hint's points and keyframes, which meets them exactly.
     #[arg(long)]
     pub no_hint_projection: bool,
+    /// Leave foot sliding as the model made it instead of holding planted feet still (foot
+    /// locking, which never moves a hinted knee, ankle or toe).
+    #[arg(long)]
+    pub no_foot_lock: bool,
     /// Checkpoint directory written by `motionlab train`, or a web model directory
     /// (`motionlab export-web`) [default: the shipped web/models/default].
     #[arg(long)]
@@ -146,6 +150,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         guidance: a.guidance.as_deref().map(parse_guidance).transpose()?,
         seed: a.seed,
         hint_projection: !a.no_hint_projection,
+        foot_lock: !a.no_foot_lock,
     };
     let t0 = std::time::Instant::now();
     let rows = g.generate(task, &req, &mut |_, _| true)?;

@@ -52,16 +52,37 @@ pub struct BenchOptions {
     pub mm_gens: usize,
     pub mm_draws: usize,
     pub progress: bool,
+    /// Sections to run, by key (`text`, `trajectory`, `inbetween`, `text-edit`,
+    /// `trajectory-edit`, `style`); empty: all of them.
+    #[serde(default)]
+    pub sections: Vec<String>,
+}
+
+/// The section keys of [`BenchOptions::sections`].
+pub const SECTION_KEYS: [&str; 6] = ["text", "trajectory", "inbetween", "text-edit", "trajectory-edit", "style"];
+
+impl BenchOptions {
+    /// Whether the section `key` runs.
+    pub fn runs(&self, key: &str) -> bool {
+        self.sections.is_empty() || self.sections.iter().any(|s| s == key)
+    }
+    /// Checks the section keys.
+    pub fn check_sections(&self) -> Result<()> {
+        match self.sections.iter().find(|s| !SECTION_KEYS.contains(&s.as_str())) {
+            Some(bad) => Err(EvalError::Data(format!("unknown section '{bad}'; expected one of {}", SECTION_KEYS.join(", ")))),
+            None => Ok(()),
+        }
+    }
 }
 
 impl BenchOptions {
     /// The protocol's counts (hours on a CPU; meant for a GPU or a long background run).
     pub fn full(seed: u64) -> Self {
-        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true }
+        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true, sections: Vec::new() }
     }
     /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
     pub fn quick(seed: u64) -> Self {
-        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true }
+        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true, sections: Vec::new() }
     }
 }
 
@@ -336,6 +357,9 @@ fn control_metrics(m: &mut BTreeMap<String, f64>, motions: &[Vec<Pose>], hints: 
 /// The note of the rows sampled with hint projection.
 const PROJECTION_NOTE: &str = "same seeds; every Euler step's estimate projected onto the hint (the sampler meets it by construction: the error column checks the projection, FID and foot skating the motion around it)";
 
+/// The note of the rows cleaned up by foot locking.
+const FOOT_LOCK_NOTE: &str = "the projected samples after foot locking (motion::footlock: a toe below 5 cm is held at its run's mean ground position, the knee re-solved by IK; legs with a hinted knee, ankle or toe near the run are left alone)";
+
 /// The hint mask of sample `k` of `frames` frames.
 type MaskFn<'a> = dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]> + 'a;
 
@@ -384,6 +408,7 @@ fn hinted_section(
     rows.push(row("nearest-neighbour retrieval", nn_rows.len(), score(c, &nn_rows, &mut rng)?, Some("control error over the frames the retrieved clip covers".into())));
     let mut gen = Vec::new();
     let mut projected = Vec::new();
+    let mut locked = Vec::new();
     for k in 0..picked.len() {
         let i = picked[k];
         let joints = &c.set.test[i].joints;
@@ -406,12 +431,20 @@ fn hinted_section(
         }
         gen.push(c.generate(task, &req)?);
         req.hint_projection = true;
-        projected.push(c.generate(task, &req)?);
+        let p = c.generate(task, &req)?;
+        // Foot locking is a clean-up of the finished motion: the same projected sample, locked.
+        let mut l = p.clone();
+        motion::footlock::lock_feet(&mut l, &c.gen.joint_targets(&req), &motion::footlock::FootLock::default())
+            .map_err(|e| EvalError::Data(format!("foot lock: {e}")))?;
+        projected.push(p);
+        locked.push(l);
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
     rows.push(row("model", g_rows.len(), score(c, &g_rows, &mut rng)?, None));
     let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
     rows.push(row("model + hint projection", p_rows.len(), score(c, &p_rows, &mut rng)?, Some(PROJECTION_NOTE.into())));
+    let l_rows: Vec<&[FeatureRow]> = locked.iter().map(|r| r.as_slice()).collect();
+    rows.push(row("model + hint projection + foot lock", l_rows.len(), score(c, &l_rows, &mut rng)?, Some(FOOT_LOCK_NOTE.into())));
     let err_cols: Vec<String> = if error_name == "error" {
         ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
     } else {
@@ -633,7 +666,11 @@ pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
         });
     }
     // The hinted floors are checked on the plain model and, separately, with hint projection.
-    for (method, suffix) in [("model", ""), ("model + hint projection", ", with hint projection")] {
+    for (method, suffix) in [
+        ("model", ""),
+        ("model + hint projection", ", with hint projection"),
+        ("model + hint projection + foot lock", ", with hint projection and foot lock"),
+    ] {
         if let Some(s) = find("Trajectory generation (pelvis)") {
             let e = figure(s, method, "error");
             let (sk, skg) = (figure(s, method, "foot skating"), figure(s, "ground truth", "foot skating"));
@@ -691,7 +728,13 @@ pub struct BenchInputs<'a> {
 /// Total samples a run generates (for the progress bar).
 pub fn planned_samples(o: &BenchOptions) -> usize {
     // Hinted sections and the trajectory edit run twice: plain and with hint projection.
-    o.text + o.mm_texts * o.mm_gens + 4 * o.trajectory + 6 * o.inbetween + 3 * o.edit + o.style
+    let on = |k: &str| o.runs(k) as usize;
+    on("text") * (o.text + o.mm_texts * o.mm_gens)
+        + on("trajectory") * 4 * o.trajectory
+        + on("inbetween") * 6 * o.inbetween
+        + on("text-edit") * o.edit
+        + on("trajectory-edit") * 2 * o.edit
+        + on("style") * o.style
 }
 
 /// Runs every section and returns the report.
@@ -719,33 +762,39 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
         indicatif::ProgressBar::hidden()
     };
     let mut c = Ctx { set, texts: inp.texts, ev: inp.evaluator, gen: inp.generator, opts, real, train_captions, sampling: BTreeMap::new(), pb };
-    let mut sections = vec![text_generation(&mut c)?];
+    opts.check_sections()?;
+    let mut sections = Vec::new();
+    if opts.runs("text") {
+        sections.push(text_generation(&mut c)?);
+    }
     let cj = CONTROL_JOINTS;
-    sections.push(hinted_section(
-        &mut c,
-        3,
-        opts.trajectory,
-        Task::TextTrajectory,
-        "Trajectory generation (pelvis)".into(),
-        "text + the test clip's pelvis on 100 % of frames".into(),
-        "error",
-        &|_, f, _| data::masks::pelvis(f),
-    )?);
-    sections.push(hinted_section(
-        &mut c,
-        4,
-        opts.trajectory,
-        Task::TextTrajectory,
-        "Trajectory generation (all joints)".into(),
-        format!("text + one control joint of {cj:?} per sample in turn (100 % of frames); figures averaged over the joints"),
-        "error",
-        &|k, f, _| {
-            let mut row = [false; NUM_JOINTS];
-            row[cj[k % cj.len()]] = true;
-            vec![row; f]
-        },
-    )?);
-    for (s, k) in [(5u64, 1usize), (6, 5), (7, 20)] {
+    if opts.runs("trajectory") {
+        sections.push(hinted_section(
+            &mut c,
+            3,
+            opts.trajectory,
+            Task::TextTrajectory,
+            "Trajectory generation (pelvis)".into(),
+            "text + the test clip's pelvis on 100 % of frames".into(),
+            "error",
+            &|_, f, _| data::masks::pelvis(f),
+        )?);
+        sections.push(hinted_section(
+            &mut c,
+            4,
+            opts.trajectory,
+            Task::TextTrajectory,
+            "Trajectory generation (all joints)".into(),
+            format!("text + one control joint of {cj:?} per sample in turn (100 % of frames); figures averaged over the joints"),
+            "error",
+            &|k, f, _| {
+                let mut row = [false; NUM_JOINTS];
+                row[cj[k % cj.len()]] = true;
+                vec![row; f]
+            },
+        )?);
+    }
+    for (s, k) in [(5u64, 1usize), (6, 5), (7, 20)].into_iter().filter(|_| opts.runs("inbetween")) {
         sections.push(hinted_section(
             &mut c,
             s,
@@ -760,10 +809,16 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
             },
         )?);
     }
-    sections.push(edit_section(&mut c, 8, Task::TextEdit)?);
-    sections.push(edit_section(&mut c, 10, Task::TrajectoryEdit)?);
-    let has_style = inp.generator.style_encoder.is_some();
-    sections.push(style_section(&mut c, has_style)?);
+    if opts.runs("text-edit") {
+        sections.push(edit_section(&mut c, 8, Task::TextEdit)?);
+    }
+    if opts.runs("trajectory-edit") {
+        sections.push(edit_section(&mut c, 10, Task::TrajectoryEdit)?);
+    }
+    if opts.runs("style") {
+        let has_style = inp.generator.style_encoder.is_some();
+        sections.push(style_section(&mut c, has_style)?);
+    }
     c.pb.finish_and_clear();
     let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();
     let floor = floor_checks(&sections);

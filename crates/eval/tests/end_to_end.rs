@@ -157,7 +157,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     std::fs::write(bad.join(eval::evaluator::CONFIG_FILE), "{\"format\": 1}").unwrap();
     assert!(Evaluator::load(&bad).err().unwrap().to_string().contains("not an evaluator config"));
 
-    let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false };
+    let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false, sections: Vec::new() };
     let inputs = BenchInputs { set: &set, texts: &texts, evaluator: &ev2, evaluator_dir: &evdir, generator: &gen, checkpoint_dir: &ckpt };
     let report = bench::run(&inputs, &bopts).unwrap();
     let names: Vec<&str> = report.sections.iter().map(|s| s.name.as_str()).collect();
@@ -191,11 +191,24 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     // Hint projection meets the hint by construction (up to f32 rounding of the features).
     assert!(get("Trajectory generation (pelvis)", "model + hint projection", "error").unwrap() < 1e-3);
     assert!(get("In-betweening (5 keyframes)", "model + hint projection", "keyframe error").unwrap() < 1e-3);
-    // Six floor checks, the two hinted ones again with hint projection.
-    assert_eq!(report.floor.len(), 8);
+    // Foot locking keeps what projection met (it leaves the pelvis and hinted legs alone) and
+    // cannot add foot sliding.
+    for (sec, key) in [("Trajectory generation (pelvis)", "error"), ("In-betweening (5 keyframes)", "keyframe error")] {
+        assert!(get(sec, "model + hint projection + foot lock", key).unwrap() < 1e-3, "{sec}");
+        let (p, l) = (get(sec, "model + hint projection", "foot skating").unwrap(), get(sec, "model + hint projection + foot lock", "foot skating").unwrap());
+        assert!(l <= p, "{sec}: foot skating {p} -> {l} with foot lock");
+    }
+    // Six floor checks, the two hinted ones again with hint projection, and with foot lock.
+    assert_eq!(report.floor.len(), 10);
     assert!(!report.floor.iter().find(|f| f.check.starts_with("style transfer")).unwrap().pass);
     assert_eq!(report.checkpoint_sha256, bench::file_sha256(&ckpt.join("model.safetensors")).unwrap());
     assert!(report.aits.contains_key("text") && report.aits.contains_key("text-edit"));
+    // A run of chosen sections runs those only; an unknown key is refused.
+    let only = bench::run(&inputs, &BenchOptions { sections: vec!["text".into()], ..bopts.clone() }).unwrap();
+    assert_eq!(only.sections.iter().map(|s| s.name.as_str()).collect::<Vec<_>>(), ["Text generation"]);
+    assert_eq!(only.floor.len(), 1);
+    let err = bench::run(&inputs, &BenchOptions { sections: vec!["texts".into()], ..bopts.clone() }).err().unwrap();
+    assert!(err.to_string().contains("unknown section 'texts'"), "{err}");
     let back: Report = serde_json::from_str(&serde_json::to_string(&report).unwrap()).unwrap();
     assert_eq!(back.sections.len(), report.sections.len());
     let md = bench::markdown(&report);

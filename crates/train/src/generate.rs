@@ -147,6 +147,9 @@ pub struct Request {
     /// points and keyframes ([`motion::constraints`]), so the result meets them exactly. Off,
     /// the hint only conditions the model (the paper's setting).
     pub hint_projection: bool,
+    /// Foot locking after sampling ([`motion::footlock`]): planted feet are held still, legs
+    /// with a hinted knee, ankle or toe near the contact excepted.
+    pub foot_lock: bool,
 }
 
 /// The manifest of a web model directory (`motionlab export-web`).
@@ -393,7 +396,7 @@ impl Generator {
     }
 
     /// The hint's controlled points and keyframe poses as joint targets (checked by `build`).
-    fn joint_targets(&self, req: &Request) -> Vec<JointTarget> {
+    pub fn joint_targets(&self, req: &Request) -> Vec<JointTarget> {
         let mut out: Vec<JointTarget> = req
             .hint_points
             .iter()
@@ -432,8 +435,14 @@ impl Generator {
         if let Some(i) = v.iter().position(|x| !x.is_finite()) {
             return Err(TrainError::invalid("sample", format!("non-finite value at entry {i}")));
         }
-        Ok(v.chunks_exact(FEATURE_DIM)
+        let mut rows: Vec<FeatureRow> = v
+            .chunks_exact(FEATURE_DIM)
             .map(|r| std::array::from_fn(|i| r[i] * self.stats.std[i] + self.stats.mean[i]))
-            .collect())
+            .collect();
+        if req.foot_lock {
+            motion::footlock::lock_feet(&mut rows, &self.joint_targets(req), &motion::footlock::FootLock::default())
+                .map_err(|e| TrainError::invalid("foot lock", e.to_string()))?;
+        }
+        Ok(rows)
     }
 }
