@@ -284,6 +284,7 @@ function recipeFromControls() {
       if (!seen.has(f)) { seen.add(f); r.path.push([f, mm(path[j][0]), mm(path[j][1])]); }
     }
   }
+  if (!$('footlock').checked) r.no_foot_lock = true;
   if (r.task === 'inbetween' && $('kfsource').value) r.keyframe_clip = $('kfsource').value;
   if (STYLE_TASKS.includes(r.task)) {
     if ($('style').value === '__clip__') r.style_clip = state.styleClip; else r.style = $('style').value;
@@ -314,6 +315,7 @@ function applyRecipe(r) {
     else if (!state.ready) state.pendingStyle = r.style;       // a link opened before the labels load
   }
   if (typeof r.style_clip === 'string' && r.style_clip) $('style').value = '__clip__';
+  $('footlock').checked = r.no_foot_lock !== true;
   $('pathjoint').value = typeof r.path_joint === 'string' && r.path_joint in PATH_JOINTS ? r.path_joint : 'pelvis';
   $('pathwindow').value = Array.isArray(r.path_window) && r.path_window.length === 2 && r.path_window.every(Number.isFinite) ? r.path_window.join('-') : '';
   if (typeof r.keyframe_clip === 'string' && r.keyframe_clip) {

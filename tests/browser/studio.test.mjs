@@ -262,6 +262,16 @@ try {
   await page.waitForFunction(() => window.__studio.importError && window.__studio.importError.includes('<img'), null, { timeout: 30000 });
   check((await page.$$('#reportbox img, #message img')).length === 0 && !(await page.evaluate(() => window.__xss)), 'a file name with markup stays text');
 
+  // Foot lock is on by default; turned off, the recipe (and so a link) says so.
+  const on0 = await page.evaluate(() => document.getElementById('footlock').checked);
+  const sfl0 = await generate(page, 'text', 'a person walks forward', 4, 4);
+  const fl0 = { on: on0, r: await page.evaluate(() => window.__studioApi.recipe()) };
+  await page.uncheck('#footlock');
+  const sfl = await generate(page, 'text', 'a person walks forward', 4, 4);
+  const fl1 = await page.evaluate(() => window.__studioApi.recipe());
+  await page.check('#footlock');
+  check(fl0.on && fl0.r && fl0.r.no_foot_lock === undefined && !sfl0.message && !sfl.message && fl1 && fl1.no_foot_lock === true,
+    `foot lock: on by default, and a generation with it off records no_foot_lock (${sfl.message || 'no error'})`);
   check(errors.length === 0, `no console errors on the main page (${errors.join(' | ')})`);
 
   await p2.page.close();

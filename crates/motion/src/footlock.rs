@@ -6,8 +6,9 @@
 //! [`FootLock::blend`] frames before and after a run the shift fades out linearly, so the foot
 //! does not jump when it leaves or meets the floor. The shift moves the ankle and the toe
 //! together, and the knee is re-solved by two-bone IK from the hip (thigh and shin keep their
-//! lengths; the knee bends in the plane it had). A shift the leg cannot reach is shortened to
-//! the leg's reach.
+//! lengths; the knee bends in the plane it had). Where the leg cannot reach the pin on some
+//! frame of a run, the run's whole shift is scaled down to what every frame reaches, so the
+//! foot slides slower instead of jumping.
 //!
 //! Only the root-relative positions (`ric`) of the knee, ankle and toe change, with their local
 //! velocities and the foot-contact channels; the root, the other joints, the heading and the
@@ -41,7 +42,7 @@ impl Default for FootLock {
 }
 
 /// What [`lock_feet`] did.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
 pub struct FootLockReport {
     /// Runs of planted frames that were locked, over both feet.
     pub runs: usize,
@@ -49,8 +50,11 @@ pub struct FootLockReport {
     pub kept_for_hints: usize,
     /// Frames whose leg was moved (blend frames included), over both feet.
     pub frames_moved: usize,
-    /// Frames where the leg could not reach the pinned position and the shift was shortened.
-    pub unreachable: usize,
+    /// Runs whose shift was scaled down because the leg could not reach the pin on some frame
+    /// (the foot then still slides, at (1 − scale) of its speed).
+    pub shortened: usize,
+    /// Sum over locked runs of the scale kept (1: fully pinned); over `runs`, the mean.
+    pub kept_fraction_sum: f64,
 }
 
 /// One leg: hip, knee, ankle, toe, and the contact channels of its ankle and toe.
@@ -106,6 +110,26 @@ fn two_bone(hip: [f32; 3], knee: [f32; 3], goal: [f64; 3], l1: f64, l2: f64) -> 
     let knee = [0, 1, 2].map(|i| h[i] + l1 * (cos * u[i] + sin * p[i]));
     let ankle = [0, 1, 2].map(|i| h[i] + d * u[i]);
     (knee, ankle, unreachable)
+}
+
+/// The largest `s` in [0, 1] (in steps of 1/64) such that the leg reaches every ankle goal
+/// `ankle + s'·δ`, `s' ≤ s` (planar shift, height kept): `|l1 − l2| ≤ |w + s'·δ| ≤ l1 + l2` with
+/// `w = ankle − hip`. `s = 0`, the frame's own ankle, always is.
+fn reach(p: &Pose, leg: &Leg, delta: [f64; 2]) -> f64 {
+    let l1 = norm(sub(p[leg.knee], p[leg.hip]));
+    let l2 = norm(sub(p[leg.ankle], p[leg.knee]));
+    let w = sub(p[leg.ankle], p[leg.hip]);
+    let (lo, hi) = ((l1 - l2).abs() + 1e-5, l1 + l2 - 1e-5);
+    let ok = |s: f64| (lo..=hi).contains(&norm([w[0] + s * delta[0], w[1], w[2] + s * delta[1]]));
+    let mut best = 0.0;
+    for k in 1..=64 {
+        let s = k as f64 / 64.0;
+        if !ok(s) {
+            break;
+        }
+        best = s;
+    }
+    best
 }
 
 /// Runs `[start, end]` (inclusive) of consecutive frames where `planted` holds, at least
@@ -166,17 +190,29 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                 (s..=e).map(|t| poses[t][leg.toe][2] as f64).sum::<f64>() / len,
             ];
             let d = |t: usize| [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64];
-            for (t, slot) in shift.iter_mut().enumerate().take(hi + 1).skip(lo) {
-                let (delta, w) = if t < s {
-                    (d(s), 1.0 - (s - t) as f64 / (b + 1) as f64)
-                } else if t > e {
-                    (d(e), 1.0 - (t - e) as f64 / (b + 1) as f64)
-                } else {
-                    (d(t), 1.0)
-                };
+            let wanted: Vec<([f64; 2], f64)> = (lo..=hi)
+                .map(|t| {
+                    let (delta, w) = if t < s {
+                        (d(s), 1.0 - (s - t) as f64 / (b + 1) as f64)
+                    } else if t > e {
+                        (d(e), 1.0 - (t - e) as f64 / (b + 1) as f64)
+                    } else {
+                        (d(t), 1.0)
+                    };
+                    ([delta[0] * w, delta[1] * w], w)
+                })
+                .collect();
+            // One scale for the whole run, so the pinned foot moves smoothly (at (1 − scale) of
+            // its sliding speed) where the leg cannot reach the pin on every frame.
+            let scale = (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
+            if scale < 1.0 {
+                report.shortened += 1;
+            }
+            report.kept_fraction_sum += scale;
+            for (t, (delta, w)) in (lo..=hi).zip(wanted) {
                 // Where two runs' blends meet, the nearer run (higher weight) wins.
-                if slot.is_none_or(|(_, w0)| w > w0) {
-                    *slot = Some(([delta[0] * w, delta[1] * w], w));
+                if shift[t].is_none_or(|(_, w0)| w > w0) {
+                    shift[t] = Some(([delta[0] * scale, delta[1] * scale], w));
                 }
             }
             for t in s..=e {
@@ -197,15 +233,7 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                 continue;
             }
             let a = p[leg.ankle];
-            // Out of reach: shorten the planar shift (keeping the ankle's height) to the largest
-            // s·delta, s = 1, 63/64, …, 0, whose goal the leg reaches: |l1 − l2| ≤ |w + s·δ| ≤
-            // l1 + l2 with w = ankle − hip (s = 0 always is: the frame's own ankle).
-            let w = sub(a, p[leg.hip]);
-            let (lo, hi) = ((l1 - l2).abs() + 1e-5, l1 + l2 - 1e-5);
-            let reachable = |s: f64| (lo..=hi).contains(&norm([w[0] + s * delta[0], w[1], w[2] + s * delta[1]]));
-            let s = (0..=64).rev().map(|k| k as f64 / 64.0).find(|&s| reachable(s)).unwrap_or(0.0);
-            report.unreachable += (s < 1.0) as usize;
-            let goal = [a[0] as f64 + s * delta[0], a[1] as f64, a[2] as f64 + s * delta[1]];
+            let goal = [a[0] as f64 + delta[0], a[1] as f64, a[2] as f64 + delta[1]];
             let (knee, ankle, _) = two_bone(p[leg.hip], p[leg.knee], goal, l1, l2);
             report.frames_moved += 1;
             let toe = [0, 1, 2].map(|i| p[leg.toe][i] as f64 + ankle[i] - a[i] as f64);
@@ -269,7 +297,7 @@ mod tests {
                 set(1, [0.1, 0.9, 0.0]);
                 set(2, [-0.1, 0.9, 0.0]);
                 set(4, [0.1 + slide * 0.5, 0.5 + lift * 0.5, 0.15]);
-                set(5, [-0.1, 0.5, 0.05]);
+                set(5, [-0.1, 0.5, 0.15]);
                 set(7, [0.1 + slide, 0.1 + lift, 0.0]);
                 set(8, [-0.1, 0.1, 0.0]);
                 set(10, [0.1 + slide, 0.02 + lift, 0.12]);
@@ -291,7 +319,7 @@ mod tests {
 
     #[test]
     fn a_sliding_planted_foot_is_held_still_with_its_bone_lengths() {
-        let mut rows = sliding_left_foot(40, 0.0);
+        let mut rows = sliding_left_foot(40, 0.02);
         let before = recover_joints(&rows);
         assert!(planar(before[29][10], before[10][10]) > 0.3, "the fixture slides");
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
@@ -308,12 +336,15 @@ mod tests {
             // Heights are kept.
             assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4);
         }
-        // The rest of the body, and the right leg that did not slide, do not move.
+        // The rest of the body does not move; the right foot, which turns with the body while
+        // it stands on the floor, is held still too.
         for t in 0..40 {
-            for j in [0, 1, 2, 3, 9, 15, 20, 21, 5, 8, 11] {
+            for j in [0, 1, 2, 3, 9, 15, 20, 21] {
                 assert!(dist(after[t][j], before[t][j]) < 1e-4, "frame {t} joint {j}");
             }
+            assert!(planar(after[t][11], after[0][11]) < 1e-3, "frame {t}: right toe {:?}", after[t][11]);
         }
+        assert!(planar(before[39][11], before[0][11]) > 0.05, "the fixture's right toe turns with the body");
         // Far from the run (beyond the blend), the lifted foot is untouched.
         for t in (0..6).chain(34..40) {
             assert!(dist(after[t][10], before[t][10]) < 1e-5, "frame {t}");
@@ -361,7 +392,7 @@ mod tests {
         }
         let before = recover_joints(&rows);
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
-        assert!(r.unreachable > 0, "{r:?}");
+        assert!(r.shortened > 0 && r.kept_fraction_sum < r.runs as f64, "{r:?}");
         let after = recover_joints(&rows);
         for t in 10..30 {
             // The foot stays on the floor: the shift was shortened, not the height changed.

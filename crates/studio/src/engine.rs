@@ -299,6 +299,10 @@ pub struct Recipe {
     /// Euler step's estimate onto them (which meets them exactly; see `motion::constraints`).
     #[serde(default)]
     pub no_hint_projection: bool,
+    /// Leave foot sliding as the model made it, instead of holding planted feet still
+    /// (`motion::footlock`; legs with a pinned knee, ankle or toe near the contact excepted).
+    #[serde(default)]
+    pub no_foot_lock: bool,
     /// Style tasks: the style label (a name of the model's `style_centroids`), or empty when the
     /// style comes from a clip (`style_clip`).
     #[serde(default, skip_serializing_if = "String::is_empty")]
@@ -343,6 +347,8 @@ pub struct Generation {
     style: Option<(Tensor, Tensor)>,
     /// Hint projection targets (empty: none).
     targets: Vec<JointTarget>,
+    /// Foot locking of the result: the hinted points whose legs it must not move; `None`: off.
+    foot_lock: Option<Vec<JointTarget>>,
     /// Path edits of a joint other than the pelvis: (target index, x, z) as drawn in the current
     /// motion's frame. Their canonical positions depend on the estimate's pelvis on that frame
     /// (the root track is scaled when placed back, the body is not), so they are resolved
@@ -538,6 +544,7 @@ impl Generation {
             text,
             hint,
             style,
+            foot_lock: if recipe.no_foot_lock { None } else { Some(targets.clone()) },
             targets: if recipe.no_hint_projection { Vec::new() } else { targets },
             drawn: if recipe.no_hint_projection { Vec::new() } else { drawn },
             frame: track,
@@ -633,6 +640,9 @@ impl Generation {
         // The stepwise sampler already landed on the targets; a whole-loop (GPU) sample has not
         // been projected during its steps, so it is projected once here.
         self.project_rows(&mut rows)?;
+        if let Some(keep) = &self.foot_lock {
+            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
+        }
         let mut poses = features::recover_joints(&rows);
         if let Some(t) = &self.frame {
             poses.iter_mut().for_each(|p| t.place(p));

@@ -487,3 +487,45 @@ fn recipes_without_the_joint_path_fields_still_read() {
     let back: Recipe = serde_json::from_str(&studio::share::decode(&frag).unwrap().recipe).unwrap();
     assert_eq!(back, k);
 }
+
+/// Ground speed (m per frame) of each toe between frames where it is below 5 cm on both.
+fn planted_toe_slides(m: &motion::JointMotion) -> Vec<f32> {
+    let mut out = Vec::new();
+    for toe in [10, 11] {
+        for w in m.poses.windows(2) {
+            let (a, b) = (w[0][toe], w[1][toe]);
+            if a[1] < 0.05 && b[1] < 0.05 {
+                out.push(((b[0] - a[0]).powi(2) + (b[2] - a[2]).powi(2)).sqrt());
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
+    let dir = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../web/models/default"));
+    let m = load(&dir);
+    let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).unwrap();
+    let e = enc.encode("a person walks forward").unwrap();
+    let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let inputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: None, style: None };
+    let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 80, steps: 10, seed: 1, ..Default::default() };
+    let locked = run(&m, &rec, &inputs);
+    let raw = run(&m, &Recipe { no_foot_lock: true, ..rec.clone() }, &inputs);
+    let (l, r) = (planted_toe_slides(&locked), planted_toe_slides(&raw));
+    assert!(!r.is_empty(), "the walk has planted frames");
+    let mean = |v: &[f32]| v.iter().sum::<f32>() / v.len().max(1) as f32;
+    let worst = |v: &[f32]| v.iter().copied().fold(0f32, f32::max);
+    eprintln!(
+        "planted toe slide, mm/frame: raw mean {:.2} worst {:.2} over {} frames; locked mean {:.2} worst {:.2} over {}",
+        1e3 * mean(&r), 1e3 * worst(&r), r.len(), 1e3 * mean(&l), 1e3 * worst(&l), l.len()
+    );
+    // The model slides planted feet by up to 3 m/s here, beyond what a leg can undo on every
+    // frame (foot lock then scales a run down, see motion::footlock), so the bar is a quarter.
+    assert!(mean(&l) < 0.75 * mean(&r), "foot lock cuts the planted toe's sliding by at least a quarter");
+    // The pelvis is not touched.
+    for (a, b) in locked.poses.iter().zip(&raw.poses) {
+        assert_eq!(a[0], b[0]);
+    }
+}
