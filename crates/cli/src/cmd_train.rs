@@ -49,9 +49,10 @@ pub struct TrainArgs {
     /// Minutes between checkpoints.
     #[arg(long, default_value_t = 5.0)]
     pub checkpoint_minutes: f64,
-    /// AdamW learning rate.
-    #[arg(long, default_value_t = 1e-4)]
-    pub lr: f64,
+    /// AdamW learning rate [default: 1e-4]. With --resume: the checkpoint's, or this one from
+    /// here on when given (e.g. a lower rate for the last hours of a run).
+    #[arg(long)]
+    pub lr: Option<f64>,
     /// Seed of the initial weights and of every batch.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -231,7 +232,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.max_minutes = a.minutes;
     opts.checkpoint_minutes = a.checkpoint_minutes;
     opts.seed = a.seed;
-    opts.adamw.lr = a.lr;
+    if let Some(lr) = a.lr {
+        if !(lr.is_finite() && lr > 0.0 && lr < 1.0) {
+            bail!("--lr {lr}: must be in (0, 1)");
+        }
+    }
+    opts.adamw.lr = a.lr.unwrap_or(1e-4);
+    opts.resume_lr = if a.resume { a.lr } else { None };
     opts.curriculum = CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
     opts.resume = a.resume;
     opts.config_name = config_name.clone();

@@ -69,6 +69,8 @@ pub struct TrainOptions {
     /// A new run trains a specialist on these tasks only (no curriculum); empty = the unified
     /// model. A resumed run keeps its own schedule.
     pub specialist: Vec<Task>,
+    /// A resumed run continues at this learning rate instead of its own (recorded in the state).
+    pub resume_lr: Option<f64>,
 }
 
 impl TrainOptions {
@@ -91,6 +93,7 @@ impl TrainOptions {
             style_encoder: None,
             loss_weight: LossWeight::Uniform,
             specialist: Vec::new(),
+            resume_lr: None,
         }
     }
 }
@@ -291,6 +294,10 @@ pub fn train(
         let found = mft::checkpoint::read_config(dir)?;
         mft::checkpoint::check_config(&found, config)?;
         let loaded = mft::checkpoint::load(dir, &device)?;
+        let mut state = state;
+        if let Some(lr) = opts.resume_lr {
+            state.adamw.lr = lr;
+        }
         let mut opt = AdamW::new(&vars_of(&loaded.varmap), state.adamw.clone())?;
         checkpoint::load_optimizer(dir, &mut opt)?;
         (loaded.varmap, loaded.model, opt, state)

@@ -61,6 +61,17 @@ fn train_resume_generate() {
     assert_eq!(count_rows(&dir.join("losses.csv")), 5);
     let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv")).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
     assert_eq!(steps, vec![1, 2, 3, 4, 5]);
+    // A resumed run keeps its learning rate unless given one, which the state then records.
+    assert_eq!(train::checkpoint::read_state(&dir).unwrap().adamw.lr, opts.adamw.lr);
+    opts.max_steps = Some(1);
+    opts.resume_lr = Some(3e-5);
+    train(&set, &texts, &all, &all, &cfg, &opts, &stop).unwrap();
+    assert_eq!(train::checkpoint::read_state(&dir).unwrap().adamw.lr, 3e-5);
+    opts.resume_lr = None;
+    train(&set, &texts, &all, &all, &cfg, &opts, &stop).unwrap();
+    assert_eq!(train::checkpoint::read_state(&dir).unwrap().adamw.lr, 3e-5);
+    let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv")).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    assert_eq!(steps, vec![1, 2, 3, 4, 5, 6, 7]);
     // Resuming on other data is refused.
     let mut other = set.clone();
     other.manifest_hash = "another".into();
