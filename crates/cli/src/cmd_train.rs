@@ -85,6 +85,11 @@ pub struct TrainArgs {
     /// the curriculum, for the unified-against-specialist comparison. A new run only.
     #[arg(long, value_delimiter = ',')]
     pub tasks: Vec<Task>,
+    /// Train without the curriculum: every task from the first step, drawn by replay weight
+    /// with the same 5 % unconditional and 5 % reconstruction batches (the curriculum ablation).
+    /// A new run only.
+    #[arg(long)]
+    pub no_curriculum: bool,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -249,6 +254,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
         bail!("--tasks applies to a new run; a resumed run keeps its own schedule");
     }
     opts.specialist = a.tasks.clone();
+    if a.no_curriculum {
+        if a.resume || !a.tasks.is_empty() {
+            bail!("--no-curriculum applies to a new unified run (not with --resume or --tasks)");
+        }
+        opts.curriculum.pretrain_epochs = 0.0;
+        opts.curriculum.stage_epochs = 0.0;
+    }
     if let Some(s) = &resumed {
         opts.curriculum = s.curriculum.config.clone();
         opts.loss_weight = s.loss_weight;

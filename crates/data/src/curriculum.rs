@@ -515,6 +515,18 @@ mod tests {
     }
 
     #[test]
+    fn zero_length_phases_start_in_the_all_task_phase() {
+        // The no-curriculum ablation: every trainable task from the first batch.
+        let c = Curriculum::new(CurriculumConfig { pretrain_epochs: 0.0, stage_epochs: 0.0, ..cfg(0.0008) }).unwrap();
+        assert_eq!(c.phase_at(0), Phase::AllTasks);
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let drawn: std::collections::BTreeSet<Task> = (0..4000).map(|_| c.draw(0, &mut rng)).collect();
+        for t in trainable_tasks() {
+            assert!(drawn.contains(&t), "{t} is drawn from the start");
+        }
+    }
+
+    #[test]
     fn eval_due_and_validation() {
         let c = cfg(0.001); // interval = round(0.025 · 23384) = 585 samples
         assert_eq!(c.eval_interval_samples(), 585);
