@@ -434,8 +434,7 @@ fn hinted_section(
         let p = c.generate(task, &req)?;
         // Foot locking is a clean-up of the finished motion: the same projected sample, locked.
         let mut l = p.clone();
-        motion::footlock::lock_feet(&mut l, &c.gen.joint_targets(&req), &motion::footlock::FootLock::default())
-            .map_err(|e| EvalError::Data(format!("foot lock: {e}")))?;
+        c.gen.lock_feet(&mut l, &req)?;
         projected.push(p);
         locked.push(l);
     }

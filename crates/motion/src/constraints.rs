@@ -15,7 +15,7 @@
 //! Heading, rotations, local velocities and contacts are left as they are: used inside a flow
 //! sampler, the model reconciles them with the moved positions in the following steps.
 
-use crate::features::{recover_joints, yaw_inv_rotate, FeatureRow, RIC};
+use crate::features::{headings, recover_joints, yaw_inv_rotate, FeatureRow, RIC};
 use crate::skeleton::NUM_JOINTS;
 use crate::{MotionError, Result};
 
@@ -39,7 +39,7 @@ impl JointTarget {
 }
 
 /// `qrot(q, v)` for `q = (cos θ, 0, sin θ, 0)`: the inverse of `yaw_inv_rotate(θ, ·)`.
-fn yaw_rotate(theta: f64, v: [f64; 3]) -> [f64; 3] {
+pub(crate) fn yaw_rotate(theta: f64, v: [f64; 3]) -> [f64; 3] {
     yaw_inv_rotate(-theta, v)
 }
 
@@ -67,10 +67,7 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
         return Ok(());
     }
     // Headings θ_t and the current root track P_t, integrated as in `recover_joints`.
-    let mut theta = vec![0f64; n];
-    for t in 1..n {
-        theta[t] = theta[t - 1] + rows[t - 1][0] as f64;
-    }
+    let theta = headings(rows);
     let track: Vec<[f64; 2]> = recover_joints(rows)
         .iter()
         .map(|p| [p[0][0] as f64, p[0][2] as f64])

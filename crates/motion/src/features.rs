@@ -417,6 +417,16 @@ pub fn recover_joints(rows: &[FeatureRow]) -> Vec<Pose> {
     out
 }
 
+/// The cumulated heading θ_t of every row (θ_0 = 0, θ_t = θ_{t−1} + ω_{t−1}), as
+/// [`recover_joints`] integrates it.
+pub(crate) fn headings(rows: &[FeatureRow]) -> Vec<f64> {
+    let mut theta = vec![0f64; rows.len()];
+    for t in 1..rows.len() {
+        theta[t] = theta[t - 1] + rows[t - 1][0] as f64;
+    }
+    theta
+}
+
 /// `qrot(qinv(q), v)` for `q = (cos θ, 0, sin θ, 0)` (θ is the cumulated half angle).
 pub(crate) fn yaw_inv_rotate(theta: f64, v: DVec) -> DVec {
     let (w, y) = (theta.cos(), -theta.sin());

@@ -18,9 +18,8 @@
 //! A leg with a constrained (hinted) knee, ankle or toe anywhere near a run keeps that run as it
 //! is, so foot locking never moves a point the user pinned.
 
-use crate::constraints::JointTarget;
-use crate::features::{recover_joints, yaw_inv_rotate, FeatureRow, CONTACTS, LOCAL_VEL, RIC};
-use crate::skeleton::NUM_JOINTS;
+use crate::constraints::{yaw_rotate, JointTarget};
+use crate::features::{headings, recover_joints, FeatureRow, CONTACTS, LOCAL_VEL, RIC};
 use crate::{MotionError, Pose, Result};
 
 /// Settings of [`lock_feet`].
@@ -82,16 +81,14 @@ fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
 }
 
 /// Two-bone IK: the knee and ankle that put the ankle as close to `goal` as a thigh of `l1` and
-/// a shin of `l2` allow, bending in the plane of the current `knee`. Returns (knee, ankle,
-/// whether the goal was out of reach).
-fn two_bone(hip: [f32; 3], knee: [f32; 3], goal: [f64; 3], l1: f64, l2: f64) -> ([f64; 3], [f64; 3], bool) {
+/// a shin of `l2` allow, bending in the plane of the current `knee`. Returns (knee, ankle).
+fn two_bone(hip: [f32; 3], knee: [f32; 3], goal: [f64; 3], l1: f64, l2: f64) -> ([f64; 3], [f64; 3]) {
     let h = [hip[0] as f64, hip[1] as f64, hip[2] as f64];
     let to_goal = [goal[0] - h[0], goal[1] - h[1], goal[2] - h[2]];
     let dist = norm(to_goal).max(1e-9);
     let u = [to_goal[0] / dist, to_goal[1] / dist, to_goal[2] / dist];
     let (lo, hi) = ((l1 - l2).abs() + 1e-6, l1 + l2 - 1e-6);
     let d = dist.clamp(lo, hi);
-    let unreachable = (d - dist).abs() > 1e-4;
     // The bend direction: the current knee's offset, perpendicular to the hip-goal line.
     let k = sub(knee, hip);
     let along = dot(k, u);
@@ -109,7 +106,7 @@ fn two_bone(hip: [f32; 3], knee: [f32; 3], goal: [f64; 3], l1: f64, l2: f64) -> 
     let sin = (1.0 - cos * cos).sqrt();
     let knee = [0, 1, 2].map(|i| h[i] + l1 * (cos * u[i] + sin * p[i]));
     let ankle = [0, 1, 2].map(|i| h[i] + d * u[i]);
-    (knee, ankle, unreachable)
+    (knee, ankle)
 }
 
 /// The largest `s` in [0, 1] (in steps of 1/64) such that the leg reaches every ankle goal
@@ -166,10 +163,7 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
         return Ok(report);
     }
     let poses: Vec<Pose> = recover_joints(rows);
-    let mut theta = vec![0f64; n];
-    for t in 1..n {
-        theta[t] = theta[t - 1] + rows[t - 1][0] as f64;
-    }
+    let theta = headings(rows);
     let mut moved: Vec<Pose> = poses.clone();
     let b = opts.blend;
     for leg in &LEGS {
@@ -234,7 +228,7 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
             }
             let a = p[leg.ankle];
             let goal = [a[0] as f64 + delta[0], a[1] as f64, a[2] as f64 + delta[1]];
-            let (knee, ankle, _) = two_bone(p[leg.hip], p[leg.knee], goal, l1, l2);
+            let (knee, ankle) = two_bone(p[leg.hip], p[leg.knee], goal, l1, l2);
             report.frames_moved += 1;
             let toe = [0, 1, 2].map(|i| p[leg.toe][i] as f64 + ankle[i] - a[i] as f64);
             moved[t][leg.knee] = knee.map(|v| v as f32);
@@ -251,7 +245,7 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                     continue;
                 }
                 let rel = [(moved[t][j][0] - root[0]) as f64, moved[t][j][1] as f64, (moved[t][j][2] - root[2]) as f64];
-                let r = yaw_inv_rotate(-theta[t], rel);
+                let r = yaw_rotate(theta[t], rel);
                 let c = RIC.start + 3 * (j - 1);
                 rows[t][c..c + 3].copy_from_slice(&r.map(|v| v as f32));
             }
@@ -264,13 +258,12 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                 if moved[t][j] == poses[t][j] && moved[t + 1][j] == poses[t + 1][j] {
                     continue;
                 }
-                let v = yaw_inv_rotate(-theta[t], sub(moved[t + 1][j], moved[t][j]));
+                let v = yaw_rotate(theta[t], sub(moved[t + 1][j], moved[t][j]));
                 let c = LOCAL_VEL.start + 3 * j;
                 rows[t][c..c + 3].copy_from_slice(&v.map(|x| x as f32));
             }
         }
     }
-    debug_assert!(moved.iter().all(|p| p.len() == NUM_JOINTS));
     Ok(report)
 }
 

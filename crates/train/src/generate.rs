@@ -396,7 +396,7 @@ impl Generator {
     }
 
     /// The hint's controlled points and keyframe poses as joint targets (checked by `build`).
-    pub fn joint_targets(&self, req: &Request) -> Vec<JointTarget> {
+    fn joint_targets(&self, req: &Request) -> Vec<JointTarget> {
         let mut out: Vec<JointTarget> = req
             .hint_points
             .iter()
@@ -440,9 +440,15 @@ impl Generator {
             .map(|r| std::array::from_fn(|i| r[i] * self.stats.std[i] + self.stats.mean[i]))
             .collect();
         if req.foot_lock {
-            motion::footlock::lock_feet(&mut rows, &self.joint_targets(req), &motion::footlock::FootLock::default())
-                .map_err(|e| TrainError::invalid("foot lock", e.to_string()))?;
+            self.lock_feet(&mut rows, req)?;
         }
         Ok(rows)
+    }
+
+    /// Foot locking of generated rows with the default settings, leaving the legs `req`'s hint
+    /// constrains alone (what `Request::foot_lock` applies after sampling).
+    pub fn lock_feet(&self, rows: &mut [FeatureRow], req: &Request) -> Result<motion::footlock::FootLockReport> {
+        motion::footlock::lock_feet(rows, &self.joint_targets(req), &motion::footlock::FootLock::default())
+            .map_err(|e| TrainError::invalid("foot lock", e.to_string()))
     }
 }
