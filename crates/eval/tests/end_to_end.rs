@@ -198,7 +198,8 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         let (p, l) = (get(sec, "model + hint projection", "foot skating").unwrap(), get(sec, "model + hint projection + foot lock", "foot skating").unwrap());
         assert!(l <= p, "{sec}: foot skating {p} -> {l} with foot lock");
     }
-    // Six floor checks, the two hinted ones again with hint projection, and with foot lock.
+    // Four unhinted floor checks, and the two hinted ones for each of three rows (plain, with
+    // hint projection, with projection and foot lock).
     assert_eq!(report.floor.len(), 10);
     assert!(!report.floor.iter().find(|f| f.check.starts_with("style transfer")).unwrap().pass);
     assert_eq!(report.checkpoint_sha256, bench::file_sha256(&ckpt.join("model.safetensors")).unwrap());

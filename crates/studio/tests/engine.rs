@@ -521,7 +521,7 @@ fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
         "planted toe slide, mm/frame: raw mean {:.2} worst {:.2} over {} frames; locked mean {:.2} worst {:.2} over {}",
         1e3 * mean(&r), 1e3 * worst(&r), r.len(), 1e3 * mean(&l), 1e3 * worst(&l), l.len()
     );
-    // The model slides planted feet by up to 3 m/s here, beyond what a leg can undo on every
+    // The model slides planted feet by several m/s here, beyond what a leg can undo on every
     // frame (foot lock then scales a run down, see motion::footlock), so the bar is a quarter.
     assert!(mean(&l) < 0.75 * mean(&r), "foot lock cuts the planted toe's sliding by at least a quarter");
     // The pelvis is not touched.

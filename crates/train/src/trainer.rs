@@ -284,7 +284,7 @@ pub fn train(
 
     let dir = &opts.out_dir;
     let (varmap, model, mut opt, mut state) = if opts.resume {
-        let state = checkpoint::read_state(dir)?;
+        let mut state = checkpoint::read_state(dir)?;
         if state.manifest_hash != set.manifest_hash {
             return Err(TrainError::checkpoint(
                 dir,
@@ -294,7 +294,6 @@ pub fn train(
         let found = mft::checkpoint::read_config(dir)?;
         mft::checkpoint::check_config(&found, config)?;
         let loaded = mft::checkpoint::load(dir, &device)?;
-        let mut state = state;
         if let Some(lr) = opts.resume_lr {
             state.adamw.lr = lr;
         }
