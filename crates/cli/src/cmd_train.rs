@@ -90,6 +90,17 @@ pub struct TrainArgs {
     /// A new run only.
     #[arg(long)]
     pub no_curriculum: bool,
+    /// Label balance of the clip draw, 0 to 1: 0 draws every content label equally often (then
+    /// every style within it), 1 every clip equally often (so a 400-take content is drawn 400
+    /// times as often as a 1-take kick). With --resume: the checkpoint's, or this one from here on.
+    /// [default: 0 for a new run]
+    #[arg(long)]
+    pub balance: Option<f64>,
+    /// Start a new run from the weights of this model directory (a training checkpoint or a web
+    /// model such as web/models/default) instead of random ones: a fine-tune. Its config and
+    /// statistics must match the run's.
+    #[arg(long, conflicts_with = "resume")]
+    pub init: Option<PathBuf>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -244,6 +255,14 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     opts.adamw.lr = a.lr.unwrap_or(1e-4);
     opts.resume_lr = if a.resume { a.lr } else { None };
+    if let Some(b) = a.balance {
+        if !(0.0..=1.0).contains(&b) {
+            bail!("--balance {b}: must be in [0, 1] (0 = every content equally often, 1 = every clip)");
+        }
+    }
+    opts.balance = a.balance.unwrap_or(0.0);
+    opts.resume_balance = if a.resume { a.balance } else { None };
+    opts.init_from = a.init.clone();
     opts.curriculum = CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
     opts.resume = a.resume;
     opts.config_name = config_name.clone();

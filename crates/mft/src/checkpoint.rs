@@ -108,6 +108,19 @@ pub fn parse_weights(bytes: &[u8], device: &Device) -> Result<HashMap<String, Te
     Ok(out)
 }
 
+/// [`parse_weights`], with every f16/bf16 tensor widened to f32 (the web export's weights).
+pub fn parse_weights_widened(bytes: &[u8], device: &Device) -> Result<HashMap<String, Tensor>> {
+    let mut tensors = parse_weights(bytes, device)?;
+    for (name, t) in tensors.iter_mut() {
+        if matches!(t.dtype(), DType::F16 | DType::BF16) {
+            *t = t
+                .to_dtype(DType::F32)
+                .map_err(|e| MftError::CheckpointTensor { tensor: name.clone(), reason: e.to_string() })?;
+        }
+    }
+    Ok(tensors)
+}
+
 /// Copies `tensors` into the variables of `varmap`, requiring an exact match of names, shapes
 /// and dtypes in both directions.
 pub fn load_into_varmap(varmap: &VarMap, mut tensors: HashMap<String, Tensor>) -> Result<()> {
@@ -197,14 +210,7 @@ fn detached_model(varmap: &VarMap, config: &MftConfig, device: &Device) -> Resul
 /// f16/bf16 tensor is widened to f32, then loaded as strictly as [`inference_model`] does.
 pub fn inference_model_widened(config: &MftConfig, weights: &[u8], device: &Device) -> Result<Mft> {
     config.validate()?;
-    let mut tensors = parse_weights(weights, device)?;
-    for (name, t) in tensors.iter_mut() {
-        if matches!(t.dtype(), DType::F16 | DType::BF16) {
-            *t = t
-                .to_dtype(DType::F32)
-                .map_err(|e| MftError::CheckpointTensor { tensor: name.clone(), reason: e.to_string() })?;
-        }
-    }
+    let tensors = parse_weights_widened(weights, device)?;
     let varmap = VarMap::new();
     Mft::init_zeros(&varmap, config, device)?;
     load_into_varmap(&varmap, tensors)?;

@@ -14,6 +14,8 @@ use data::masks::{self, HINT_DIM};
 use data::task::{HintKind, Task, TrainingData};
 use mft::FlowBatch;
 use motion::features::{FeatureRow, FEATURE_DIM};
+use rand::distr::weighted::WeightedIndex;
+use rand::distr::Distribution;
 use rand::seq::IndexedRandom;
 use rand::Rng;
 use text::HIDDEN;
@@ -73,6 +75,68 @@ pub fn proportional_crop<R: Rng + ?Sized>(
     (s, t)
 }
 
+/// A pool of items (clips or pairs) drawn with tempered label balance.
+///
+/// Items are grouped by the content label of their target clip, then by its style label.
+/// A draw picks a content with probability ∝ n_c^α, a style within it ∝ n_cs^α, then an item of
+/// that (content, style) group uniformly. α = 1 is the plain uniform draw over items; α = 0 makes
+/// every content equally likely (a 1-take kick as often as a 400-take walk) and every style
+/// equally likely within it. Unlabelled clips form one content and one style of their own.
+#[derive(Clone, Debug)]
+pub struct BalancedPool {
+    items: Vec<usize>,
+    /// Per content: its style groups, each a list of indices into `items`.
+    groups: Vec<Vec<Vec<usize>>>,
+    content_draw: Option<WeightedIndex<f64>>,
+    style_draw: Vec<Option<WeightedIndex<f64>>>,
+    /// α = 1: every item equally likely, drawn directly.
+    uniform: bool,
+}
+
+impl BalancedPool {
+    /// Groups `items` by `labels(item) = (content, style)` with balance exponent `alpha` in [0, 1].
+    pub fn new(items: Vec<usize>, alpha: f64, labels: impl Fn(usize) -> (Option<usize>, Option<usize>)) -> Result<Self> {
+        if !(0.0..=1.0).contains(&alpha) {
+            return Err(TrainError::invalid("balance", format!("{alpha} (0 = every content equally likely, 1 = every clip; 0 to 1 allowed)")));
+        }
+        let mut by_content: std::collections::BTreeMap<Option<usize>, std::collections::BTreeMap<Option<usize>, Vec<usize>>> =
+            Default::default();
+        for (k, &item) in items.iter().enumerate() {
+            let (c, s) = labels(item);
+            by_content.entry(c).or_default().entry(s).or_default().push(k);
+        }
+        let groups: Vec<Vec<Vec<usize>>> = by_content.into_values().map(|m| m.into_values().collect()).collect();
+        let tempered = |n: usize| (n as f64).powf(alpha);
+        let weighted = |w: Vec<f64>| if w.is_empty() { None } else { WeightedIndex::new(w).ok() };
+        if alpha == 1.0 {
+            // The plain uniform draw (one random number per draw, as before balancing existed).
+            return Ok(BalancedPool { groups: Vec::new(), content_draw: None, style_draw: Vec::new(), items, uniform: true });
+        }
+        let content_draw = weighted(groups.iter().map(|g| tempered(g.iter().map(Vec::len).sum())).collect());
+        let style_draw = groups.iter().map(|g| weighted(g.iter().map(|s| tempered(s.len())).collect())).collect();
+        Ok(BalancedPool { items, groups, content_draw, style_draw, uniform: false })
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+
+    /// Draws one item; `None` only for an empty pool.
+    pub fn draw<R: Rng + ?Sized>(&self, rng: &mut R) -> Option<usize> {
+        if self.uniform {
+            return self.items.choose(rng).copied();
+        }
+        let c = self.content_draw.as_ref()?.sample(rng);
+        let s = self.style_draw[c].as_ref()?.sample(rng);
+        let k = *self.groups[c][s].choose(rng)?;
+        Some(self.items[k])
+    }
+}
+
 /// One item before collation.
 #[derive(Clone, Debug)]
 pub struct Sample {
@@ -95,12 +159,14 @@ pub struct Batcher<'a> {
     device: Device,
     pub crop: CropConfig,
     /// Clips usable as single samples.
-    singles: Vec<usize>,
-    captioned: Vec<usize>,
-    edit_pairs: Vec<usize>,
-    transfer_pairs: Vec<usize>,
+    singles: BalancedPool,
+    captioned: BalancedPool,
+    edit_pairs: BalancedPool,
+    transfer_pairs: BalancedPool,
     /// (target, style reference) candidates of style generation.
     style_gen: Vec<(usize, Vec<usize>)>,
+    /// Indices into `style_gen`, balanced by the target's labels.
+    style_gen_pool: BalancedPool,
 }
 
 impl<'a> Batcher<'a> {
@@ -109,8 +175,14 @@ impl<'a> Batcher<'a> {
         Self::with_selection(set, texts, device, &Selection::all(set))
     }
 
-    /// A batcher over some single clips and some pairs of `set`.
+    /// A batcher over some single clips and some pairs of `set`, drawing every clip equally often.
     pub fn with_selection(set: &'a TrainSet, texts: &'a dyn TextTable, device: &Device, sel: &Selection) -> Result<Self> {
+        Self::balanced(set, texts, device, sel, 1.0)
+    }
+
+    /// [`Batcher::with_selection`] with label balance `alpha` (see [`BalancedPool`]): clips, edit
+    /// pairs, style triplets and style targets are drawn by the labels of their target clip.
+    pub fn balanced(set: &'a TrainSet, texts: &'a dyn TextTable, device: &Device, sel: &Selection, alpha: f64) -> Result<Self> {
         set.validate()?;
         let crop = CropConfig::default();
         if let Some(&i) = sel.clips.iter().find(|&&i| i >= set.clips.len()) {
@@ -166,7 +238,21 @@ impl<'a> Batcher<'a> {
             style_gen = by_target.into_iter().collect();
             style_gen.sort_by_key(|(t, _)| *t);
         }
-        Ok(Batcher { set, texts, device: device.clone(), crop, singles, captioned, edit_pairs, transfer_pairs, style_gen })
+        let clip_labels = |c: usize| (set.clips[c].content, set.clips[c].style);
+        let pair_labels = |p: usize| clip_labels(set.pairs[p].target);
+        let style_gen_pool = BalancedPool::new((0..style_gen.len()).collect(), alpha, |k| clip_labels(style_gen[k].0))?;
+        Ok(Batcher {
+            set,
+            texts,
+            device: device.clone(),
+            crop,
+            singles: BalancedPool::new(singles, alpha, clip_labels)?,
+            captioned: BalancedPool::new(captioned, alpha, clip_labels)?,
+            edit_pairs: BalancedPool::new(edit_pairs, alpha, pair_labels)?,
+            transfer_pairs: BalancedPool::new(transfer_pairs, alpha, pair_labels)?,
+            style_gen,
+            style_gen_pool,
+        })
     }
 
     /// Whether the set holds the data this task needs.
@@ -211,7 +297,7 @@ impl<'a> Batcher<'a> {
         match task.training_data() {
             TrainingData::Single | TrainingData::SingleWithCaption => {
                 let pool = if task.training_data() == TrainingData::Single { &self.singles } else { &self.captioned };
-                let clip = *pool.choose(rng).expect("non-empty pool");
+                let clip = pool.draw(rng).expect("non-empty pool");
                 let (start, len) = single_crop(set.clips[clip].frames(), cfg, rng);
                 let target = self.rows(clip, start, len);
                 let text = if streams.text { Some(set.clips[clip].captions.choose(rng).expect("captioned").clone()) } else { None };
@@ -231,7 +317,7 @@ impl<'a> Batcher<'a> {
                 Ok(Sample { target, source, text, hint, style: None })
             }
             TrainingData::EditPairs => {
-                let p = &set.pairs[*self.edit_pairs.choose(rng).expect("non-empty")];
+                let p = &set.pairs[self.edit_pairs.draw(rng).expect("non-empty")];
                 let (base, src_frames) = match p.source_range {
                     Some((a, b)) => (a, b - a),
                     None => (0, set.clips[p.source].frames()),
@@ -252,7 +338,7 @@ impl<'a> Batcher<'a> {
                 })
             }
             TrainingData::StyleTriplets => {
-                let p = &set.pairs[*self.transfer_pairs.choose(rng).expect("non-empty")];
+                let p = &set.pairs[self.transfer_pairs.draw(rng).expect("non-empty")];
                 let ((s0, sl), (t0, tl)) = proportional_crop(set.clips[p.source].frames(), set.clips[p.target].frames(), cfg, rng);
                 Ok(Sample {
                     target: self.rows(p.target, t0, tl),
@@ -263,7 +349,7 @@ impl<'a> Batcher<'a> {
                 })
             }
             TrainingData::StyleGeneration => {
-                let (target, refs) = self.style_gen.choose(rng).expect("non-empty");
+                let (target, refs) = &self.style_gen[self.style_gen_pool.draw(rng).expect("non-empty")];
                 let style_ref = *refs.choose(rng).expect("non-empty refs");
                 let (start, len) = single_crop(set.clips[*target].frames(), cfg, rng);
                 Ok(Sample { target: self.rows(*target, start, len), source: None, text: None, hint: None, style: Some(self.style_of(style_ref)?) })

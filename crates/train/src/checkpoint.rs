@@ -59,6 +59,17 @@ pub struct TrainState {
     /// Per-item weighting of the flow loss (absent in older states: uniform).
     #[serde(default)]
     pub loss_weight: mft::LossWeight,
+    /// Label balance α of the training draw ([`crate::batch::BalancedPool`]; absent in older
+    /// states: 1, every clip equally likely).
+    #[serde(default = "uniform_draw")]
+    pub balance: f64,
+    /// The run's initial weights came from this model directory (a fine-tune), if any.
+    #[serde(default)]
+    pub init_from: Option<String>,
+}
+
+fn uniform_draw() -> f64 {
+    1.0
 }
 
 fn write_safetensors(path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
@@ -207,4 +218,44 @@ pub fn style_encoder_files(dir: &Path) -> Option<(PathBuf, PathBuf)> {
     let w = dir.join(STYLE_WEIGHTS_FILE);
     let c = dir.join(STYLE_CONFIG_FILE);
     (w.exists() && c.exists()).then_some((w, c))
+}
+
+/// Loads the weights of a model directory (a training checkpoint, or a web model directory with
+/// its f16 weights widened) into `varmap`, the initial weights of a fine-tune. The directory's
+/// config must equal `config`, and its normalisation statistics must equal `stats` (the data the
+/// fine-tune trains on), else the weights would read features on another scale.
+pub fn init_weights(varmap: &VarMap, config: &MftConfig, dir: &Path, stats: &Stats) -> Result<()> {
+    let ckpt_weights = dir.join(mft::checkpoint::WEIGHTS_FILE);
+    let web_manifest = dir.join(crate::generate::WEB_MANIFEST);
+    let (found, wpath) = if ckpt_weights.is_file() {
+        (mft::checkpoint::read_config(dir)?, ckpt_weights)
+    } else if web_manifest.is_file() {
+        let text = std::fs::read(&web_manifest).map_err(|e| TrainError::io(&web_manifest, e))?;
+        let v: serde_json::Value =
+            serde_json::from_slice(&text).map_err(|e| TrainError::checkpoint(&web_manifest, format!("not JSON: {e}")))?;
+        let c: MftConfig = serde_json::from_value(v.get("config").cloned().unwrap_or_default())
+            .map_err(|e| TrainError::checkpoint(&web_manifest, format!("config: {e}")))?;
+        (c, dir.join(crate::generate::WEB_WEIGHTS))
+    } else {
+        return Err(TrainError::checkpoint(dir, "neither a training checkpoint (model.safetensors) nor a web model (manifest.json)"));
+    };
+    mft::checkpoint::check_config(&found, config)?;
+    let bytes = std::fs::read(&wpath).map_err(|e| TrainError::io(&wpath, e))?;
+    let tensors = mft::checkpoint::parse_weights_widened(&bytes, &Device::Cpu)?;
+    mft::checkpoint::load_into_varmap(varmap, tensors)?;
+    let (theirs, _) = load_stats(dir)?;
+    let worst = stats
+        .mean
+        .iter()
+        .zip(&theirs.mean)
+        .chain(stats.std.iter().zip(&theirs.std))
+        .map(|(a, b)| (a - b).abs() / b.abs().max(1e-3))
+        .fold(0f32, f32::max);
+    if worst > 1e-3 {
+        return Err(TrainError::checkpoint(
+            dir.join(STATS_FILE),
+            format!("its statistics differ from the training data's (worst relative difference {worst:.2e}): the model was trained on other data"),
+        ));
+    }
+    Ok(())
 }

@@ -71,6 +71,15 @@ pub struct TrainOptions {
     pub specialist: Vec<Task>,
     /// A resumed run continues at this learning rate instead of its own (recorded in the state).
     pub resume_lr: Option<f64>,
+    /// Label balance α of the training draw of a new run ([`crate::batch::BalancedPool`]);
+    /// a resumed run keeps its own unless `resume_balance` is given.
+    pub balance: f64,
+    /// A resumed run continues with this balance instead of its own (recorded in the state).
+    pub resume_balance: Option<f64>,
+    /// A new run starts from the weights of this model directory (a training checkpoint or a
+    /// web model) instead of random ones: a fine-tune. The data's statistics must equal the
+    /// model's.
+    pub init_from: Option<PathBuf>,
 }
 
 impl TrainOptions {
@@ -94,6 +103,9 @@ impl TrainOptions {
             loss_weight: LossWeight::Uniform,
             specialist: Vec::new(),
             resume_lr: None,
+            balance: 1.0,
+            resume_balance: None,
+            init_from: None,
         }
     }
 }
@@ -272,7 +284,17 @@ pub fn train(
     if opts.max_steps.is_none() && opts.max_minutes.is_none() {
         return Err(TrainError::invalid("budget", "give a step count or a time budget"));
     }
-    let batcher = Batcher::with_selection(set, texts, &device, train_sel)?;
+    let balance = if opts.resume {
+        match opts.resume_balance {
+            Some(b) => b,
+            None => checkpoint::read_state(&opts.out_dir)?.balance,
+        }
+    } else {
+        opts.balance
+    };
+    let batcher = Batcher::balanced(set, texts, &device, train_sel, balance)?;
+    // Validation batches are drawn uniformly, whatever the training balance, so that runs with
+    // different balances are compared on the same items.
     let val_batcher = Batcher::with_selection(set, texts, &device, val_sel).ok();
     let available = batcher.available_tasks();
     let excluded: Vec<Task> = Task::ALL.into_iter().filter(|t| !available.contains(t)).collect();
@@ -297,6 +319,7 @@ pub fn train(
         if let Some(lr) = opts.resume_lr {
             state.adamw.lr = lr;
         }
+        state.balance = balance;
         let mut opt = AdamW::new(&vars_of(&loaded.varmap), state.adamw.clone())?;
         checkpoint::load_optimizer(dir, &mut opt)?;
         (loaded.varmap, loaded.model, opt, state)
@@ -308,6 +331,9 @@ pub fn train(
         opts.loss_weight.validate()?;
         let varmap = VarMap::new();
         let model = Mft::init_seeded(&varmap, config, opts.seed, &device)?;
+        if let Some(from) = &opts.init_from {
+            checkpoint::init_weights(&varmap, config, from, &set.stats)?;
+        }
         let opt = AdamW::new(&vars_of(&varmap), opts.adamw.clone())?;
         let mut curriculum = Curriculum::new(opts.curriculum.clone())?;
         curriculum.exclude(&excluded);
@@ -328,6 +354,8 @@ pub fn train(
             manifest_hash: set.manifest_hash.clone(),
             excluded_tasks: excluded.clone(),
             loss_weight: opts.loss_weight,
+            balance,
+            init_from: opts.init_from.as_ref().map(|p| p.display().to_string()),
         };
         (varmap, model, opt, state)
     };
