@@ -126,6 +126,15 @@ pub struct EvalArgs {
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Text following: generations per content or style and prompt set (default: 8, or 2 with --quick).
+    #[arg(long)]
+    pub following_samples: Option<usize>,
+    /// Sketched paths: seeds per path and text (default: 4, or 1 with --quick).
+    #[arg(long)]
+    pub path_seeds: Option<usize>,
+    /// Installed MiniLM directory for the following and paths prompts (default: .cache/minilm).
+    #[arg(long)]
+    pub text_encoder: Option<PathBuf>,
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
@@ -143,10 +152,40 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         opts.text = n;
     }
     opts.sections = a.sections.clone();
+    if let Some(n) = a.following_samples {
+        opts.following = n;
+    }
+    if let Some(n) = a.path_seeds {
+        opts.path_seeds = n;
+    }
     opts.check_sections()?;
     opts.progress = !a.quiet;
     eprintln!("evaluating {} ({} samples planned, {} steps)", a.checkpoint.display(), bench::planned_samples(&opts), opts.steps);
-    let inputs = BenchInputs { set: &set, texts: &cache, evaluator: &ev, evaluator_dir: &a.evaluator, generator: &gen, checkpoint_dir: &a.checkpoint };
+    // The following and paths sections ask in words the data's text cache does not hold.
+    let prompts = if opts.runs("following") || opts.runs("paths") {
+        let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
+        let encoder = text::TextEncoder::load(&dir)
+            .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder` first)", dir.display()))?;
+        let mut table = train::texts::MemoryTextTable::new();
+        for p in eval::following::prompts() {
+            let e = encoder.encode(&p).with_context(|| format!("encoding {p:?}"))?;
+            let tokens = e.tokens.flatten_all()?.to_vec1::<f32>()?;
+            let sentence: [f32; text::HIDDEN] = e.sentence.as_slice().try_into().context("sentence vector width")?;
+            table.insert(&p, tokens, sentence);
+        }
+        Some(table)
+    } else {
+        None
+    };
+    let inputs = BenchInputs {
+        set: &set,
+        texts: &cache,
+        evaluator: &ev,
+        evaluator_dir: &a.evaluator,
+        generator: &gen,
+        checkpoint_dir: &a.checkpoint,
+        prompts: prompts.as_ref().map(|p| p as &dyn train::texts::TextTable),
+    };
     let report = bench::run(&inputs, &opts)?;
     let json = serde_json::to_string_pretty(&report)?;
     std::fs::write(&a.out, json).with_context(|| format!("cannot write {}", a.out.display()))?;

@@ -53,13 +53,19 @@ pub struct BenchOptions {
     pub mm_draws: usize,
     pub progress: bool,
     /// Sections to run, by key (`text`, `trajectory`, `inbetween`, `text-edit`,
-    /// `trajectory-edit`, `style`); empty: all of them.
+    /// `trajectory-edit`, `style`, `following`, `paths`); empty: all of them.
     #[serde(default)]
     pub sections: Vec<String>,
+    /// Text following: generations per label (content or style) and prompt set.
+    #[serde(default)]
+    pub following: usize,
+    /// Sketched paths: seeds per path and text.
+    #[serde(default)]
+    pub path_seeds: usize,
 }
 
 /// The section keys of [`BenchOptions::sections`].
-pub const SECTION_KEYS: [&str; 6] = ["text", "trajectory", "inbetween", "text-edit", "trajectory-edit", "style"];
+pub const SECTION_KEYS: [&str; 8] = ["text", "trajectory", "inbetween", "text-edit", "trajectory-edit", "style", "following", "paths"];
 
 impl BenchOptions {
     /// Whether the section `key` runs.
@@ -78,11 +84,11 @@ impl BenchOptions {
 impl BenchOptions {
     /// The protocol's counts (hours on a CPU; meant for a GPU or a long background run).
     pub fn full(seed: u64) -> Self {
-        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true, sections: Vec::new() }
+        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true, sections: Vec::new(), following: 8, path_seeds: 4 }
     }
     /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
     pub fn quick(seed: u64) -> Self {
-        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true, sections: Vec::new() }
+        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true, sections: Vec::new(), following: 2, path_seeds: 1 }
     }
 }
 
@@ -722,6 +728,9 @@ pub struct BenchInputs<'a> {
     pub evaluator_dir: &'a Path,
     pub generator: &'a Generator,
     pub checkpoint_dir: &'a Path,
+    /// Token states of the following and path sections' prompts (templates, held-out
+    /// paraphrases; see [`crate::following::prompts`]), which the data's text cache lacks.
+    pub prompts: Option<&'a dyn TextTable>,
 }
 
 /// Total samples a run generates (for the progress bar).
@@ -734,6 +743,8 @@ pub fn planned_samples(o: &BenchOptions) -> usize {
         + on("text-edit") * o.edit
         + on("trajectory-edit") * 2 * o.edit
         + on("style") * o.style
+        + on("following") * 2 * o.following * (data::captions::CONTENTS.len() + data::captions::STYLES.len())
+        + on("paths") * 5 * o.path_seeds * crate::following::sketch_paths(120).len()
 }
 
 /// Runs every section and returns the report.
@@ -817,6 +828,24 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     if opts.runs("style") {
         let has_style = inp.generator.style_encoder.is_some();
         sections.push(style_section(&mut c, has_style)?);
+    }
+    let named = |k: &str| opts.sections.iter().any(|s| s == k);
+    if inp.prompts.is_none() && (named("following") || named("paths")) {
+        return Err(EvalError::Data("the following and paths sections need their prompts encoded (BenchInputs::prompts)".into()));
+    }
+    if let Some(texts) = inp.prompts.filter(|_| opts.runs("following") || opts.runs("paths")) {
+        let f = crate::following::Following { texts, per_label: opts.following, path_seeds: opts.path_seeds, frames: 120, steps: opts.steps, seed: opts.seed };
+        let ev = inp.evaluator;
+        let generator = inp.generator;
+        let mut gen = |task: Task, req: &Request| c.generate(task, req);
+        if opts.runs("following") {
+            sections.extend(crate::following::content_sections(&f, set, ev, &mut gen)?);
+            sections.extend(crate::following::style_sections(&f, set, ev, &mut gen)?);
+        }
+        if opts.runs("paths") {
+            let lock = |rows: &mut Vec<FeatureRow>, req: &Request| -> Result<()> { generator.lock_feet(rows, req).map(|_| ()).map_err(EvalError::from) };
+            sections.push(crate::following::path_section(&f, set, generator.joint_stats.mean[0][1], &mut gen, &lock)?);
+        }
     }
     c.pb.finish_and_clear();
     let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();

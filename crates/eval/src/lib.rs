@@ -21,6 +21,7 @@
 pub mod bench;
 mod error;
 pub mod evaluator;
+pub mod following;
 pub mod metrics;
 pub mod models;
 pub mod set;

@@ -61,6 +61,9 @@ pub struct EvalSet {
     pub styles: Vec<String>,
     /// sha256 of the prepared set's manifest (recorded with the evaluator).
     pub data_hash: String,
+    /// Distinct takes of each content label over all splits (mirrored and retimed copies are
+    /// the same take).
+    pub takes_by_content: Vec<usize>,
 }
 
 /// The retrieval key of a clip (see [`EvalClip::key`]).
@@ -78,8 +81,12 @@ impl EvalSet {
         let mut train = Vec::new();
         let mut test = Vec::new();
         let mut test_index: HashMap<&str, usize> = HashMap::new();
+        let mut takes: Vec<std::collections::HashSet<String>> = vec![Default::default(); p.manifest.vocab.contents.len()];
         for c in p.clips() {
             let m = c.meta;
+            if let Some(k) = m.labels.content_id.filter(|&k| k < takes.len() && !m.mirrored) {
+                takes[k].insert(m.take.clone());
+            }
             let wanted = match m.split {
                 Split::Train => m.role == Role::Clip,
                 Split::Test => true,
@@ -129,6 +136,7 @@ impl EvalSet {
             contents: p.manifest.vocab.contents.clone(),
             styles: p.manifest.vocab.styles.clone(),
             data_hash: train::set::manifest_hash(&p.dir)?,
+            takes_by_content: takes.iter().map(|t| t.len()).collect(),
         };
         set.validate()?;
         Ok(set)

@@ -102,6 +102,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         contents: CONTENTS.map(String::from).to_vec(),
         styles: STYLES.map(String::from).to_vec(),
         data_hash: "fixture".into(),
+        takes_by_content: vec![1; CONTENTS.len()],
     };
     set.validate().unwrap();
 
@@ -158,7 +159,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     assert!(Evaluator::load(&bad).err().unwrap().to_string().contains("not an evaluator config"));
 
     let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false, sections: Vec::new() };
-    let inputs = BenchInputs { set: &set, texts: &texts, evaluator: &ev2, evaluator_dir: &evdir, generator: &gen, checkpoint_dir: &ckpt };
+    let inputs = BenchInputs { set: &set, texts: &texts, evaluator: &ev2, evaluator_dir: &evdir, generator: &gen, checkpoint_dir: &ckpt, prompts: None };
     let report = bench::run(&inputs, &bopts).unwrap();
     let names: Vec<&str> = report.sections.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(

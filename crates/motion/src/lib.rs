@@ -11,6 +11,7 @@ pub mod features;
 pub mod footlock;
 pub mod io;
 pub mod mirror;
+pub mod pathwarp;
 pub mod quat;
 pub mod resample;
 pub mod retarget;
