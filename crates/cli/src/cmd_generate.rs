@@ -74,6 +74,13 @@ pub struct GenerateArgs {
     /// locking, which never moves a hinted knee, ankle or toe).
     #[arg(long)]
     pub no_foot_lock: bool,
+    /// How a sketched pelvis path is followed (trajectory and text-trajectory tasks with pelvis
+    /// points only): `model` generates with the path as the hint (projected onto it unless
+    /// --no-hint-projection); `warp` generates a walk from the text ("a person walks" without
+    /// one) and carries its own gait along the path by arc length (motion::pathwarp), so it
+    /// steps instead of gliding.
+    #[arg(long, default_value = "model", value_parser = ["model", "warp"])]
+    pub path_mode: String,
     /// Checkpoint directory written by `motionlab train`, or a web model directory
     /// (`motionlab export-web`) [default: the shipped web/models/default].
     #[arg(long)]
@@ -153,10 +160,45 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         foot_lock: !a.no_foot_lock,
     };
     let t0 = std::time::Instant::now();
-    let rows = g.generate(task, &req, &mut |_, _| true)?;
+    let rows = if a.path_mode == "warp" {
+        warp_generate(&g, task, req, &a)?
+    } else {
+        g.generate(task, &req, &mut |_, _| true)?
+    };
     let secs = t0.elapsed().as_secs_f64();
     let m = JointMotion::new(FPS, recover_joints(&rows));
     save_motion(&m, &a.out)?;
     println!("{task}: {} frames, {} steps, seed {}, {:.2} s -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
     Ok(())
+}
+
+/// `--path-mode warp`: a motion from the text alone, its root carried along the hint's pelvis path.
+fn warp_generate(g: &Generator, task: Task, mut req: Request, a: &GenerateArgs) -> Result<Vec<motion::features::FeatureRow>> {
+    if !matches!(task, Task::Trajectory | Task::TextTrajectory) {
+        bail!("--path-mode warp applies to the trajectory and text-trajectory tasks, not {task}");
+    }
+    let points = req.hint_points.take().context("--path-mode warp needs a --hint with pelvis points")?;
+    if let Some(p) = points.iter().find(|p| p.joint != 0) {
+        bail!("--path-mode warp follows a pelvis path; the hint also controls joint {} (use --path-mode model)", p.joint);
+    }
+    let floor: Vec<(usize, f32, f32)> = points.iter().map(|p| (p.frame, p.position[0], p.position[2])).collect();
+    let path = motion::pathwarp::dense_path(&floor, req.frames).context("--hint has no point inside the target's frames")?;
+    if req.text_tokens.is_none() {
+        let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
+        let enc = TextEncoder::load(&dir).with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
+        let e = enc.encode("a person walks")?;
+        req.text_tokens = Some((e.tokens.flatten_all()?.to_vec1::<f32>()?, e.ids.len()));
+    }
+    let lock = req.foot_lock;
+    req.foot_lock = false;
+    let rows = g.generate(Task::Text, &req, &mut |_, _| true)?;
+    let w = motion::pathwarp::warp_onto_path(&rows, &path).context("--path-mode warp")?;
+    if w.glide_frames > 0 {
+        eprintln!("warning: the path outruns the generated walk on its last {} frames (the pose is held there); ask for a faster motion in --text", w.glide_frames);
+    }
+    let mut rows = w.rows;
+    if lock {
+        g.lock_feet(&mut rows, &req)?;
+    }
+    Ok(rows)
 }

@@ -464,7 +464,6 @@ pub(crate) fn path_section(
                 let rows = gen(task, &req)?;
                 alone.push((motion::features::recover_joints(&rows), p));
                 req.hint_projection = true;
-                req.foot_lock = true;
                 let mut rows = gen(task, &req)?;
                 lock(&mut rows, &req)?;
                 let j = motion::features::recover_joints(&rows);
@@ -484,7 +483,7 @@ pub(crate) fn path_section(
     for (p, path) in paths.iter().enumerate() {
         for s in 0..f.path_seeds {
             let seed = f.seed.wrapping_mul(104_729).wrapping_add((p * 100 + s * 2 + 1) as u64);
-            let req = Request { text_tokens: Some(f.tokens(path.text)?), frames: f.frames, steps: f.steps, seed, foot_lock: true, ..Default::default() };
+            let req = Request { text_tokens: Some(f.tokens(path.text)?), frames: f.frames, steps: f.steps, seed, ..Default::default() };
             let rows = gen(Task::Text, &req)?;
             let w = motion::pathwarp::warp_onto_path(&rows, &path.points).map_err(|e| EvalError::Data(format!("path warp of {}: {e}", path.name)))?;
             glide += w.glide_frames;

@@ -158,7 +158,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     std::fs::write(bad.join(eval::evaluator::CONFIG_FILE), "{\"format\": 1}").unwrap();
     assert!(Evaluator::load(&bad).err().unwrap().to_string().contains("not an evaluator config"));
 
-    let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false, sections: Vec::new() };
+    let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false, sections: Vec::new(), following: 1, path_seeds: 1 };
     let inputs = BenchInputs { set: &set, texts: &texts, evaluator: &ev2, evaluator_dir: &evdir, generator: &gen, checkpoint_dir: &ckpt, prompts: None };
     let report = bench::run(&inputs, &bopts).unwrap();
     let names: Vec<&str> = report.sections.iter().map(|s| s.name.as_str()).collect();

@@ -187,6 +187,32 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
     Ok(PathWarp { rows: out, source_time, glide_frames })
 }
 
+/// A floor path with one (x, z) per frame from sparse points `(frame, x, z)` (as the page's
+/// sketch and a hint file give them): linear between points, held before the first and after
+/// the last. Points at or past `frames` are ignored; `None` without a point inside.
+pub fn dense_path(points: &[(usize, f32, f32)], frames: usize) -> Option<Vec<[f32; 2]>> {
+    let mut pts: Vec<(usize, f32, f32)> = points.iter().copied().filter(|p| p.0 < frames).collect();
+    pts.sort_by_key(|p| p.0);
+    pts.dedup_by_key(|p| p.0);
+    let (first, last) = (*pts.first()?, *pts.last()?);
+    Some(
+        (0..frames)
+            .map(|t| {
+                if t <= first.0 {
+                    return [first.1, first.2];
+                }
+                if t >= last.0 {
+                    return [last.1, last.2];
+                }
+                let k = pts.partition_point(|p| p.0 <= t);
+                let (a, b) = (pts[k - 1], pts[k]);
+                let w = (t - a.0) as f32 / (b.0 - a.0) as f32;
+                [a.1 + w * (b.1 - a.1), a.2 + w * (b.2 - a.2)]
+            })
+            .collect(),
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -247,6 +273,15 @@ mod tests {
         // Three times the source's whole length: the path outruns the walk.
         let far: Vec<[f32; 2]> = (0..120).map(|t| [0.0, 0.09 * t as f32]).collect();
         assert!(warp_onto_path(&rows, &far).unwrap().glide_frames > 70);
+    }
+
+    #[test]
+    fn sparse_points_become_a_dense_path() {
+        let d = dense_path(&[(8, 0.0, 0.8), (0, 0.0, 0.0), (4, 0.0, 0.4), (50, 9.0, 9.0)], 12).unwrap();
+        assert_eq!(d.len(), 12);
+        assert!((d[2][1] - 0.2).abs() < 1e-6 && (d[6][1] - 0.6).abs() < 1e-6);
+        assert_eq!(d[11], [0.0, 0.8]);
+        assert!(dense_path(&[(20, 1.0, 1.0)], 10).is_none());
     }
 
     #[test]
