@@ -102,3 +102,49 @@ fn inspect_reports_the_mapping_unit_and_axis() {
     assert!(!out.status.success(), "a two-joint chain is not a humanoid");
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot map skeleton"), "{}", String::from_utf8_lossy(&out.stderr));
 }
+
+/// A Reallusion CC-style rig (`CC_Base_Hip`, a `CC_Base_Pelvis` carrying the legs beside
+/// `CC_Base_Waist`, bone-local rest axes: the all-zero pose has the legs up) and a classic
+/// Biovision rig whose `LeftAnkle` ends in an End Site, hand-written, 3 frames: `inspect` maps
+/// them and says which rule placed each joint.
+#[test]
+fn inspect_says_which_rule_placed_each_joint() {
+    let cc = tmp("cc.bvh");
+    std::fs::write(&cc, CC_MINI).unwrap();
+    let out = motionlab(&["inspect", cc.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "decided by",
+        "rule",
+        "CC_Base_Hip",
+        "named as the pelvis; CC_Base_Pelvis carries only the legs, beside the spine",
+        "parent of the knee (named as thigh)",
+        "first frame: kept",
+        "geometry (up axis, facing, left/right) from source frame 0",
+    ] {
+        assert!(text.contains(needle), "missing {needle:?} in\n{text}");
+    }
+    let out = motionlab(&["inspect", cc.to_str().unwrap(), "--json"]);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["mapping"]["joints"][0]["source"], "CC_Base_Hip");
+    assert!(v["mapping"]["joints"][10]["rule"].as_str().unwrap().contains("child of the ankle"));
+    let out = motionlab(&["inspect", cc.to_str().unwrap(), "--first-frame", "skip"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("first frame: skipped (asked for)"));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("output: 2 frames"));
+
+    let bv = tmp("biovision.bvh");
+    std::fs::write(&bv, BIOVISION_MINI).unwrap();
+    let out = motionlab(&["inspect", bv.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("End Site of LeftAnkle (no toe joint)") && text.contains("End Site of RightAnkle"), "{text}");
+    assert!(text.contains("end site"), "{text}");
+}
+
+/// Character Creator naming; each joint's rest axes turned (legs by 180° about Z), so a real frame
+/// carries the bind rotations. Three frames, all of the same standing pose, Y up, centimetres.
+const CC_MINI: &str = include_str!("../../motion/tests/fixtures/cc_mini.bvh");
+/// Classic Biovision naming, no toe joints: the ankles end in an End Site at the toe.
+const BIOVISION_MINI: &str = include_str!("../../motion/tests/fixtures/biovision_mini.bvh");

@@ -52,6 +52,29 @@ pub enum JointSource {
     Joint(usize),
     /// `(1 - t)·P_a + t·P_b` of source joints `a`, `b`.
     Lerp { a: usize, b: usize, t: f32 },
+    /// A toe the source lacks, estimated from the foot's geometry: [`toe_estimate`] of the ankle
+    /// `ankle`, the hip line `left_hip` → `right_hip` and the source's up direction `up`, with a
+    /// toe bone of `length` source units.
+    Ahead { ankle: usize, left_hip: usize, right_hip: usize, up: Vec3, length: f32 },
+}
+
+/// Forward and downward parts of an estimated toe bone, as fractions of its length: the toe
+/// points where the figure faces, tilted 22.5° down (a foot standing flat, ankle above the ball).
+pub const TOE_AHEAD: (f32, f32) = (0.9239, 0.3827);
+
+/// Where a toe sits when the rig has none (nor an End Site on the foot): `length` ahead of the
+/// ankle, in the facing direction (perpendicular to the hip line, horizontal) and tilted down by
+/// [`TOE_AHEAD`]. Any units; `up` is the unit up direction in the same axes.
+pub fn toe_estimate(ankle: Vec3, left_hip: Vec3, right_hip: Vec3, up: Vec3, length: f32) -> Vec3 {
+    let across = sub(left_hip, right_hip);
+    let across = sub(across, scale(up, dot(across, up)));
+    let fwd = cross(across, up);
+    let n = norm(fwd);
+    if n <= 0.0 || !n.is_finite() {
+        return add(ankle, scale(up, -length));
+    }
+    let fwd = scale(fwd, 1.0 / n);
+    add(ankle, add(scale(fwd, length * TOE_AHEAD.0), scale(up, -length * TOE_AHEAD.1)))
 }
 
 /// Detected length unit of the source.
@@ -162,6 +185,23 @@ pub enum Decided {
     Geometry,
     /// Interpolated between two source joints.
     Interpolated,
+    /// The End Site of the joint above (a toe taken from the foot's End Site).
+    EndSite,
+    /// Estimated from the geometry of nearby joints (a toe ahead of the ankle), with a warning.
+    Estimated,
+}
+
+impl Decided {
+    pub fn name(self) -> &'static str {
+        match self {
+            Decided::Name => "name",
+            Decided::Hierarchy => "hierarchy",
+            Decided::Geometry => "geometry",
+            Decided::Interpolated => "interpolation",
+            Decided::EndSite => "end site",
+            Decided::Estimated => "estimate",
+        }
+    }
 }
 
 /// One row of the mapping report.
@@ -172,6 +212,9 @@ pub struct JointReport {
     /// The source joint name, or `interpolated (A, B, t)`.
     pub source: String,
     pub decided: Decided,
+    /// The rule that placed the joint, in words ("parent of the ankle", "End Site of LeftAnkle
+    /// (no toe joint)", "where the legs and the spine meet"...).
+    pub rule: String,
 }
 
 /// What [`map_skeleton`] decided, for people (`Display`) and programs (`Serialize`).
@@ -189,22 +232,22 @@ pub struct MappingReport {
     pub height_source_units: f32,
     /// Source joints not used (fingers, twist bones, props, end sites, dummies...).
     pub ignored: Vec<String>,
-    /// Frame 0 looks like a T-pose reference frame (arms horizontal): callers may skip it.
+    /// From [`map_skeleton`] alone: frame 0 looks like a T-pose reference frame (arms
+    /// horizontal). After a file import ([`crate::io::bvh::bvh_to_motion`]): whether the importer
+    /// skipped frame 0 as a reference frame (see `first_frame`).
     pub skip_first_frame: bool,
+    /// The source frame whose pose decided the geometry (up axis, facing, left/right, chest).
+    pub geometry_frame: usize,
+    /// What the importer did with frame 0 and why (empty from [`map_skeleton`] alone).
+    pub first_frame: String,
     pub warnings: Vec<String>,
 }
 
 impl fmt::Display for MappingReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "{:<16} {:<40} decided by", "joint", "source")?;
+        writeln!(f, "{:<16} {:<40} {:<14} rule", "joint", "source", "decided by")?;
         for r in &self.joints {
-            let how = match r.decided {
-                Decided::Name => "name",
-                Decided::Hierarchy => "hierarchy",
-                Decided::Geometry => "geometry",
-                Decided::Interpolated => "interpolation",
-            };
-            writeln!(f, "{:<16} {:<40} {}", r.joint, r.source, how)?;
+            writeln!(f, "{:<16} {:<40} {:<14} {}", r.joint, r.source, r.decided.name(), r.rule)?;
         }
         let unit = match self.unit {
             Unit::Arbitrary => format!("arbitrary ({:.4} source units per metre)", self.units_per_metre),
@@ -216,7 +259,10 @@ impl fmt::Display for MappingReport {
         if !self.ignored.is_empty() {
             writeln!(f, "ignored source joints ({}): {}", self.ignored.len(), self.ignored.join(", "))?;
         }
-        if self.skip_first_frame {
+        writeln!(f, "geometry (up axis, facing, left/right) from source frame {}", self.geometry_frame)?;
+        if !self.first_frame.is_empty() {
+            writeln!(f, "first frame: {}", self.first_frame)?;
+        } else if self.skip_first_frame {
             writeln!(f, "first frame: looks like a T-pose reference frame (skip_first_frame suggested)")?;
         }
         if self.warnings.is_empty() {
@@ -235,6 +281,7 @@ impl fmt::Display for MappingReport {
 pub struct RigMap {
     sources: [JointSource; NUM_JOINTS],
     decided: [Decided; NUM_JOINTS],
+    rules: Vec<String>,
     names: Vec<String>,
     /// Source axes to Y up (row-major, proper rotation).
     rot: [[f32; 3]; 3],
@@ -245,6 +292,8 @@ pub struct RigMap {
     height_units: f32,
     ignored: Vec<String>,
     skip_first_frame: bool,
+    geometry_frame: usize,
+    first_frame: String,
     warnings: Vec<String>,
 }
 
@@ -259,6 +308,9 @@ impl RigMap {
             let p = match self.sources[j] {
                 JointSource::Joint(i) => get(i),
                 JointSource::Lerp { a, b, t } => lerp(get(a), get(b), t),
+                JointSource::Ahead { ankle, left_hip, right_hip, up, length } => {
+                    toe_estimate(get(ankle), get(left_hip), get(right_hip), up, length)
+                }
             };
             let r = &self.rot;
             scale([dot(r[0], p), dot(r[1], p), dot(r[2], p)], self.to_metres)
@@ -304,8 +356,10 @@ impl RigMap {
                     JointSource::Lerp { a, b, t } => {
                         format!("interpolated ({}, {}, {:.3})", self.names[a], self.names[b], t)
                     }
+                    JointSource::Ahead { ankle, .. } => format!("ahead of {}", self.names[ankle]),
                 },
                 decided: self.decided[j],
+                rule: self.rules[j].clone(),
             })
             .collect();
         MappingReport {
@@ -317,8 +371,21 @@ impl RigMap {
             height_source_units: self.height_units,
             ignored: self.ignored.clone(),
             skip_first_frame: self.skip_first_frame,
+            geometry_frame: self.geometry_frame,
+            first_frame: self.first_frame.clone(),
             warnings: self.warnings.clone(),
         }
+    }
+
+    /// Records what an importer did with frame 0 (`skipped`, and why in `note`).
+    pub fn set_first_frame(&mut self, skipped: bool, note: impl Into<String>) {
+        self.skip_first_frame = skipped;
+        self.first_frame = note.into();
+    }
+
+    /// Adds a warning to the report.
+    pub fn warn(&mut self, w: impl Into<String>) {
+        self.warnings.push(w.into());
     }
 }
 
@@ -435,7 +502,8 @@ fn role_of(base: &str, sided: bool) -> Role {
         "neck" | "upperneck" | "neckupper" => Role::Neck,
         "head" => Role::Head,
         "collar" | "clavicle" | "collarbone" | "clav" | "shoulderblade" | "scapula" => Role::Collar,
-        "shoulder" => Role::Shoulder,
+        // "Shldr": Daz/Poser's upper arm (under "lCollar").
+        "shoulder" | "shldr" => Role::Shoulder,
         "upperarm" | "arm" | "humerus" | "uparm" | "bicep" | "armupper" => Role::UpperArm,
         "forearm" | "lowerarm" | "elbow" | "radius" | "ulna" | "lowarm" | "armlower" | "fore" => Role::ForeArm,
         "wrist" => Role::Wrist,
@@ -469,6 +537,11 @@ fn classify(name: &str) -> NameInfo {
             return NameInfo { side: None, role: Role::Unknown };
         }
         break;
+    }
+    // Reallusion CC's neck bones are "CC_Base_NeckTwist01" and "CC_Base_NeckTwist02": a twist
+    // word on the neck is still the neck (limb twist bones stay ignored).
+    if ws.iter().any(|w| w == "neck") && ws.iter().any(|w| w == "twist") && !ws.iter().any(|w| w == "site") {
+        return NameInfo { side: None, role: Role::Neck };
     }
     if ws.iter().any(|w| w == "site" || IGNORE_WORDS.contains(&w.as_str())) {
         return NameInfo { side: None, role: Role::Ignore };
@@ -536,6 +609,10 @@ struct Tree<'a> {
     depth: Vec<usize>,
     pos: &'a [Vec3],
     names: &'a [String],
+    /// Raw parents (before contraction).
+    parents: &'a [Option<usize>],
+    /// Pseudo-joints that are End Sites (never mapped, except a foot's as its toe).
+    end_site: Vec<bool>,
 }
 
 impl<'a> Tree<'a> {
@@ -584,8 +661,12 @@ impl<'a> Tree<'a> {
     }
 }
 
-fn build_tree<'a>(skel: &'a SourceSkeleton, pos: &'a [Vec3]) -> Result<Tree<'a>> {
+fn build_tree<'a>(skel: &'a SourceSkeleton, pos: &'a [Vec3], end_sites: &[bool]) -> Result<Tree<'a>> {
     let n = skel.names.len();
+    if !end_sites.is_empty() && end_sites.len() != n {
+        return Err(MotionError::Mapping(format!("{n} joint names but {} End Site flags", end_sites.len())));
+    }
+    let end_site: Vec<bool> = (0..n).map(|i| end_sites.get(i).copied().unwrap_or(false)).collect();
     if skel.parents.len() != n {
         return Err(MotionError::Mapping(format!("{} joint names but {} parents", n, skel.parents.len())));
     }
@@ -629,7 +710,12 @@ fn build_tree<'a>(skel: &'a SourceSkeleton, pos: &'a [Vec3]) -> Result<Tree<'a>>
             }
         }
     }
-    let info: Vec<NameInfo> = skel.names.iter().map(|s| classify(s)).collect();
+    let info: Vec<NameInfo> = skel
+        .names
+        .iter()
+        .zip(&end_site)
+        .map(|(s, &e)| if e { NameInfo { side: None, role: Role::Ignore } } else { classify(s) })
+        .collect();
     let eparent: Vec<Option<usize>> = (0..n)
         .map(|i| {
             let mut p = skel.parents[i];
@@ -651,7 +737,7 @@ fn build_tree<'a>(skel: &'a SourceSkeleton, pos: &'a [Vec3]) -> Result<Tree<'a>>
             echildren[p].push(i);
         }
     }
-    Ok(Tree { n, info, eparent, echildren, depth, pos, names: &skel.names })
+    Ok(Tree { n, info, eparent, echildren, depth, pos, names: &skel.names, parents: &skel.parents, end_site })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -685,12 +771,65 @@ struct Found {
     /// Whether the two legs/arms are already known to be [left, right] (from names).
     sided: bool,
     how_trunk: Decided,
+    /// Which rule chose the pelvis, in words.
+    pelvis_rule: String,
 }
 
 /// Map a source skeleton onto the 22 joints from its names, hierarchy and first frame
 /// (`first_frame_global[i]` = global position of joint `i`, source units and axes).
 pub fn map_skeleton(skel: &SourceSkeleton, first_frame_global: &[Vec3]) -> Result<RigMap> {
-    let tree = build_tree(skel, first_frame_global)?;
+    map_skeleton_frames(skel, &[], &[(0, first_frame_global)])
+}
+
+/// [`map_skeleton`] with what a file format knows beyond names and parents:
+/// - `end_sites[i]`: joint `i` is an End Site pseudo-joint (a BVH leaf marker), never mapped
+///   itself but taken as the toe of a foot that has no toe joint (empty: none);
+/// - `frames`: candidate frames `(source frame number, global positions)`, in order of
+///   preference. The first whose pose is an upright humanoid decides the geometry (up axis,
+///   facing, left/right, chest); a frame that is not (the all-zero pose of a rig with bone-local
+///   rest axes has the legs pointing up) is passed over with a warning. Names and hierarchy do not
+///   depend on the frame.
+pub fn map_skeleton_frames(skel: &SourceSkeleton, end_sites: &[bool], frames: &[(usize, &[Vec3])]) -> Result<RigMap> {
+    if frames.is_empty() {
+        return Err(MotionError::Mapping("no frame to decide the geometry from".into()));
+    }
+    let mut passed: Vec<String> = Vec::new();
+    let mut first_err = None;
+    for &(k, pos) in frames {
+        match map_one_frame(skel, pos, end_sites) {
+            Ok(mut m) => {
+                m.geometry_frame = k;
+                if !passed.is_empty() {
+                    let w = format!("{}; geometry (up axis, facing, left/right) decided from frame {k}", passed.join("; "));
+                    m.warnings.insert(0, w);
+                }
+                return Ok(m);
+            }
+            Err(e) => {
+                // Structural problems (cycles, bad indices, missing names) do not depend on the
+                // frame: only geometric refusals are worth another frame.
+                let msg = e.to_string();
+                let geometric = msg.contains("upright") || msg.contains("does not go down") || msg.contains("coincide") || msg.contains("below the pelvis") || msg.contains("zero length");
+                passed.push(format!("frame {k} is not an upright humanoid pose ({})", msg.trim_start_matches("cannot map skeleton: ")));
+                if first_err.is_none() {
+                    first_err = Some(e);
+                }
+                if !geometric {
+                    break;
+                }
+            }
+        }
+    }
+    let e = first_err.expect("at least one frame was tried");
+    if frames.len() > 1 && passed.len() > 1 {
+        let tried: Vec<String> = frames.iter().take(passed.len()).map(|f| f.0.to_string()).collect();
+        return Err(MotionError::Mapping(format!("{} (frames tried: {})", e.to_string().trim_start_matches("cannot map skeleton: "), tried.join(", "))));
+    }
+    Err(e)
+}
+
+fn map_one_frame(skel: &SourceSkeleton, first_frame_global: &[Vec3], end_sites: &[bool]) -> Result<RigMap> {
+    let tree = build_tree(skel, first_frame_global, end_sites)?;
     if tree.n == 0 {
         return Err(MotionError::Mapping("the skeleton has no joints".into()));
     }
@@ -787,14 +926,29 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
         legs.push(got.ok_or_else(|| first_err.unwrap_or_default())?);
     }
     let (leg_l, leg_r) = (legs[0].clone(), legs[1].clone());
-    // Pelvis: the deepest joint named as pelvis above both hips; else their common ancestor.
+    // Pelvis: the deepest joint named as pelvis above both hips and the head; else the common
+    // ancestor of the hips and the head. Reallusion CC and Daz rigs hang the legs on a "pelvis"
+    // beside the spine ("CC_Base_Hip" → "CC_Base_Pelvis" → thighs, "CC_Base_Hip" → "CC_Base_Waist"
+    // → spine): our pelvis is where the two meet.
     let lca = t.lca(leg_l.hip, leg_r.hip).ok_or("the two legs are in separate hierarchies")?;
-    let named: Vec<usize> = (0..t.n)
-        .filter(|&i| t.info[i].role == Role::Pelvis && t.is_ancestor(i, lca))
-        .collect();
-    let pelvis = match named.iter().max_by_key(|&&i| t.depth[i]) {
-        Some(&p) => p,
-        None => lca,
+    let above_head = |i: usize| heads.iter().any(|&h| h != i && t.is_ancestor(i, h));
+    let named_legs: Vec<usize> = (0..t.n).filter(|&i| t.info[i].role == Role::Pelvis && t.is_ancestor(i, lca)).collect();
+    let named: Vec<usize> = named_legs.iter().copied().filter(|&i| above_head(i)).collect();
+    let legs_pelvis = named_legs.iter().copied().max_by_key(|&i| t.depth[i]);
+    let (pelvis, pelvis_rule) = match named.iter().max_by_key(|&&i| t.depth[i]) {
+        Some(&p) if legs_pelvis == Some(p) => (p, "named as the pelvis, above both legs and the spine".to_string()),
+        Some(&p) => {
+            let lp = legs_pelvis.unwrap();
+            (p, format!("named as the pelvis; {} carries only the legs, beside the spine", t.name(lp)))
+        }
+        None => {
+            let meet = heads.iter().find_map(|&h| t.lca(lca, h).filter(|&m| m != h));
+            match meet {
+                Some(m) if m == lca => (m, "common ancestor of the two hips".to_string()),
+                Some(m) => (m, format!("where the legs ({}) and the spine meet", t.name(lca))),
+                None => (lca, "common ancestor of the two hips".to_string()),
+            }
+        }
     };
     let head = *heads
         .iter()
@@ -822,7 +976,7 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
     if leg_l.hip == leg_r.hip || arm_l.wrist == arm_r.wrist {
         return Err("left and right limbs share joints".into());
     }
-    Ok(Found { pelvis, legs: [leg_l, leg_r], arms: [arm_l, arm_r], head, sided: true, how_trunk: Decided::Name })
+    Ok(Found { pelvis, legs: [leg_l, leg_r], arms: [arm_l, arm_r], head, sided: true, how_trunk: Decided::Name, pelvis_rule })
 }
 
 fn leg_from_ankle(t: &Tree, ankle: usize, side: &str) -> std::result::Result<Leg, String> {
@@ -948,9 +1102,34 @@ fn by_structure(t: &Tree) -> std::result::Result<Found, String> {
         let l0 = leg_of(&legs[0]);
         let l1 = leg_of(&legs[1]);
         let _ = spine_root;
-        return Ok(Found { pelvis: hub, legs: [l0, l1], arms: [a0, a1], head, sided: false, how_trunk: Decided::Geometry });
+        let pelvis_rule = "the joint where two unbranched leg chains and the branching spine meet".to_string();
+        return Ok(Found { pelvis: hub, legs: [l0, l1], arms: [a0, a1], head, sided: false, how_trunk: Decided::Geometry, pelvis_rule });
     }
     Err("no joint where two leg chains (3 or more joints, unbranched) and a branching spine meet".into())
+}
+
+/// A role in words, for the mapping report.
+fn role_words(r: Role) -> &'static str {
+    match r {
+        Role::Unknown => "unknown",
+        Role::Ignore => "ignored",
+        Role::Root => "root",
+        Role::Pelvis => "pelvis",
+        Role::Spine => "spine",
+        Role::Neck => "neck",
+        Role::Head => "head",
+        Role::Collar => "collar",
+        Role::Shoulder => "shoulder",
+        Role::UpperArm => "upper arm",
+        Role::ForeArm => "forearm",
+        Role::Wrist => "wrist",
+        Role::Hand => "hand",
+        Role::Thigh => "thigh",
+        Role::Shin => "shin",
+        Role::Ankle => "ankle",
+        Role::Foot => "foot",
+        Role::Toe => "toe",
+    }
 }
 
 /// Reference spine fractions along pelvis → spine3: spine1, spine2.
@@ -1100,6 +1279,7 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
 
     let mut sources = [JointSource::Joint(f.pelvis); NUM_JOINTS];
     let mut decided = [Decided::Name; NUM_JOINTS];
+    let mut rules: Vec<String> = vec![String::new(); NUM_JOINTS];
     let how_of = |j: usize, fallback: Decided| -> Decided {
         if fallback == Decided::Geometry {
             Decided::Geometry
@@ -1109,23 +1289,43 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             Decided::Hierarchy
         }
     };
+    let named = |j: usize| -> String {
+        match t.info[j].role {
+            Role::Unknown | Role::Ignore => String::new(),
+            r => format!("named as {}", role_words(r)),
+        }
+    };
+    let with_name = |j: usize, rule: &str| -> String {
+        let n = named(j);
+        if n.is_empty() {
+            rule.to_string()
+        } else if rule.is_empty() {
+            n
+        } else {
+            format!("{rule} ({n})")
+        }
+    };
     let trunk_how = f.how_trunk;
-    let mut set = |k: usize, j: usize, how: Decided| {
+    let geo = trunk_how == Decided::Geometry;
+    let mut set = |k: usize, j: usize, how: Decided, rule: String| {
         sources[k] = JointSource::Joint(j);
         decided[k] = how_of(j, how);
+        rules[k] = rule;
     };
-    set(0, f.pelvis, trunk_how);
-    set(15, f.head, trunk_how);
-    set(9, chest, if trunk_how == Decided::Geometry { Decided::Geometry } else { Decided::Hierarchy });
+    set(0, f.pelvis, trunk_how, f.pelvis_rule.clone());
+    set(15, f.head, trunk_how, if geo { "end of the third branch at the top of the spine".into() } else { with_name(f.head, "") });
+    set(9, chest, if geo { Decided::Geometry } else { Decided::Hierarchy }, with_name(chest, "spine joint the arms hang from"));
     for (k, leg) in f.legs.iter().enumerate() {
-        set(1 + k, leg.hip, leg.how);
-        set(4 + k, leg.knee, leg.how);
-        set(7 + k, leg.ankle, if leg.how == Decided::Geometry { Decided::Geometry } else { Decided::Name });
+        let g = leg.how == Decided::Geometry;
+        set(1 + k, leg.hip, leg.how, if g { "first joint of a leg chain below the pelvis".into() } else { with_name(leg.hip, "parent of the knee") });
+        set(4 + k, leg.knee, leg.how, if g { "second joint of the leg chain".into() } else { with_name(leg.knee, "parent of the ankle") });
+        set(7 + k, leg.ankle, if g { Decided::Geometry } else { Decided::Name }, if g { "third joint of the leg chain".into() } else { with_name(leg.ankle, "") });
     }
     for (k, arm) in f.arms.iter().enumerate() {
-        set(16 + k, arm.shoulder, arm.how);
-        set(18 + k, arm.elbow, arm.how);
-        set(20 + k, arm.wrist, if arm.how == Decided::Geometry { Decided::Geometry } else { Decided::Name });
+        let g = arm.how == Decided::Geometry;
+        set(16 + k, arm.shoulder, arm.how, if g { "arm chain from the top of the spine".into() } else { with_name(arm.shoulder, "parent of the elbow") });
+        set(18 + k, arm.elbow, arm.how, if g { "arm chain from the top of the spine".into() } else { with_name(arm.elbow, "parent of the wrist") });
+        set(20 + k, arm.wrist, if g { Decided::Geometry } else { Decided::Name }, if g { "arm chain from the top of the spine".into() } else { with_name(arm.wrist, "") });
     }
     let (fr1, fr2) = ref_spine_fracs();
     let lerp_src = |a: usize, b: usize, t_: f32| JointSource::Lerp { a, b, t: t_ };
@@ -1135,16 +1335,21 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             sources[6] = lerp_src(f.pelvis, chest, fr2);
             decided[3] = Decided::Interpolated;
             decided[6] = Decided::Interpolated;
+            rules[3] = "no spine joint between pelvis and chest: reference fraction of pelvis → spine3".into();
+            rules[6] = rules[3].clone();
         }
         1 => {
             sources[3] = JointSource::Joint(mids[0]);
             decided[3] = how_of(mids[0], trunk_how);
+            rules[3] = with_name(mids[0], "first spine joint above the pelvis");
             sources[6] = lerp_src(mids[0], chest, 0.5);
             decided[6] = Decided::Interpolated;
+            rules[6] = "one spine joint between pelvis and chest: midpoint of spine1 → spine3".into();
         }
         n => {
             sources[3] = JointSource::Joint(mids[0]);
             decided[3] = how_of(mids[0], trunk_how);
+            rules[3] = with_name(mids[0], "first spine joint above the pelvis");
             // spine2: the intermediate joint whose arc position (spine1 → chest) is nearest the reference.
             let target = (fr2 - fr1) / (1.0 - fr1);
             let mut arc = vec![0.0f32];
@@ -1157,17 +1362,20 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             let best = (1..n).min_by(|&a, &b| (arc[a] / total - target).abs().total_cmp(&(arc[b] / total - target).abs())).unwrap();
             sources[6] = JointSource::Joint(mids[best]);
             decided[6] = how_of(mids[best], trunk_how);
+            rules[6] = with_name(mids[best], "spine joint nearest the reference spine2 height");
         }
     }
     match neck_list.first() {
         Some(&nk) => {
             sources[12] = JointSource::Joint(nk);
             decided[12] = how_of(nk, trunk_how);
+            rules[12] = with_name(nk, "first joint above spine3 towards the head");
         }
         None => {
             let (a, b) = (TARGET_LENGTHS[12], TARGET_LENGTHS[15]);
             sources[12] = lerp_src(chest, f.head, a / (a + b));
             decided[12] = Decided::Interpolated;
+            rules[12] = "no neck joint: reference fraction of spine3 → head".into();
             warnings.push("no neck joint: neck interpolated between spine3 and head".into());
         }
     }
@@ -1177,31 +1385,80 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             Some(c) if t.dist(c, ch) >= 0.25 * t.dist(arm.shoulder, ch) => {
                 sources[13 + k] = JointSource::Joint(c);
                 decided[13 + k] = how_of(c, arm.how);
+                rules[13 + k] = if arm.how == Decided::Geometry { "first joint of the arm chain".into() } else { with_name(c, "parent of the upper arm") };
             }
             Some(c) => {
                 // Collar joint at the spine (ASF clavicle start): the midpoint of the clavicle.
                 sources[13 + k] = lerp_src(c, arm.shoulder, 0.5);
                 decided[13 + k] = Decided::Interpolated;
+                rules[13 + k] = "collar joint sits at the spine: midpoint of the clavicle".into();
             }
             None => {
                 sources[13 + k] = lerp_src(ch, arm.shoulder, 0.5);
                 decided[13 + k] = Decided::Interpolated;
+                rules[13 + k] = "no collar joint: midpoint of spine3 → upper arm".into();
                 warnings.push(format!("no {} collar joint: interpolated between spine3 and the upper arm", ["left", "right"][k]));
             }
         }
     }
+    let upu_toes = upu;
+    let _ = &upu_toes;
     for (k, leg) in f.legs.iter().enumerate() {
-        match leg.toe {
-            Some(toe) => {
-                sources[10 + k] = JointSource::Joint(toe);
-                decided[10 + k] = how_of(toe, leg.how);
-            }
-            None => {
-                sources[10 + k] = JointSource::Joint(leg.ankle);
-                decided[10 + k] = Decided::Hierarchy;
-                warnings.push(format!("no {} toe joint: {} placed at the ankle", ["left", "right"][k], JOINT_NAMES[10 + k]));
-            }
+        let side = ["left", "right"][k];
+        if let Some(toe) = leg.toe {
+            sources[10 + k] = JointSource::Joint(toe);
+            decided[10 + k] = how_of(toe, leg.how);
+            rules[10 + k] = if leg.how == Decided::Geometry { "last joint of the leg chain".into() } else { with_name(toe, "child of the ankle") };
+            continue;
         }
+        // No toe joint: the ankle's End Site, where it lies where a toe can (ahead of the ankle,
+        // not pointing up, a plausible length); else an estimate ahead of the ankle.
+        let leg_len = t.dist(leg.hip, leg.knee) + t.dist(leg.knee, leg.ankle);
+        let shin = t.dist(leg.knee, leg.ankle);
+        let sites: Vec<usize> = (0..t.n).filter(|&c| t.end_site[c] && t.parents[c] == Some(leg.ankle)).collect();
+        let mut rejected = None;
+        let mut placed = false;
+        // The angle between the shin (knee → ankle) and the End Site's direction: about 90° for a
+        // flat foot, down to a few degrees fully pointed (dance, toe-off), up to ~120° flexed; an
+        // End Site that turns back up along the shin is no toe.
+        let shin_dir = sub(p(leg.ankle), p(leg.knee));
+        for &c in &sites {
+            let v = sub(p(c), p(leg.ankle));
+            let len = norm(v);
+            let bend = if len > 0.0 && norm(shin_dir) > 0.0 {
+                (dot(v, shin_dir) / (len * norm(shin_dir))).clamp(-1.0, 1.0).acos().to_degrees()
+            } else {
+                0.0
+            };
+            if len >= 0.1 * shin && len <= 0.6 * leg_len && bend <= 150.0 {
+                sources[10 + k] = JointSource::Joint(c);
+                decided[10 + k] = Decided::EndSite;
+                rules[10 + k] = format!("End Site of {} (no toe joint)", t.name(leg.ankle));
+                placed = true;
+                break;
+            }
+            rejected = Some(if len < 0.1 * shin {
+                format!("its End Site is {len:.3} units from it, too close for a toe")
+            } else if len > 0.6 * leg_len {
+                format!("its End Site is {len:.3} units from it, too far for a toe")
+            } else {
+                format!("its End Site makes {bend:.0}° with the shin, not where a toe is")
+            });
+        }
+        if placed {
+            continue;
+        }
+        let (hl, hr) = (f.legs[0].hip, f.legs[1].hip);
+        let ref_leg = TARGET_LENGTHS[4 + k] + TARGET_LENGTHS[7 + k];
+        let length = TARGET_LENGTHS[10 + k] * leg_len / ref_leg;
+        sources[10 + k] = JointSource::Ahead { ankle: leg.ankle, left_hip: hl, right_hip: hr, up: upu_toes, length };
+        decided[10 + k] = Decided::Estimated;
+        let why = match &rejected {
+            Some(r) => format!("no toe joint under {} and {r}", t.name(leg.ankle)),
+            None => format!("no toe joint or End Site under {}", t.name(leg.ankle)),
+        };
+        rules[10 + k] = format!("{why}: {length:.3} units ahead of the ankle, facing from the hip line, 22.5° down");
+        warnings.push(format!("{side} foot: {why}; {} estimated ahead of the ankle", JOINT_NAMES[10 + k]));
     }
     // --- Units from standing height (legs + spine, pose-independent bone lengths).
     let ref_chain = 0.5 * (TARGET_LENGTHS[4] + TARGET_LENGTHS[7] + TARGET_LENGTHS[5] + TARGET_LENGTHS[8])
@@ -1245,12 +1502,15 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         .flat_map(|s| match *s {
             JointSource::Joint(i) => vec![i],
             JointSource::Lerp { a, b, .. } => vec![a, b],
+            JointSource::Ahead { ankle, .. } => vec![ankle],
         })
         .collect();
-    let ignored: Vec<String> = (0..t.n).filter(|i| !used.contains(i)).map(|i| t.names[i].clone()).collect();
+    let ignored: Vec<String> =
+        (0..t.n).filter(|&i| !used.contains(&i) && !t.end_site[i]).map(|i| t.names[i].clone()).collect();
     Ok(RigMap {
         sources,
         decided,
+        rules,
         names: t.names.to_vec(),
         rot: up.to_y_up(),
         to_metres,
@@ -1259,6 +1519,8 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         height_units,
         ignored,
         skip_first_frame: tpose,
+        geometry_frame: 0,
+        first_frame: String::new(),
         warnings,
     })
 }
@@ -1308,6 +1570,25 @@ mod tests {
             ("LeftToeBase", Some(Left), Toe),
             ("RightAnkle", Some(Right), Ankle),
             ("l_wrist", Some(Left), Wrist),
+            // Reallusion Character Creator.
+            ("CC_Base_Hip", None, Pelvis),
+            ("CC_Base_Pelvis", None, Pelvis),
+            ("CC_Base_Waist", None, Spine),
+            ("CC_Base_Spine02", None, Spine),
+            ("CC_Base_NeckTwist01", None, Neck),
+            ("CC_Base_L_Thigh", Some(Left), Thigh),
+            ("CC_Base_R_Calf", Some(Right), Shin),
+            ("CC_Base_L_ToeBase", Some(Left), Toe),
+            ("CC_Base_L_Upperarm", Some(Left), UpperArm),
+            ("CC_Base_R_Forearm", Some(Right), ForeArm),
+            ("CC_Base_L_ThighTwist01", None, Ignore),
+            ("CC_Base_L_KneeShareBone", None, Ignore),
+            ("CC_Base_BoneRoot", None, Root),
+            // Daz / Poser.
+            ("lShldr", Some(Left), Shoulder),
+            ("rFoot", Some(Right), Foot),
+            ("abdomen2", None, Spine),
+            ("End Site of lFoot", None, Ignore),
         ];
         for &(n, s, r) in cases {
             assert_eq!(info(n), (s, r), "{n}");

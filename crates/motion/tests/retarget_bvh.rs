@@ -199,6 +199,7 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
         let row_of = |at_: At| voc.joints.iter().position(|j| j.2 == at_ && !j.0.starts_with("ik_"));
         let pose: Pose = std::array::from_fn(|j| match voc.expected[j] {
             At::Lerp(x, y, t) => lerp(p[row_of(At::J(x)).unwrap()], p[row_of(At::J(y)).unwrap()], t),
+            At::Ahead(a) => toe_ahead(p[row_of(At::J(a)).unwrap()], p[row_of(At::J(1)).unwrap()], p[row_of(At::J(2)).unwrap()], a),
             e => p[row_of(e).unwrap_or_else(|| panic!("{}: no source joint at {e:?}", voc.name))],
         });
         expected.push(pose);

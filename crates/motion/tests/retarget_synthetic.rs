@@ -59,7 +59,7 @@ fn every_vocabulary_and_variant_maps_within_1mm() {
                     failures.push(format!("{} / {}: {} mapped to {}, expected {n}", voc.name, v.label, JOINT_NAMES[j], rep.joints[j].source));
                 }
             }
-            let interp = (0..NUM_JOINTS).filter(|&j| !matches!(voc.expected[j], At::J(k) if k == j)).count();
+            let interp = (0..NUM_JOINTS).filter(|&j| !matches!(voc.expected[j], At::J(k) if k == j) && !matches!(voc.expected[j], At::Ahead(_))).count();
             let got_interp = rep.joints.iter().filter(|r| r.decided == Decided::Interpolated).count();
             // Joints placed at another source joint (no toes) are not interpolations.
             let placed = (0..NUM_JOINTS).filter(|&j| matches!(voc.expected[j], At::J(k) if k != j)).count();

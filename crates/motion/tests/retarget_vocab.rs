@@ -18,6 +18,15 @@ pub enum At {
     Off(usize, Vec3),
     /// Our joint j dropped to the floor (y = 0): dummy roots.
     Floor(usize),
+    /// Expected only: a toe the rig lacks, estimated ahead of ankle j (`retarget::toe_estimate`
+    /// with the reference toe length, Y up).
+    Ahead(usize),
+}
+
+/// The importer's estimate of a missing toe for a reference-sized figure.
+pub fn toe_ahead(ankle: Vec3, left_hip: Vec3, right_hip: Vec3, ankle_joint: usize) -> Vec3 {
+    let toe = if ankle_joint == 7 { 10 } else { 11 };
+    motion::retarget::toe_estimate(ankle, left_hip, right_hip, [0.0, 1.0, 0.0], motion::skeleton::TARGET_LENGTHS[toe])
 }
 
 pub fn at(pose: &Pose, a: At) -> Vec3 {
@@ -26,6 +35,7 @@ pub fn at(pose: &Pose, a: At) -> Vec3 {
         At::Lerp(a, b, t) => lerp(pose[a], pose[b], t),
         At::Off(j, o) => add(pose[j], o),
         At::Floor(j) => [pose[j][0], 0.0, pose[j][2]],
+        At::Ahead(j) => toe_ahead(pose[j], pose[1], pose[2], j),
     }
 }
 
@@ -215,8 +225,9 @@ pub fn vocabularies() -> Vec<Vocab> {
         let mut expected = ident();
         expected[3] = At::Lerp(0, 9, a / (a + b + c));
         expected[6] = At::Lerp(0, 9, (a + b) / (a + b + c));
-        expected[10] = At::J(7);
-        expected[11] = At::J(8);
+        // No toe joints (and no End Sites in these fixtures that could be toes): estimated ahead.
+        expected[10] = At::Ahead(7);
+        expected[11] = At::Ahead(8);
         out.push(Vocab { name: "Biovision (no toes, one chest)", joints, expected, names: vec![(16, "LeftUpArm"), (7, "LeftFoot")] });
     }
 

@@ -17,7 +17,7 @@
 use crate::error::{MotionError, Result};
 use crate::quat::{add, lerp, Quat, Vec3};
 use crate::resample::{resample_times, resampled_len, MAX_UPSAMPLE};
-use crate::retarget::{map_skeleton, MappingReport, RigMap, SourceSkeleton};
+use crate::retarget::{map_skeleton_frames, MappingReport, RigMap, SourceSkeleton};
 use crate::{JointMotion, FPS};
 
 const FORMAT: &str = "BVH";
@@ -521,6 +521,144 @@ impl Bvh {
             parents: self.joints.iter().map(|j| j.parent).collect(),
         }
     }
+
+    /// The hierarchy with every End Site as a pseudo-joint after the joints (named
+    /// `End Site of NAME`, child of its joint), and the flags telling which entries are End Sites,
+    /// for [`crate::retarget::map_skeleton_frames`]. Positions in this layout come from
+    /// [`Bvh::forward_kinematics_with_end_sites`].
+    pub fn source_skeleton_with_end_sites(&self) -> (SourceSkeleton, Vec<bool>) {
+        let mut skel = self.source_skeleton();
+        let mut flags = vec![false; self.joints.len()];
+        for (i, j) in self.joints.iter().enumerate() {
+            if j.end_site.is_some() {
+                skel.names.push(format!("End Site of {}", j.name));
+                skel.parents.push(Some(i));
+                flags.push(true);
+            }
+        }
+        (skel, flags)
+    }
+
+    /// [`Bvh::forward_kinematics`] followed by the global position of every End Site (in joint
+    /// order), the layout of [`Bvh::source_skeleton_with_end_sites`].
+    pub fn forward_kinematics_with_end_sites(&self, local_rot: &[Quat], local_trans: &[Vec3]) -> Vec<Vec3> {
+        let n = self.joints.len();
+        let mut grot: Vec<Quat> = Vec::with_capacity(n);
+        let mut gpos: Vec<Vec3> = Vec::with_capacity(n + n / 4);
+        for (i, j) in self.joints.iter().enumerate() {
+            match j.parent {
+                None => {
+                    grot.push(local_rot[i]);
+                    gpos.push(local_trans[i]);
+                }
+                Some(p) => {
+                    gpos.push(add(gpos[p], grot[p].rotate(local_trans[i])));
+                    grot.push(grot[p].mul(local_rot[i]));
+                }
+            }
+        }
+        for (i, j) in self.joints.iter().enumerate() {
+            if let Some(site) = j.end_site {
+                gpos.push(add(gpos[i], grot[i].rotate(site)));
+            }
+        }
+        gpos
+    }
+
+    /// Global positions of joints and End Sites at `frame` (see
+    /// [`Bvh::forward_kinematics_with_end_sites`]). Panics if `frame >= self.frames`.
+    pub fn positions_with_end_sites(&self, frame: usize) -> Vec<Vec3> {
+        let (r, t) = self.local_transforms(frame);
+        self.forward_kinematics_with_end_sites(&r, &t)
+    }
+
+    /// [`Bvh::interpolated_positions`] with the End Sites appended.
+    pub fn interpolated_positions_with_end_sites(&self, i0: usize, i1: usize, w: f32) -> Vec<Vec3> {
+        let (r0, t0) = self.local_transforms(i0);
+        if i0 == i1 || w <= 0.0 {
+            return self.forward_kinematics_with_end_sites(&r0, &t0);
+        }
+        let (r1, t1) = self.local_transforms(i1);
+        let r: Vec<Quat> = r0.iter().zip(&r1).map(|(a, b)| a.slerp(*b, w)).collect();
+        let t: Vec<Vec3> = t0.iter().zip(&t1).map(|(a, b)| lerp(*a, *b, w)).collect();
+        self.forward_kinematics_with_end_sites(&r, &t)
+    }
+
+    /// Whether every rotation channel of `frame` is zero (within 0.001°): the rig's rest pose,
+    /// its OFFSETs alone. Panics if `frame >= self.frames`.
+    pub fn is_rest_frame(&self, frame: usize) -> bool {
+        let values = self.frame(frame);
+        let mut k = 0;
+        for j in &self.joints {
+            for c in &j.channels {
+                if c.is_rotation() && values[k].abs() > 1e-3 {
+                    return false;
+                }
+                k += 1;
+            }
+        }
+        true
+    }
+}
+
+/// What to do with a BVH file's frame 0.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum FirstFrame {
+    /// Skip it only when it is clearly a reference frame: the rig's rest pose (every rotation
+    /// channel zero, the root's included) that does not continue into frame 1 (see
+    /// [`first_frame_check`]). Every other frame 0 is kept, T-pose or not.
+    #[default]
+    Auto,
+    /// Always keep it.
+    Keep,
+    /// Always skip it (a file known to start with a reference pose).
+    Skip,
+}
+
+/// What [`first_frame_check`] found about frame 0.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FirstFrameCheck {
+    /// Every rotation channel of frame 0 is zero.
+    pub rest_pose: bool,
+    /// Largest change of a joint's position relative to the root from frame 0 to frame 1,
+    /// source units.
+    pub jump: f32,
+    /// Largest such change between consecutive later frames (frames 1 to 31).
+    pub later_max_step: f32,
+    /// Size of the figure in frame 1 (largest joint distance from the root), source units.
+    pub size: f32,
+    /// Frame 0 does not continue into frame 1: `jump > 4 × later_max_step` and `jump > 5 %` of
+    /// the figure's size.
+    pub discontinuous: bool,
+}
+
+impl FirstFrameCheck {
+    /// A reference frame to skip automatically.
+    pub fn is_reference(&self) -> bool {
+        self.rest_pose && self.discontinuous
+    }
+}
+
+/// Checks frame 0 for a reference (rest) pose that does not belong to the motion. `None` for
+/// files of fewer than 3 frames (too short to tell continuity).
+pub fn first_frame_check(bvh: &Bvh) -> Option<FirstFrameCheck> {
+    if bvh.frames < 3 {
+        return None;
+    }
+    let last = bvh.frames.min(32);
+    let rel: Vec<Vec<Vec3>> = (0..last)
+        .map(|f| {
+            let g = bvh.global_positions(f);
+            let r = g[0];
+            g.iter().map(|p| crate::quat::sub(*p, r)).collect()
+        })
+        .collect();
+    let step = |a: &[Vec3], b: &[Vec3]| a.iter().zip(b).map(|(x, y)| crate::quat::norm(crate::quat::sub(*x, *y))).fold(0.0f32, f32::max);
+    let jump = step(&rel[0], &rel[1]);
+    let later_max_step = (2..last).map(|f| step(&rel[f - 1], &rel[f])).fold(0.0f32, f32::max);
+    let size = rel[1].iter().map(|p| crate::quat::norm(*p)).fold(0.0f32, f32::max);
+    let discontinuous = jump > 4.0 * later_max_step && jump > 0.05 * size;
+    Some(FirstFrameCheck { rest_pose: bvh.is_rest_frame(0), jump, later_max_step, size, discontinuous })
 }
 
 /// Imports a BVH file as a 22-joint motion at 20 fps (metres, Y up).
@@ -535,18 +673,60 @@ pub fn import_bvh_with_report(text: &str) -> Result<(JointMotion, MappingReport)
     Ok((m, map.report()))
 }
 
-/// A parsed BVH as a 22-joint motion at 20 fps: the skeleton is mapped from frame 0 (skipped when
-/// it is a T-pose reference frame), local rotations are slerped and local translations lerped to
-/// the 20 fps sample times, then forward kinematics gives global positions, which the mapping
-/// turns into our 22 joints. Root translation on several joints (Bandai-Namco's `joint_Root` and
-/// `Hips`) composes through the hierarchy.
+/// A parsed BVH as a 22-joint motion at 20 fps, frame 0 handled by [`FirstFrame::Auto`]: see
+/// [`bvh_to_motion_with`].
 pub fn bvh_to_motion(bvh: &Bvh) -> Result<(JointMotion, RigMap)> {
+    bvh_to_motion_with(bvh, FirstFrame::Auto)
+}
+
+/// A parsed BVH as a 22-joint motion at 20 fps: frame 0 is kept or skipped as `first` says; the
+/// skeleton (End Sites included, a foot's End Site being its toe where the rig has none) is
+/// mapped with the geometry of the first kept frame whose pose is an upright humanoid (frames at
+/// a quarter, half and three quarters of the clip are the next candidates: the all-zero pose of
+/// a rig with bone-local rest axes is not one); local rotations are slerped and local
+/// translations lerped to the 20 fps sample times, then forward kinematics gives global
+/// positions, which the mapping turns into our 22 joints. Root translation on several joints
+/// (Bandai-Namco's `joint_Root` and `Hips`) composes through the hierarchy. The report says what
+/// was done with frame 0 and which frame decided the geometry.
+pub fn bvh_to_motion_with(bvh: &Bvh, first: FirstFrame) -> Result<(JointMotion, RigMap)> {
     if bvh.frames == 0 {
         return Err(MotionError::TooShort { frames: 0, min: 1 });
     }
-    let skel = bvh.source_skeleton();
-    let map = map_skeleton(&skel, &bvh.global_positions(0))?;
-    let start = usize::from(map.report().skip_first_frame && bvh.frames > 1);
+    let check = first_frame_check(bvh);
+    let skip = match first {
+        FirstFrame::Keep => false,
+        FirstFrame::Skip => bvh.frames > 1,
+        FirstFrame::Auto => check.as_ref().is_some_and(|c| c.is_reference()),
+    };
+    let start = usize::from(skip);
+    let (skel, end_sites) = bvh.source_skeleton_with_end_sites();
+    let n = bvh.frames;
+    let mut cand: Vec<usize> = vec![start, start + (n - start) / 4, start + (n - start) / 2, start + 3 * (n - start) / 4];
+    cand.dedup();
+    cand.retain(|&f| f < n);
+    let frames: Vec<Vec<Vec3>> = cand.iter().map(|&f| bvh.positions_with_end_sites(f)).collect();
+    let refs: Vec<(usize, &[Vec3])> = cand.iter().zip(&frames).map(|(&f, p)| (f, p.as_slice())).collect();
+    let mut map = map_skeleton_frames(&skel, &end_sites, &refs)?;
+    let tpose_like = map.report().skip_first_frame && map.report().geometry_frame == 0;
+    let note = match (first, &check) {
+        (FirstFrame::Skip, _) if skip => "skipped (asked for)".to_string(),
+        (FirstFrame::Skip, _) => "kept: the file has a single frame".to_string(),
+        (FirstFrame::Keep, _) => "kept (asked for)".to_string(),
+        (FirstFrame::Auto, None) => "kept (fewer than 3 frames: continuity cannot be told)".to_string(),
+        (FirstFrame::Auto, Some(c)) if skip => format!(
+            "skipped: a reference frame (every rotation channel zero, the rig's rest pose) that does not continue into frame 1 (a jump of {:.3} units against at most {:.3} between later frames)",
+            c.jump, c.later_max_step
+        ),
+        (FirstFrame::Auto, Some(c)) if c.rest_pose => format!(
+            "kept: every rotation channel is zero (the rig's rest pose) but it continues into frame 1 (a jump of {:.3} units, later frames up to {:.3})",
+            c.jump, c.later_max_step
+        ),
+        (FirstFrame::Auto, Some(_)) if tpose_like => {
+            "kept: looks like a T-pose (arms horizontal) but is a motion frame, not the rig's rest pose (skip it explicitly if it is a reference)".to_string()
+        }
+        (FirstFrame::Auto, Some(_)) => "kept (a motion frame)".to_string(),
+    };
+    map.set_first_frame(skip, note);
     let src_fps = snapped_fps(bvh.frame_time);
     if resampled_len(bvh.frames - start, src_fps, FPS).is_none() {
         return Err(MotionError::invalid(
@@ -560,7 +740,7 @@ pub fn bvh_to_motion(bvh: &Bvh) -> Result<(JointMotion, RigMap)> {
     let plan = resample_times(bvh.frames - start, src_fps, FPS);
     let mut poses = Vec::with_capacity(plan.len());
     for (k, &(i0, i1, w)) in plan.iter().enumerate() {
-        let global = bvh.interpolated_positions(start + i0, start + i1, w);
+        let global = bvh.interpolated_positions_with_end_sites(start + i0, start + i1, w);
         let pose = map.try_apply(&global)?;
         if pose.iter().flatten().any(|v| !v.is_finite()) {
             return Err(MotionError::invalid(
