@@ -620,10 +620,11 @@ pub enum FirstFrame {
 pub struct FirstFrameCheck {
     /// Every rotation channel of frame 0 is zero.
     pub rest_pose: bool,
-    /// Largest change of a joint's position relative to the root from frame 0 to frame 1,
-    /// source units.
+    /// How far frame 0 lies from the path of frames 1 and 2 extrapolated back
+    /// (`|P0 − (2·P1 − P2)|`, largest over the joints, positions relative to the root), source
+    /// units: small for a frame of the motion, large for a pose that does not belong to it.
     pub jump: f32,
-    /// Largest such change between consecutive later frames (frames 1 to 31).
+    /// The same measure for the later frames (`|Pk − (2·Pk+1 − Pk+2)|`, k = 1 … 29), largest.
     pub later_max_step: f32,
     /// Size of the figure in frame 1 (largest joint distance from the root), source units.
     pub size: f32,
@@ -645,18 +646,27 @@ pub fn first_frame_check(bvh: &Bvh) -> Option<FirstFrameCheck> {
     if bvh.frames < 3 {
         return None;
     }
+    use crate::quat::{norm, sub};
     let last = bvh.frames.min(32);
     let rel: Vec<Vec<Vec3>> = (0..last)
         .map(|f| {
             let g = bvh.global_positions(f);
             let r = g[0];
-            g.iter().map(|p| crate::quat::sub(*p, r)).collect()
+            g.iter().map(|p| sub(*p, r)).collect()
         })
         .collect();
-    let step = |a: &[Vec3], b: &[Vec3]| a.iter().zip(b).map(|(x, y)| crate::quat::norm(crate::quat::sub(*x, *y))).fold(0.0f32, f32::max);
-    let jump = step(&rel[0], &rel[1]);
-    let later_max_step = (2..last).map(|f| step(&rel[f - 1], &rel[f])).fold(0.0f32, f32::max);
-    let size = rel[1].iter().map(|p| crate::quat::norm(*p)).fold(0.0f32, f32::max);
+    // Departure of frame k from the path of frames k+1, k+2 extrapolated back.
+    let departure = |k: usize| {
+        (0..rel[k].len())
+            .map(|j| {
+                let pred = sub(crate::quat::scale(rel[k + 1][j], 2.0), rel[k + 2][j]);
+                norm(sub(rel[k][j], pred))
+            })
+            .fold(0.0f32, f32::max)
+    };
+    let jump = departure(0);
+    let later_max_step = (1..last.saturating_sub(2)).map(departure).fold(0.0f32, f32::max);
+    let size = rel[1].iter().map(|p| norm(*p)).fold(0.0f32, f32::max);
     let discontinuous = jump > 4.0 * later_max_step && jump > 0.05 * size;
     Some(FirstFrameCheck { rest_pose: bvh.is_rest_frame(0), jump, later_max_step, size, discontinuous })
 }
@@ -714,11 +724,11 @@ pub fn bvh_to_motion_with(bvh: &Bvh, first: FirstFrame) -> Result<(JointMotion, 
         (FirstFrame::Keep, _) => "kept (asked for)".to_string(),
         (FirstFrame::Auto, None) => "kept (fewer than 3 frames: continuity cannot be told)".to_string(),
         (FirstFrame::Auto, Some(c)) if skip => format!(
-            "skipped: a reference frame (every rotation channel zero, the rig's rest pose) that does not continue into frame 1 (a jump of {:.3} units against at most {:.3} between later frames)",
+            "skipped: a reference frame (every rotation channel zero, the rig's rest pose) that does not continue into frame 1 ({:.3} units off the path of frames 1-2, later frames at most {:.3})",
             c.jump, c.later_max_step
         ),
         (FirstFrame::Auto, Some(c)) if c.rest_pose => format!(
-            "kept: every rotation channel is zero (the rig's rest pose) but it continues into frame 1 (a jump of {:.3} units, later frames up to {:.3})",
+            "kept: every rotation channel is zero (the rig's rest pose) but it continues into frame 1 ({:.3} units off the path of frames 1-2, later frames up to {:.3})",
             c.jump, c.later_max_step
         ),
         (FirstFrame::Auto, Some(_)) if tpose_like => {
