@@ -14,6 +14,7 @@ pub mod mirror;
 pub mod quat;
 pub mod resample;
 pub mod retarget;
+pub mod rigid;
 pub mod skeleton;
 
 pub use error::{MotionError, Result};

@@ -138,17 +138,25 @@ fn twist_reference(j: usize, p: &Pose, g_parent: Quat) -> (Vec3, Vec3, f32) {
 }
 
 /// The rig: rest offsets (metres, parent frame) of every joint.
-struct Rig {
-    offsets: [Vec3; NUM_JOINTS],
+pub(crate) struct Rig {
+    pub(crate) offsets: [Vec3; NUM_JOINTS],
 }
 
-/// Rest offsets from the motion's own bone lengths and branching geometry.
+/// Rest offsets from the motion's own bone lengths (median over frames, finite lengths only)
+/// and branching geometry (mean over frames).
 fn build_rig(poses: &[Pose]) -> Rig {
     let mut lengths = TARGET_LENGTHS;
     if !poses.is_empty() {
+        let mut v: Vec<f32> = Vec::with_capacity(poses.len());
         for (j, len) in lengths.iter_mut().enumerate().skip(1) {
-            let sum: f64 = poses.iter().map(|p| norm(sub(p[j], p[PARENTS[j]])) as f64).sum();
-            *len = (sum / poses.len() as f64) as f32;
+            v.clear();
+            v.extend(poses.iter().map(|p| norm(sub(p[j], p[PARENTS[j]]))).filter(|x| x.is_finite()));
+            if v.is_empty() {
+                continue;
+            }
+            v.sort_by(f32::total_cmp);
+            let n = v.len();
+            *len = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
         }
     }
     let mut offsets: [Vec3; NUM_JOINTS] = std::array::from_fn(|j| scale(RAW_OFFSETS[j], lengths[j]));
@@ -175,7 +183,7 @@ fn build_rig(poses: &[Pose]) -> Rig {
 
 /// Global joint rotations of one frame (BVH sense: joint `j`'s rotation turns its children's
 /// offsets), aiming each bone from the reconstructed parent position at the observed child.
-fn solve_frame(rig: &Rig, p: &Pose, prev: Option<&([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])>) -> [Quat; NUM_JOINTS] {
+fn solve_frame(rig: &Rig, p: &Pose, prev: Option<&([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])>) -> ([Quat; NUM_JOINTS], Pose) {
     let mut g = [Quat::IDENTITY; NUM_JOINTS];
     let mut r: Pose = [[0.0; 3]; NUM_JOINTS]; // reconstructed positions
     r[0] = p[0];
@@ -217,7 +225,33 @@ fn solve_frame(rig: &Rig, p: &Pose, prev: Option<&([Quat; NUM_JOINTS], [Quat; NU
             }
         };
     }
-    g
+    (g, r)
+}
+
+/// A motion solved onto its rig: per frame the local rotations (root included: `local[0]` is the
+/// root's global rotation) and the rig's joint positions (forward kinematics of those rotations
+/// from the observed pelvis), which is what a written BVH file reproduces.
+pub(crate) struct Solved {
+    pub(crate) rig: Rig,
+    pub(crate) locals: Vec<[Quat; NUM_JOINTS]>,
+    pub(crate) fitted: Vec<Pose>,
+}
+
+/// Builds the rig of `poses` and solves every frame onto it (see the module documentation).
+pub(crate) fn solve_motion(poses: &[Pose]) -> Solved {
+    let rig = build_rig(poses);
+    let mut locals = Vec::with_capacity(poses.len());
+    let mut fitted = Vec::with_capacity(poses.len());
+    let mut prev: Option<([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])> = None;
+    for p in poses {
+        let (g, r) = solve_frame(&rig, p, prev.as_ref());
+        let l: [Quat; NUM_JOINTS] =
+            std::array::from_fn(|j| if j == 0 { g[0] } else { g[PARENTS[j]].inv().mul(g[j]).normalized() });
+        locals.push(l);
+        fitted.push(r);
+        prev = Some((g, l));
+    }
+    Solved { rig, locals, fitted }
 }
 
 /// Row-major f64 matrix of a quaternion.
@@ -320,18 +354,14 @@ fn num(out: &mut String, v: f64, decimals: usize) {
 }
 
 /// Writes `m` as a BVH rig (see the module documentation for the layout).
+///
+/// The file holds exactly the rigid motion [`crate::rigid::fit_rigid`] returns for `m` (same rig,
+/// same rotations): re-importing it gives that fitted motion back, within float rounding.
 pub fn export_bvh(m: &JointMotion) -> String {
-    let rig = build_rig(&m.poses);
+    let solved = solve_motion(&m.poses);
+    let rig = solved.rig;
     // Local rotations per frame (f64 matrices), root included.
-    let mut locals: Vec<[[[f64; 3]; 3]; NUM_JOINTS]> = Vec::with_capacity(m.poses.len());
-    let mut prev: Option<([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])> = None;
-    for p in &m.poses {
-        let g = solve_frame(&rig, p, prev.as_ref());
-        let l: [Quat; NUM_JOINTS] =
-            std::array::from_fn(|j| if j == 0 { g[0] } else { g[PARENTS[j]].inv().mul(g[j]).normalized() });
-        locals.push(std::array::from_fn(|j| mat64(l[j])));
-        prev = Some((g, l));
-    }
+    let locals: Vec<[[[f64; 3]; 3]; NUM_JOINTS]> = solved.locals.iter().map(|l| std::array::from_fn(|j| mat64(l[j]))).collect();
     // Channel order per joint: ZXY unless it comes within 30° of gimbal lock.
     let orders: [[usize; 3]; NUM_JOINTS] = std::array::from_fn(|j| {
         let worst = |o: [usize; 3]| locals.iter().map(|l| middle_sin(&l[j], o).abs()).fold(0.0f64, f64::max);
@@ -413,13 +443,13 @@ pub fn export_bvh(m: &JointMotion) -> String {
     out.push('\n');
 
     let mut prev_angles: [Option<[f64; 3]>; NUM_JOINTS] = [None; NUM_JOINTS];
-    for (t, p) in m.poses.iter().enumerate() {
+    for t in 0..m.poses.len() {
         for (n, &j) in DFS.iter().enumerate() {
             if n > 0 {
                 out.push(' ');
             }
             if j == 0 {
-                for v in p[0] {
+                for v in solved.fitted[t][0] {
                     num(&mut out, (v * UNITS_PER_METRE) as f64, 5);
                     out.push(' ');
                 }
