@@ -1,7 +1,8 @@
 //! `motionlab inspect FILE.bvh`: what the importer makes of a BVH file — the rig mapping (source
 //! joint to our joint, or "interpolated", and the rule that placed each joint), detected unit and
 //! up axis, the frame that decided the geometry, what was done with frame 0, frame time, frame
-//! count, duration and warnings — without writing anything.
+//! count, duration and warnings, and how far the imported motion is from its rigid fit (the
+//! motion an exported BVH holds, `motion::rigid::fit_rigid`) — without writing anything.
 
 use std::path::PathBuf;
 
@@ -44,6 +45,9 @@ pub fn run(a: InspectArgs) -> Result<()> {
     let (motion, map) = bvh_to_motion_with(&bvh, first).with_context(|| format!("{}", a.file.display()))?;
     let report = map.report();
     let duration = bvh.frames as f64 * bvh.frame_time as f64;
+    let fit = motion::rigid::fit_rigid(&motion);
+    let groups = fit.residual.groups();
+    let spread_mm = motion::rigid::bone_length_spread(&motion).iter().cloned().fold(0.0f32, f32::max) * 1000.0;
     if a.json {
         let v = serde_json::json!({
             "file": a.file.display().to_string(),
@@ -55,6 +59,10 @@ pub fn run(a: InspectArgs) -> Result<()> {
             "duration_s": duration,
             "output_frames_20fps": motion.len(),
             "mapping": report,
+            "bone_length_sd_max_mm": spread_mm,
+            "rigid_fit_residual_mm": groups.iter().map(|(g, mean, worst)| serde_json::json!({
+                "group": g, "mean": mean * 1000.0, "worst": worst * 1000.0,
+            })).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -67,5 +75,10 @@ pub fn run(a: InspectArgs) -> Result<()> {
     println!("output: {} frames at {} fps ({:.3} s)", motion.len(), motion.fps, motion.duration_s());
     println!();
     print!("{report}");
+    println!("bone lengths: largest standard deviation over frames {spread_mm:.2} mm");
+    println!("rigid fit residual (what an exported BVH holds against these positions):");
+    for (g, mean, worst) in groups {
+        println!("  {g:<22} mean {:>7.2} mm, worst {:>7.2} mm", mean * 1000.0, worst * 1000.0);
+    }
     Ok(())
 }

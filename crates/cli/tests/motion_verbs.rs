@@ -95,6 +95,7 @@ fn inspect_reports_the_mapping_unit_and_axis() {
     assert!(text.contains("interpolated (Spine, Chest, 0.500)"), "{text}");
     assert!(text.contains("unit: cm") && text.contains("up axis: +Y"), "{text}");
     assert!(text.contains("frames: 213") && text.contains("ignored source joints (1): joint_Root"), "{text}");
+    assert!(text.contains("rigid fit residual") && text.contains("elbows and wrists"), "{text}");
 
     let chain = tmp("chain.bvh");
     std::fs::write(&chain, "HIERARCHY\nROOT A\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n JOINT B\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.033333\n0 0 0 0 0 0\n").unwrap();
@@ -130,6 +131,7 @@ fn inspect_says_which_rule_placed_each_joint() {
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["mapping"]["joints"][0]["source"], "CC_Base_Hip");
     assert!(v["mapping"]["joints"][10]["rule"].as_str().unwrap().contains("child of the ankle"));
+    assert_eq!(v["rigid_fit_residual_mm"].as_array().unwrap().len(), 4);
     let out = motionlab(&["inspect", cc.to_str().unwrap(), "--first-frame", "skip"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("first frame: skipped (asked for)"));
     assert!(String::from_utf8_lossy(&out.stdout).contains("output: 2 frames"));

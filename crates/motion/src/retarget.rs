@@ -26,6 +26,17 @@
 //!    to the facing direction (from the feet).
 //! 4. The unit comes from the figure's standing height estimated from pose-independent bone
 //!    lengths (legs plus spine), the up axis from the feet-to-head direction (snapped to ±X/±Y/±Z).
+//! 5. The pelvis is the deepest joint named as the pelvis above both legs *and* the head, else
+//!    the joint where legs and spine meet: Reallusion CC (`CC_Base_Hip` → `CC_Base_Pelvis` →
+//!    thighs beside `CC_Base_Hip` → `CC_Base_Waist` → spine) and Daz (`hip` → `pelvis`) map to
+//!    the hip joint, the leg-only "pelvis" is listed as ignored.
+//! 6. Geometry is decided by a real frame: [`map_skeleton_frames`] takes candidate frames and uses
+//!    the first whose pose is an upright humanoid (the all-zero pose of a rig with bone-local rest
+//!    axes has the legs pointing up and is passed over, with a warning).
+//! 7. A foot without a toe joint takes its End Site as the toe (BVH End Sites travel as flagged
+//!    pseudo-joints), unless that End Site turns back up along the shin or has an implausible
+//!    length; without a usable one the toe is estimated ahead of the ankle ([`toe_estimate`]),
+//!    with a warning. The report says, per joint, which rule placed it.
 //!
 //! This module knows nothing of file formats: the BVH and ASF/AMC readers build a
 //! [`SourceSkeleton`] and global positions and call [`map_skeleton`].
