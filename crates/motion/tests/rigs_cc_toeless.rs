@@ -148,6 +148,7 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
         .collect();
     let mut order = Vec::new();
     let mut text = String::from("HIERARCHY\n");
+    #[allow(clippy::too_many_arguments)]
     fn emit(
         k: usize,
         d: usize,

@@ -443,18 +443,18 @@ pub fn export_bvh(m: &JointMotion) -> String {
     out.push('\n');
 
     let mut prev_angles: [Option<[f64; 3]>; NUM_JOINTS] = [None; NUM_JOINTS];
-    for t in 0..m.poses.len() {
+    for (local, fitted) in locals.iter().zip(&solved.fitted) {
         for (n, &j) in DFS.iter().enumerate() {
             if n > 0 {
                 out.push(' ');
             }
             if j == 0 {
-                for v in solved.fitted[t][0] {
+                for v in fitted[0] {
                     num(&mut out, (v * UNITS_PER_METRE) as f64, 5);
                     out.push(' ');
                 }
             }
-            let e = continuous_degrees(euler_from_mat(&locals[t][j], orders[j]), prev_angles[j]);
+            let e = continuous_degrees(euler_from_mat(&local[j], orders[j]), prev_angles[j]);
             prev_angles[j] = Some(e);
             for (a, v) in e.iter().enumerate() {
                 if a > 0 {
