@@ -15,6 +15,7 @@ pub mod pathwarp;
 pub mod quat;
 pub mod resample;
 pub mod retarget;
+pub mod rigid;
 pub mod skeleton;
 
 pub use error::{MotionError, Result};
