@@ -74,12 +74,13 @@ pub struct GenerateArgs {
     /// locking, which never moves a hinted knee, ankle or toe).
     #[arg(long)]
     pub no_foot_lock: bool,
-    /// How a sketched pelvis path is followed (trajectory and text-trajectory tasks with pelvis
-    /// points only): `model` generates with the path as the hint (projected onto it unless
-    /// --no-hint-projection); `warp` generates a walk from the text ("a person walks" without
-    /// one) and carries its own gait along the path by arc length (motion::pathwarp), so it
-    /// steps instead of gliding.
-    #[arg(long, default_value = "model", value_parser = ["model", "warp"])]
+    /// How a pelvis path is followed (trajectory and text-trajectory tasks): `model` generates
+    /// with the path as the hint (projected onto it unless --no-hint-projection); `warp`
+    /// generates from the text alone ("a person walks" without one) and carries that motion's
+    /// own gait along the path by arc length (motion::pathwarp), so it steps instead of gliding;
+    /// `auto` (the default) warps when the hint holds pelvis points only and the hint is
+    /// projected, which is where the warp measured better (RESULTS.md "Sketched paths").
+    #[arg(long, default_value = "auto", value_parser = ["auto", "model", "warp"])]
     pub path_mode: String,
     /// Checkpoint directory written by `motionlab train`, or a web model directory
     /// (`motionlab export-web`) [default: the shipped web/models/default].
@@ -160,7 +161,14 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         foot_lock: !a.no_foot_lock,
     };
     let t0 = std::time::Instant::now();
-    let rows = if a.path_mode == "warp" {
+    let pelvis_path = matches!(task, Task::Trajectory | Task::TextTrajectory)
+        && req.hint_points.as_ref().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p.joint == 0));
+    let warp = match a.path_mode.as_str() {
+        "warp" => true,
+        "auto" => pelvis_path && req.hint_projection,
+        _ => false,
+    };
+    let rows = if warp {
         warp_generate(&g, task, req, &a)?
     } else {
         g.generate(task, &req, &mut |_, _| true)?
@@ -168,7 +176,8 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let secs = t0.elapsed().as_secs_f64();
     let m = JointMotion::new(FPS, recover_joints(&rows));
     save_motion(&m, &a.out)?;
-    println!("{task}: {} frames, {} steps, seed {}, {:.2} s -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
+    let how = if warp { ", path followed by warping a generated walk (--path-mode model: by the model)" } else { "" };
+    println!("{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
     Ok(())
 }
 
