@@ -23,5 +23,5 @@ pub use config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, 
 pub use error::{MftError, Result};
 pub use flow::{flow_loss, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch, LossWeight};
 pub use model::{Mft, MftInput, Stream};
-pub use sampler::{sample, sample_corrected, Correction, Guidance, SampleRequest, StackMode, VelocityModel};
+pub use sampler::{sample, sample_corrected, Correction, Guidance, Pass, SampleRequest, Sampler, StackMode, VelocityModel};
 pub use style::{StyleEncoder, StyleEncoderConfig};

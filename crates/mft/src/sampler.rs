@@ -134,11 +134,59 @@ pub fn initial_noise(seed: u64, batch: usize, frames: usize, dim: usize, device:
 }
 
 /// Which conditions a pass sees.
-#[derive(Clone, Copy)]
-struct Pass<'a> {
-    instruction: &'a Tensor,
-    with_source: bool,
-    with_conditions: bool,
+#[derive(Clone, Debug)]
+pub struct Pass {
+    pub instruction: Tensor,
+    /// The pass sees the source stream.
+    pub with_source: bool,
+    /// The pass sees text, hint and style.
+    pub with_conditions: bool,
+}
+
+/// The guidance passes of a request, in the order [`Guidance::combine`] reads them: `[C]`,
+/// `[∅ | C]` (eq. 7) or `[∅,∅ | S,∅ | S,C]` (eq. 8).
+pub fn passes(req: &SampleRequest) -> Result<Vec<Pass>> {
+    let bad = |what: &'static str, message: String| MftError::Input { what, message };
+    let uncond = || {
+        req.uncond_instruction
+            .clone()
+            .ok_or_else(|| bad("uncond_instruction", "guidance needs the unconditional instruction".into()))
+    };
+    Ok(match req.guidance {
+        Guidance::None => vec![Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true }],
+        Guidance::Generation { .. } => vec![
+            Pass { instruction: uncond()?, with_source: false, with_conditions: false },
+            Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true },
+        ],
+        Guidance::Editing { .. } => {
+            if req.source.is_none() {
+                return Err(bad("source", "editing guidance needs a source motion".into()));
+            }
+            let s_instr = req
+                .source_instruction
+                .clone()
+                .ok_or_else(|| bad("source_instruction", "editing guidance needs the reconstruction instruction".into()))?;
+            vec![
+                Pass { instruction: uncond()?, with_source: false, with_conditions: false },
+                Pass { instruction: s_instr, with_source: true, with_conditions: false },
+                Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true },
+            ]
+        }
+    })
+}
+
+impl Guidance {
+    /// Combines the velocities of [`passes`] (same order) into the guided velocity.
+    pub fn combine(&self, v: &[Tensor]) -> Result<Tensor> {
+        if v.len() != self.passes() {
+            return Err(MftError::Input { what: "guidance", message: format!("{} pass velocities for {} passes", v.len(), self.passes()) });
+        }
+        match *self {
+            Guidance::None => Ok(v[0].clone()),
+            Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c),
+            Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c),
+        }
+    }
 }
 
 fn zero_mask(m: &Tensor) -> Result<Tensor> {
@@ -159,55 +207,39 @@ fn stack_stream(s: &Option<(Tensor, Tensor)>, present: &[bool]) -> Result<Option
     Ok(Some((Tensor::cat(&xs, 0)?, Tensor::cat(&ms, 0)?)))
 }
 
-/// Velocity of every pass at state `x` (B, T, C) and flow time `sigma`, one tensor per pass.
-fn pass_velocities<M: VelocityModel + ?Sized>(
-    model: &M,
-    req: &SampleRequest,
-    passes: &[Pass],
-    x: &Tensor,
-    target_mask: &Tensor,
-    sigma: f64,
-) -> Result<Vec<Tensor>> {
+/// The model input of one pass alone, with only the streams it sees ([`StackMode::PerPass`]).
+fn pass_input(req: &SampleRequest, p: &Pass, x: &Tensor, target_mask: &Tensor, sigma: f64) -> Result<MftInput> {
+    Ok(MftInput {
+        target: x.clone(),
+        target_mask: target_mask.clone(),
+        sigma: Tensor::full(sigma as f32, x.dim(0)?, x.device())?,
+        instruction: p.instruction.clone(),
+        source: if p.with_source { req.source.clone() } else { None },
+        text: if p.with_conditions { req.text.clone() } else { None },
+        hint: if p.with_conditions { req.hint.clone() } else { None },
+        style: if p.with_conditions { req.style.clone() } else { None },
+    })
+}
+
+/// All passes stacked along the batch ([`StackMode::Masked`]): pass i is rows `i·B..(i+1)·B`.
+fn stacked_input(req: &SampleRequest, passes: &[Pass], x: &Tensor, target_mask: &Tensor, sigma: f64) -> Result<MftInput> {
+    let np = passes.len();
     let b = x.dim(0)?;
-    let dev = x.device();
-    match req.stack {
-        StackMode::PerPass => passes
-            .iter()
-            .map(|p| {
-                let input = MftInput {
-                    target: x.clone(),
-                    target_mask: target_mask.clone(),
-                    sigma: Tensor::full(sigma as f32, b, dev)?,
-                    instruction: p.instruction.clone(),
-                    source: if p.with_source { req.source.clone() } else { None },
-                    text: if p.with_conditions { req.text.clone() } else { None },
-                    hint: if p.with_conditions { req.hint.clone() } else { None },
-                    style: if p.with_conditions { req.style.clone() } else { None },
-                };
-                model.velocity(&input)
-            })
-            .collect(),
-        StackMode::Masked => {
-            let np = passes.len();
-            let xs: Vec<&Tensor> = (0..np).map(|_| x).collect();
-            let tm: Vec<&Tensor> = (0..np).map(|_| target_mask).collect();
-            let instr: Vec<&Tensor> = passes.iter().map(|p| p.instruction).collect();
-            let src: Vec<bool> = passes.iter().map(|p| p.with_source).collect();
-            let cond: Vec<bool> = passes.iter().map(|p| p.with_conditions).collect();
-            let input = MftInput {
-                target: Tensor::cat(&xs, 0)?,
-                target_mask: Tensor::cat(&tm, 0)?,
-                sigma: Tensor::full(sigma as f32, np * b, dev)?,
-                instruction: Tensor::cat(&instr, 0)?,
-                source: stack_stream(&req.source, &src)?,
-                text: stack_stream(&req.text, &cond)?,
-                hint: stack_stream(&req.hint, &cond)?,
-                style: stack_stream(&req.style, &cond)?,
-            };
-            let v = model.velocity(&input)?;
-            (0..np).map(|i| Ok(v.narrow(0, i * b, b)?)).collect()
-        }
-    }
+    let xs: Vec<&Tensor> = (0..np).map(|_| x).collect();
+    let tm: Vec<&Tensor> = (0..np).map(|_| target_mask).collect();
+    let instr: Vec<&Tensor> = passes.iter().map(|p| &p.instruction).collect();
+    let src: Vec<bool> = passes.iter().map(|p| p.with_source).collect();
+    let cond: Vec<bool> = passes.iter().map(|p| p.with_conditions).collect();
+    Ok(MftInput {
+        target: Tensor::cat(&xs, 0)?,
+        target_mask: Tensor::cat(&tm, 0)?,
+        sigma: Tensor::full(sigma as f32, np * b, x.device())?,
+        instruction: Tensor::cat(&instr, 0)?,
+        source: stack_stream(&req.source, &src)?,
+        text: stack_stream(&req.text, &cond)?,
+        hint: stack_stream(&req.hint, &cond)?,
+        style: stack_stream(&req.style, &cond)?,
+    })
 }
 
 /// A correction of the denoised estimate, applied after every Euler step's guidance: gets
@@ -233,74 +265,174 @@ pub fn sample_corrected<M: VelocityModel + ?Sized>(
     on_step: &mut dyn FnMut(usize, usize) -> bool,
     mut correct: Option<&mut Correction<'_>>,
 ) -> Result<Tensor> {
-    let bad = |what: &'static str, message: String| MftError::Input { what, message };
-    if req.steps == 0 || req.steps > 10_000 {
-        return Err(bad("steps", format!("{} steps; 1 to 10000 allowed", req.steps)));
-    }
-    if req.frames == 0 || req.frames > 100_000 {
-        return Err(bad("frames", format!("{} frames; 1 to 100000 allowed", req.frames)));
-    }
-    if req.instruction.rank() != 2 {
-        return Err(MftError::Shape { what: "instruction", expected: "(B, instruction_dim)".into(), got: format!("{:?}", req.instruction.dims()) });
-    }
-    let b = req.instruction.dim(0)?;
-    let dev = req.instruction.device().clone();
-    let target_mask = match &req.target_mask {
-        Some(m) => m.clone(),
-        None => Tensor::ones((b, req.frames), DType::F32, &dev)?,
-    };
-    let uncond = || {
-        req.uncond_instruction
-            .as_ref()
-            .ok_or_else(|| bad("uncond_instruction", "guidance needs the unconditional instruction".into()))
-    };
-    let passes: Vec<Pass> = match req.guidance {
-        Guidance::None => vec![Pass { instruction: &req.instruction, with_source: true, with_conditions: true }],
-        Guidance::Generation { .. } => vec![
-            Pass { instruction: uncond()?, with_source: false, with_conditions: false },
-            Pass { instruction: &req.instruction, with_source: true, with_conditions: true },
-        ],
-        Guidance::Editing { .. } => {
-            if req.source.is_none() {
-                return Err(bad("source", "editing guidance needs a source motion".into()));
-            }
-            let s_instr = req
-                .source_instruction
-                .as_ref()
-                .ok_or_else(|| bad("source_instruction", "editing guidance needs the reconstruction instruction".into()))?;
-            vec![
-                Pass { instruction: uncond()?, with_source: false, with_conditions: false },
-                Pass { instruction: s_instr, with_source: true, with_conditions: false },
-                Pass { instruction: &req.instruction, with_source: true, with_conditions: true },
-            ]
+    let mut s = Sampler::new(req.clone(), model.feature_dim())?;
+    let n = s.steps();
+    while !s.is_done() {
+        s.step(model, correct.as_deref_mut())?;
+        let i = s.done();
+        if !on_step(i, n) && i < n {
+            return Err(MftError::Cancelled { step: i, steps: n });
         }
-    };
-    let mut x = initial_noise(req.seed, b, req.frames, model.feature_dim(), &dev)?;
-    let n = req.steps;
-    let dt = 1.0 / n as f64;
-    for i in 0..n {
-        let sigma = 1.0 - i as f64 * dt;
-        let v = pass_velocities(model, req, &passes, &x, &target_mask, sigma)?;
-        let v = match req.guidance {
-            Guidance::None => v[0].clone(),
-            Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c)?,
-            Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c)?,
+    }
+    Ok(s.into_sample())
+}
+
+/// The stepwise Euler/CFG sampler: owns the request's passes, the state `x` and the step index.
+/// [`Sampler::step`] runs the model on every pass (stacked or one by one, [`StackMode`]),
+/// combines them ([`Guidance::combine`]) and takes one scheduler step
+/// ([`Sampler::advance`]) with an optional per-step [`Correction`]. A runtime that evaluates the
+/// model elsewhere (the GPU) builds the same input with [`Sampler::stacked_input`] and hands its
+/// velocities to [`Sampler::advance_with`].
+pub struct Sampler {
+    req: SampleRequest,
+    passes: Vec<Pass>,
+    target_mask: Tensor,
+    x: Tensor,
+    done: usize,
+}
+
+impl Sampler {
+    /// Checks the request and draws its seeded initial noise (B, frames, `feature_dim`).
+    pub fn new(req: SampleRequest, feature_dim: usize) -> Result<Sampler> {
+        let b = Self::check(&req)?;
+        let x = initial_noise(req.seed, b, req.frames, feature_dim, req.instruction.device())?;
+        Self::with_noise(req, x)
+    }
+
+    /// A sampler starting from the given noise (B, frames, C) instead of the seeded one.
+    pub fn with_noise(req: SampleRequest, x: Tensor) -> Result<Sampler> {
+        let b = Self::check(&req)?;
+        if x.rank() != 3 || x.dim(0)? != b || x.dim(1)? != req.frames {
+            return Err(MftError::Shape { what: "initial noise", expected: format!("({b}, {}, C)", req.frames), got: format!("{:?}", x.dims()) });
+        }
+        let target_mask = match &req.target_mask {
+            Some(m) => m.clone(),
+            None => Tensor::ones((b, req.frames), DType::F32, x.device())?,
         };
-        let v = match correct.as_mut() {
+        let passes = passes(&req)?;
+        Ok(Sampler { req, passes, target_mask, x, done: 0 })
+    }
+
+    fn check(req: &SampleRequest) -> Result<usize> {
+        let bad = |what: &'static str, message: String| MftError::Input { what, message };
+        if req.steps == 0 || req.steps > 10_000 {
+            return Err(bad("steps", format!("{} steps; 1 to 10000 allowed", req.steps)));
+        }
+        if req.frames == 0 || req.frames > 100_000 {
+            return Err(bad("frames", format!("{} frames; 1 to 100000 allowed", req.frames)));
+        }
+        if req.instruction.rank() != 2 {
+            return Err(MftError::Shape { what: "instruction", expected: "(B, instruction_dim)".into(), got: format!("{:?}", req.instruction.dims()) });
+        }
+        Ok(req.instruction.dim(0)?)
+    }
+
+    pub fn request(&self) -> &SampleRequest {
+        &self.req
+    }
+    /// The guidance passes of every step.
+    pub fn passes(&self) -> &[Pass] {
+        &self.passes
+    }
+    pub fn target_mask(&self) -> &Tensor {
+        &self.target_mask
+    }
+    /// Steps in all.
+    pub fn steps(&self) -> usize {
+        self.req.steps
+    }
+    /// Steps done.
+    pub fn done(&self) -> usize {
+        self.done
+    }
+    pub fn is_done(&self) -> bool {
+        self.done >= self.req.steps
+    }
+    /// Flow time σ of the next step (1 at the start, 0 when done).
+    pub fn sigma(&self) -> f64 {
+        1.0 - self.done as f64 * (1.0 / self.req.steps as f64)
+    }
+    /// The current state (B, frames, C); the sample at σ = 0 once done.
+    pub fn x(&self) -> &Tensor {
+        &self.x
+    }
+    pub fn into_sample(self) -> Tensor {
+        self.x
+    }
+
+    /// The model input of the next step with every pass stacked along the batch (pass i is rows
+    /// `i·B..(i+1)·B`; a condition a pass lacks is present with a zero mask).
+    pub fn stacked_input(&self) -> Result<MftInput> {
+        stacked_input(&self.req, &self.passes, &self.x, &self.target_mask, self.sigma())
+    }
+
+    /// Velocity of every pass at the current state, one tensor per pass.
+    pub fn pass_velocities<M: VelocityModel + ?Sized>(&self, model: &M) -> Result<Vec<Tensor>> {
+        let sigma = self.sigma();
+        match self.req.stack {
+            StackMode::PerPass => self
+                .passes
+                .iter()
+                .map(|p| model.velocity(&pass_input(&self.req, p, &self.x, &self.target_mask, sigma)?))
+                .collect(),
+            StackMode::Masked => {
+                let b = self.x.dim(0)?;
+                let v = model.velocity(&self.stacked_input()?)?;
+                (0..self.passes.len()).map(|i| Ok(v.narrow(0, i * b, b)?)).collect()
+            }
+        }
+    }
+
+    /// One Euler step with `model`; returns true when the last step is done.
+    pub fn step<M: VelocityModel + ?Sized>(&mut self, model: &M, correct: Option<&mut Correction<'_>>) -> Result<bool> {
+        if self.is_done() {
+            return Ok(true);
+        }
+        let v = self.pass_velocities(model)?;
+        self.advance_with(&v, correct)?;
+        Ok(self.is_done())
+    }
+
+    /// The scheduler step from the pass velocities (one tensor per pass, or the stacked
+    /// velocity of [`Sampler::stacked_input`] split by pass): guidance, then
+    /// [`Sampler::advance`].
+    pub fn advance_with(&mut self, pass_velocities: &[Tensor], correct: Option<&mut Correction<'_>>) -> Result<()> {
+        let v = self.req.guidance.combine(pass_velocities)?;
+        self.advance(&v, correct)
+    }
+
+    /// The scheduler step from the guided velocity `v`: `x ← x − Δσ·v`, or with a correction of
+    /// the denoised estimate `x̂₀ = x − σ·v`, `x ← x − Δσ·(x − c(x̂₀))/σ`.
+    pub fn advance(&mut self, v: &Tensor, correct: Option<&mut Correction<'_>>) -> Result<()> {
+        if self.is_done() {
+            return Err(MftError::Input { what: "step", message: format!("all {} steps are done", self.req.steps) });
+        }
+        let sigma = self.sigma();
+        let dt = 1.0 / self.req.steps as f64;
+        let v = match correct {
             Some(c) => {
-                let x0 = (&x - (&v * sigma)?)?;
+                let x0 = (&self.x - (v * sigma)?)?;
                 let x0 = c(&x0, sigma)?;
-                if x0.dims() != x.dims() {
-                    return Err(MftError::Shape { what: "corrected estimate", expected: format!("{:?}", x.dims()), got: format!("{:?}", x0.dims()) });
+                if x0.dims() != self.x.dims() {
+                    return Err(MftError::Shape { what: "corrected estimate", expected: format!("{:?}", self.x.dims()), got: format!("{:?}", x0.dims()) });
                 }
-                ((&x - x0)? / sigma)?
+                ((&self.x - x0)? / sigma)?
             }
-            None => v,
+            None => v.clone(),
         };
-        x = (x - (v * dt)?)?;
-        if !on_step(i + 1, n) && i + 1 < n {
-            return Err(MftError::Cancelled { step: i + 1, steps: n });
-        }
+        self.x = (&self.x - (v * dt)?)?;
+        self.done += 1;
+        Ok(())
     }
-    Ok(x)
+
+    /// Replaces the state with a finished sample computed elsewhere (a whole-loop runtime), so
+    /// the sampler reads as done.
+    pub fn complete_with(&mut self, x: Tensor) -> Result<()> {
+        if x.dims() != self.x.dims() {
+            return Err(MftError::Shape { what: "sample", expected: format!("{:?}", self.x.dims()), got: format!("{:?}", x.dims()) });
+        }
+        self.x = x.to_device(self.x.device())?;
+        self.done = self.req.steps;
+        Ok(())
+    }
 }
