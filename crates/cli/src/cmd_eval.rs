@@ -10,14 +10,15 @@ use data::dataset::PreparedSet;
 use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
 use eval::bench::{self, BenchInputs, BenchOptions};
 use eval::EvalSet;
-use train::generate::Generator;
+use generation::Model;
 use text::EmbeddingCache;
 
 /// Train the evaluator (motion encoder + text head, style and content classifiers) on the
 /// train split of a prepared set and report its quality on the test split.
 #[derive(Args, Debug)]
 pub struct TrainEvalArgs {
-    /// Prepared data directory (`motionlab prepare`); its text_cache.safetensors is read.
+    /// Prepared data directory (`motionlab prepare`); its text_cache.safetensors is read (and
+    /// built first when missing).
     #[arg(long, default_value = "data-prepared")]
     pub data: PathBuf,
     /// Output directory (evaluator.safetensors, evaluator.json).
@@ -46,8 +47,8 @@ pub struct TrainEvalArgs {
 fn open(data: &Path) -> Result<(EvalSet, EmbeddingCache)> {
     let prepared = PreparedSet::open(data).with_context(|| format!("cannot open prepared data {}", data.display()))?;
     let set = EvalSet::from_prepared(&prepared).context("building the evaluation set")?;
-    let path = data.join(crate::cmd_train::TEXT_CACHE);
-    let cache = EmbeddingCache::load(&path).with_context(|| format!("{} (run `motionlab train` once to build it)", path.display()))?;
+    // Built with the default text encoder when `motionlab train` has not built it yet.
+    let cache = crate::cmd_train::text_cache(data, &prepared.texts(), None)?;
     Ok((set, cache))
 }
 
@@ -129,7 +130,7 @@ pub struct EvalArgs {
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
-    let gen = Generator::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
+    let gen = Model::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
     let ev = Evaluator::load(&a.evaluator).with_context(|| format!("--evaluator {}", a.evaluator.display()))?;
     let (set, cache) = open(&a.data)?;
     if ev.config.data_hash != set.data_hash {

@@ -8,7 +8,7 @@ use data::task::Task;
 use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
-use train::generate::{parse_guidance, parse_hint_json, parse_keyframes, Generator, Request, MAX_FRAMES};
+use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, Request, MAX_FRAMES};
 
 use crate::cmd_motion::{load_motion, save_motion};
 
@@ -93,7 +93,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
     }
     let checkpoint = a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
-    let g = Generator::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
+    let g = Model::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
 
     let source_rows = match &a.source {
         Some(p) => {
@@ -151,6 +151,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         seed: a.seed,
         hint_projection: !a.no_hint_projection,
         foot_lock: !a.no_foot_lock,
+        ..Default::default()
     };
     let t0 = std::time::Instant::now();
     let rows = g.generate(task, &req, &mut |_, _| true)?;

@@ -10,12 +10,12 @@ use data::curriculum::CurriculumConfig;
 use data::dataset::PreparedSet;
 use data::task::Task;
 use mft::MftConfig;
-use text::{EmbeddingCache, TextEncoder};
+use text::EmbeddingCache;
 use train::set::TrainSet;
 use train::trainer::{train, TrainOptions};
 
 /// File name of the text embedding cache inside the data directory.
-pub const TEXT_CACHE: &str = "text_cache.safetensors";
+pub use data::dataset::TEXT_CACHE;
 
 /// glibc malloc settings that stop large tensors being returned to the OS every step
 /// (TOOLCHAIN §12: 15-20 % faster training steps).
@@ -156,22 +156,9 @@ pub fn resolve_config(spec: &str) -> Result<(MftConfig, Option<String>)> {
 /// Loads the data directory's text cache, building it when missing or incomplete.
 pub fn text_cache(data: &Path, texts: &[String], encoder_dir: Option<&Path>) -> Result<EmbeddingCache> {
     let path = data.join(TEXT_CACHE);
-    if path.exists() {
-        let cache = EmbeddingCache::load(&path).with_context(|| format!("{}", path.display()))?;
-        let missing = texts.iter().filter(|t| !cache.contains(t)).count();
-        if missing == 0 {
-            return Ok(cache);
-        }
-        eprintln!("text cache {} lacks {missing} of {} strings: rebuilding", path.display(), texts.len());
-    }
     let dir = encoder_dir.map(Path::to_path_buf).unwrap_or_else(text::weights::default_dir);
-    let encoder = TextEncoder::load(&dir)
-        .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder` first)", dir.display()))?;
-    eprintln!("encoding {} strings into {}", texts.len(), path.display());
-    let t0 = std::time::Instant::now();
-    let cache = EmbeddingCache::build(&encoder, texts, &path, |_, _| {}).with_context(|| format!("building {}", path.display()))?;
-    eprintln!("text cache built in {:.1} s", t0.elapsed().as_secs_f64());
-    Ok(cache)
+    EmbeddingCache::load_or_build(&path, texts, &dir, &mut |m| eprintln!("{m}"))
+        .with_context(|| format!("text cache {} (the text encoder is read from {}; run `motionlab text-encoder` first)", path.display(), dir.display()))
 }
 
 /// Loads the style encoder (`--style-encoder`, or the checkpoint's own on `--resume`), fills

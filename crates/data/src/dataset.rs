@@ -686,3 +686,32 @@ fn safetensors_bytes(tensors: &[TensorSpec<'_>]) -> Result<Vec<u8>> {
     info.insert("format".to_string(), FORMAT_NAME.to_string());
     safetensors::tensor::serialize(views, Some(info)).map_err(|e| DatasetError::Input(format!("safetensors: {e}")))
 }
+
+/// File name of the text embedding cache inside a prepared directory: the MiniLM token states
+/// and sentence vectors of every string of [`PreparedSet::texts`], built once on first use.
+pub const TEXT_CACHE: &str = "text_cache.safetensors";
+
+/// sha256 (hex) of a prepared directory's `manifest.json` (which run or evaluator was fitted
+/// on which data).
+pub fn manifest_hash(dir: &Path) -> Result<String> {
+    let path = dir.join("manifest.json");
+    let bytes = fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+impl PreparedSet {
+    /// Every distinct string a model or the evaluator may ask the text cache for: the task
+    /// instructions, captions and edit texts, in first-seen order.
+    pub fn texts(&self) -> Vec<String> {
+        let mut out: Vec<String> = crate::task::Task::distinct_instructions().into_iter().map(str::to_string).collect();
+        for m in self.metas() {
+            out.extend(m.captions.iter().cloned());
+        }
+        for p in self.pairs() {
+            out.extend(p.texts.iter().cloned());
+        }
+        let mut seen = std::collections::HashSet::new();
+        out.retain(|s| seen.insert(s.clone()));
+        out
+    }
+}

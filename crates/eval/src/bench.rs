@@ -1,4 +1,4 @@
-//! The benchmark run: generates with a checkpoint through `train::generate::Generator` on the
+//! The benchmark run: generates with a checkpoint through `generation::Model` on the
 //! test split, scores ground truth, the nearest-neighbour retrieval baseline and the model with
 //! the frozen evaluator, checks the floor of the results table, and renders it as Markdown.
 //!
@@ -22,8 +22,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
 use text::HIDDEN;
-use train::generate::{Generator, HintPoint, Request, MAX_FRAMES, MIN_FRAMES};
-use train::texts::TextTable;
+use generation::{HintPoint, Model, Request, MAX_FRAMES, MIN_FRAMES};
+use text::table::TextTable;
 
 use crate::evaluator::{Evaluator, Quality};
 use crate::metrics::{self, ControlSample};
@@ -166,7 +166,7 @@ struct Ctx<'a> {
     set: &'a EvalSet,
     texts: &'a dyn TextTable,
     ev: &'a Evaluator,
-    gen: &'a Generator,
+    gen: &'a Model,
     opts: &'a BenchOptions,
     /// Every single test clip's embedding: the real set of FID, decomposed once.
     real: Option<metrics::FidReference>,
@@ -608,7 +608,7 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
             let req = Request { source: Some(content.to_vec()), style: Some(emb), frames: clamp_frames(content.len()), steps: c.opts.steps, seed: c.seed(9, n), ..Default::default() };
             match c.generate(Task::StyleTransfer, &req) {
                 Ok(r) => gen.push(r),
-                Err(EvalError::Train(e)) => {
+                Err(EvalError::Generation(e)) => {
                     refused = Some(e.to_string());
                     break;
                 }
@@ -720,7 +720,7 @@ pub struct BenchInputs<'a> {
     pub texts: &'a dyn TextTable,
     pub evaluator: &'a Evaluator,
     pub evaluator_dir: &'a Path,
-    pub generator: &'a Generator,
+    pub generator: &'a Model,
     pub checkpoint_dir: &'a Path,
 }
 
@@ -822,12 +822,12 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();
     let floor = floor_checks(&sections);
     // A training run's f32 weights, or a web model directory's f16 ones.
-    let ckpt_w = [mft::checkpoint::WEIGHTS_FILE, train::generate::WEB_WEIGHTS]
+    let ckpt_w = [mft::checkpoint::WEIGHTS_FILE, generation::bundle::WEB_WEIGHTS]
         .iter()
         .map(|f| inp.checkpoint_dir.join(f))
         .find(|p| p.is_file())
         .unwrap_or_else(|| inp.checkpoint_dir.join(mft::checkpoint::WEIGHTS_FILE));
-    let step = train::checkpoint::read_state(inp.checkpoint_dir).ok().map(|s| s.step);
+    let step = generation::bundle::read_run_state(inp.checkpoint_dir).ok().map(|s| s.step);
     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     Ok(Report {
         checkpoint: inp.checkpoint_dir.display().to_string(),

@@ -8,7 +8,7 @@ pub enum EvalError {
     #[error("tensor operation failed: {0}")]
     Candle(#[from] candle_core::Error),
     #[error(transparent)]
-    Train(#[from] train::TrainError),
+    Generation(#[from] generation::GenerationError),
     #[error(transparent)]
     Dataset(#[from] data::dataset::DatasetError),
     #[error(transparent)]

@@ -13,7 +13,7 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use text::HIDDEN;
-use train::texts::TextTable;
+use text::table::TextTable;
 
 use crate::metrics;
 use crate::models::{motion_batch, Architecture, ConvNet, Networks, Params};

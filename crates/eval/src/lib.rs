@@ -15,7 +15,7 @@
 //! model's style encoder.
 //!
 //! It must not know about the MFT's internals or training: checkpoints are used only through
-//! `train::generate::Generator`, and the evaluator never sees the validation or test split while
+//! `generation::Model` (either encoding of the model bundle), and the evaluator never sees the validation or test split while
 //! it trains.
 
 pub mod bench;

@@ -128,7 +128,7 @@ impl EvalSet {
             joint_stats: p.joint_stats().clone(),
             contents: p.manifest.vocab.contents.clone(),
             styles: p.manifest.vocab.styles.clone(),
-            data_hash: train::set::manifest_hash(&p.dir)?,
+            data_hash: data::dataset::manifest_hash(&p.dir)?,
         };
         set.validate()?;
         Ok(set)

@@ -138,12 +138,12 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     mft::checkpoint::inference_model(&config, &weights, &Device::Cpu)?;
     let mft16 = convert_safetensors(&weights, DType::F16)?;
     let from_ckpt = |name: &str| ckpt.as_ref().map(|d| d.join(name)).filter(|p| p.is_file());
-    let stats = match from_ckpt("stats.safetensors") {
+    let stats = match from_ckpt(STATS_FILE) {
         Some(p) => read(&p)?,
         None => stats_from_bvh(&opts.stats_bvh)?,
     };
     parse_stats(&stats)?;
-    let instructions = match from_ckpt("instructions.safetensors") {
+    let instructions = match from_ckpt(INSTRUCTIONS_FILE) {
         Some(p) => read(&p)?,
         None => encode_instructions(&opts.minilm)?,
     };
@@ -172,7 +172,7 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     let mp = opts.out.join("manifest.json");
     std::fs::write(&mp, &json).map_err(|e| io(&mp, e))?;
     // Read back exactly as the page does.
-    Manifest::from_json(json.as_bytes())?;
+    Manifest::from_json(json.as_bytes())?.require_text_encoder()?;
     Ok(manifest)
 }
 

@@ -8,15 +8,13 @@
 //! keep the candle CPU path. A device lost while sampling ([`GpuRunError::Failed`]) means the
 //! same: fall back and step on the CPU.
 //!
-//! This is a child module of `engine` (it reads a [`Generation`]'s passes and conditions).
+//! The device runs the request of the generation's own `mft::Sampler` (same passes, guidance,
+//! conditions and initial noise); the hint is projected once on the result.
 
-use candle_core::{DType, Tensor};
-use mft::sampler::{Guidance, SampleRequest, StackMode};
 use mft::MftConfig;
-use motion::features::FEATURE_DIM;
 use serde::Serialize;
 
-use super::{convert_safetensors, Generation, Result, StudioError};
+use crate::engine::Generation;
 
 /// Backend name of the candle CPU path.
 pub const CPU_BACKEND: &str = "CPU (candle)";
@@ -77,8 +75,8 @@ impl GpuEngine {
         if adapter.device_type == "Cpu" && !allow_software {
             return Err(format!("{} is a software adapter (no GPU): the candle CPU path is faster", adapter.name));
         }
-        let weights = convert_safetensors(mft_f16, DType::F32).map_err(|e| e.to_string())?;
-        let model = gpu::GpuMft::from_bytes(g, config, &weights).map_err(|e| format!("{}: {e}", adapter.name))?;
+        let weights = mft::checkpoint::parse_weights_widened(mft_f16, &candle_core::Device::Cpu).map_err(|e| e.to_string())?;
+        let model = gpu::GpuMft::from_tensors(g, config, weights).map_err(|e| format!("{}: {e}", adapter.name))?;
         let kind = match adapter.backend.as_str() {
             "BrowserWebGpu" => "webgpu".to_string(),
             other => other.to_lowercase(),
@@ -100,7 +98,11 @@ impl GpuEngine {
     /// and stores the result in it, so [`Generation::finish`] works as after CPU steps.
     /// `on_step(done, total)` is called as steps complete; returning false cancels.
     pub async fn run(&self, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
-        let (req, x0) = generation.whole_loop_request().map_err(|e| GpuRunError::Failed(e.to_string()))?;
+        let sampler = generation.sampler();
+        if sampler.done() != 0 {
+            return Err(GpuRunError::Failed(format!("the generation already ran {} CPU steps", sampler.done())));
+        }
+        let (req, x0) = (sampler.request().clone(), sampler.x().clone());
         let steps = req.steps;
         let mut cancelled = None;
         let mut cb = |i: usize, n: usize| {
@@ -119,65 +121,22 @@ impl GpuEngine {
     }
 }
 
-impl Generation {
-    /// This generation as a whole-loop request (same passes, guidance and conditions; the
-    /// conditions a pass lacks are present with a zero mask) and its initial noise.
-    fn whole_loop_request(&self) -> Result<(SampleRequest, Tensor)> {
-        if self.done != 0 {
-            return Err(StudioError::Input { what: "gpu", message: format!("the generation already ran {} CPU steps", self.done) });
-        }
-        let n = self.passes.len();
-        let instr = |i: usize| self.passes.get(i).map(|p| p.instruction.clone());
-        let (uncond, source_instruction) = match self.guidance {
-            Guidance::None => (None, None),
-            Guidance::Generation { .. } => (instr(0), None),
-            Guidance::Editing { .. } => (instr(0), instr(1)),
-        };
-        let frames = self.x.dim(1)?;
-        let req = SampleRequest {
-            frames,
-            steps: self.steps,
-            guidance: self.guidance,
-            seed: 0,
-            target_mask: Some(self.target_mask.clone()),
-            instruction: self.passes[n - 1].instruction.clone(),
-            uncond_instruction: uncond,
-            source_instruction,
-            source: self.source.clone(),
-            text: self.text.clone(),
-            hint: self.hint.clone(),
-            style: self.style.clone(),
-            stack: StackMode::Masked,
-        };
-        Ok((req, self.x.clone()))
-    }
-
-    /// Stores a finished sample (1, frames, 263) computed by a whole-loop sampler.
-    fn complete_with(&mut self, x: Tensor) -> Result<()> {
-        if x.dims() != self.x.dims() || x.dims()[2] != FEATURE_DIM {
-            return Err(StudioError::Input { what: "gpu", message: format!("sample {:?}, expected {:?}", x.dims(), self.x.dims()) });
-        }
-        self.x = x.to_device(self.x.device())?;
-        self.done = self.steps;
-        Ok(())
-    }
-}
-
 #[cfg(all(test, not(target_arch = "wasm32")))]
 mod tests {
     use std::collections::HashMap;
 
     use candle_core::{DType, Device};
     use data::task::Task;
-    use motion::features::{JointStats, Stats};
+    use generation::GenerationError;
+    use motion::features::{FEATURE_DIM, JointStats, Stats};
     use motion::NUM_JOINTS;
 
-    use super::super::{convert_safetensors, Inputs, Recipe, WebModel, TEXT_DIM};
     use super::*;
+    use crate::engine::{convert_safetensors, start, Inputs, Model, Recipe, TEXT_DIM};
 
     /// A random mft-tiny as the page loads it (f16 shard → f32), identity statistics, and
     /// the f16 shard for the GPU.
-    fn web_model() -> (WebModel, Vec<u8>) {
+    fn web_model() -> (Model, Vec<u8>) {
         let cfg = MftConfig::named("mft-tiny").unwrap();
         let varmap = candle_nn::VarMap::new();
         mft::Mft::init_seeded(&varmap, &cfg, 5, &Device::Cpu).unwrap();
@@ -187,14 +146,13 @@ mod tests {
         for (i, t) in Task::ALL.into_iter().enumerate() {
             instructions.insert(t, (0..TEXT_DIM).map(|j| ((i * 31 + j * 7) % 17) as f32 / 8.0 - 1.0).collect());
         }
-        let m = WebModel {
-            config: cfg,
+        let m = Model::new(
+            cfg,
             model,
-            stats: Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] },
-            joint_stats: JointStats { mean: [[0.0; 3]; NUM_JOINTS], std: [[1.0; 3]; NUM_JOINTS] },
+            Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] },
+            JointStats { mean: [[0.0; 3]; NUM_JOINTS], std: [[1.0; 3]; NUM_JOINTS] },
             instructions,
-            device: Device::Cpu,
-        };
+        );
         (m, f16)
     }
 
@@ -203,7 +161,7 @@ mod tests {
         Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()) }
     }
 
-    fn engine(m: &WebModel, f16: &[u8]) -> Option<GpuEngine> {
+    fn engine(m: &Model, f16: &[u8]) -> Option<GpuEngine> {
         if std::env::var("MOTIONLAB_GPU_TESTS").as_deref() == Ok("skip") {
             return None;
         }
@@ -219,9 +177,9 @@ mod tests {
         // `style` checks that the whole-loop request carries the style stream.
         for task in ["text", "unconditional", "style"] {
             let recipe = Recipe { task: task.into(), frames: 43, steps: 4, seed: 9, ..Default::default() };
-            let mut cpu = Generation::new(&m, &recipe, &text_inputs()).unwrap();
+            let mut cpu = start(&m, &recipe, &text_inputs()).unwrap();
             while !cpu.step(&m).unwrap() {}
-            let mut g = Generation::new(&m, &recipe, &text_inputs()).unwrap();
+            let mut g = start(&m, &recipe, &text_inputs()).unwrap();
             let mut seen = Vec::new();
             pollster::block_on(e.run(&mut g, &mut |i, n| {
                 seen.push((i, n));
@@ -237,7 +195,7 @@ mod tests {
             assert!(d < 1e-3, "{task}: max abs diff {d}");
             assert_eq!(g.finish(&m).unwrap().poses.len(), cpu.finish(&m).unwrap().poses.len());
             // A generation that already stepped on the CPU cannot be handed to the GPU.
-            let mut h = Generation::new(&m, &recipe, &text_inputs()).unwrap();
+            let mut h = start(&m, &recipe, &text_inputs()).unwrap();
             h.step(&m).unwrap();
             assert!(matches!(pollster::block_on(e.run(&mut h, &mut |_, _| true)), Err(GpuRunError::Failed(_))));
         }
@@ -248,10 +206,10 @@ mod tests {
         let (m, f16) = web_model();
         let Some(e) = engine(&m, &f16) else { return };
         let recipe = Recipe { task: "text".into(), frames: 40, steps: 5, seed: 1, ..Default::default() };
-        let mut g = Generation::new(&m, &recipe, &text_inputs()).unwrap();
+        let mut g = start(&m, &recipe, &text_inputs()).unwrap();
         let r = pollster::block_on(e.run(&mut g, &mut |i, _| i < 2));
         assert!(matches!(r, Err(GpuRunError::Cancelled { step: 2, steps: 5 })), "{r:?}");
-        assert!(matches!(g.finish(&m), Err(StudioError::Cancelled { step: 0, steps: 5 })));
+        assert!(matches!(g.finish(&m), Err(GenerationError::Cancelled { step: 0, steps: 5 })));
     }
 
     #[test]

@@ -1,12 +1,15 @@
-//! The browser studio: the web model directory (manifest, shards, sha256 checks), a stepwise
-//! Euler sampler over the candle CPU path (and its WebGPU backend, `engine::gpu_backend`), the share-link codec, flat joint arrays for the page,
-//! and (wasm32 only) the `wasm-bindgen` API that the page's JavaScript calls.
+//! The browser studio: the page's recipe as a `generation` request ([`engine`]), the WebGPU
+//! backend that runs a generation's sampler on the device ([`gpu_backend`]), the style library,
+//! the share-link codec, flat joint arrays for the page, the viewport, the web export, and
+//! (wasm32 only) the `wasm-bindgen` API that the page's JavaScript calls.
 //!
 //! Owns: what the page needs from the model and the motion core. Must not know about: the DOM
-//! beyond the exported API (drawing and controls live in `web/`), training, datasets.
+//! beyond the exported API (drawing and controls live in `web/`), training, datasets; the model
+//! bundle and the generation itself are `generation`'s.
 
 pub mod engine;
 pub mod flat;
+pub mod gpu_backend;
 pub mod share;
 pub mod viewport;
 
@@ -16,4 +19,4 @@ pub mod export;
 #[cfg(target_arch = "wasm32")]
 pub mod web;
 
-pub use engine::{Generation, Inputs, Manifest, Recipe, StudioError, WebModel};
+pub use engine::{start, Generation, Inputs, Manifest, Model, Recipe, StudioError};

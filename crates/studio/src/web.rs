@@ -7,8 +7,8 @@ use wasm_bindgen::prelude::*;
 use std::cell::RefCell;
 use std::rc::Rc;
 
-use crate::engine::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
-use crate::engine::{self, Generation, Inputs, Manifest, Recipe, StudioError, StyleLibrary, WebModel};
+use crate::engine::{self, Generation, Inputs, Manifest, Model, Recipe, StudioError, StyleLibrary};
+use crate::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
 use crate::flat::{from_flat, to_flat};
 use crate::share;
 use motion::JointMotion;
@@ -36,7 +36,7 @@ struct GpuState {
 #[wasm_bindgen]
 pub struct Studio {
     manifest: Manifest,
-    model: Option<WebModel>,
+    model: Option<Model>,
     encoder: Option<text::TextEncoder>,
     gen: Option<Generation>,
     gen_id: u64,
@@ -54,6 +54,7 @@ impl Studio {
     pub fn new(manifest_json: &[u8]) -> Result<Studio, JsError> {
         let gpu = GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
         let manifest = Manifest::from_json(manifest_json).map_err(js)?;
+        manifest.require_text_encoder().map_err(js)?;
         Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)), style: None, style_clip: None })
     }
 
@@ -73,7 +74,7 @@ impl Studio {
         m.verify(engine::MINILM_WEIGHTS, &minilm).map_err(js)?;
         m.verify(engine::MINILM_TOKENIZER, tokenizer).map_err(js)?;
         m.verify(engine::MINILM_CONFIG, minilm_config).map_err(js)?;
-        self.model = Some(WebModel::from_files(m, mft, stats, instructions).map_err(js)?);
+        self.model = Some(Model::from_web_files(m, mft, stats, instructions).map_err(js)?);
         self.encoder = Some(text::TextEncoder::from_bytes(minilm, tokenizer, minilm_config).map_err(js)?);
         self.gpu.borrow_mut().weights = Some(mft.to_vec());
         Ok(())
@@ -199,7 +200,7 @@ impl Studio {
         }
         let clip = self.style_clip.as_ref().filter(|(n, _)| *n == recipe.style_clip).map(|(_, e)| e.as_slice());
         inputs.style = StyleLibrary::resolve(self.style.as_ref(), &self.manifest.name, &recipe, clip).map_err(js)?;
-        self.gen = Some(Generation::new(model, &recipe, &inputs).map_err(js)?);
+        self.gen = Some(engine::start(model, &recipe, &inputs).map_err(js)?);
         self.gen_id += 1;
         self.gpu.borrow_mut().finished = None;
         Ok(())

@@ -11,9 +11,7 @@ use studio::engine::*;
 use studio::export::{export_web, ExportOptions, WeightsSource};
 
 fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 fn export(out: &std::path::Path) -> Manifest {
@@ -29,17 +27,17 @@ fn export(out: &std::path::Path) -> Manifest {
 }
 
 /// A fresh mft-tiny export in a per-test temporary directory, loaded.
-fn exported(name: &str) -> (PathBuf, WebModel) {
+fn exported(name: &str) -> (PathBuf, Model) {
     let dir = std::env::temp_dir().join(format!("studio-{name}-{}", std::process::id()));
     export(&dir);
     let m = load(&dir);
     (dir, m)
 }
 
-fn load(dir: &std::path::Path) -> WebModel {
+fn load(dir: &std::path::Path) -> Model {
     let m = Manifest::from_json(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
     let r = |n: &str| std::fs::read(dir.join(n)).unwrap();
-    WebModel::from_files(&m, &r(MFT_FILE), &r(STATS_FILE), &r(INSTRUCTIONS_FILE)).unwrap()
+    Model::from_web_files(&m, &r(MFT_FILE), &r(STATS_FILE), &r(INSTRUCTIONS_FILE)).unwrap()
 }
 
 #[test]
@@ -57,11 +55,11 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let mut w = std::fs::read(dir.join(MFT_FILE)).unwrap();
     let n = w.len();
     w[n - 1] ^= 1;
-    assert!(matches!(man.verify(MFT_FILE, &w), Err(StudioError::File { .. })));
+    assert!(matches!(man.verify(MFT_FILE, &w), Err(generation::GenerationError::File { .. })));
 
     let m = load(&dir);
     let recipe = Recipe { task: "unconditional".into(), frames: 40, steps: 4, seed: 3, ..Default::default() };
-    let mut g = Generation::new(&m, &recipe, &Inputs::default()).unwrap();
+    let mut g = start(&m, &recipe, &Inputs::default()).unwrap();
     let mut done = false;
     let mut calls = 0;
     while !done {
@@ -102,24 +100,24 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None, style: None };
     let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
-    let mut g = Generation::new(&m, &rec, &inputs).unwrap();
+    let mut g = start(&m, &rec, &inputs).unwrap();
     while !g.step(&m).unwrap() {}
     let walked = g.finish(&m).unwrap();
     let edit = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
-    let mut g = Generation::new(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None }).unwrap();
+    let mut g = start(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 60);
     // Regenerating a range keeps the length; in-betweening pins poses.
     let masked = Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
-    let mut g = Generation::new(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }).unwrap();
+    let mut g = start(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 59);
     // Bad recipes are typed errors.
     let bad = Recipe { task: "text".into(), frames: 500, steps: 2, ..Default::default() };
-    assert!(matches!(Generation::new(&m, &bad, &inputs), Err(StudioError::Input { what: "frames", .. })));
+    assert!(matches!(start(&m, &bad, &inputs), Err(StudioError::Input { what: "frames", .. })));
     let bad = Recipe { task: "inbetween".into(), frames: 60, steps: 2, keyframes: vec![100], ..Default::default() };
     assert!(matches!(
-        Generation::new(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }),
+        start(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }),
         Err(StudioError::Input { what: "keyframes", .. })
     ));
     // A drawn floor path and pinned keyframes are met exactly (hint projection), the path's
@@ -127,7 +125,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let path: Vec<(usize, f32, f32)> = (0..60).step_by(5).map(|f| (f, 0.03 * f as f32, -0.01 * f as f32)).collect();
     let traj = Recipe { task: "trajectory".into(), frames: 60, steps: 3, seed: 2, path: path.clone(), ..Default::default() };
     let run = |r: &Recipe, inputs: &Inputs| {
-        let mut g = Generation::new(&m, r, inputs).unwrap();
+        let mut g = start(&m, r, inputs).unwrap();
         while !g.step(&m).unwrap() {}
         g.finish(&m).unwrap()
     };
@@ -147,13 +145,13 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
             assert!(d < 1e-3, "keyframe {k} joint {j}: {d} m");
         }
     }
-    let unfinished = Generation::new(&m, &recipe, &Inputs::default()).unwrap();
-    assert!(matches!(unfinished.finish(&m), Err(StudioError::Cancelled { step: 0, steps: 4 })));
+    let unfinished = start(&m, &recipe, &Inputs::default()).unwrap();
+    assert!(matches!(unfinished.finish(&m), Err(generation::GenerationError::Cancelled { step: 0, steps: 4 })));
     std::fs::remove_dir_all(&dir).ok();
 }
 
-fn run(m: &WebModel, r: &Recipe, inputs: &Inputs) -> motion::JointMotion {
-    let mut g = Generation::new(m, r, inputs).unwrap();
+fn run(m: &Model, r: &Recipe, inputs: &Inputs) -> motion::JointMotion {
+    let mut g = start(m, r, inputs).unwrap();
     let mut n = 0;
     while !g.step(m).unwrap() {
         n += 1;
@@ -215,7 +213,7 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     assert_eq!(StyleLibrary::resolve(None, &man.name, &Recipe { task: "text".into(), ..Default::default() }, None).unwrap(), None);
     // A style task with no style input is a typed error of the generation too.
     let no_style = Inputs { source: Some(source.clone()), ..Default::default() };
-    assert!(matches!(Generation::new(&m, &st("", ""), &no_style), Err(StudioError::Input { what: "style", .. })));
+    assert!(matches!(start(&m, &st("", ""), &no_style), Err(StudioError::Input { what: "style", .. })));
 
     // With the shipped style encoder and centroids in the directory.
     let man = with_default_style(&dir, &man);
@@ -263,7 +261,7 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     assert!(max_diff(&a, &b) > 1e-4 && max_diff(&b, &c) > 1e-4, "the style changes the result: {} {}", max_diff(&a, &b), max_diff(&b, &c));
     assert_eq!(max_diff(&a, &run(&m, &st("happy", ""), &inputs(happy.clone()))), 0.0, "seeded");
     // A wrong-sized embedding is a typed error.
-    assert!(matches!(Generation::new(&m, &st("happy", ""), &inputs(vec![0.1; 10])), Err(StudioError::Input { what: "style", .. })));
+    assert!(matches!(start(&m, &st("happy", ""), &inputs(vec![0.1; 10])), Err(StudioError::Input { what: "style", .. })));
     // Style-based generation (style only) takes the recipe's length.
     let g = run(&m, &Recipe { task: "style".into(), frames: 50, steps: 2, seed: 1, style: "happy".into(), ..Default::default() }, &Inputs { style: Some(happy), ..Default::default() });
     assert_eq!(g.poses.len(), 50);
@@ -303,11 +301,11 @@ fn trajectory_edit_meets_the_edited_pelvis_path() {
     let worst = path.iter().map(|&(f, x, z)| off(tr.poses[f][0], x, z)).fold(0f32, f32::max);
     assert!(tr.poses.len() == ts && worst < 1e-3, "text-trajectory-edit: {} frames, worst {worst} m", tr.poses.len());
     // Bad inputs: no current motion, a path point beyond the current motion, too few points.
-    assert!(matches!(Generation::new(&m, &edit, &Inputs::default()), Err(StudioError::Input { what: "source", .. })));
+    assert!(matches!(start(&m, &edit, &Inputs::default()), Err(StudioError::Input { what: "source", .. })));
     let beyond = Recipe { path: vec![(0, 0.0, 0.0), (ts, 1.0, 1.0)], ..edit.clone() };
-    assert!(matches!(Generation::new(&m, &beyond, &inputs), Err(StudioError::Input { what: "path", .. })));
+    assert!(matches!(start(&m, &beyond, &inputs), Err(StudioError::Input { what: "path", .. })));
     let one = Recipe { path: vec![(0, 0.0, 0.0)], ..edit.clone() };
-    assert!(matches!(Generation::new(&m, &one, &inputs), Err(StudioError::Input { what: "path", .. })));
+    assert!(matches!(start(&m, &one, &inputs), Err(StudioError::Input { what: "path", .. })));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -398,24 +396,24 @@ fn a_hand_or_head_path_over_a_frame_window_is_met_and_the_pelvis_stays_free() {
 
     // Bad inputs are typed errors: an unknown joint, a window outside the clip or empty, a
     // point outside the window.
-    match Generation::new(&m, &Recipe { path_joint: "left_elbow".into(), ..hand.clone() }, &Inputs::default()) {
+    match start(&m, &Recipe { path_joint: "left_elbow".into(), ..hand.clone() }, &Inputs::default()) {
         Err(StudioError::UnknownJoint { name }) => assert_eq!(name, "left_elbow"),
         other => panic!("expected UnknownJoint, got {:?}", other.err()),
     }
     assert!(matches!(
-        Generation::new(&m, &Recipe { path_joint: "tail".into(), ..hand.clone() }, &Inputs::default()),
+        start(&m, &Recipe { path_joint: "tail".into(), ..hand.clone() }, &Inputs::default()),
         Err(StudioError::UnknownJoint { .. })
     ));
     assert!(matches!(
-        Generation::new(&m, &Recipe { path_window: Some((20, 61)), ..hand.clone() }, &Inputs::default()),
+        start(&m, &Recipe { path_window: Some((20, 61)), ..hand.clone() }, &Inputs::default()),
         Err(StudioError::PathWindow { start: 20, end: 61, frames: 60 })
     ));
     assert!(matches!(
-        Generation::new(&m, &Recipe { path_window: Some((30, 30)), ..hand.clone() }, &Inputs::default()),
+        start(&m, &Recipe { path_window: Some((30, 30)), ..hand.clone() }, &Inputs::default()),
         Err(StudioError::PathWindow { .. })
     ));
     assert!(matches!(
-        Generation::new(&m, &Recipe { path_window: Some((25, 50)), ..hand.clone() }, &Inputs::default()),
+        start(&m, &Recipe { path_window: Some((25, 50)), ..hand.clone() }, &Inputs::default()),
         Err(StudioError::Input { what: "path", .. })
     ));
     for j in PATH_JOINTS {
@@ -461,9 +459,9 @@ fn inbetweening_pins_the_poses_of_a_library_clip() {
     assert!((span(&out.poses[25]) - span(&canonical[25])).abs() < 1e-3);
     assert!(span(&canonical[25]) > 0.1);
     // Without its poses, or with a keyframe beyond the clip: typed errors.
-    assert!(matches!(Generation::new(&m, &recipe, &Inputs::default()), Err(StudioError::NoKeyframeClip { .. })));
+    assert!(matches!(start(&m, &recipe, &Inputs::default()), Err(StudioError::NoKeyframeClip { .. })));
     let short = Inputs { source: Some(clip[..30].to_vec()), ..Default::default() };
-    assert!(matches!(Generation::new(&m, &recipe, &short), Err(StudioError::Input { what: "keyframes", .. })));
+    assert!(matches!(start(&m, &recipe, &short), Err(StudioError::Input { what: "keyframes", .. })));
     std::fs::remove_dir_all(&dir).ok();
 }
 

@@ -102,6 +102,27 @@ impl EmbeddingCache {
         Ok(cache)
     }
 
+    /// The cache at `path` when it holds every string of `strings`; otherwise (missing or
+    /// incomplete) built with the encoder installed in `encoder_dir` and written to `path`.
+    /// `log` hears what is done.
+    #[cfg(not(target_arch = "wasm32"))]
+    pub fn load_or_build<S: AsRef<str>>(path: &Path, strings: &[S], encoder_dir: &Path, log: &mut dyn FnMut(String)) -> Result<Self> {
+        if path.exists() {
+            let cache = Self::load(path)?;
+            let missing = strings.iter().filter(|t| !cache.contains(t.as_ref())).count();
+            if missing == 0 {
+                return Ok(cache);
+            }
+            log(format!("text cache {} lacks {missing} of {} strings: rebuilding", path.display(), strings.len()));
+        }
+        let encoder = TextEncoder::load(encoder_dir)?;
+        log(format!("encoding {} strings into {}", strings.len(), path.display()));
+        let t0 = std::time::Instant::now();
+        let cache = Self::build(&encoder, strings, path, |_, _| {})?;
+        log(format!("text cache built in {:.1} s", t0.elapsed().as_secs_f64()));
+        Ok(cache)
+    }
+
     /// Writes the cache to `path` (via a temporary file renamed into place).
     pub fn save(&self, path: &Path) -> Result<()> {
         let err = |message: String| TextError::Cache { path: path.to_path_buf(), message };

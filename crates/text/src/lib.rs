@@ -4,7 +4,7 @@
 //! with padding off and truncation at [`MAX_TOKENS`], the per-token last hidden states that
 //! feed the MFT's text stream, the attention-mask mean-pooled, L2-normalised sentence
 //! embedding used as the Task Instruction ([`TextEncoder`]), and a file cache of both for
-//! many strings ([`cache::EmbeddingCache`]).
+//! many strings ([`cache::EmbeddingCache`], read through [`table::TextTable`]).
 //!
 //! It must not know about motions, tasks, datasets or the MFT: it maps strings to vectors.
 //! Everything except fetching the wheel with pip builds for `wasm32-unknown-unknown`; there
@@ -13,6 +13,7 @@
 pub mod cache;
 pub mod encoder;
 pub mod error;
+pub mod table;
 pub mod weights;
 
 pub use cache::EmbeddingCache;

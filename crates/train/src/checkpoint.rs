@@ -28,13 +28,10 @@ use crate::texts::TextTable;
 use crate::{Result, TrainError};
 
 /// Value of [`TrainState::format`].
-pub const FORMAT: &str = "motionlab-train/1";
-pub const STATE_FILE: &str = "train_state.json";
+pub use generation::bundle::TRAIN_FORMAT as FORMAT;
+pub use generation::bundle::{INSTRUCTIONS_FILE, STATE_FILE, STATS_FILE};
+pub use generation::bundle::{STYLE_ENCODER_CONFIG as STYLE_CONFIG_FILE, STYLE_ENCODER_FILE as STYLE_WEIGHTS_FILE};
 pub const OPTIMIZER_FILE: &str = "optimizer.safetensors";
-pub const STATS_FILE: &str = "stats.safetensors";
-pub const INSTRUCTIONS_FILE: &str = "instructions.safetensors";
-pub const STYLE_WEIGHTS_FILE: &str = "style_encoder.safetensors";
-pub const STYLE_CONFIG_FILE: &str = "style_encoder.json";
 
 /// Everything about a run that is not a tensor.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -98,28 +95,7 @@ pub fn stats_tensors(stats: &Stats, joints: &JointStats, device: &Device) -> Res
 
 /// Reads `stats.safetensors` of a checkpoint.
 pub fn load_stats(dir: &Path) -> Result<(Stats, JointStats)> {
-    let path = dir.join(STATS_FILE);
-    let mut t = read_safetensors(&path, &Device::Cpu)?;
-    let mut take = |name: &str, n: usize| -> Result<Vec<f32>> {
-        let v = t.remove(name).ok_or_else(|| TrainError::checkpoint(&path, format!("tensor `{name}` is missing")))?;
-        let v = v.flatten_all()?.to_vec1::<f32>().map_err(|e| TrainError::checkpoint(&path, format!("`{name}`: {e}")))?;
-        if v.len() != n {
-            return Err(TrainError::checkpoint(&path, format!("`{name}` has {} values, expected {n}", v.len())));
-        }
-        Ok(v)
-    };
-    let mean = take("mean", FEATURE_DIM)?;
-    let std = take("std", FEATURE_DIM)?;
-    let to_joints = |v: Vec<f32>| {
-        let mut a = [[0f32; 3]; NUM_JOINTS];
-        for (j, row) in a.iter_mut().enumerate() {
-            row.copy_from_slice(&v[3 * j..3 * j + 3]);
-        }
-        a
-    };
-    let jm = to_joints(take("joint_mean", NUM_JOINTS * 3)?);
-    let js = to_joints(take("joint_std", NUM_JOINTS * 3)?);
-    Ok((Stats { mean, std }, JointStats { mean: jm, std: js }))
+    Ok(generation::bundle::load_stats(dir)?)
 }
 
 /// The instruction vector of every task, from the text table.
@@ -134,20 +110,7 @@ pub fn instruction_tensors(texts: &dyn TextTable, device: &Device) -> Result<Has
 
 /// Reads `instructions.safetensors`: task → 384-d vector.
 pub fn load_instructions(dir: &Path) -> Result<HashMap<Task, Vec<f32>>> {
-    let path = dir.join(INSTRUCTIONS_FILE);
-    let t = read_safetensors(&path, &Device::Cpu)?;
-    let mut out = HashMap::new();
-    for task in Task::ALL {
-        let v = t
-            .get(task.cli_name())
-            .ok_or_else(|| TrainError::checkpoint(&path, format!("instruction of task `{task}` is missing")))?;
-        let v = v.flatten_all()?.to_vec1::<f32>().map_err(|e| TrainError::checkpoint(&path, e.to_string()))?;
-        if v.len() != text::HIDDEN {
-            return Err(TrainError::checkpoint(&path, format!("instruction of `{task}` has {} values, expected {}", v.len(), text::HIDDEN)));
-        }
-        out.insert(task, v);
-    }
-    Ok(out)
+    Ok(generation::bundle::load_instructions(dir)?)
 }
 
 /// What [`save`] writes.
@@ -215,9 +178,7 @@ pub fn load_optimizer(dir: &Path, opt: &mut AdamW) -> Result<()> {
 
 /// Paths of a checkpoint's style encoder, if it has one.
 pub fn style_encoder_files(dir: &Path) -> Option<(PathBuf, PathBuf)> {
-    let w = dir.join(STYLE_WEIGHTS_FILE);
-    let c = dir.join(STYLE_CONFIG_FILE);
-    (w.exists() && c.exists()).then_some((w, c))
+    generation::bundle::style_encoder_files(dir)
 }
 
 /// Loads the weights of a model directory (a training checkpoint, or a web model directory with
@@ -225,20 +186,7 @@ pub fn style_encoder_files(dir: &Path) -> Option<(PathBuf, PathBuf)> {
 /// config must equal `config`, and its normalisation statistics must equal `stats` (the data the
 /// fine-tune trains on), else the weights would read features on another scale.
 pub fn init_weights(varmap: &VarMap, config: &MftConfig, dir: &Path, stats: &Stats) -> Result<()> {
-    let ckpt_weights = dir.join(mft::checkpoint::WEIGHTS_FILE);
-    let web_manifest = dir.join(crate::generate::WEB_MANIFEST);
-    let (found, wpath) = if ckpt_weights.is_file() {
-        (mft::checkpoint::read_config(dir)?, ckpt_weights)
-    } else if web_manifest.is_file() {
-        let text = std::fs::read(&web_manifest).map_err(|e| TrainError::io(&web_manifest, e))?;
-        let v: serde_json::Value =
-            serde_json::from_slice(&text).map_err(|e| TrainError::checkpoint(&web_manifest, format!("not JSON: {e}")))?;
-        let c: MftConfig = serde_json::from_value(v.get("config").cloned().unwrap_or_default())
-            .map_err(|e| TrainError::checkpoint(&web_manifest, format!("config: {e}")))?;
-        (c, dir.join(crate::generate::WEB_WEIGHTS))
-    } else {
-        return Err(TrainError::checkpoint(dir, "neither a training checkpoint (model.safetensors) nor a web model (manifest.json)"));
-    };
+    let (found, wpath) = generation::bundle::weights_of(dir)?;
     mft::checkpoint::check_config(&found, config)?;
     let bytes = std::fs::read(&wpath).map_err(|e| TrainError::io(&wpath, e))?;
     let tensors = mft::checkpoint::parse_weights_widened(&bytes, &Device::Cpu)?;

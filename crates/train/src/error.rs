@@ -15,6 +15,8 @@ pub enum TrainError {
     Curriculum(#[from] data::curriculum::CurriculumError),
     #[error(transparent)]
     Text(#[from] text::TextError),
+    #[error(transparent)]
+    Generation(#[from] generation::GenerationError),
     /// The training set cannot serve a task (no clips, no pairs of its kinds, no captions...).
     #[error("training set: {0}")]
     Data(String),

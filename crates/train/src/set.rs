@@ -8,7 +8,6 @@ use data::dataset::PreparedSet;
 use data::splits::Split;
 use motion::features::{recover_joints, FeatureRow, JointStats, Stats, FEATURE_DIM};
 use motion::Pose;
-use sha2::{Digest, Sha256};
 
 use crate::{Result, TrainError};
 
@@ -165,9 +164,7 @@ pub struct Prepared {
 
 /// sha256 (hex) of a prepared directory's `manifest.json`.
 pub fn manifest_hash(dir: &std::path::Path) -> Result<String> {
-    let path = dir.join("manifest.json");
-    let bytes = std::fs::read(&path).map_err(|e| TrainError::io(&path, e))?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    data::dataset::manifest_hash(dir).map_err(|e| TrainError::Data(e.to_string()))
 }
 
 impl TrainSet {

@@ -394,11 +394,8 @@ pub fn save_encoder(dir: &Path, cfg: &StyleEncoderConfig, varmap: &VarMap) -> Re
 }
 
 /// Loads an encoder from its weights and config files.
-pub fn load_encoder_files(weights: &Path, config: &Path, device: &Device) -> Result<StyleEncoder> {
-    let s = std::fs::read_to_string(config).map_err(|e| TrainError::io(config, e))?;
-    let cfg = StyleEncoderConfig::from_json(&s).map_err(|e| TrainError::checkpoint(config, e.to_string()))?;
-    let bytes = std::fs::read(weights).map_err(|e| TrainError::io(weights, e))?;
-    StyleEncoder::from_safetensors(&cfg, &bytes, device).map_err(|e| TrainError::checkpoint(weights, e.to_string()))
+pub fn load_encoder_files(weights: &Path, config: &Path, _device: &Device) -> Result<StyleEncoder> {
+    Ok(generation::bundle::load_style_encoder_files(weights, config)?)
 }
 
 /// The encoder files of a directory (a `train-style` output or an MFT checkpoint), checked to

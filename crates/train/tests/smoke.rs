@@ -10,7 +10,7 @@ use mft::MftConfig;
 use motion::features::recover_joints;
 use motion::io::{bvh, bvh_export, json};
 use motion::JointMotion;
-use train::generate::{parse_hint_json, Generator, Request};
+use generation::{parse_hint_json, Generation, Model, Request};
 use train::set::Selection;
 use train::trainer::{train, StopReason, TrainOptions};
 
@@ -78,7 +78,7 @@ fn train_resume_generate() {
     assert!(train(&other, &texts, &all, &all, &cfg, &opts, &stop).unwrap_err().to_string().contains("manifest hash"));
 
     // Generation from the checkpoint.
-    let g = Generator::load(&dir).unwrap();
+    let g = Model::load(&dir).unwrap();
     let text = "a person walks forward";
     let (tok, _) = common::fake_tokens(text);
     let req = Request { text_tokens: Some((tok.clone(), tok.len() / 384)), frames: 40, steps: 4, seed: 7, ..Default::default() };
@@ -96,12 +96,12 @@ fn train_resume_generate() {
     assert_eq!(j.len(), 40);
 
     // Wrong combinations.
-    let err = |task: Task, r: &Request| g.build(task, r).unwrap_err().to_string();
-    assert!(err(Task::TextEdit, &req).contains("--source"), "edit without a source");
+    let err = |task: Task, r: &Request| Generation::new(&g, task, r).err().unwrap().to_string();
+    assert!(err(Task::TextEdit, &req).contains("needs a source motion"), "edit without a source");
     assert!(err(Task::Text, &Request { frames: 30, ..req.clone() }).contains("out of range"));
     assert!(err(Task::Text, &Request { frames: 300, ..req.clone() }).contains("out of range"));
-    assert!(err(Task::Unconditional, &req).contains("does not use --text"));
-    assert!(err(Task::Trajectory, &Request { text_tokens: None, ..req.clone() }).contains("--hint"));
+    assert!(err(Task::Unconditional, &req).contains("does not use a text"));
+    assert!(err(Task::Trajectory, &Request { text_tokens: None, ..req.clone() }).contains("needs a hint"));
     assert!(err(Task::Text, &Request { guidance: Some(vec![1.0, 2.0]), ..req.clone() }).contains("one scale"));
     let hint = r#"{"points": [{"frame": 50, "joint": "pelvis", "position": [0, 0.9, 1]}]}"#;
     assert!(parse_hint_json(hint, 40).unwrap_err().to_string().contains("outside the clip"));
@@ -116,10 +116,10 @@ fn train_resume_generate() {
     let vm = candle_nn::VarMap::new();
     mft::Mft::init_seeded(&vm, &cfg, 0, &candle_core::Device::Cpu).unwrap();
     mft::checkpoint::save(&bare, &cfg, &vm).unwrap();
-    let e = Generator::load(&bare).err().unwrap().to_string();
+    let e = Model::load(&bare).err().unwrap().to_string();
     assert!(e.contains("not a checkpoint written by `motionlab train`"), "{e}");
     std::fs::write(bare.join("train_state.json"), r#"{"format": "something-else/9"}"#).unwrap();
-    assert!(Generator::load(&bare).err().unwrap().to_string().contains("another format"));
+    assert!(Model::load(&bare).err().unwrap().to_string().contains("another format"));
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&bare);
 }

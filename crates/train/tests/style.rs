@@ -16,7 +16,7 @@ use motion::features::{FeatureRow, JointStats, Stats, FEATURE_DIM};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use train::batch::Batcher;
-use train::generate::{Generator, Request};
+use generation::{Generation, Model, Request};
 use train::set::{Clip, Selection, TrainSet, STYLE_DIM};
 use train::style::{self, StyleTrainOptions};
 use train::trainer::{train, TrainOptions};
@@ -260,7 +260,7 @@ fn checkpoint_with_encoder_does_style_transfer_and_one_without_refuses() {
         dir
     };
     let with = run(&set, "ckpt-style", Some(style::encoder_files(&edir).unwrap()));
-    let g = Generator::load(&with).unwrap();
+    let g = Model::load(&with).unwrap();
     assert!(g.style_encoder.is_some());
     assert!(!g.excluded_tasks.contains(&Task::StyleTransfer));
     let raw = |c: usize| -> Vec<FeatureRow> {
@@ -273,17 +273,17 @@ fn checkpoint_with_encoder_does_style_transfer_and_one_without_refuses() {
     let out = g.generate(Task::StyleTransfer, &req, &mut |_, _| true).unwrap();
     assert_eq!(out.len(), 40);
     assert_eq!(g.generate(Task::Style, &Request { source: None, ..req.clone() }, &mut |_, _| true).unwrap().len(), 40);
-    assert!(g.build(Task::StyleTransfer, &Request { style: None, ..req.clone() }).unwrap_err().to_string().contains("--style"));
+    assert!(Generation::new(&g, Task::StyleTransfer, &Request { style: None, ..req.clone() }).err().unwrap().to_string().contains("needs a style"));
 
     // A run without style embeddings: no encoder, style tasks not trained.
     let mut plain = set.clone();
     plain.style_embeddings = None;
     let without = run(&plain, "ckpt-plain", None);
-    let g = Generator::load(&without).unwrap();
+    let g = Model::load(&without).unwrap();
     assert!(g.style_encoder.is_none());
     let msg = g.style_embedding(&raw(3)).unwrap_err().to_string();
     assert!(msg.contains("no style encoder") && msg.contains("--style-encoder"), "{msg}");
-    let msg = g.build(Task::StyleTransfer, &req).unwrap_err().to_string();
+    let msg = Generation::new(&g, Task::StyleTransfer, &req).err().unwrap().to_string();
     assert!(msg.contains("not trained"), "{msg}");
     for d in [edir, with, without] {
         let _ = std::fs::remove_dir_all(d);

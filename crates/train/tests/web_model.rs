@@ -1,4 +1,5 @@
-//! A web model directory (`motionlab export-web`: manifest + f16 weights) loads as a Generator,
+//! A web model directory (`motionlab export-web`: manifest + f16 weights) loads as a
+//! `generation::Model`,
 //! samples like the f32 checkpoint it came from, and is refused when a file is damaged.
 
 mod common;
@@ -11,7 +12,8 @@ use data::curriculum::CurriculumConfig;
 use data::task::Task;
 use mft::MftConfig;
 use sha2::{Digest, Sha256};
-use train::generate::{Generator, Request, WEB_FORMAT, WEB_MANIFEST, WEB_WEIGHTS};
+use generation::bundle::{MANIFEST_FILE as WEB_MANIFEST, WEB_FORMAT, WEB_WEIGHTS};
+use generation::{Model, Request};
 use train::set::Selection;
 use train::trainer::{train, TrainOptions};
 
@@ -62,8 +64,8 @@ fn a_web_model_directory_samples_like_its_checkpoint() {
     let web = tmpdir("web-dir");
     write_web_dir(&dir, &web, &cfg);
 
-    let full = Generator::load(&dir).unwrap();
-    let half = Generator::load(&web).unwrap();
+    let full = Model::load(&dir).unwrap();
+    let half = Model::load(&web).unwrap();
     assert_eq!(half.config, cfg);
     let (tok, _) = common::fake_tokens("a person walks forward");
     let req = Request { text_tokens: Some((tok.clone(), tok.len() / 384)), frames: 40, steps: 4, seed: 3, ..Default::default() };
@@ -80,12 +82,12 @@ fn a_web_model_directory_samples_like_its_checkpoint() {
     let n = w.len();
     w[n - 3] ^= 0x40;
     std::fs::write(web.join(WEB_WEIGHTS), &w).unwrap();
-    let e = Generator::load(&web).err().unwrap().to_string();
+    let e = Model::load(&web).err().unwrap().to_string();
     assert!(e.contains("sha256"), "{e}");
     // Another format string is refused by name.
     let m = std::fs::read_to_string(web.join(WEB_MANIFEST)).unwrap().replace(WEB_FORMAT, "motionlab-web/9");
     std::fs::write(web.join(WEB_MANIFEST), m).unwrap();
-    let e = Generator::load(&web).err().unwrap().to_string();
+    let e = Model::load(&web).err().unwrap().to_string();
     assert!(e.contains("motionlab-web/9"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&web);

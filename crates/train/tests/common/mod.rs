@@ -12,9 +12,7 @@ use train::set::{Clip, Pair, PairKind, TrainSet, STYLE_DIM};
 use train::texts::MemoryTextTable;
 
 pub fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 fn rows(path: PathBuf) -> Vec<FeatureRow> {

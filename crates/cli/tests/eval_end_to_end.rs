@@ -1,10 +1,11 @@
-//! End to end on tiny data: windows of the HumanML3D reference clip (shared data) as train and
-//! test clips with made-up labels, deterministic pseudo-random text vectors, an mft-tiny
+//! The evaluator end to end on tiny data (here in `cli`, which depends on both `train` and
+//! `eval`; `eval` does not depend on `train`): windows of the HumanML3D reference clip (shared
+//! data) as train and test clips with made-up labels, deterministic pseudo-random text vectors, an mft-tiny
 //! checkpoint trained for two steps, a one-epoch evaluator, and a benchmark run with a few
 //! samples and two Euler steps. The figures mean nothing; the test checks the mechanics: every
 //! section and row is there, ground truth scores zero control error against its own joints,
-//! the files round-trip, and the floor and Markdown are written. Skips (with a message) when the
-//! shared data is absent.
+//! the files round-trip, and the floor and Markdown are written. Fails when the shared data is
+//! absent.
 
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -18,15 +19,13 @@ use motion::features::{recover_joints, FeatureRow, JointStats, Stats};
 use motion::io::npy::read_npy_file;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use train::generate::Generator;
+use generation::Model;
 use train::set::{Clip, Selection, TrainSet};
 use train::texts::MemoryTextTable;
 use train::trainer::{train, TrainOptions};
 
 fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 fn fake_vectors(s: &str) -> (Vec<f32>, [f32; 384]) {
@@ -52,15 +51,12 @@ fn tmpdir(name: &str) -> PathBuf {
 
 // About a minute on the shared 2-core machine (mostly 256-d eigendecompositions of the FIDs and
 // sampling in the test profile), over the 20 s budget of the default run: run it with
-// `cargo test -p eval --test end_to_end -- --ignored`.
+// `cargo test -p cli --test eval_end_to_end -- --ignored`.
 #[test]
 #[ignore]
 fn tiny_checkpoint_is_evaluated_end_to_end() {
+    testdata::shared_path("data/humanml3d-reference/HumanML3D/new_joint_vecs/012314.npy");
     let dir = shared().join("data/humanml3d-reference/HumanML3D");
-    if !dir.join("new_joint_vecs/012314.npy").exists() {
-        eprintln!("skipped: shared data not found at {} (set MOTIONLAB_SHARED)", dir.display());
-        return;
-    }
     let t0 = std::time::Instant::now();
     let raw: Vec<FeatureRow> = read_npy_file(&dir.join("new_joint_vecs/012314.npy")).unwrap().to_rows::<263>().unwrap();
     let stats = Stats { mean: read_npy_file(&dir.join("Mean.npy")).unwrap().data, std: read_npy_file(&dir.join("Std.npy")).unwrap().data };
@@ -137,7 +133,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     let all = Selection::all(&tset);
     let cfg = mft::MftConfig::named("mft-tiny").unwrap();
     train(&tset, &texts, &all, &all, &cfg, &opts, &AtomicBool::new(false)).unwrap();
-    let gen = Generator::load(&ckpt).unwrap();
+    let gen = Model::load(&ckpt).unwrap();
 
     // A one-epoch evaluator, saved and loaded back.
     let fopts = FitOptions { contrastive_epochs: 1, classifier_epochs: 1, batch: 4, max_frames: 60, ..Default::default() };

@@ -4,11 +4,11 @@
 
 use data::task::Task;
 use motion::features::recover_joints;
-use train::generate::{Generator, HintPoint, Request};
+use generation::{HintPoint, Model, Request};
 
-fn default_model() -> Generator {
+fn default_model() -> Model {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default");
-    Generator::load(&dir).expect("the shipped default model loads")
+    Model::load(&dir).expect("the shipped default model loads")
 }
 
 fn pelvis_error(rows: &[motion::features::FeatureRow], points: &[HintPoint]) -> f32 {

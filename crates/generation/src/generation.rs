@@ -1,0 +1,332 @@
+//! One generation: a checked [`Request`] turned into the sampler's conditions, stepped with hint
+//! projection, then denormalised, foot-locked and recovered.
+
+use candle_core::{DType, Tensor};
+use data::masks::{self, HINT_DIM};
+use data::task::{CfgRule, Task};
+use mft::sampler::{Guidance, SampleRequest, Sampler, StackMode};
+use motion::constraints::JointTarget;
+use motion::features::{self, FeatureRow, FEATURE_DIM};
+use motion::{JointMotion, NUM_JOINTS};
+
+use crate::bundle::{Model, TEXT_DIM};
+use crate::request::{Placement, Request, MAX_FRAMES, MIN_FRAMES};
+use crate::{GenerationError, Result};
+
+fn bad(what: &'static str, message: impl Into<String>) -> GenerationError {
+    GenerationError::input(what, message)
+}
+
+/// A generation in progress: call [`Generation::step`] until it returns true (or hand the
+/// sampler to a whole-loop runtime and [`Generation::complete_with`] its result), then
+/// [`Generation::finish_rows`] or [`Generation::finish`].
+pub struct Generation {
+    task: Task,
+    sampler: Sampler,
+    /// Hint projection targets (empty: no projection).
+    targets: Vec<JointTarget>,
+    /// Foot locking of the result: the hinted points whose legs it must not move; `None`: off.
+    foot_lock: Option<Vec<JointTarget>>,
+    placement: Option<Placement>,
+    /// Whether the steps so far were projected (false after a whole-loop sample).
+    projected: bool,
+}
+
+/// The guidance of a task given the request's scales (`None`: the task's default, Table 12).
+pub fn guidance(task: Task, scales: Option<&[f64]>) -> Result<Guidance> {
+    if let Some(g) = scales {
+        if g.iter().any(|v| !v.is_finite() || v.abs() > 100.0) {
+            return Err(bad("guidance", "scales must be finite, at most 100"));
+        }
+    }
+    Ok(match (task.default_cfg(), scales) {
+        (CfgRule::None, None) => Guidance::None,
+        (CfgRule::None, Some(_)) => return Err(bad("guidance", format!("task {task} runs without guidance"))),
+        (CfgRule::Generation { condition }, None) => Guidance::Generation { lambda_c: condition as f64 },
+        (CfgRule::Generation { .. }, Some(g)) => match g {
+            [c] => Guidance::Generation { lambda_c: *c },
+            _ => return Err(bad("guidance", format!("task {task} takes one scale (λ_C), got {}", g.len()))),
+        },
+        (CfgRule::Editing { source, condition }, None) => Guidance::Editing { lambda_s: source as f64, lambda_c: condition as f64 },
+        (CfgRule::Editing { .. }, Some(g)) => match g {
+            [s] => Guidance::Editing { lambda_s: *s, lambda_c: *s },
+            [s, c] => Guidance::Editing { lambda_s: *s, lambda_c: *c },
+            _ => return Err(bad("guidance", format!("task {task} takes λ_S,λ_C (one or two scales), got {}", g.len()))),
+        },
+    })
+}
+
+impl Generation {
+    /// Checks `req` against the task and the model and prepares the sampler (seeded noise).
+    pub fn new(m: &Model, task: Task, req: &Request) -> Result<Generation> {
+        let st = task.streams();
+        let frames = req.frames;
+        if !(MIN_FRAMES..=MAX_FRAMES).contains(&frames) {
+            return Err(bad("frames", format!("{frames} frames is out of range: {MIN_FRAMES} to {MAX_FRAMES} (2 to 9.8 s at 20 fps)")));
+        }
+        if req.steps == 0 || req.steps > 1000 {
+            return Err(bad("steps", format!("{} Euler steps; 1 to 1000 allowed", req.steps)));
+        }
+        // Which inputs the task takes, and which it does not.
+        let needs = |present: bool, needed: bool, what: &'static str, name: &str| -> Result<()> {
+            match (present, needed) {
+                (false, true) => Err(bad(what, format!("task {task} needs {name}"))),
+                (true, false) => Err(bad(what, format!("task {task} does not use {name}"))),
+                _ => Ok(()),
+            }
+        };
+        let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
+        let trajectory_task = st.hint && !keyframe_task;
+        needs(req.text_tokens.is_some(), st.text, "text", "a text")?;
+        needs(req.style.is_some(), st.style, "style", "a style")?;
+        if st.style && m.excluded_tasks.contains(&task) {
+            return Err(bad("style", format!("task {task} was not trained in this checkpoint (its run had no style embeddings; train with --style-encoder DIR)")));
+        }
+        needs(req.hint_points.is_some(), trajectory_task, "hint", "a hint (controlled joint points)")?;
+        needs(req.keyframes.is_some(), keyframe_task, "keyframes", "keyframes")?;
+        if keyframe_task && req.keyframe_poses.is_none() {
+            return Err(bad("keyframes", format!("task {task} needs the poses its keyframes pin (a source motion)")));
+        }
+        // In-betweening may carry the motion its keyframe poses came from; it is not a stream.
+        if req.source.is_none() && st.source {
+            return Err(bad("source", format!("task {task} needs a source motion")));
+        }
+        if req.source.is_some() && !st.source && !keyframe_task {
+            return Err(bad("source", format!("task {task} does not use a source motion")));
+        }
+        if req.source_range.is_some() && !st.source {
+            return Err(bad("range", format!("task {task} has no source to regenerate a range of")));
+        }
+
+        let dev = m.device();
+        let source = match (&req.source, st.source) {
+            (Some(rows), true) => {
+                let ts = rows.len();
+                if !(4..=MAX_FRAMES).contains(&ts) {
+                    return Err(bad("source", format!("the source has {ts} frames; 4 to {MAX_FRAMES} allowed (trim it first)")));
+                }
+                let mut data = m.normalise(rows);
+                let mut mask = vec![1f32; ts];
+                if let Some((a, b)) = req.source_range {
+                    if a >= b || b > ts {
+                        return Err(bad("range", format!("frames {a}..{b} are not inside the motion's {ts} frames")));
+                    }
+                    for f in a..b {
+                        mask[f] = 0.0;
+                        data[f * FEATURE_DIM..(f + 1) * FEATURE_DIM].fill(0.0);
+                    }
+                }
+                Some((Tensor::from_vec(data, (1, ts, FEATURE_DIM), dev)?, Tensor::from_vec(mask, (1, ts), dev)?))
+            }
+            _ => None,
+        };
+        let text = match &req.text_tokens {
+            Some((tok, l)) => {
+                if *l == 0 || *l > m.config.max_text_tokens || tok.len() != l * TEXT_DIM {
+                    return Err(bad("text", format!("{} token values for {l} tokens (1 to {} tokens of {TEXT_DIM})", tok.len(), m.config.max_text_tokens)));
+                }
+                Some((Tensor::from_vec(tok.clone(), (1, *l, TEXT_DIM), dev)?, Tensor::ones((1, *l), DType::F32, dev)?))
+            }
+            None => None,
+        };
+        if let Some(points) = &req.hint_points {
+            if points.is_empty() {
+                return Err(bad("hint", "no points"));
+            }
+            for p in points {
+                if p.frame >= frames || p.joint >= NUM_JOINTS {
+                    return Err(bad("hint", format!("joint {} on frame {} is outside the clip (frames 0..{}, joints 0..{})", p.joint, p.frame, frames - 1, NUM_JOINTS - 1)));
+                }
+                if p.position.iter().any(|v| !v.is_finite()) {
+                    return Err(bad("hint", format!("position {:?} is not finite", p.position)));
+                }
+            }
+        }
+        if let Some(keys) = &req.keyframes {
+            let src = req.keyframe_poses.as_deref().unwrap_or(&[]);
+            if keys.is_empty() {
+                return Err(bad("keyframes", "pin at least one frame"));
+            }
+            for &k in keys {
+                if k >= frames || k >= src.len() {
+                    return Err(bad("keyframes", format!("keyframe {k} is outside the target ({frames} frames) or the source motion ({} frames)", src.len())));
+                }
+            }
+        }
+        if let Some(p) = &req.placement {
+            let n = req.hint_points.as_ref().map_or(0, Vec::len);
+            if p.drawn.iter().any(|&(i, ..)| i >= n) {
+                return Err(bad("hint", "a drawn point refers to no hint point"));
+            }
+        }
+        let targets = req.joint_targets();
+        let hint = if st.hint {
+            let mut mask = vec![[false; NUM_JOINTS]; frames];
+            let mut poses = vec![[[0f32; 3]; NUM_JOINTS]; frames];
+            for t in &targets {
+                mask[t.frame][t.joint] = true;
+                poses[t.frame][t.joint] = t.position;
+            }
+            let (rows, valid) = masks::build_hint(&poses, &mask, &m.joint_stats.mean, &m.joint_stats.std)?;
+            let data: Vec<f32> = rows.iter().flatten().copied().collect();
+            let v: Vec<f32> = valid.iter().map(|&b| if b { 1.0 } else { 0.0 }).collect();
+            Some((Tensor::from_vec(data, (1, frames, HINT_DIM), dev)?, Tensor::from_vec(v, (1, frames), dev)?))
+        } else {
+            None
+        };
+        let style = match &req.style {
+            Some(e) => {
+                if e.len() != m.config.style_dim || e.iter().any(|v| !v.is_finite()) {
+                    return Err(bad("style", format!("the style embedding has {} values, the model takes {} finite ones", e.len(), m.config.style_dim)));
+                }
+                Some((Tensor::from_vec(e.clone(), (1, e.len()), dev)?, Tensor::ones(1, DType::F32, dev)?))
+            }
+            None => None,
+        };
+        let sreq = SampleRequest {
+            frames,
+            steps: req.steps,
+            guidance: guidance(task, req.guidance.as_deref())?,
+            seed: req.seed,
+            target_mask: None,
+            instruction: m.instruction(task)?,
+            uncond_instruction: Some(m.instruction(Task::Unconditional)?),
+            source_instruction: Some(m.instruction(Task::Reconstruction)?),
+            source,
+            text,
+            hint,
+            style,
+            stack: StackMode::Masked,
+        };
+        Ok(Generation {
+            task,
+            sampler: Sampler::new(sreq, FEATURE_DIM)?,
+            foot_lock: req.foot_lock.then(|| targets.clone()),
+            targets: if req.hint_projection { targets } else { Vec::new() },
+            placement: req.placement.clone(),
+            projected: true,
+        })
+    }
+
+    pub fn task(&self) -> Task {
+        self.task
+    }
+
+    /// Euler steps done and in all.
+    pub fn progress(&self) -> (usize, usize) {
+        (self.sampler.done(), self.sampler.steps())
+    }
+
+    /// The sampler (its request, passes and state), e.g. for a runtime that runs the same steps.
+    pub fn sampler(&self) -> &Sampler {
+        &self.sampler
+    }
+
+    /// One Euler step on the candle model, the estimate projected onto the hint when asked;
+    /// returns true when the last step is done.
+    pub fn step(&mut self, m: &Model) -> Result<bool> {
+        if self.sampler.is_done() {
+            return Ok(true);
+        }
+        if self.targets.is_empty() {
+            return Ok(self.sampler.step(&m.model, None)?);
+        }
+        let (targets, placement) = (&self.targets, &self.placement);
+        // x̂₀ (1, T, 263) normalised → raw rows → projected → normalised again.
+        let mut project = |x0: &Tensor, _sigma: f64| -> mft::Result<Tensor> {
+            let mut rows = m.denormalise(&x0.flatten_all()?.to_vec1::<f32>()?);
+            project_rows(&mut rows, targets, placement.as_ref()).map_err(|e| mft::MftError::Input { what: "hint projection", message: e.to_string() })?;
+            Ok(Tensor::from_vec(m.normalise(&rows), x0.dims(), x0.device())?)
+        };
+        Ok(self.sampler.step(&m.model, Some(&mut project))?)
+    }
+
+    /// Stores a finished sample (1, frames, 263) computed by a whole-loop sampler from this
+    /// generation's sampler (it must not have stepped yet); its hint is projected at the end.
+    pub fn complete_with(&mut self, x: Tensor) -> Result<()> {
+        if self.sampler.done() != 0 {
+            return Err(bad("sample", format!("the generation already ran {} steps", self.sampler.done())));
+        }
+        self.sampler.complete_with(x)?;
+        self.projected = false;
+        Ok(())
+    }
+
+    /// The raw sample at σ = 0 (1, frames, 263), normalised.
+    pub fn sample(&self) -> &Tensor {
+        self.sampler.x()
+    }
+
+    /// The result as raw feature rows (frames, 263): denormalised, on the hint (projected once
+    /// here when the steps were not), feet locked when asked.
+    pub fn finish_rows(&self, m: &Model) -> Result<Vec<FeatureRow>> {
+        let (done, steps) = self.progress();
+        if done < steps {
+            return Err(GenerationError::Cancelled { step: done, steps });
+        }
+        let v = self.sampler.x().flatten_all()?.to_vec1::<f32>()?;
+        if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+            return Err(bad("sample", format!("non-finite value at entry {i}")));
+        }
+        let mut rows = m.denormalise(&v);
+        if !self.projected && !self.targets.is_empty() {
+            project_rows(&mut rows, &self.targets, self.placement.as_ref())?;
+        }
+        if let Some(keep) = &self.foot_lock {
+            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
+        }
+        Ok(rows)
+    }
+
+    /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
+    /// path edits.
+    pub fn finish(&self, m: &Model) -> Result<JointMotion> {
+        let rows = self.finish_rows(m)?;
+        let mut poses = features::recover_joints(&rows);
+        if let Some(p) = &self.placement {
+            poses.iter_mut().for_each(|q| p.frame.place(q));
+        }
+        Ok(JointMotion::new(motion::FPS, poses))
+    }
+}
+
+/// Moves denormalised rows onto the targets; drawn targets of a path edit are first put where
+/// [`crate::TrackFrame::place`] takes them to the drawn point, given the rows' pelvis track
+/// (which projecting a joint other than the pelvis leaves as it is).
+fn project_rows(rows: &mut [FeatureRow], targets: &[JointTarget], placement: Option<&Placement>) -> Result<()> {
+    let mut targets = std::borrow::Cow::Borrowed(targets);
+    if let Some(p) = placement.filter(|p| !p.drawn.is_empty()) {
+        let roots: Vec<(f32, f32)> = features::recover_joints(rows).iter().map(|q| (q[0][0], q[0][2])).collect();
+        let ts = targets.to_mut();
+        for &(i, x, z) in &p.drawn {
+            let root = roots.get(ts[i].frame).copied().unwrap_or((0.0, 0.0));
+            let (cx, cz) = p.frame.joint_to_canonical(x, z, root);
+            ts[i].position[0] = cx;
+            ts[i].position[2] = cz;
+        }
+    }
+    motion::constraints::project_onto_targets(rows, &targets).map_err(|e| bad("hint", e.to_string()))
+}
+
+impl Model {
+    /// Generates one motion: denormalised feature rows `(frames, 263)`. `on_step(done, total)`
+    /// is called after every step; returning false cancels.
+    pub fn generate(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Vec<FeatureRow>> {
+        let mut g = Generation::new(self, task, req)?;
+        while !g.step(self)? {
+            let (done, steps) = g.progress();
+            if !on_step(done, steps) {
+                return Err(GenerationError::Cancelled { step: done, steps });
+            }
+        }
+        let (done, steps) = g.progress();
+        on_step(done, steps);
+        g.finish_rows(self)
+    }
+
+    /// Foot locking of generated rows with the default settings, leaving the legs `req`'s hint
+    /// constrains alone (what [`Request::foot_lock`] applies after sampling).
+    pub fn lock_feet(&self, rows: &mut [FeatureRow], req: &Request) -> Result<motion::footlock::FootLockReport> {
+        motion::footlock::lock_feet(rows, &req.joint_targets(), &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))
+    }
+}

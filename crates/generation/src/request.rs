@@ -1,0 +1,179 @@
+//! What to generate: [`Request`], the CLI's parsers for its parts, and the frame limits.
+//!
+//! # Hint JSON (`--hint`)
+//!
+//! Joint positions with a mask, given as the list of controlled (frame, joint) points; every
+//! point not listed is unconstrained:
+//!
+//! ```json
+//! { "points": [
+//!     { "frame": 0,   "joint": "pelvis",      "position": [0.0, 0.95, 0.0] },
+//!     { "frame": 60,  "joint": 0,             "position": [0.0, 0.95, 2.0] },
+//!     { "frame": 119, "joint": "right_wrist", "position": [0.3, 1.6, 3.1] } ] }
+//! ```
+//!
+//! `frame` is a 0-based target frame (20 fps) and must lie inside the generated clip; `joint` is
+//! an index 0..21 or a joint name of the 22-joint skeleton (`pelvis`, `left_hip`, …, `head`,
+//! `left_wrist`, `right_wrist`); `position` is global (x, y, z) in metres, Y up, in the frame the
+//! model generates in: the clip starts with the pelvis above the origin, facing +Z. An optional
+//! `"frames": N` must equal the requested length.
+
+use motion::constraints::JointTarget;
+use motion::features::FeatureRow;
+use motion::skeleton::JOINT_NAMES;
+use motion::{Pose, NUM_JOINTS};
+
+use crate::frame::TrackFrame;
+use crate::{GenerationError, Result};
+
+/// Shortest and longest target (feature frames at 20 fps): 2 to 9.8 s.
+pub const MIN_FRAMES: usize = 40;
+pub const MAX_FRAMES: usize = 196;
+
+/// One controlled point of a hint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HintPoint {
+    pub frame: usize,
+    pub joint: usize,
+    pub position: [f32; 3],
+}
+
+/// Path edits drawn over a motion in its own frame: where its canonical frame lies, and the
+/// hint points of joints other than the pelvis as drawn, `(index into hint_points, x, z)`. Their
+/// canonical positions depend on the estimate's pelvis on that frame (the root track is scaled
+/// when placed back, the body is not), so they are resolved against each estimate before it is
+/// projected. The result is placed back into the drawn frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Placement {
+    pub frame: TrackFrame,
+    pub drawn: Vec<(usize, f32, f32)>,
+}
+
+/// The inputs of one generation. Which are needed depends on the task; [`crate::Generation::new`]
+/// checks them against it (present when needed, absent when not, in range).
+#[derive(Clone, Debug, Default)]
+pub struct Request {
+    /// Token states (L × 384, row-major) and L, when the task uses text.
+    pub text_tokens: Option<(Vec<f32>, usize)>,
+    /// Source motion as raw (denormalised) feature rows, for the tasks with a source stream.
+    pub source: Option<Vec<FeatureRow>>,
+    /// Source frames `[start, end)` to regenerate (masked reconstruction): zeroed and masked out
+    /// of the source stream. `None`: the whole source is the condition.
+    pub source_range: Option<(usize, usize)>,
+    /// Controlled points (trajectory tasks).
+    pub hint_points: Option<Vec<HintPoint>>,
+    /// The hint points' heights are placeholders (a path drawn on the floor): they condition the
+    /// model, and hint projection moves only x and z.
+    pub floor_hint: bool,
+    /// Keyframe frames (in-between tasks); poses come from `keyframe_poses`.
+    pub keyframes: Option<Vec<usize>>,
+    /// Poses the keyframes take their positions from (one per target frame at least up to the
+    /// last keyframe), in the model's canonical frame.
+    pub keyframe_poses: Option<Vec<Pose>>,
+    /// Style embedding (the model's style_dim values).
+    pub style: Option<Vec<f32>>,
+    pub frames: usize,
+    pub steps: usize,
+    /// Guidance scales: one (λ_C, or both for edits) or two (λ_S, λ_C); `None`: Table 12.
+    pub guidance: Option<Vec<f64>>,
+    pub seed: u64,
+    /// Hint projection: after every Euler step, move the denoised estimate onto the hint's
+    /// points and keyframes ([`motion::constraints`]), so the result meets them exactly. Off,
+    /// the hint only conditions the model (the paper's setting).
+    pub hint_projection: bool,
+    /// Foot locking after sampling ([`motion::footlock`]): planted feet are held still, legs
+    /// with a hinted knee, ankle or toe near the contact excepted.
+    pub foot_lock: bool,
+    /// Path edits: the drawn frame (see [`Placement`]).
+    pub placement: Option<Placement>,
+}
+
+impl Request {
+    /// The hint's controlled points and keyframe poses as joint targets.
+    pub fn joint_targets(&self) -> Vec<JointTarget> {
+        let mut out: Vec<JointTarget> = self
+            .hint_points
+            .iter()
+            .flatten()
+            .map(|p| JointTarget { frame: p.frame, joint: p.joint, position: p.position, height: !self.floor_hint })
+            .collect();
+        if let (Some(keys), Some(poses)) = (&self.keyframes, &self.keyframe_poses) {
+            for &k in keys.iter().filter(|&&k| k < poses.len()) {
+                out.extend((0..NUM_JOINTS).map(|j| JointTarget::at(k, j, poses[k][j])));
+            }
+        }
+        out
+    }
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HintFile {
+    frames: Option<usize>,
+    points: Vec<HintFilePoint>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HintFilePoint {
+    frame: usize,
+    joint: serde_json::Value,
+    position: [f32; 3],
+}
+
+/// Parses the hint JSON format (see the module doc). `frames` is the requested target length.
+pub fn parse_hint_json(text: &str, frames: usize) -> Result<Vec<HintPoint>> {
+    let bad = |m: String| GenerationError::input("hint", m);
+    let f: HintFile = serde_json::from_str(text).map_err(|e| bad(format!("not a hint file: {e}")))?;
+    if let Some(n) = f.frames {
+        if n != frames {
+            return Err(bad(format!("the hint is for {n} frames but {frames} are generated")));
+        }
+    }
+    if f.points.is_empty() {
+        return Err(bad("no points".into()));
+    }
+    let mut out = Vec::with_capacity(f.points.len());
+    for (i, p) in f.points.iter().enumerate() {
+        let joint = match &p.joint {
+            serde_json::Value::Number(n) => n.as_u64().map(|v| v as usize).filter(|&v| v < NUM_JOINTS),
+            serde_json::Value::String(s) => JOINT_NAMES.iter().position(|n| n.eq_ignore_ascii_case(s)),
+            _ => None,
+        }
+        .ok_or_else(|| bad(format!("point {i}: joint {} is not an index 0..21 or a joint name ({})", p.joint, JOINT_NAMES.join(", "))))?;
+        if p.frame >= frames {
+            return Err(bad(format!("point {i}: frame {} is outside the clip (frames 0..{})", p.frame, frames - 1)));
+        }
+        if p.position.iter().any(|v| !v.is_finite() || v.abs() > 1000.0) {
+            return Err(bad(format!("point {i}: position {:?} is not a finite position within 1 km", p.position)));
+        }
+        out.push(HintPoint { frame: p.frame, joint, position: p.position });
+    }
+    Ok(out)
+}
+
+/// Parses `--keyframes`: comma-separated 0-based frames.
+pub fn parse_keyframes(s: &str) -> Result<Vec<usize>> {
+    let mut out = Vec::new();
+    for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        out.push(part.parse::<usize>().map_err(|_| GenerationError::input("keyframes", format!("{part:?} is not a frame number")))?);
+    }
+    if out.is_empty() {
+        return Err(GenerationError::input("keyframes", "no frames given"));
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
+
+/// Parses `--guidance S[,S]`.
+pub fn parse_guidance(s: &str) -> Result<Vec<f64>> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().map_err(|_| GenerationError::input("guidance", format!("{p:?} is not a number"))))
+        .collect::<Result<_>>()?;
+    if v.is_empty() || v.len() > 2 || v.iter().any(|x| !x.is_finite() || x.abs() > 100.0) {
+        return Err(GenerationError::input("guidance", format!("{s:?}: give one or two finite scales")));
+    }
+    Ok(v)
+}

@@ -1,0 +1,153 @@
+//! One generation pipeline: the same recipe and seed give the same motion through the CLI's path
+//! (`generation::Model::load` of a web model directory, a `generation::Request` built as
+//! `motionlab generate` builds it) and the studio engine (the page's bytes, a [`Recipe`]), within
+//! 1e-4 m, for text with CFG, a floor path with hint projection, in-betweening with hint
+//! projection and a text edit with 3-pass CFG, on a random mft-tiny. No shared data or text
+//! encoder needed: statistics, instructions and token states are synthetic.
+//!
+//! With `MOTIONLAB_PIPELINE_JOINTS=FILE` the joints of every case are also written to FILE as
+//! JSON (to compare against another build of the same cases).
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{DType, Device, Tensor};
+use data::task::Task;
+use generation::bundle::{sha256_hex, INSTRUCTIONS_FILE, MANIFEST_FILE, STATS_FILE, TEXT_DIM, WEB_FORMAT, WEB_WEIGHTS};
+use generation::{HintPoint, Request};
+use motion::features::{extract_features, recover_joints, ExtractMode, FEATURE_DIM};
+use motion::{Pose, NUM_JOINTS};
+use studio::engine::{convert_safetensors, start, Inputs, Manifest, ManifestFile, Model, Recipe};
+
+fn serialize(t: Vec<(String, Tensor)>) -> Vec<u8> {
+    safetensors::tensor::serialize(t, None).unwrap()
+}
+
+/// A random mft-tiny web model directory with plausible synthetic statistics.
+fn write_model(dir: &Path) -> Manifest {
+    let _ = std::fs::remove_dir_all(dir);
+    std::fs::create_dir_all(dir).unwrap();
+    let cfg = mft::MftConfig::named("mft-tiny").unwrap();
+    let vm = candle_nn::VarMap::new();
+    mft::Mft::init_seeded(&vm, &cfg, 11, &Device::Cpu).unwrap();
+    let f16 = convert_safetensors(&mft::checkpoint::weights_to_bytes(&vm).unwrap(), DType::F16).unwrap();
+    let dev = Device::Cpu;
+    let mean: Vec<f32> = (0..FEATURE_DIM).map(|i| ((i * 37) % 19) as f32 / 190.0 - 0.05).collect();
+    let std: Vec<f32> = (0..FEATURE_DIM).map(|i| 0.05 + ((i * 13) % 7) as f32 / 70.0).collect();
+    let jm: Vec<f32> = (0..NUM_JOINTS * 3).map(|i| if i % 3 == 1 { 0.9 + (i % 5) as f32 * 0.1 } else { 0.0 }).collect();
+    let js: Vec<f32> = (0..NUM_JOINTS * 3).map(|i| 0.2 + (i % 4) as f32 * 0.1).collect();
+    let stats = serialize(vec![
+        ("mean".into(), Tensor::from_vec(mean, FEATURE_DIM, &dev).unwrap()),
+        ("std".into(), Tensor::from_vec(std, FEATURE_DIM, &dev).unwrap()),
+        ("joint_mean".into(), Tensor::from_vec(jm, (NUM_JOINTS, 3), &dev).unwrap()),
+        ("joint_std".into(), Tensor::from_vec(js, (NUM_JOINTS, 3), &dev).unwrap()),
+    ]);
+    let instr = serialize(
+        Task::ALL
+            .iter()
+            .enumerate()
+            .map(|(i, t)| (t.cli_name().to_string(), Tensor::from_vec((0..TEXT_DIM).map(|j| ((i * 31 + j * 7) % 17) as f32 / 8.0 - 1.0).collect::<Vec<f32>>(), TEXT_DIM, &dev).unwrap()))
+            .collect(),
+    );
+    let mut files = Vec::new();
+    for (name, bytes) in [(WEB_WEIGHTS, &f16), (STATS_FILE, &stats), (INSTRUCTIONS_FILE, &instr)] {
+        std::fs::write(dir.join(name), bytes).unwrap();
+        files.push(ManifestFile { name: name.into(), bytes: bytes.len() as u64, sha256: sha256_hex(bytes) });
+    }
+    let m = Manifest { format: WEB_FORMAT.into(), name: "pipeline".into(), config: cfg, trained: false, origin: "random:mft-tiny:11".into(), files };
+    std::fs::write(dir.join(MANIFEST_FILE), serde_json::to_string_pretty(&m).unwrap()).unwrap();
+    m
+}
+
+fn tokens() -> (Vec<f32>, usize) {
+    let l = 6;
+    ((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)
+}
+
+fn max_dist(a: &[Pose], b: &[Pose]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| ((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2) + (u[2] - v[2]).powi(2)).sqrt()))
+        .fold(0f32, f32::max)
+}
+
+#[test]
+fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
+    let dir = std::env::temp_dir().join(format!("motionlab-pipeline-{}", std::process::id()));
+    let man = write_model(&dir);
+    // The CLI's model: the directory read natively. The page's: the fetched bytes.
+    let cli = Model::load(&dir).unwrap();
+    let r = |n: &str| std::fs::read(dir.join(n)).unwrap();
+    let page = Model::from_web_files(&man, &r(WEB_WEIGHTS), &r(STATS_FILE), &r(INSTRUCTIONS_FILE)).unwrap();
+    let studio = |recipe: &Recipe, inputs: &Inputs| -> Vec<Pose> {
+        let mut g = start(&page, recipe, inputs).unwrap();
+        while !g.step(&page).unwrap() {}
+        g.finish(&page).unwrap().poses
+    };
+    // `motionlab generate`: hint projection and foot locking on by default.
+    let base = Request { frames: 60, steps: 4, seed: 5, hint_projection: true, foot_lock: true, ..Default::default() };
+    let run_cli = |task: Task, req: &Request| -> Vec<Pose> { recover_joints(&cli.generate(task, req, &mut |_, _| true).unwrap()) };
+    let mut all: Vec<(&str, Vec<Pose>)> = Vec::new();
+
+    // Text with CFG (2 passes).
+    let recipe = Recipe { task: "text".into(), text: "a person walks".into(), frames: 60, steps: 4, seed: 5, ..Default::default() };
+    let a = run_cli(Task::Text, &Request { text_tokens: Some(tokens()), ..base.clone() });
+    let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), ..Default::default() });
+    let d = max_dist(&a, &b);
+    eprintln!("text (CFG): CLI path vs studio engine, max joint distance {d:.2e} m");
+    assert!(d < 1e-4, "text: {d} m");
+    all.push(("cli:text", a.clone()));
+    all.push(("studio:text", b));
+    let walked = a;
+
+    // A floor path of the pelvis with hint projection (the page's heights are placeholders).
+    let path: Vec<(usize, f32, f32)> = (0..60).step_by(6).map(|f| (f, 0.02 * f as f32, 0.01 * f as f32)).collect();
+    let recipe = Recipe { task: "trajectory".into(), frames: 60, steps: 4, seed: 6, path: path.clone(), ..Default::default() };
+    let points: Vec<HintPoint> = path.iter().map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, cli.joint_stats.mean[0][1], z] }).collect();
+    let a = run_cli(Task::Trajectory, &Request { hint_points: Some(points), floor_hint: true, seed: 6, ..base.clone() });
+    let b = studio(&recipe, &Inputs::default());
+    let d = max_dist(&a, &b);
+    eprintln!("trajectory (hint projection): max joint distance {d:.2e} m");
+    assert!(d < 1e-4, "trajectory: {d} m");
+    for &(f, x, z) in &path {
+        assert!(((a[f][0][0] - x).powi(2) + (a[f][0][2] - z).powi(2)).sqrt() < 1e-3, "path point on frame {f} is met");
+    }
+    all.push(("cli:trajectory", a));
+    all.push(("studio:trajectory", b));
+
+    // In-betweening of the text motion's poses (hint projection onto whole poses).
+    let keys = vec![0, 20, 50];
+    let recipe = Recipe { task: "inbetween".into(), frames: 59, steps: 4, seed: 7, keyframes: keys.clone(), ..Default::default() };
+    // The poses pinned are the motion's own, as the page pins the current motion's (the CLI
+    // would recover them from a --source file, canonicalising a motion that is not).
+    let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
+    let req = Request { keyframes: Some(keys), keyframe_poses: Some(walked.clone()), source: Some(rows), frames: 59, seed: 7, ..base.clone() };
+    let a = run_cli(Task::Inbetween, &req);
+    let b = studio(&recipe, &Inputs { source: Some(walked.clone()), ..Default::default() });
+    let d = max_dist(&a, &b);
+    eprintln!("inbetween (hint projection): max joint distance {d:.2e} m");
+    assert!(d < 1e-4, "inbetween: {d} m");
+    all.push(("cli:inbetween", a));
+    all.push(("studio:inbetween", b));
+
+    // A text edit of that motion: editing CFG, 3 passes.
+    let recipe = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 4, seed: 8, ..Default::default() };
+    let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
+    let a = run_cli(Task::TextEdit, &Request { text_tokens: Some(tokens()), source: Some(rows), seed: 8, ..base.clone() });
+    let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None });
+    let d = max_dist(&a, &b);
+    eprintln!("text-edit (3-pass CFG): max joint distance {d:.2e} m");
+    assert!(d < 1e-4, "text-edit: {d} m");
+    all.push(("cli:text-edit", a));
+    all.push(("studio:text-edit", b));
+
+    for (name, poses) in &all {
+        assert!(poses.iter().flatten().flatten().all(|v| v.is_finite()), "{name}: finite");
+    }
+    if let Some(out) = std::env::var_os("MOTIONLAB_PIPELINE_JOINTS") {
+        let json: HashMap<&str, &Vec<Pose>> = all.iter().map(|(n, p)| (*n, p)).collect();
+        std::fs::write(PathBuf::from(out), serde_json::to_string(&json).unwrap()).unwrap();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
