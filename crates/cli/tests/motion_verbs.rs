@@ -4,9 +4,7 @@ use std::path::PathBuf;
 use std::process::Command;
 
 fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 fn motionlab(args: &[&str]) -> std::process::Output {

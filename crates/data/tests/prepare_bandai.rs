@@ -2,7 +2,8 @@
 //! layout in a temporary directory, with a broken BVH and a clip without BVH), and the full set
 //! (ignored by default: it takes minutes).
 //!
-//! Needs the shared data folder: `$MOTIONLAB_SHARED` or `../shared` beside the workspace.
+//! Needs the shared data folder (`testdata::shared`: `$MOTIONLAB_SHARED` or `../shared` beside the
+//! workspace).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fs;
@@ -16,15 +17,8 @@ use motion::features::{extract_features, recover_joints, ExtractMode, FEATURE_DI
 use motion::mirror::mirror_poses;
 
 fn shared() -> PathBuf {
-    let p = std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")));
-    assert!(
-        p.join("data/bandai-namco/dataset-1/data").is_dir(),
-        "this test needs the shared data folder: set MOTIONLAB_SHARED or put shared/ beside the workspace (looked in {})",
-        p.display()
-    );
-    p
+    testdata::shared_path("data/bandai-namco/dataset-1/data");
+    testdata::shared()
 }
 
 fn temp_dir(name: &str) -> PathBuf {

@@ -13,16 +13,8 @@ use motion::skeleton::{forward_kinematics, target_offsets, NUM_JOINTS};
 use motion::Pose;
 
 fn hml3d_dir() -> PathBuf {
-    let shared = std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")));
-    let dir = shared.join("data/humanml3d-reference/HumanML3D");
-    assert!(
-        dir.join("new_joints/012314.npy").is_file(),
-        "this test needs shared/data/humanml3d-reference (set MOTIONLAB_SHARED); not found under {}",
-        dir.display()
-    );
-    dir
+    testdata::shared_path("data/humanml3d-reference/HumanML3D/new_joints/012314.npy");
+    testdata::shared_path("data/humanml3d-reference/HumanML3D")
 }
 
 fn reference_joints() -> Vec<Pose> {

@@ -10,10 +10,7 @@ use motion::{JointMotion, Pose};
 use std::path::PathBuf;
 
 fn shared() -> PathBuf {
-    match std::env::var_os("MOTIONLAB_SHARED") {
-        Some(p) => PathBuf::from(p),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")),
-    }
+    testdata::shared()
 }
 
 fn hml3d_012314() -> JointMotion {

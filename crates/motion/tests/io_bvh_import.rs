@@ -9,10 +9,7 @@ use motion::{MotionError, Pose};
 use std::path::PathBuf;
 
 fn shared() -> PathBuf {
-    match std::env::var_os("MOTIONLAB_SHARED") {
-        Some(p) => PathBuf::from(p),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")),
-    }
+    testdata::shared()
 }
 
 fn bn(file: &str) -> String {

@@ -6,10 +6,7 @@ use motion::MotionError;
 use std::path::PathBuf;
 
 fn shared() -> PathBuf {
-    match std::env::var_os("MOTIONLAB_SHARED") {
-        Some(p) => PathBuf::from(p),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")),
-    }
+    testdata::shared()
 }
 
 /// A two-bone chain: root with 6 channels (ZXY), one joint with 3 channels (XYZ order), an End Site.

@@ -7,10 +7,7 @@ use motion::{JointMotion, MotionError};
 use std::path::PathBuf;
 
 fn shared() -> PathBuf {
-    match std::env::var_os("MOTIONLAB_SHARED") {
-        Some(p) => PathBuf::from(p),
-        None => PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")),
-    }
+    testdata::shared()
 }
 
 fn clip() -> JointMotion {

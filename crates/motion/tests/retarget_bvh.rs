@@ -275,9 +275,7 @@ fn a_non_humanoid_bvh_gets_a_mapping_error() {
 }
 
 fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 #[test]
@@ -323,7 +321,7 @@ fn real_bandai_namco_files_map_as_the_design_table_says() {
             println!("{rep}");
         }
     }
-    assert!(seen > 0 || std::env::var_os("MOTIONLAB_SHARED").is_none(), "no Bandai-Namco files found");
+    assert!(seen > 0, "no Bandai-Namco files found in {}", dir.display());
 }
 
 #[test]

@@ -7,9 +7,7 @@ use motion::JointMotion;
 use studio::share::{decode, encode};
 
 fn shared() -> PathBuf {
-    std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")))
+    testdata::shared()
 }
 
 #[test]

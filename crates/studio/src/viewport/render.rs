@@ -360,8 +360,7 @@ mod tests {
     /// Needs a Vulkan or GL adapter (lavapipe / llvmpipe on CI); fails without one.
     #[test]
     fn offscreen_frame_shows_figure_shadow_and_floor() {
-        let shared = std::env::var_os("MOTIONLAB_SHARED").map(std::path::PathBuf::from).unwrap_or_else(|| concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared").into());
-        let file = shared.join("data/bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh");
+        let file = testdata::shared_path("data/bandai-namco/dataset-1/data/dataset-1_walk_active_001.bvh");
         let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         let poses = motion::io::bvh::import_bvh(&text).expect("the shared walk imports").poses;
         let pelvis = poses[0][0];

@@ -58,10 +58,7 @@ pub struct Reference {
 
 /// The float64 numpy references (shared/design/minilm_reference.json).
 pub fn references() -> Vec<Reference> {
-    let shared = std::env::var_os("MOTIONLAB_SHARED")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared")));
-    let path = shared.join("design/minilm_reference.json");
+    let path = testdata::shared_path("design/minilm_reference.json");
     let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     let v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
     let out: Vec<Reference> = v["sentences"]
