@@ -222,14 +222,29 @@ impl Generation {
         &self.sampler
     }
 
+    /// Whether every step projects its estimate onto the hint (a runtime that evaluates the
+    /// model elsewhere must then hand back each step's velocities, [`Generation::advance_with`]).
+    pub fn projects(&self) -> bool {
+        !self.targets.is_empty()
+    }
+
     /// One Euler step on the candle model, the estimate projected onto the hint when asked;
     /// returns true when the last step is done.
     pub fn step(&mut self, m: &Model) -> Result<bool> {
         if self.sampler.is_done() {
             return Ok(true);
         }
+        let v = self.sampler.pass_velocities(&m.model)?;
+        self.advance_with(m, &v)
+    }
+
+    /// One Euler step from the pass velocities of the current state computed elsewhere (a GPU
+    /// runtime running [`Sampler::stacked_input`], split by pass), with the same guidance and
+    /// hint projection as [`Generation::step`]; returns true when the last step is done.
+    pub fn advance_with(&mut self, m: &Model, pass_velocities: &[Tensor]) -> Result<bool> {
         if self.targets.is_empty() {
-            return Ok(self.sampler.step(&m.model, None)?);
+            self.sampler.advance_with(pass_velocities, None)?;
+            return Ok(self.sampler.is_done());
         }
         let (targets, placement) = (&self.targets, &self.placement);
         // x̂₀ (1, T, 263) normalised → raw rows → projected → normalised again.
@@ -238,7 +253,8 @@ impl Generation {
             project_rows(&mut rows, targets, placement.as_ref()).map_err(|e| mft::MftError::Input { what: "hint projection", message: e.to_string() })?;
             Ok(Tensor::from_vec(m.normalise(&rows), x0.dims(), x0.device())?)
         };
-        Ok(self.sampler.step(&m.model, Some(&mut project))?)
+        self.sampler.advance_with(pass_velocities, Some(&mut project))?;
+        Ok(self.sampler.is_done())
     }
 
     /// Stores a finished sample (1, frames, 263) computed by a whole-loop sampler from this

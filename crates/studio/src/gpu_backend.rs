@@ -8,13 +8,15 @@
 //! keep the candle CPU path. A device lost while sampling ([`GpuRunError::Failed`]) means the
 //! same: fall back and step on the CPU.
 //!
-//! The device runs the request of the generation's own `mft::Sampler` (same passes, guidance,
-//! conditions and initial noise); the hint is projected once on the result.
+//! The device runs the steps of the generation's own `mft::Sampler` (same passes, guidance,
+//! conditions and initial noise). Without hint projection all steps are queued at once with one
+//! read-back; with it, each step's stacked input ([`mft::Sampler::stacked_input`]) runs on the
+//! device and its velocities come back so the estimate is projected every step, as on the CPU.
 
 use mft::MftConfig;
 use serde::Serialize;
 
-use crate::engine::Generation;
+use crate::engine::{Generation, Model};
 
 /// Backend name of the candle CPU path.
 pub const CPU_BACKEND: &str = "CPU (candle)";
@@ -97,7 +99,10 @@ impl GpuEngine {
     /// Runs all remaining steps of `generation` on the device (it must not have stepped yet)
     /// and stores the result in it, so [`Generation::finish`] works as after CPU steps.
     /// `on_step(done, total)` is called as steps complete; returning false cancels.
-    pub async fn run(&self, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
+    pub async fn run(&self, m: &Model, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
+        if generation.progress().0 == 0 && generation.projects() {
+            return self.run_projected(m, generation, on_step).await;
+        }
         let sampler = generation.sampler();
         if sampler.done() != 0 {
             return Err(GpuRunError::Failed(format!("the generation already ran {} CPU steps", sampler.done())));
@@ -117,6 +122,30 @@ impl GpuEngine {
             (Ok((x, _)), _) => generation.complete_with(x).map_err(|e| GpuRunError::Failed(e.to_string())),
             (Err(_), Some(step)) => Err(GpuRunError::Cancelled { step, steps }),
             (Err(e), None) => Err(GpuRunError::Failed(e.to_string())),
+        }
+    }
+
+    /// The steps one at a time: the stacked passes on the device, the velocities read back,
+    /// guidance, hint projection and the Euler step by the generation itself.
+    async fn run_projected(&self, m: &Model, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
+        let fail = |e: &dyn std::fmt::Display| GpuRunError::Failed(e.to_string());
+        loop {
+            let s = generation.sampler();
+            let input = s.stacked_input().map_err(|e| fail(&e))?;
+            let (nb, frames, cols) = input.target.dims3().map_err(|e| fail(&e))?;
+            let np = s.passes().len();
+            let v = self.model.forward_async(&input).await.map_err(|e| fail(&e))?;
+            let v = candle_core::Tensor::from_vec(v, (nb, frames, cols), &candle_core::Device::Cpu).map_err(|e| fail(&e))?;
+            let b = nb / np;
+            let vs = (0..np).map(|i| v.narrow(0, i * b, b)).collect::<candle_core::Result<Vec<_>>>().map_err(|e| fail(&e))?;
+            let done = generation.advance_with(m, &vs).map_err(|e| fail(&e))?;
+            let (i, n) = generation.progress();
+            if !on_step(i, n) && !done {
+                return Err(GpuRunError::Cancelled { step: i, steps: n });
+            }
+            if done {
+                return Ok(());
+            }
         }
     }
 }
@@ -175,13 +204,16 @@ mod tests {
         assert!(e.info().is_gpu() && !e.info().name.is_empty() && e.info().reason.is_empty(), "{:?}", e.info());
         assert!(e.weight_bytes() > 0);
         // `style` checks that the whole-loop request carries the style stream.
-        for task in ["text", "unconditional", "style"] {
-            let recipe = Recipe { task: task.into(), frames: 43, steps: 4, seed: 9, ..Default::default() };
+        // `trajectory` projects its path every step: the device runs each step's stacked passes.
+        let path: Vec<(usize, f32, f32)> = (0..43).step_by(7).map(|f| (f, 0.02 * f as f32, 0.0)).collect();
+        for task in ["text", "unconditional", "style", "trajectory"] {
+            let path = if task == "trajectory" { path.clone() } else { Vec::new() };
+            let recipe = Recipe { task: task.into(), frames: 43, steps: 4, seed: 9, path, ..Default::default() };
             let mut cpu = start(&m, &recipe, &text_inputs()).unwrap();
             while !cpu.step(&m).unwrap() {}
             let mut g = start(&m, &recipe, &text_inputs()).unwrap();
             let mut seen = Vec::new();
-            pollster::block_on(e.run(&mut g, &mut |i, n| {
+            pollster::block_on(e.run(&m, &mut g, &mut |i, n| {
                 seen.push((i, n));
                 true
             }))
@@ -197,7 +229,7 @@ mod tests {
             // A generation that already stepped on the CPU cannot be handed to the GPU.
             let mut h = start(&m, &recipe, &text_inputs()).unwrap();
             h.step(&m).unwrap();
-            assert!(matches!(pollster::block_on(e.run(&mut h, &mut |_, _| true)), Err(GpuRunError::Failed(_))));
+            assert!(matches!(pollster::block_on(e.run(&m, &mut h, &mut |_, _| true)), Err(GpuRunError::Failed(_))));
         }
     }
 
@@ -207,7 +239,7 @@ mod tests {
         let Some(e) = engine(&m, &f16) else { return };
         let recipe = Recipe { task: "text".into(), frames: 40, steps: 5, seed: 1, ..Default::default() };
         let mut g = start(&m, &recipe, &text_inputs()).unwrap();
-        let r = pollster::block_on(e.run(&mut g, &mut |i, _| i < 2));
+        let r = pollster::block_on(e.run(&m, &mut g, &mut |i, _| i < 2));
         assert!(matches!(r, Err(GpuRunError::Cancelled { step: 2, steps: 5 })), "{r:?}");
         assert!(matches!(g.finish(&m), Err(GenerationError::Cancelled { step: 0, steps: 5 })));
     }

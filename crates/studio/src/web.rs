@@ -36,7 +36,7 @@ struct GpuState {
 #[wasm_bindgen]
 pub struct Studio {
     manifest: Manifest,
-    model: Option<Model>,
+    model: Option<Rc<Model>>,
     encoder: Option<text::TextEncoder>,
     gen: Option<Generation>,
     gen_id: u64,
@@ -74,7 +74,7 @@ impl Studio {
         m.verify(engine::MINILM_WEIGHTS, &minilm).map_err(js)?;
         m.verify(engine::MINILM_TOKENIZER, tokenizer).map_err(js)?;
         m.verify(engine::MINILM_CONFIG, minilm_config).map_err(js)?;
-        self.model = Some(Model::from_web_files(m, mft, stats, instructions).map_err(js)?);
+        self.model = Some(Rc::new(Model::from_web_files(m, mft, stats, instructions).map_err(js)?));
         self.encoder = Some(text::TextEncoder::from_bytes(minilm, tokenizer, minilm_config).map_err(js)?);
         self.gpu.borrow_mut().weights = Some(mft.to_vec());
         Ok(())
@@ -155,6 +155,7 @@ impl Studio {
     /// ready for `step()`.
     pub fn run_gpu(&mut self, on_step: js_sys::Function) -> Result<js_sys::Promise, JsError> {
         let engine = self.gpu.borrow().engine.clone().ok_or_else(|| js("the GPU backend is not in use (see backend())"))?;
+        let model = self.model.clone().ok_or_else(|| js("the model is not loaded"))?;
         let mut gen = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
         let state = self.gpu.clone();
         let id = self.gen_id;
@@ -164,7 +165,7 @@ impl Studio {
                 // Only an explicit `false` cancels (a callback returning nothing continues).
                 !matches!(r, Ok(v) if v.as_bool() == Some(false))
             };
-            let outcome = engine.run(&mut gen, &mut cb).await;
+            let outcome = engine.run(&model, &mut gen, &mut cb).await;
             let mut st = state.borrow_mut();
             let status = match outcome {
                 Ok(()) => "done",
