@@ -8,7 +8,7 @@ use data::task::Task;
 use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
-use train::generate::{parse_guidance, parse_hint_json, parse_keyframes, Generator, Request, MAX_FRAMES};
+use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, Request, MAX_FRAMES};
 
 use crate::cmd_motion::{load_motion, save_motion};
 
@@ -101,7 +101,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
     }
     let checkpoint = a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
-    let g = Generator::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
+    let g = Model::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
 
     let source_rows = match &a.source {
         Some(p) => {
@@ -159,6 +159,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         seed: a.seed,
         hint_projection: !a.no_hint_projection,
         foot_lock: !a.no_foot_lock,
+        ..Default::default()
     };
     let t0 = std::time::Instant::now();
     let pelvis_path = matches!(task, Task::Trajectory | Task::TextTrajectory)
@@ -182,7 +183,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
 }
 
 /// `--path-mode warp`: a motion from the text alone, its root carried along the hint's pelvis path.
-fn warp_generate(g: &Generator, task: Task, mut req: Request, a: &GenerateArgs) -> Result<Vec<motion::features::FeatureRow>> {
+fn warp_generate(g: &Model, task: Task, mut req: Request, a: &GenerateArgs) -> Result<Vec<motion::features::FeatureRow>> {
     if !matches!(task, Task::Trajectory | Task::TextTrajectory) {
         bail!("--path-mode warp applies to the trajectory and text-trajectory tasks, not {task}");
     }

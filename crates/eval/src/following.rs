@@ -21,8 +21,8 @@ use motion::features::FeatureRow;
 use motion::{Pose, FPS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use train::generate::{HintPoint, Request};
-use train::texts::TextTable;
+use generation::{HintPoint, Request};
+use text::table::TextTable;
 
 use crate::bench::{Row, Section};
 use crate::{EvalError, Result};

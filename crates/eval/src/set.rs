@@ -135,7 +135,7 @@ impl EvalSet {
             joint_stats: p.joint_stats().clone(),
             contents: p.manifest.vocab.contents.clone(),
             styles: p.manifest.vocab.styles.clone(),
-            data_hash: train::set::manifest_hash(&p.dir)?,
+            data_hash: data::dataset::manifest_hash(&p.dir)?,
             takes_by_content: takes.iter().map(|t| t.len()).collect(),
         };
         set.validate()?;
