@@ -201,10 +201,10 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         bail!("web/pkg/studio.js is missing: run without --no-build first");
     }
     let model_dir = root.join("web/models").join(&a.model);
-    if model_dir.join("manifest.json").is_file() {
+    if model_dir.join(generation::bundle::MANIFEST_FILE).is_file() {
         complete_text_encoder(&model_dir)?;
     }
-    if !model_dir.join("manifest.json").is_file() {
+    if !model_dir.join(generation::bundle::MANIFEST_FILE).is_file() {
         let default_ckpt = root.join("runs/default");
         let ckpt = a.checkpoint.clone().or_else(|| default_ckpt.join("config.json").is_file().then_some(default_ckpt));
         let (weights, what) = match ckpt {
@@ -269,7 +269,7 @@ fn write_library(root: &Path) -> Result<()> {
 /// installed encoder and checks it against the manifest's sha256.
 fn complete_text_encoder(model_dir: &Path) -> Result<()> {
     use studio::engine::{Manifest, MINILM_CONFIG, MINILM_TOKENIZER, MINILM_WEIGHTS};
-    let mpath = model_dir.join("manifest.json");
+    let mpath = model_dir.join(generation::bundle::MANIFEST_FILE);
     let manifest = Manifest::from_json(&std::fs::read(&mpath).with_context(|| format!("reading {}", mpath.display()))?)
         .with_context(|| format!("{}", mpath.display()))?;
     let minilm = text::weights::default_dir();

@@ -169,7 +169,7 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     let name = opts.out.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
     let manifest = Manifest { format: FORMAT.into(), name, config, trained: ckpt.is_some(), origin, files: listed };
     let json = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
-    let mp = opts.out.join("manifest.json");
+    let mp = opts.out.join(generation::bundle::MANIFEST_FILE);
     std::fs::write(&mp, &json).map_err(|e| io(&mp, e))?;
     // Read back exactly as the page does.
     Manifest::from_json(json.as_bytes())?.require_text_encoder()?;
