@@ -680,29 +680,13 @@ impl GpuMft {
             return Err(bad(format!("instruction {:?}, expected (B, {})", idims, cfg.instruction_dim)));
         }
         let b = idims[0];
-        let need = |t: &Option<Tensor>, what: &str| -> Result<Tensor> {
-            t.clone().ok_or_else(|| bad(format!("guidance needs the {what} instruction")))
-        };
-        // (instruction, with_source, with_conditions) per pass.
-        let (passes, lambdas): (Vec<(Tensor, bool, bool)>, (f32, f32)) = match req.guidance {
-            Guidance::None => (vec![(req.instruction.clone(), true, true)], (0.0, 0.0)),
-            Guidance::Generation { lambda_c } => (
-                vec![(need(&req.uncond_instruction, "unconditional")?, false, false), (req.instruction.clone(), true, true)],
-                (0.0, lambda_c as f32),
-            ),
-            Guidance::Editing { lambda_s, lambda_c } => {
-                if req.source.is_none() {
-                    return Err(bad("editing guidance needs a source motion".into()));
-                }
-                (
-                    vec![
-                        (need(&req.uncond_instruction, "unconditional")?, false, false),
-                        (need(&req.source_instruction, "reconstruction")?, true, false),
-                        (req.instruction.clone(), true, true),
-                    ],
-                    (lambda_s as f32, lambda_c as f32),
-                )
-            }
+        // (instruction, with_source, with_conditions) per pass: the sampler's own pass list.
+        let passes: Vec<(Tensor, bool, bool)> =
+            mft::sampler::passes(req).map_err(from_mft)?.into_iter().map(|p| (p.instruction, p.with_source, p.with_conditions)).collect();
+        let lambdas: (f32, f32) = match req.guidance {
+            Guidance::None => (0.0, 0.0),
+            Guidance::Generation { lambda_c } => (0.0, lambda_c as f32),
+            Guidance::Editing { lambda_s, lambda_c } => (lambda_s as f32, lambda_c as f32),
         };
         let dev = Device::Cpu;
         let np = passes.len();
