@@ -483,3 +483,48 @@ pub fn collate(task: Task, samples: &[Sample], texts: &dyn TextTable, device: &D
 
     Ok(FlowBatch { x0, target_mask, instruction, source, text, hint, style })
 }
+
+#[cfg(test)]
+mod balance_tests {
+    use super::BalancedPool;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// 400 clips of content 0 (two styles), 4 of content 1, 1 of content 2.
+    fn labels(i: usize) -> (Option<usize>, Option<usize>) {
+        match i {
+            0..400 => (Some(0), Some(i % 2)),
+            400..404 => (Some(1), Some(0)),
+            _ => (Some(2), None),
+        }
+    }
+
+    fn content_shares(alpha: f64) -> [f64; 3] {
+        let pool = BalancedPool::new((0..405).collect(), alpha, labels).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut n = [0usize; 3];
+        let draws = 30_000;
+        for _ in 0..draws {
+            n[labels(pool.draw(&mut rng).unwrap()).0.unwrap()] += 1;
+        }
+        n.map(|c| c as f64 / draws as f64)
+    }
+
+    #[test]
+    fn alpha_zero_draws_every_content_equally_and_alpha_one_every_clip() {
+        let balanced = content_shares(0.0);
+        assert!(balanced.iter().all(|s| (s - 1.0 / 3.0).abs() < 0.02), "{balanced:?}");
+        let uniform = content_shares(1.0);
+        assert!((uniform[0] - 400.0 / 405.0).abs() < 0.01 && uniform[2] < 0.01, "{uniform:?}");
+        let half = content_shares(0.5);
+        assert!(half[2] > uniform[2] && half[2] < balanced[2], "{half:?}");
+    }
+
+    #[test]
+    fn a_bad_exponent_and_an_empty_pool_are_refused_or_empty() {
+        assert!(BalancedPool::new(vec![1, 2], 1.5, labels).is_err());
+        assert!(BalancedPool::new(vec![1, 2], f64::NAN, labels).is_err());
+        let empty = BalancedPool::new(Vec::new(), 0.0, labels).unwrap();
+        assert!(empty.is_empty() && empty.draw(&mut ChaCha8Rng::seed_from_u64(1)).is_none());
+    }
+}
