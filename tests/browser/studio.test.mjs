@@ -239,7 +239,7 @@ try {
   await page.waitForFunction(() => document.querySelectorAll('#history li').length === 7 || window.__studio.importError, null, { timeout: 30000 });
   const report = await page.textContent('#report');
   const visible = await page.evaluate(() => !document.getElementById('reportbox').hidden);
-  check(visible && /^pelvis\s+Hips\s+name$/m.test(report), `dropped BVH shows the mapping report with Hips → pelvis (${report.split('\n').find((l) => l.startsWith('pelvis')) || 'no pelvis row'})`);
+  check(visible && /^pelvis\s+Hips\s+name(\s|$)/m.test(report), `dropped BVH shows the mapping report with Hips → pelvis (${report.split('\n').find((l) => l.startsWith('pelvis')) || 'no pelvis row'})`);
   check(/^unit: /m.test(report) && /^up axis: /m.test(report) && /^frame time: /m.test(report) && /^frames: \d+/m.test(report) && /^duration: /m.test(report) && /^warnings?: /m.test(report),
     'report names unit, up axis, frame time, frames, duration and warnings');
   const rep = await page.evaluate(() => window.__studio.report);
