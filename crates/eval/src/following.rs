@@ -232,7 +232,7 @@ fn label_hits(
     salt: u64,
     classify: &dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>>,
 ) -> Result<(Vec<Vec<bool>>, Vec<Vec<bool>>)> {
-    let mut sets = (Vec::new(), Vec::new());
+    let mut sets = Vec::with_capacity(2);
     for paraphrase in [false, true] {
         let mut hits = Vec::new();
         for label in 0..labels {
@@ -247,13 +247,26 @@ fn label_hits(
             let rows: Vec<&[FeatureRow]> = motions.iter().map(|m| m.as_slice()).collect();
             hits.push(classify(&rows)?.into_iter().map(|p| p == label).collect());
         }
-        if paraphrase {
-            sets.1 = hits;
-        } else {
-            sets.0 = hits;
-        }
+        sets.push(hits);
     }
-    Ok(sets)
+    let paraphrases = sets.pop().expect("two sets");
+    Ok((sets.pop().expect("two sets"), paraphrases))
+}
+
+/// The ground-truth row's hits: every single test clip with a label, through the same classifier.
+fn real_hits(
+    set: &crate::EvalSet,
+    labels: usize,
+    label_of: impl Fn(&crate::EvalClip) -> Option<usize>,
+    classify: &dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>>,
+) -> Result<Vec<Vec<bool>>> {
+    let test: Vec<(&crate::EvalClip, usize)> = set.test.iter().filter(|c| c.single).filter_map(|c| Some((c, label_of(c)?))).filter(|(_, l)| *l < labels).collect();
+    let rows: Vec<&[FeatureRow]> = test.iter().map(|(c, _)| c.features.as_slice()).collect();
+    let mut real = vec![Vec::new(); labels];
+    for ((_, want), p) in test.iter().zip(classify(&rows)?) {
+        real[*want].push(p == *want);
+    }
+    Ok(real)
 }
 
 /// Text following per content: the content classifier on generations from each content's
@@ -274,13 +287,7 @@ pub(crate) fn content_sections(
     };
     let classify = |rows: &[&[FeatureRow]]| ev.classify_content(rows);
     let (templates, paraphrases) = label_hits(f, gen, &prompts, n, 11, &classify)?;
-    let mut real = vec![Vec::new(); n];
-    let test: Vec<&crate::EvalClip> = set.test.iter().filter(|c| c.single && c.content.is_some()).collect();
-    let rows: Vec<&[FeatureRow]> = test.iter().map(|c| c.features.as_slice()).collect();
-    for (c, p) in test.iter().zip(ev.classify_content(&rows)?) {
-        let want = c.content.expect("filtered");
-        real[want].push(p == want);
-    }
+    let real = real_hits(set, n, |c| c.content, &classify)?;
     let run = LabelRun { name: "content", labels: CONTENTS.iter().map(|c| c.name.to_string()).collect(), takes: Some(set.takes_by_content.clone()), real, templates, paraphrases };
     let mut rng = ChaCha8Rng::seed_from_u64(f.seed ^ 0xC0_4E47);
     Ok(run.sections(
@@ -310,13 +317,7 @@ pub(crate) fn style_sections(
     };
     let classify = |rows: &[&[FeatureRow]]| ev.classify_style(rows);
     let (templates, paraphrases) = label_hits(f, gen, &prompts, n, 12, &classify)?;
-    let mut real = vec![Vec::new(); n];
-    let test: Vec<&crate::EvalClip> = set.test.iter().filter(|c| c.single && c.style.is_some()).collect();
-    let rows: Vec<&[FeatureRow]> = test.iter().map(|c| c.features.as_slice()).collect();
-    for (c, p) in test.iter().zip(ev.classify_style(&rows)?) {
-        let want = c.style.expect("filtered");
-        real[want].push(p == want);
-    }
+    let real = real_hits(set, n, |c| c.style, &classify)?;
     let run = LabelRun { name: "style", labels: STYLES.iter().map(|s| s.name.to_string()).collect(), takes: None, real, templates, paraphrases };
     let mut rng = ChaCha8Rng::seed_from_u64(f.seed ^ 0x57_7E);
     Ok(run.sections(
