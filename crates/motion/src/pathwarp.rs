@@ -14,7 +14,6 @@
 //!    the source's at τ(t), interpolated linearly between frames (contacts: the nearer frame).
 
 use crate::constraints::yaw_rotate;
-
 use crate::features::{headings, recover_joints, yaw_inv_rotate, FeatureRow, CONTACTS};
 use crate::{MotionError, Result};
 
