@@ -72,6 +72,10 @@ pub struct GpuMft {
     blocks: Vec<Block>,
     head_mod: Lin,
     head_out: Lin,
+    /// Zero-started condition paths (weights without bias): time-aligned hint (d, hint_dim·fpt)
+    /// and pooled text (d, text_dim); see `MftConfig::{aligned_hint, pooled_text}`.
+    align_hint: Option<GpuTensor>,
+    pool_text: Option<GpuTensor>,
     /// Bytes of all parameters on the device.
     weight_bytes: u64,
 }
@@ -119,6 +123,9 @@ struct Prepared {
     /// Per stream in `Stream::ALL` order: kind, tokens per row, input width, data, token validity.
     streams: Vec<(Stream, usize, usize, Vec<f32>, Vec<f32>)>,
     instruction: Vec<f32>,
+    /// Masked mean of the text tokens per batch row (nb, text_dim), when the model pools text
+    /// and the text stream is present (zero rows where a pass drops the text).
+    pooled_text: Option<Vec<f32>>,
     /// Flow time per batch row (forward only).
     sigma: Vec<f32>,
 }
@@ -235,12 +242,14 @@ impl GpuMft {
         }
         let head_mod = l.lin("head.mod", d, 2 * d)?;
         let head_out = l.lin("head.out", d, cfg.feature_dim * fpt)?;
+        let align_hint = if cfg.aligned_hint { Some(l.take(mft::ALIGNED_HINT_WEIGHT, &[d, cfg.hint_dim * fpt])?) } else { None };
+        let pool_text = if cfg.pooled_text { Some(l.take(mft::POOLED_TEXT_WEIGHT, &[d, cfg.text_dim])?) } else { None };
         if let Some(extra) = l.tensors.keys().min() {
             return Err(model_err(format!("checkpoint tensor `{extra}` is not a parameter of a model with this config")));
         }
         let weight_bytes = gpu.allocated_bytes() - before;
         gpu.check("uploading the weights")?;
-        Ok(GpuMft { gpu, cfg: cfg.clone(), time_l1, time_l2, instr_l1, instr_l2, embed, blocks, head_mod, head_out, weight_bytes })
+        Ok(GpuMft { gpu, cfg: cfg.clone(), time_l1, time_l2, instr_l1, instr_l2, embed, blocks, head_mod, head_out, align_hint, pool_text, weight_bytes })
     }
 
     /// The config of the loaded model.
@@ -277,6 +286,7 @@ impl GpuMft {
         let target = tensor_vec(&inp.target)?;
         let tmask = mask_vec(&inp.target_mask)?;
         let mut streams = Vec::new();
+        let mut pooled_text = None;
         if let Some((s, m)) = &inp.source {
             let ts = s.dim(1).map_err(from_candle)?;
             dims("source", s, &[nb, ts, cfg.feature_dim])?;
@@ -290,7 +300,11 @@ impl GpuMft {
             if l == 0 || l > cfg.max_text_tokens {
                 return Err(GpuError::Shape { op: "forward", message: format!("{l} text tokens; 1 to {} allowed", cfg.max_text_tokens) });
             }
-            streams.push(plain(Stream::Text, l, cfg.text_dim, &tensor_vec(s)?, &mask_vec(m)?));
+            let text = plain(Stream::Text, l, cfg.text_dim, &tensor_vec(s)?, &mask_vec(m)?);
+            if cfg.pooled_text {
+                pooled_text = Some(masked_mean(&text.3, &text.4, nb, l, cfg.text_dim));
+            }
+            streams.push(text);
         }
         if let Some((s, m)) = &inp.hint {
             dims("hint", s, &[nb, t, cfg.hint_dim])?;
@@ -315,6 +329,7 @@ impl GpuMft {
             frame_mask,
             streams,
             instruction: tensor_vec(&inp.instruction)?,
+            pooled_text,
             sigma: tensor_vec(&inp.sigma)?,
         })
     }
@@ -403,6 +418,14 @@ impl GpuMft {
         ds.push(g.matmul(&a)?);
         ds.push(g.matmul(&lin_args(&self.instr_l2, &i1, &ci, nb))?);
         ds.push(g.gated_residual(&c, &ci, None, nb, d, 1)?);
+        // Pooled text: c += W_p · mean(text tokens) (`mft::model::pooled_text`).
+        if let (Some(w), Some(pooled)) = (&self.pool_text, &p.pooled_text) {
+            let pt = g.upload(pooled, "pooled_text")?;
+            let cp = g.zeros(nb * d, "c_text")?;
+            ds.push(g.matmul(&MatmulArgs::linear(&pt, w, None, &cp, nb, d, cfg.text_dim))?);
+            ds.push(g.gated_residual(&c, &cp, None, nb, d, 1)?);
+            keep.extend([pt, cp]);
+        }
         ds.push(g.silu(&c, &sc, nb * d)?);
 
         // Input embeddings into per-stream residual buffers (nb·n, d).
@@ -417,6 +440,15 @@ impl GpuMft {
             };
             ds.push(g.matmul(&lin_args(&self.embed[kind as usize], src, &x, nb * n))?);
             xs.push(x);
+        }
+        // Time-aligned hint: each target token += W_a · (its frames' hint); the hint stream has
+        // the target's token count.
+        if let (Some(w), Some(hi)) = (&self.align_hint, layout.iter().position(|l| l.0 == Stream::Hint)) {
+            let rows = nb * p.ntok;
+            let add = g.zeros(rows * d, "aligned_hint")?;
+            ds.push(g.matmul(&MatmulArgs::linear(&inputs[hi - 1], w, None, &add, rows, d, cfg.hint_dim * fpt))?);
+            ds.push(g.gated_residual(&xs[0], &add, None, rows, d, p.ntok)?);
+            keep.push(add);
         }
         let max_rows = layout.iter().map(|l| nb * l.1).max().unwrap();
         let z = g.zeros(max_rows * d, "z")?;
@@ -737,6 +769,21 @@ fn is_rotary(s: Stream) -> bool {
 
 fn lin_args<'a>(l: &'a Lin, a: &'a GpuTensor, c: &'a GpuTensor, m: usize) -> MatmulArgs<'a> {
     MatmulArgs::linear(a, &l.w, Some(&l.b), c, m, l.out, l.inp)
+}
+
+/// Mean over the valid tokens of (nb, n, c) already-masked rows; zero where none is valid.
+fn masked_mean(x: &[f32], valid: &[f32], nb: usize, n: usize, c: usize) -> Vec<f32> {
+    let mut out = vec![0f32; nb * c];
+    for b in 0..nb {
+        let count = valid[b * n..(b + 1) * n].iter().sum::<f32>().max(1.0);
+        for t in 0..n {
+            for (o, v) in out[b * c..(b + 1) * c].iter_mut().zip(&x[(b * n + t) * c..(b * n + t + 1) * c]) {
+                *o += v;
+            }
+        }
+        out[b * c..(b + 1) * c].iter_mut().for_each(|o| *o /= count);
+    }
+    out
 }
 
 /// Masks a non-grouped stream (text, style): (nb, n, c) · mask.

@@ -15,6 +15,7 @@ fn forward_matches_candle_all_streams() {
         ("mft-tiny", MftConfig::named("mft-tiny").unwrap(), 37usize),
         ("d128 h2 l3 fpt4", cfg_variant(128, 2, 3, 4), 38),
         ("velocity head d128 h2", MftConfig { prediction: mft::Prediction::Velocity, ..cfg_variant(128, 2, 2, 1) }, 29),
+        ("mft-s-cond", MftConfig::named("mft-s-cond").unwrap(), 41),
     ] {
         let Some(g) = common::gpu() else { return };
         block_on(forward_all_streams(g, name, &cfg, 3, frames));

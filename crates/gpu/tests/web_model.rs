@@ -16,8 +16,8 @@ wasm_bindgen_test_configure!(run_in_browser);
 async fn forward_matches_candle_all_streams() {
     let cfg = MftConfig::named("mft-tiny").unwrap();
     forward_all_streams(common::web_gpu().await, "mft-tiny", &cfg, 2, 21).await;
-    let cfg = cfg_variant(128, 2, 1, 4);
-    forward_all_streams(common::web_gpu().await, "d128 h2 l1 fpt4", &cfg, 2, 18).await;
+    let cfg = MftConfig { aligned_hint: true, pooled_text: true, ..cfg_variant(128, 2, 1, 4) };
+    forward_all_streams(common::web_gpu().await, "d128 h2 l1 fpt4, aligned hint, pooled text", &cfg, 2, 18).await;
 }
 
 #[wasm_bindgen_test]

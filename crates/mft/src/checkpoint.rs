@@ -123,12 +123,22 @@ pub fn parse_weights_widened(bytes: &[u8], device: &Device) -> Result<HashMap<St
 
 /// Copies `tensors` into the variables of `varmap`, requiring an exact match of names, shapes
 /// and dtypes in both directions.
-pub fn load_into_varmap(varmap: &VarMap, mut tensors: HashMap<String, Tensor>) -> Result<()> {
+pub fn load_into_varmap(varmap: &VarMap, tensors: HashMap<String, Tensor>) -> Result<()> {
+    load_into_varmap_keeping(varmap, tensors, &[])
+}
+
+/// [`load_into_varmap`] where the parameters named in `keep` may be absent from the checkpoint:
+/// they keep the value they have in `varmap` (the zero-started condition paths of
+/// [`MftConfig::zero_started_parameters`] when a checkpoint starts a wider model).
+pub fn load_into_varmap_keeping(varmap: &VarMap, mut tensors: HashMap<String, Tensor>, keep: &[&str]) -> Result<()> {
     let data = varmap.data().lock().expect("varmap lock");
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     for name in names {
         let var = &data[name];
+        if keep.contains(&name.as_str()) && !tensors.contains_key(name) {
+            continue;
+        }
         let t = tensors.remove(name).ok_or_else(|| MftError::CheckpointTensor {
             tensor: name.clone(),
             reason: "missing from the checkpoint (does the checkpoint's config match?)".into(),

@@ -8,6 +8,10 @@ use crate::{MftError, Result};
 pub const HEAD_DIM: usize = 64;
 /// Channels of the sinusoidal timestep features φ(1000σ).
 pub const TIMESTEP_DIM: usize = 256;
+/// Parameter of the time-aligned hint path: (d_model, hint_dim · frames_per_token).
+pub const ALIGNED_HINT_WEIGHT: &str = "align.hint.weight";
+/// Parameter of the pooled-text path: (d_model, text_dim).
+pub const POOLED_TEXT_WEIGHT: &str = "pool.text.weight";
 
 /// How a block adds the attention output to its residual stream.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -72,6 +76,16 @@ pub struct MftConfig {
     /// Output parametrisation (absent in older configs: velocity).
     #[serde(default)]
     pub prediction: Prediction,
+    /// Time-aligned hint (ControlNet-style): each target token also receives its own frames'
+    /// hint through a zero-initialised Linear without bias (`align.hint`), next to the separate
+    /// hint stream of the paper. Absent in older configs: off.
+    #[serde(default)]
+    pub aligned_hint: bool,
+    /// Pooled text: the masked mean of the text token states through a zero-initialised Linear
+    /// without bias (`pool.text`) is added to the conditioning c that drives every adaLN, next
+    /// to σ and the instruction. Absent in older configs: off.
+    #[serde(default)]
+    pub pooled_text: bool,
 }
 
 impl MftConfig {
@@ -92,6 +106,8 @@ impl MftConfig {
             residual: ResidualMode::Standard,
             xpos_centre: 98,
             prediction: Prediction::Velocity,
+            aligned_hint: false,
+            pooled_text: false,
         }
     }
 
@@ -107,9 +123,12 @@ impl MftConfig {
     ///   predicts x̂_0 ([`Prediction::Data`]).
     /// - `mft-m`: 6 blocks × 256 wide × 4 heads, 2 frames per token, data head (32.9 M
     ///   parameters): the next point of the size grid, for machines with more compute.
+    /// - `mft-s-cond`: `mft-s` with the two zero-started condition paths ([`MftConfig::aligned_hint`],
+    ///   [`MftConfig::pooled_text`]); an `mft-s` checkpoint fine-tunes into it (`train --init`).
     /// - `mft-tiny`: 2 blocks × 64 wide × 1 head, data head, for tests.
     pub fn named(name: &str) -> Result<Self> {
         match name {
+            "mft-s-cond" => Ok(MftConfig { aligned_hint: true, pooled_text: true, ..Self::named("mft-s")? }),
             "mft-l" => Ok(Self::base(512, 9, 1)),
             "mft-s" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(128, 4, 4) }),
             "mft-m" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(256, 6, 2) }),
@@ -122,7 +141,7 @@ impl MftConfig {
     }
 
     /// Names accepted by [`MftConfig::named`].
-    pub const NAMES: [&'static str; 4] = ["mft-l", "mft-m", "mft-s", "mft-tiny"];
+    pub const NAMES: [&'static str; 5] = ["mft-l", "mft-m", "mft-s", "mft-s-cond", "mft-tiny"];
 
     /// Reads a config from JSON and validates it.
     pub fn from_json(s: &str) -> Result<Self> {
@@ -190,6 +209,35 @@ impl MftConfig {
         n += full + 4 * pre_only + pos / 2;
         // Output head.
         n += lin(d, 2 * d) + lin(d, self.feature_dim * fpt);
+        // Zero-started condition paths (weights only).
+        if self.aligned_hint {
+            n += self.hint_dim * fpt * d;
+        }
+        if self.pooled_text {
+            n += self.text_dim * d;
+        }
         n
+    }
+
+    /// Whether a checkpoint of config `self` can start a model of config `wider`: equal except
+    /// for zero-started condition paths that `wider` adds (they start at zero, so the wider
+    /// model computes exactly what the checkpoint did).
+    pub fn extends_to(&self, wider: &MftConfig) -> bool {
+        let adds = |a: bool, b: bool| a == b || (!a && b);
+        adds(self.aligned_hint, wider.aligned_hint)
+            && adds(self.pooled_text, wider.pooled_text)
+            && MftConfig { aligned_hint: wider.aligned_hint, pooled_text: wider.pooled_text, ..self.clone() } == *wider
+    }
+
+    /// Parameter names of the zero-started condition paths this config has.
+    pub fn zero_started_parameters(&self) -> Vec<&'static str> {
+        let mut v = Vec::new();
+        if self.aligned_hint {
+            v.push(ALIGNED_HINT_WEIGHT);
+        }
+        if self.pooled_text {
+            v.push(POOLED_TEXT_WEIGHT);
+        }
+        v
     }
 }

@@ -19,7 +19,9 @@ pub mod ops;
 pub mod sampler;
 pub mod style;
 
-pub use config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
+pub use config::{
+    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT, TIMESTEP_DIM,
+};
 pub use error::{MftError, Result};
 pub use flow::{flow_loss, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch, LossWeight};
 pub use model::{Mft, MftInput, Stream};

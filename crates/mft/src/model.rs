@@ -12,7 +12,9 @@ use candle_nn::{Init, Linear, VarBuilder, VarMap};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
+use crate::config::{
+    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT, TIMESTEP_DIM,
+};
 use crate::ops::{self, RotaryTables};
 use crate::{MftError, Result};
 
@@ -161,6 +163,10 @@ pub struct Mft {
     blocks: Vec<Block>,
     head_mod: Linear,
     head_out: Linear,
+    /// Time-aligned hint path (d, hint_dim · fpt), zero-started; see [`MftConfig::aligned_hint`].
+    align_hint: Option<Linear>,
+    /// Pooled-text path (d, text_dim), zero-started; see [`MftConfig::pooled_text`].
+    pool_text: Option<Linear>,
 }
 
 /// One stream's tokens during a forward pass.
@@ -234,7 +240,27 @@ impl Mft {
         }
         let head_mod = linear(&vb, "head.mod", d, 2 * d)?;
         let head_out = linear(&vb, "head.out", d, cfg.feature_dim * fpt)?;
-        Ok(Mft { cfg: cfg.clone(), device, time_l1, time_l2, instr_l1, instr_l2, embed, blocks, head_mod, head_out })
+        // The zero-started condition paths: Linear without bias, weights 0 at initialisation, so
+        // a model that gains them computes exactly what it did before.
+        let zero = |name: &str, fan_in: usize| -> Result<Linear> {
+            Ok(Linear::new(vb.get_with_hints((d, fan_in), name, Init::Const(0.0))?, None))
+        };
+        let align_hint = cfg.aligned_hint.then(|| zero(ALIGNED_HINT_WEIGHT, cfg.hint_dim * fpt)).transpose()?;
+        let pool_text = cfg.pooled_text.then(|| zero(POOLED_TEXT_WEIGHT, cfg.text_dim)).transpose()?;
+        Ok(Mft {
+            cfg: cfg.clone(),
+            device,
+            time_l1,
+            time_l2,
+            instr_l1,
+            instr_l2,
+            embed,
+            blocks,
+            head_mod,
+            head_out,
+            align_hint,
+            pool_text,
+        })
     }
 
     /// Creates fresh parameters in `varmap` from a seeded generator (same seed → same weights
@@ -262,13 +288,17 @@ impl Mft {
         &self.device
     }
 
-    /// Conditioning c = MLP_t(φ(1000σ)) + MLP_i(ι): (B, d).
-    fn conditioning(&self, sigma: &Tensor, instruction: &Tensor) -> Result<Tensor> {
+    /// Conditioning c = MLP_t(φ(1000σ)) + MLP_i(ι) [+ W_p · mean(text tokens)]: (B, d).
+    fn conditioning(&self, sigma: &Tensor, instruction: &Tensor, text: Option<&(Tensor, Tensor)>) -> Result<Tensor> {
         let tau = (sigma * 1000.0)?;
         let phi = ops::timestep_features(&tau, TIMESTEP_DIM)?;
         let t = self.time_l2.forward(&ops::silu(&self.time_l1.forward(&phi)?)?)?;
         let i = self.instr_l2.forward(&ops::silu(&self.instr_l1.forward(instruction)?)?)?;
-        Ok((t + i)?)
+        let c = (t + i)?;
+        match (&self.pool_text, text) {
+            (Some(pool), Some((s, m))) => Ok((c + pool.forward(&pooled_text(s, m)?)?)?),
+            _ => Ok(c),
+        }
     }
 
     /// Groups `fpt` consecutive frames into one token: (B, T, C) → (B, ⌈T/fpt⌉, C·fpt), zeroing
@@ -389,6 +419,11 @@ impl Mft {
             let m = mask_f32(&m.unsqueeze(1)?)?;
             push(Stream::Style, s.unsqueeze(1)?.broadcast_mul(&m.unsqueeze(2)?)?, m)?;
         }
+        if let (Some(align), Some((s, m))) = (&self.align_hint, &inp.hint) {
+            // The hint of each target token's own frames, added to that token: (B, N, d).
+            let (h, _) = self.group_frames(s, &mask_f32(m)?)?;
+            out[0].x = (&out[0].x + align.forward(&h)?)?;
+        }
         Ok(out)
     }
 
@@ -407,7 +442,7 @@ impl Mft {
         let (b, t) = self.check_inputs(inp)?;
         let cfg = &self.cfg;
         let (d, h) = (cfg.d_model, cfg.n_heads);
-        let c = self.conditioning(&inp.sigma, &inp.instruction)?;
+        let c = self.conditioning(&inp.sigma, &inp.instruction, inp.text.as_ref())?;
         let silu_c = ops::silu(&c)?;
         let mut built = self.tokens(inp)?;
         let mut streams = Vec::with_capacity(built.len());
@@ -536,6 +571,15 @@ impl Mft {
             }
         })
     }
+}
+
+/// Masked mean of the text token states: (B, L, text_dim), (B, L) → (B, text_dim); zero for an
+/// item without valid tokens (the dropped text of a CFG pass).
+pub fn pooled_text(states: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    let m = mask_f32(mask)?;
+    let sum = states.broadcast_mul(&m.unsqueeze(2)?)?.sum(1)?;
+    let count = m.sum_keepdim(1)?.clamp(1f64, f64::INFINITY)?;
+    Ok(sum.broadcast_div(&count)?)
 }
 
 /// A `VarBuilder` backend that creates missing parameters in a `VarMap` from a seeded ChaCha

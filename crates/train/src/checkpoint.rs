@@ -187,10 +187,17 @@ pub fn style_encoder_files(dir: &Path) -> Option<(PathBuf, PathBuf)> {
 /// fine-tune trains on), else the weights would read features on another scale.
 pub fn init_weights(varmap: &VarMap, config: &MftConfig, dir: &Path, stats: &Stats) -> Result<()> {
     let (found, wpath) = generation::bundle::weights_of(dir)?;
-    mft::checkpoint::check_config(&found, config)?;
+    // A checkpoint may start a model that adds zero-started condition paths (mft-s → mft-s-cond);
+    // those keep their zeros, so the fine-tune starts from exactly the checkpoint's function.
+    let keep = if found != *config && found.extends_to(config) {
+        config.zero_started_parameters().into_iter().filter(|p| !found.zero_started_parameters().contains(p)).collect()
+    } else {
+        mft::checkpoint::check_config(&found, config)?;
+        Vec::new()
+    };
     let bytes = std::fs::read(&wpath).map_err(|e| TrainError::io(&wpath, e))?;
     let tensors = mft::checkpoint::parse_weights_widened(&bytes, &Device::Cpu)?;
-    mft::checkpoint::load_into_varmap(varmap, tensors)?;
+    mft::checkpoint::load_into_varmap_keeping(varmap, tensors, &keep)?;
     let (theirs, _) = load_stats(dir)?;
     let worst = stats
         .mean

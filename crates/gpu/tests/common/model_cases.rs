@@ -11,6 +11,14 @@ use mft::{Guidance, Mft, MftConfig, MftInput, SampleRequest, StackMode};
 pub fn model(cfg: &MftConfig, seed: u64) -> (Mft, Vec<u8>) {
     let varmap = VarMap::new();
     let m = Mft::init_seeded(&varmap, cfg, seed, &Device::Cpu).unwrap();
+    // The zero-started condition paths start at zero; give them values so that the GPU's copy
+    // of them is compared with something.
+    let mut r = rng(seed ^ 0x5eed);
+    for name in cfg.zero_started_parameters() {
+        let data = varmap.data().lock().unwrap();
+        let var = &data[name];
+        var.set(&t(randn(&mut r, var.elem_count(), 0.05), var.dims())).unwrap();
+    }
     let bytes = mft::checkpoint::weights_to_bytes(&varmap).unwrap();
     (m, bytes)
 }
@@ -158,7 +166,9 @@ pub async fn sample_generation(g: Gpu, cfg: &MftConfig, frames: usize, steps: us
 /// Editing (3 passes) with hint and style streams and 2 frames per token; cancelling stops
 /// with an error.
 pub async fn sample_editing(g: Gpu, frames: usize, steps: usize) {
-    let cfg = cfg_variant(128, 2, 2, 2);
+    // With the zero-started condition paths: the pooled text and the aligned hint are dropped
+    // with their streams in the unconditional passes.
+    let cfg = MftConfig { aligned_hint: true, pooled_text: true, ..cfg_variant(128, 2, 2, 2) };
     let (m, bytes) = model(&cfg, 22);
     let gm = GpuMft::from_bytes(g, &cfg, &bytes).unwrap();
     let mut req = request(&cfg, frames, steps, Guidance::Editing { lambda_s: 1.5, lambda_c: 2.0 }, 99);
@@ -168,7 +178,7 @@ pub async fn sample_editing(g: Gpu, frames: usize, steps: usize) {
     let want = flat(&mft::sample(&m, &req, &mut |_, _| true).unwrap());
     let (got, _) = gm.sample_async(&req, &mut |_, _| true).await.unwrap();
     let d = max_diff(&flat(&got), &want);
-    note!("sample {steps} steps editing (d128 h2 fpt2, {frames} frames): max abs diff vs candle {d:.3e}");
+    note!("sample {steps} steps editing (d128 h2 fpt2, aligned hint, pooled text, {frames} frames): max abs diff vs candle {d:.3e}");
     assert!(d < 1e-3, "{d}");
     assert!(gm.sample_async(&req, &mut |i, _| i < 2).await.is_err(), "cancelling must be an error");
 }
