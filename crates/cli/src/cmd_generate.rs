@@ -8,7 +8,7 @@ use data::task::Task;
 use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
-use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, Request, MAX_FRAMES};
+use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, PathMode, Request, MAX_FRAMES};
 
 use crate::cmd_motion::{load_motion, save_motion};
 
@@ -131,20 +131,23 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         None => None,
     };
     let keyframes = a.keyframes.as_deref().map(parse_keyframes).transpose()?;
+    let encode = |t: &str| -> Result<(Vec<f32>, usize)> {
+        let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
+        let enc = TextEncoder::load(&dir)
+            .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
+        let e = enc.encode(t)?;
+        Ok((e.tokens.flatten_all()?.to_vec1::<f32>()?, e.ids.len()))
+    };
     let text_tokens = match &a.text {
-        Some(t) => {
-            if t.trim().is_empty() {
-                bail!("--text is empty");
-            }
-            let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
-            let enc = TextEncoder::load(&dir)
-                .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
-            let e = enc.encode(t)?;
-            let v = e.tokens.flatten_all()?.to_vec1::<f32>()?;
-            Some((v, e.ids.len()))
-        }
+        Some(t) if t.trim().is_empty() => bail!("--text is empty"),
+        Some(t) => Some(encode(t)?),
         None => None,
     };
+    let path_mode: PathMode = a.path_mode.parse()?;
+    // A pelvis path without text is warped with the motion of "a person walks".
+    let pelvis_path = hint_points.as_ref().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p.joint == 0));
+    let path_text_tokens =
+        if task == Task::Trajectory && path_mode != PathMode::Model && pelvis_path { Some(encode("a person walks")?) } else { None };
     let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
     let req = Request {
         text_tokens,
@@ -159,56 +162,23 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         seed: a.seed,
         hint_projection: !a.no_hint_projection,
         foot_lock: !a.no_foot_lock,
+        path_mode,
+        path_text_tokens,
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
-    let pelvis_path = matches!(task, Task::Trajectory | Task::TextTrajectory)
-        && req.hint_points.as_ref().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p.joint == 0));
-    let warp = match a.path_mode.as_str() {
-        "warp" => true,
-        "auto" => pelvis_path && req.hint_projection,
-        _ => false,
-    };
-    let rows = if warp {
-        warp_generate(&g, task, req, &a)?
-    } else {
-        g.generate(task, &req, &mut |_, _| true)?
-    };
+    let done = g.generate_detail(task, &req, &mut |_, _| true)?;
     let secs = t0.elapsed().as_secs_f64();
+    if done.glide_frames > 0 {
+        eprintln!(
+            "warning: the path outruns the generated walk on its last {} frames (the pose is held there); ask for a faster motion in --text",
+            done.glide_frames
+        );
+    }
+    let rows = done.rows;
     let m = JointMotion::new(FPS, recover_joints(&rows));
     save_motion(&m, &a.out)?;
-    let how = if warp { ", path followed by warping a generated walk (--path-mode model: by the model)" } else { "" };
+    let how = if done.warped { ", path followed by warping a generated walk (--path-mode model: by the model)" } else { "" };
     println!("{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
     Ok(())
-}
-
-/// `--path-mode warp`: a motion from the text alone, its root carried along the hint's pelvis path.
-fn warp_generate(g: &Model, task: Task, mut req: Request, a: &GenerateArgs) -> Result<Vec<motion::features::FeatureRow>> {
-    if !matches!(task, Task::Trajectory | Task::TextTrajectory) {
-        bail!("--path-mode warp applies to the trajectory and text-trajectory tasks, not {task}");
-    }
-    let points = req.hint_points.take().context("--path-mode warp needs a --hint with pelvis points")?;
-    if let Some(p) = points.iter().find(|p| p.joint != 0) {
-        bail!("--path-mode warp follows a pelvis path; the hint also controls joint {} (use --path-mode model)", p.joint);
-    }
-    let floor: Vec<(usize, f32, f32)> = points.iter().map(|p| (p.frame, p.position[0], p.position[2])).collect();
-    let path = motion::pathwarp::dense_path(&floor, req.frames).context("--hint has no point inside the target's frames")?;
-    if req.text_tokens.is_none() {
-        let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
-        let enc = TextEncoder::load(&dir).with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
-        let e = enc.encode("a person walks")?;
-        req.text_tokens = Some((e.tokens.flatten_all()?.to_vec1::<f32>()?, e.ids.len()));
-    }
-    let lock = req.foot_lock;
-    req.foot_lock = false;
-    let rows = g.generate(Task::Text, &req, &mut |_, _| true)?;
-    let w = motion::pathwarp::warp_onto_path(&rows, &path).context("--path-mode warp")?;
-    if w.glide_frames > 0 {
-        eprintln!("warning: the path outruns the generated walk on its last {} frames (the pose is held there); ask for a faster motion in --text", w.glide_frames);
-    }
-    let mut rows = w.rows;
-    if lock {
-        g.lock_feet(&mut rows, &req)?;
-    }
-    Ok(rows)
 }

@@ -10,7 +10,7 @@ use motion::features::{self, FeatureRow, FEATURE_DIM};
 use motion::{JointMotion, NUM_JOINTS};
 
 use crate::bundle::{Model, TEXT_DIM};
-use crate::request::{Placement, Request, MAX_FRAMES, MIN_FRAMES};
+use crate::request::{PathMode, Placement, Request, MAX_FRAMES, MIN_FRAMES};
 use crate::{GenerationError, Result};
 
 fn bad(what: &'static str, message: impl Into<String>) -> GenerationError {
@@ -30,6 +30,20 @@ pub struct Generation {
     placement: Option<Placement>,
     /// Whether the steps so far were projected (false after a whole-loop sample).
     projected: bool,
+    /// The floor path (x, z per frame) the result's root is carried along ([`PathMode::Warp`]);
+    /// the sampler then generates from the text alone.
+    warp: Option<Vec<[f32; 2]>>,
+}
+
+/// A finished generation: the rows and how the path was followed.
+#[derive(Clone, Debug)]
+pub struct Finished {
+    /// Raw feature rows (frames, 263).
+    pub rows: Vec<FeatureRow>,
+    /// The root was warped onto the drawn path ([`PathMode::Warp`]).
+    pub warped: bool,
+    /// Frames at the end where the path outran the generated walk (the pose is held there).
+    pub glide_frames: usize,
 }
 
 /// The guidance of a task given the request's scales (`None`: the task's default, Table 12).
@@ -59,6 +73,22 @@ pub fn guidance(task: Task, scales: Option<&[f64]>) -> Result<Guidance> {
 impl Generation {
     /// Checks `req` against the task and the model and prepares the sampler (seeded noise).
     pub fn new(m: &Model, task: Task, req: &Request) -> Result<Generation> {
+        if let Some(path) = req.warp_path(task)? {
+            // A motion from the text alone, whose root finish_rows carries along the path.
+            let text_tokens = if task == Task::TextTrajectory { req.text_tokens.clone() } else { req.path_text_tokens.clone() };
+            let from_text = Request {
+                text_tokens,
+                hint_points: None,
+                floor_hint: false,
+                path_mode: PathMode::Model,
+                path_text_tokens: None,
+                ..req.clone()
+            };
+            let mut g = Generation::new(m, Task::Text, &from_text)?;
+            g.task = task;
+            g.warp = Some(path);
+            return Ok(g);
+        }
         let st = task.streams();
         let frames = req.frames;
         if !(MIN_FRAMES..=MAX_FRAMES).contains(&frames) {
@@ -205,6 +235,7 @@ impl Generation {
             targets: if req.hint_projection { targets } else { Vec::new() },
             placement: req.placement.clone(),
             projected: true,
+            warp: None,
         })
     }
 
@@ -276,6 +307,12 @@ impl Generation {
     /// The result as raw feature rows (frames, 263): denormalised, on the hint (projected once
     /// here when the steps were not), feet locked when asked.
     pub fn finish_rows(&self, m: &Model) -> Result<Vec<FeatureRow>> {
+        Ok(self.finish_detail(m)?.rows)
+    }
+
+    /// [`Generation::finish_rows`] with how the path was followed: on the hint as above, or
+    /// for [`PathMode::Warp`] the text's motion carried along the path, then feet locked.
+    pub fn finish_detail(&self, m: &Model) -> Result<Finished> {
         let (done, steps) = self.progress();
         if done < steps {
             return Err(GenerationError::Cancelled { step: done, steps });
@@ -288,10 +325,21 @@ impl Generation {
         if !self.projected && !self.targets.is_empty() {
             project_rows(&mut rows, &self.targets, self.placement.as_ref())?;
         }
+        let mut glide_frames = 0;
+        if let Some(path) = &self.warp {
+            let w = motion::pathwarp::warp_onto_path(&rows, path).map_err(|e| bad("path", e.to_string()))?;
+            glide_frames = w.glide_frames;
+            rows = w.rows;
+        }
         if let Some(keep) = &self.foot_lock {
             motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
         }
-        Ok(rows)
+        Ok(Finished { rows, warped: self.warp.is_some(), glide_frames })
+    }
+
+    /// Whether the result's root is warped onto a drawn path ([`PathMode::Warp`]).
+    pub fn warps(&self) -> bool {
+        self.warp.is_some()
     }
 
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
@@ -328,6 +376,11 @@ impl Model {
     /// Generates one motion: denormalised feature rows `(frames, 263)`. `on_step(done, total)`
     /// is called after every step; returning false cancels.
     pub fn generate(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Vec<FeatureRow>> {
+        Ok(self.generate_detail(task, req, on_step)?.rows)
+    }
+
+    /// [`Model::generate`] with how the path was followed.
+    pub fn generate_detail(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Finished> {
         let mut g = Generation::new(self, task, req)?;
         while !g.step(self)? {
             let (done, steps) = g.progress();
@@ -337,7 +390,7 @@ impl Model {
         }
         let (done, steps) = g.progress();
         on_step(done, steps);
-        g.finish_rows(self)
+        g.finish_detail(self)
     }
 
     /// Foot locking of generated rows with the default settings, leaving the legs `req`'s hint

@@ -20,4 +20,5 @@ pub use bundle::{Manifest, ManifestFile, Model};
 pub use error::{GenerationError, Result};
 pub use frame::TrackFrame;
 pub use generation::Generation;
-pub use request::{parse_guidance, parse_hint_json, parse_keyframes, HintPoint, Placement, Request, MAX_FRAMES, MIN_FRAMES};
+pub use generation::Finished;
+pub use request::{parse_guidance, parse_hint_json, parse_keyframes, HintPoint, PathMode, Placement, Request, MAX_FRAMES, MIN_FRAMES};

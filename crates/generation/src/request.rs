@@ -49,6 +49,35 @@ pub struct Placement {
     pub drawn: Vec<(usize, f32, f32)>,
 }
 
+/// How a trajectory generation follows a path drawn for the pelvis alone.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PathMode {
+    /// The model follows the hint (with hint projection when asked): the paper's setting.
+    #[default]
+    Model,
+    /// A motion is generated from the text alone and its root carried along the path
+    /// ([`motion::pathwarp`]): it steps by construction. Needs a pelvis-only path and a text
+    /// ([`Request::text_tokens`], or [`Request::path_text_tokens`] for the task without text).
+    Warp,
+    /// `Warp` where it applies (a pelvis-only path, a text to walk it with, hint projection
+    /// on), else `Model`: what the CLI and the studio use, because it measures better
+    /// (RESULTS.md "Sketched paths") until the model's own gait wins.
+    Auto,
+}
+
+impl std::str::FromStr for PathMode {
+    type Err = GenerationError;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "model" => Ok(PathMode::Model),
+            "warp" => Ok(PathMode::Warp),
+            "auto" => Ok(PathMode::Auto),
+            other => Err(GenerationError::input("path mode", format!("{other:?}: expected auto, model or warp"))),
+        }
+    }
+}
+
 /// The inputs of one generation. Which are needed depends on the task; [`crate::Generation::new`]
 /// checks them against it (present when needed, absent when not, in range).
 #[derive(Clone, Debug, Default)]
@@ -86,9 +115,39 @@ pub struct Request {
     pub foot_lock: bool,
     /// Path edits: the drawn frame (see [`Placement`]).
     pub placement: Option<Placement>,
+    /// How a pelvis-only path is followed (trajectory tasks).
+    pub path_mode: PathMode,
+    /// Token states of the caption that walks a warped path when the task has no text
+    /// (the CLI and the studio encode "a person walks"); unused otherwise.
+    pub path_text_tokens: Option<(Vec<f32>, usize)>,
 }
 
 impl Request {
+    /// The floor path (x, z per frame) this request's path mode warps a motion onto, or `None`
+    /// when the model follows the hint. `Warp` on a request it cannot apply to is an error.
+    pub fn warp_path(&self, task: data::task::Task) -> Result<Option<Vec<[f32; 2]>>> {
+        use data::task::Task;
+        let bad = |m: String| Err(GenerationError::input("path mode", m));
+        let path_task = matches!(task, Task::Trajectory | Task::TextTrajectory);
+        let points = self.hint_points.as_deref().unwrap_or(&[]);
+        let pelvis_only = !points.is_empty() && points.iter().all(|p| p.joint == 0);
+        let text = if task == Task::Text || task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
+        match self.path_mode {
+            PathMode::Model => return Ok(None),
+            PathMode::Auto if !(path_task && pelvis_only && text && self.hint_projection && self.placement.is_none()) => return Ok(None),
+            PathMode::Warp if !path_task => return bad(format!("a path is warped for the trajectory tasks, not {task}")),
+            PathMode::Warp if !pelvis_only => return bad("warping follows a pelvis path; this hint controls other joints (use the model)".into()),
+            PathMode::Warp if !text => return bad("warping needs a text to walk the path with".into()),
+            PathMode::Warp if self.placement.is_some() => return bad("a path edit keeps its source motion; it is not warped".into()),
+            _ => {}
+        }
+        let floor: Vec<(usize, f32, f32)> = points.iter().map(|p| (p.frame, p.position[0], p.position[2])).collect();
+        match motion::pathwarp::dense_path(&floor, self.frames) {
+            Some(path) => Ok(Some(path)),
+            None => bad("the path has no point inside the target's frames".into()),
+        }
+    }
+
     /// The hint's controlled points and keyframe poses as joint targets.
     pub fn joint_targets(&self) -> Vec<JointTarget> {
         let mut out: Vec<JointTarget> = self

@@ -57,3 +57,57 @@ fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
         }
     }
 }
+
+/// `PathMode`: `auto` warps a text's motion onto a pelvis-only path when hint projection is on
+/// (the root then lies on the path on every frame, the feet locked), keeps the model otherwise,
+/// and `warp` where it cannot apply is a typed error.
+#[test]
+fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
+    use generation::PathMode;
+    let g = default_model();
+    let frames = 80;
+    // An arc of radius 3 m at 1.2 m/s, a point every 4th frame as the page sketches it.
+    let at = |f: usize| {
+        let a = f as f32 * 0.06 / 3.0;
+        [3.0 * a.sin(), 0.93, 3.0 * (1.0 - a.cos())]
+    };
+    let points: Vec<HintPoint> = (0..frames).step_by(4).map(|f| HintPoint { frame: f, joint: 0, position: at(f) }).collect();
+    // Token states of some caption (the encoder is not needed to check the pipeline).
+    let tokens = (vec![0.05f32; 4 * 384], 4);
+    let req = Request {
+        text_tokens: Some(tokens.clone()),
+        hint_points: Some(points.clone()),
+        floor_hint: true,
+        frames,
+        steps: 6,
+        seed: 2,
+        hint_projection: true,
+        foot_lock: true,
+        path_mode: PathMode::Auto,
+        ..Default::default()
+    };
+    let done = g.generate_detail(Task::TextTrajectory, &req, &mut |_, _| true).unwrap();
+    assert!(done.warped, "auto warps a pelvis-only path with text and projection");
+    let joints = recover_joints(&done.rows);
+    assert_eq!(joints.len(), frames);
+    for p in &points {
+        let q = joints[p.frame][0];
+        let d = ((q[0] - p.position[0]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt();
+        assert!(d < 0.02, "frame {}: the warped pelvis is {d} m off the path", p.frame);
+    }
+    // Without projection, or without text for the task without text, auto leaves it to the model.
+    let off = Request { hint_projection: false, ..req.clone() };
+    assert!(!g.generate_detail(Task::TextTrajectory, &off, &mut |_, _| true).unwrap().warped);
+    let no_text = Request { text_tokens: None, ..req.clone() };
+    assert!(!g.generate_detail(Task::Trajectory, &no_text, &mut |_, _| true).unwrap().warped);
+    let walk_text = Request { text_tokens: None, path_text_tokens: Some(tokens), ..req.clone() };
+    assert!(g.generate_detail(Task::Trajectory, &walk_text, &mut |_, _| true).unwrap().warped, "the walk caption stands in for the text");
+    // `warp` on a hint that controls a wrist, or on a task without a path: typed errors.
+    let mut wrist = req.clone();
+    wrist.path_mode = PathMode::Warp;
+    wrist.hint_points.as_mut().unwrap()[3].joint = 20;
+    let e = g.generate_detail(Task::TextTrajectory, &wrist, &mut |_, _| true).unwrap_err();
+    assert!(e.to_string().contains("pelvis"), "{e}");
+    let text_only = Request { hint_points: None, path_mode: PathMode::Warp, ..req.clone() };
+    assert!(g.generate_detail(Task::Text, &text_only, &mut |_, _| true).is_err());
+}

@@ -9,7 +9,7 @@
 
 use candle_core::{DType, Device, Tensor};
 use data::task::Task;
-use generation::{GenerationError, HintPoint, Placement, Request};
+use generation::{GenerationError, HintPoint, PathMode, Placement, Request};
 use motion::features::{self, ExtractMode};
 use motion::Pose;
 use serde::{Deserialize, Serialize};
@@ -166,7 +166,15 @@ pub struct Recipe {
     /// empty). The clip itself is not part of the recipe, so a link cannot carry it.
     #[serde(default, skip_serializing_if = "String::is_empty")]
     pub style_clip: String,
+    /// How a pelvis path is followed (`generation::PathMode`): absent = `auto` (also for links
+    /// written before the choice existed), which warps a motion of the text onto the path where
+    /// that applies; `model` lets the model follow it; `warp` insists on warping.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_mode: Option<PathMode>,
 }
+
+/// The caption whose motion walks a pelvis path drawn without a text ([`PathMode::Warp`]).
+pub const PATH_WALK_TEXT: &str = "a person walks";
 
 /// The inputs of one generation besides the recipe.
 #[derive(Default)]
@@ -180,9 +188,23 @@ pub struct Inputs {
     /// Style embedding (style_dim values, unit length) for the style tasks; see
     /// [`StyleLibrary::resolve`].
     pub style: Option<Vec<f32>>,
+    /// Token states of [`PATH_WALK_TEXT`] for a pelvis path without text (see
+    /// [`Recipe::needs_walk_text`]).
+    pub path_text_tokens: Option<(Vec<f32>, usize)>,
 }
 
 impl Recipe {
+    /// Whether the path of this recipe may be warped with the motion of [`PATH_WALK_TEXT`]
+    /// (a pelvis path for the trajectory task without text), so that text should be encoded.
+    pub fn needs_walk_text(&self) -> bool {
+        self.task == "trajectory" && self.path_mode() != PathMode::Model && matches!(self.path_joint.as_str(), "" | "pelvis")
+    }
+
+    /// How the recipe's pelvis path is followed ([`Recipe::path_mode`], `auto` when absent).
+    pub fn path_mode(&self) -> PathMode {
+        self.path_mode.unwrap_or(PathMode::Auto)
+    }
+
     /// The task the recipe names.
     pub fn task(&self) -> Result<Task> {
         self.task.parse::<Task>().map_err(|_| bad("task", format!("unknown task {:?}", self.task)))
@@ -209,6 +231,8 @@ impl Recipe {
             foot_lock: !self.no_foot_lock,
             text_tokens: if st.text { inputs.text_tokens.clone() } else { None },
             style: if st.style { inputs.style.clone() } else { None },
+            path_mode: self.path_mode(),
+            path_text_tokens: inputs.path_text_tokens.clone(),
             ..Default::default()
         };
         // Path edits: the current motion's frame and its canonical positions (what the model sees).

@@ -192,12 +192,16 @@ impl Studio {
         if !source.is_empty() {
             inputs.source = Some(from_flat(source).map_err(js)?);
         }
-        if !recipe.text.trim().is_empty() && recipe.task.contains("text") {
+        let encode = |text: &str| -> Result<(Vec<f32>, usize), JsError> {
             let enc = self.encoder.as_ref().ok_or_else(|| js("the text encoder is not loaded"))?;
-            let e = enc.encode(&recipe.text).map_err(js)?;
-            let l = e.ids.len();
-            let tok = e.tokens.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(js)?;
-            inputs.text_tokens = Some((tok, l));
+            let e = enc.encode(text).map_err(js)?;
+            Ok((e.tokens.flatten_all().and_then(|t| t.to_vec1::<f32>()).map_err(js)?, e.ids.len()))
+        };
+        if !recipe.text.trim().is_empty() && recipe.task.contains("text") {
+            inputs.text_tokens = Some(encode(&recipe.text)?);
+        }
+        if recipe.needs_walk_text() {
+            inputs.path_text_tokens = Some(encode(engine::PATH_WALK_TEXT)?);
         }
         let clip = self.style_clip.as_ref().filter(|(n, _)| *n == recipe.style_clip).map(|(_, e)| e.as_slice());
         inputs.style = StyleLibrary::resolve(self.style.as_ref(), &self.manifest.name, &recipe, clip).map_err(js)?;
