@@ -49,6 +49,10 @@ pub struct Placement {
     pub drawn: Vec<(usize, f32, f32)>,
 }
 
+/// Frames a path may leave free at either end and still count as one over the whole clip
+/// (the page's sketch gives a point every few frames).
+const PATH_SPAN_SLACK: usize = 8;
+
 /// How a trajectory generation follows a path drawn for the pelvis alone.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -60,8 +64,8 @@ pub enum PathMode {
     /// ([`motion::pathwarp`]): it steps by construction. Needs a pelvis-only path and a text
     /// ([`Request::text_tokens`], or [`Request::path_text_tokens`] for the task without text).
     Warp,
-    /// `Warp` where it applies (a pelvis-only path, a text to walk it with, hint projection
-    /// on), else `Model`: what the CLI and the studio use, because it measures better
+    /// `Warp` where it applies (a pelvis-only path over the whole clip, a text to walk it with,
+    /// hint projection on), else `Model`: what the CLI and the studio use, because it measures better
     /// (RESULTS.md "Sketched paths") until the model's own gait wins.
     Auto,
 }
@@ -131,10 +135,16 @@ impl Request {
         let path_task = matches!(task, Task::Trajectory | Task::TextTrajectory);
         let points = self.hint_points.as_deref().unwrap_or(&[]);
         let pelvis_only = !points.is_empty() && points.iter().all(|p| p.joint == 0);
+        // Auto warps a path over the whole clip only: a path over a window leaves the rest of
+        // the motion to the model, which a warp would freeze.
+        let (first, last) = points.iter().fold((usize::MAX, 0), |(a, b), p| (a.min(p.frame), b.max(p.frame)));
+        let whole_clip = first <= PATH_SPAN_SLACK && last + PATH_SPAN_SLACK + 1 >= self.frames;
         let text = if task == Task::Text || task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
         match self.path_mode {
             PathMode::Model => return Ok(None),
-            PathMode::Auto if !(path_task && pelvis_only && text && self.hint_projection && self.placement.is_none()) => return Ok(None),
+            PathMode::Auto if !(path_task && pelvis_only && whole_clip && text && self.hint_projection && self.placement.is_none()) => {
+                return Ok(None)
+            }
             PathMode::Warp if !path_task => return bad(format!("a path is warped for the trajectory tasks, not {task}")),
             PathMode::Warp if !pelvis_only => return bad("warping follows a pelvis path; this hint controls other joints (use the model)".into()),
             PathMode::Warp if !text => return bad("warping needs a text to walk the path with".into()),

@@ -58,9 +58,9 @@ fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
     }
 }
 
-/// `PathMode`: `auto` warps a text's motion onto a pelvis-only path when hint projection is on
-/// (the root then lies on the path on every frame, the feet locked), keeps the model otherwise,
-/// and `warp` where it cannot apply is a typed error.
+/// `PathMode`: `auto` warps a text's motion onto a pelvis-only path over the whole clip when hint
+/// projection is on (the root then lies on the path on every frame, the feet locked), keeps the
+/// model otherwise, and `warp` where it cannot apply is a typed error.
 #[test]
 fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     use generation::PathMode;
@@ -100,6 +100,8 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     assert!(!g.generate_detail(Task::TextTrajectory, &off, &mut |_, _| true).unwrap().warped);
     let no_text = Request { text_tokens: None, ..req.clone() };
     assert!(!g.generate_detail(Task::Trajectory, &no_text, &mut |_, _| true).unwrap().warped);
+    let window = Request { hint_points: Some(points.iter().copied().filter(|p| (20..50).contains(&p.frame)).collect()), ..req.clone() };
+    assert!(!g.generate_detail(Task::TextTrajectory, &window, &mut |_, _| true).unwrap().warped, "a path over a window is the model's");
     let walk_text = Request { text_tokens: None, path_text_tokens: Some(tokens), ..req.clone() };
     assert!(g.generate_detail(Task::Trajectory, &walk_text, &mut |_, _| true).unwrap().warped, "the walk caption stands in for the text");
     // `warp` on a hint that controls a wrist, or on a task without a path: typed errors.
