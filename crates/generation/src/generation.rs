@@ -33,6 +33,9 @@ pub struct Generation {
     /// The floor path (x, z per frame) the result's root is carried along ([`PathMode::Warp`]);
     /// the sampler then generates from the text alone.
     warp: Option<Vec<[f32; 2]>>,
+    /// `auto` only: where the text's motion does not travel (no gait to carry), the path's
+    /// points it is projected onto instead.
+    warp_fallback: Vec<JointTarget>,
 }
 
 /// A finished generation: the rows and how the path was followed.
@@ -42,7 +45,8 @@ pub struct Finished {
     pub rows: Vec<FeatureRow>,
     /// The root was warped onto the drawn path ([`PathMode::Warp`]).
     pub warped: bool,
-    /// Frames at the end where the path outran the generated walk (the pose is held there).
+    /// Frames at the end where the path outran the generated walk (the pose is held there);
+    /// all frames where the text's motion did not travel and its root was moved onto the path.
     pub glide_frames: usize,
 }
 
@@ -87,6 +91,9 @@ impl Generation {
             let mut g = Generation::new(m, Task::Text, &from_text)?;
             g.task = task;
             g.warp = Some(path);
+            if req.path_mode == PathMode::Auto {
+                g.warp_fallback = req.joint_targets();
+            }
             return Ok(g);
         }
         let st = task.streams();
@@ -236,6 +243,7 @@ impl Generation {
             placement: req.placement.clone(),
             projected: true,
             warp: None,
+            warp_fallback: Vec::new(),
         })
     }
 
@@ -326,15 +334,30 @@ impl Generation {
             project_rows(&mut rows, &self.targets, self.placement.as_ref())?;
         }
         let mut glide_frames = 0;
+        let mut warped = false;
         if let Some(path) = &self.warp {
-            let w = motion::pathwarp::warp_onto_path(&rows, path).map_err(|e| bad("path", e.to_string()))?;
-            glide_frames = w.glide_frames;
-            rows = w.rows;
+            // `auto` keeps a warp only where the text's motion covers at least half the path.
+            let auto = !self.warp_fallback.is_empty();
+            match motion::pathwarp::warp_onto_path(&rows, path) {
+                Ok(w) if !auto || 2 * w.glide_frames <= w.rows.len() => {
+                    glide_frames = w.glide_frames;
+                    rows = w.rows;
+                    warped = true;
+                }
+                Err(e) if !auto => return Err(bad("path", e.to_string())),
+                // The text asked for a motion that stays in place (a wave, a bow) or covers less
+                // than half the path: `auto` moves its root onto the path instead, as hint
+                // projection does, and plays it in its own time.
+                _ => {
+                    project_rows(&mut rows, &self.warp_fallback, None)?;
+                    glide_frames = rows.len();
+                }
+            }
         }
         if let Some(keep) = &self.foot_lock {
             motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
         }
-        Ok(Finished { rows, warped: self.warp.is_some(), glide_frames })
+        Ok(Finished { rows, warped, glide_frames })
     }
 
     /// Whether the result's root is warped onto a drawn path ([`PathMode::Warp`]).

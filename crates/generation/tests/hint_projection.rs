@@ -66,14 +66,15 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     use generation::PathMode;
     let g = default_model();
     let frames = 80;
-    // An arc of radius 3 m at 1.2 m/s, a point every 4th frame as the page sketches it.
+    // An arc of radius 3 m at 0.8 m/s, a point every 4th frame as the page sketches it.
     let at = |f: usize| {
-        let a = f as f32 * 0.06 / 3.0;
+        let a = f as f32 * 0.04 / 3.0;
         [3.0 * a.sin(), 0.93, 3.0 * (1.0 - a.cos())]
     };
     let points: Vec<HintPoint> = (0..frames).step_by(4).map(|f| HintPoint { frame: f, joint: 0, position: at(f) }).collect();
-    // Token states of some caption (the encoder is not needed to check the pipeline).
-    let tokens = (vec![0.05f32; 4 * 384], 4);
+    let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).expect("the text encoder (motionlab text-encoder)");
+    let e = enc.encode("a person walks forward").unwrap();
+    let tokens = (e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap(), e.ids.len());
     let req = Request {
         text_tokens: Some(tokens.clone()),
         hint_points: Some(points.clone()),
@@ -88,6 +89,7 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     };
     let done = g.generate_detail(Task::TextTrajectory, &req, &mut |_, _| true).unwrap();
     assert!(done.warped, "auto warps a pelvis-only path with text and projection");
+    assert!(done.glide_frames < frames / 4, "the walk covers the path: {} frames glide", done.glide_frames);
     let joints = recover_joints(&done.rows);
     assert_eq!(joints.len(), frames);
     for p in &points {
@@ -104,6 +106,17 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     assert!(!g.generate_detail(Task::TextTrajectory, &window, &mut |_, _| true).unwrap().warped, "a path over a window is the model's");
     let walk_text = Request { text_tokens: None, path_text_tokens: Some(tokens), ..req.clone() };
     assert!(g.generate_detail(Task::Trajectory, &walk_text, &mut |_, _| true).unwrap().warped, "the walk caption stands in for the text");
+    // A text whose motion stays in place: auto moves its root onto the path instead (it glides,
+    // and says so), still meeting the points.
+    let e = enc.encode("a person waves with the right hand").unwrap();
+    let wave = Request { text_tokens: Some((e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap(), e.ids.len())), ..req.clone() };
+    let w = g.generate_detail(Task::TextTrajectory, &wave, &mut |_, _| true).unwrap();
+    let joints = recover_joints(&w.rows);
+    for p in &points {
+        let q = joints[p.frame][0];
+        assert!(((q[0] - p.position[0]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt() < 0.02, "frame {}", p.frame);
+    }
+    assert!(w.warped || w.glide_frames == frames, "either warped, or moved onto the path and every frame reported gliding ({})", w.glide_frames);
     // `warp` on a hint that controls a wrist, or on a task without a path: typed errors.
     let mut wrist = req.clone();
     wrist.path_mode = PathMode::Warp;
