@@ -370,6 +370,9 @@ async function generate() {
     state.lastGenMs = ms; state.generations += 1;
     if (state.firstMotionMs === null) state.firstMotionMs = performance.now() - t0;
     $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s`;
+    // How a path was followed (walked by the text's gait, or moved along): next to the progress.
+    const note = studio.note();
+    if (note) $('genstatus').textContent = note;
     source = needsSource ? current : null;
     const what = STYLE_TASKS.includes(recipe.task) ? (recipe.style || recipe.style_clip)
       : fromLibrary ? `poses of ${recipe.keyframe_clip}` : recipe.path_joint ? `${recipe.path_joint} path ${recipe.text || ''}` : (recipe.text || '');

@@ -169,18 +169,13 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     let done = g.generate_detail(task, &req, &mut |_, _| true)?;
     let secs = t0.elapsed().as_secs_f64();
-    if !done.warped && done.glide_frames > 0 {
-        eprintln!("note: the text's motion does not cover the path, so its root was moved onto the path (it glides); ask for a walk or a run in --text");
-    } else if done.glide_frames > 0 {
-        eprintln!(
-            "warning: the path outruns the generated walk on its last {} frames (the pose is held there); ask for a faster motion in --text",
-            done.glide_frames
-        );
+    if let Some(note) = done.note() {
+        eprintln!("note: {note}");
     }
     let rows = done.rows;
     let m = JointMotion::new(FPS, recover_joints(&rows));
     save_motion(&m, &a.out)?;
-    let how = if done.warped { ", path followed by warping a generated walk (--path-mode model: by the model)" } else { "" };
+    let how = if done.warped { ", path walked by warping (--path-mode model: by the model)" } else { "" };
     println!("{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
     Ok(())
 }

@@ -38,6 +38,23 @@ pub struct Generation {
     warp_fallback: Vec<JointTarget>,
 }
 
+impl Finished {
+    /// How the path was followed, in a user's words, where that is worth saying.
+    pub fn note(&self) -> Option<String> {
+        let n = self.rows.len();
+        match (self.warped, self.glide_frames) {
+            (true, 0) => Some("the path is walked by the text's own gait (path mode auto)".into()),
+            (true, g) => Some(format!(
+                "the path is walked by the text's own gait; it outruns the walk on its last {g} of {n} frames, where the pose is held: ask for a faster motion"
+            )),
+            (false, g) if g > 0 => Some(
+                "the text's motion does not cover the path, so it is moved along it and glides: ask for a walk or a run".into(),
+            ),
+            _ => None,
+        }
+    }
+}
+
 /// A finished generation: the rows and how the path was followed.
 #[derive(Clone, Debug)]
 pub struct Finished {
@@ -368,12 +385,18 @@ impl Generation {
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
     /// path edits.
     pub fn finish(&self, m: &Model) -> Result<JointMotion> {
-        let rows = self.finish_rows(m)?;
-        let mut poses = features::recover_joints(&rows);
+        Ok(self.finish_noted(m)?.0)
+    }
+
+    /// [`Generation::finish`] with what a user should be told about how the path was followed
+    /// ([`Finished::note`]).
+    pub fn finish_noted(&self, m: &Model) -> Result<(JointMotion, Option<String>)> {
+        let done = self.finish_detail(m)?;
+        let mut poses = features::recover_joints(&done.rows);
         if let Some(p) = &self.placement {
             poses.iter_mut().for_each(|q| p.frame.place(q));
         }
-        Ok(JointMotion::new(motion::FPS, poses))
+        Ok((JointMotion::new(motion::FPS, poses), done.note()))
     }
 }
 

@@ -151,11 +151,14 @@ impl Request {
             PathMode::Warp if self.placement.is_some() => return bad("a path edit keeps its source motion; it is not warped".into()),
             _ => {}
         }
-        let floor: Vec<(usize, f32, f32)> = points.iter().map(|p| (p.frame, p.position[0], p.position[2])).collect();
-        match motion::pathwarp::dense_path(&floor, self.frames) {
-            Some(path) => Ok(Some(path)),
-            None => bad("the path has no point inside the target's frames".into()),
+        if let Some(p) = points.iter().find(|p| p.frame >= self.frames || p.position.iter().any(|v| !v.is_finite())) {
+            return bad(format!("the path point on frame {} at {:?} is outside the clip (frames 0..{}) or not finite", p.frame, p.position, self.frames));
         }
+        // The representation starts the root at the origin (as hint projection, which can only
+        // set a frame-0 pelvis target's height): the path leaves from there.
+        let mut floor: Vec<(usize, f32, f32)> = vec![(0, 0.0, 0.0)];
+        floor.extend(points.iter().filter(|p| p.frame > 0).map(|p| (p.frame, p.position[0], p.position[2])));
+        Ok(motion::pathwarp::dense_path(&floor, self.frames))
     }
 
     /// The hint's controlled points and keyframe poses as joint targets.

@@ -45,6 +45,8 @@ pub struct Studio {
     style: Option<StyleLibrary>,
     /// The style clip: its file name and style embedding (`set_style_clip`).
     style_clip: Option<(String, Vec<f32>)>,
+    /// The last finished generation's note (`generation::Finished::note`), or "".
+    note: String,
 }
 
 #[wasm_bindgen]
@@ -55,7 +57,7 @@ impl Studio {
         let gpu = GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
         let manifest = Manifest::from_json(manifest_json).map_err(js)?;
         manifest.require_text_encoder().map_err(js)?;
-        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)), style: None, style_clip: None })
+        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)), style: None, style_clip: None, note: String::new() })
     }
 
     /// The files to fetch: JSON `[{name, bytes, sha256}]`.
@@ -236,7 +238,15 @@ impl Studio {
         self.reclaim_gpu_generation();
         let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
         let g = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
-        Ok(to_flat(&g.finish(model).map_err(js)?))
+        let (motion, note) = g.finish_noted(model).map_err(js)?;
+        self.note = note.unwrap_or_default();
+        Ok(to_flat(&motion))
+    }
+
+    /// What the user should know about the last finished generation (how its path was
+    /// followed), or "".
+    pub fn note(&self) -> String {
+        self.note.clone()
     }
 }
 
