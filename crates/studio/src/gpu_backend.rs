@@ -187,7 +187,7 @@ mod tests {
 
     fn text_inputs() -> Inputs {
         let l = 5;
-        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()) }
+        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()), ..Default::default() }
     }
 
     fn engine(m: &Model, f16: &[u8]) -> Option<GpuEngine> {

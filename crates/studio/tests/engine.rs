@@ -98,18 +98,18 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let e = enc.encode("a person walks forward").unwrap();
     let l = e.ids.len();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None, style: None };
+    let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None, style: None, ..Default::default() };
     let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
     let mut g = start(&m, &rec, &inputs).unwrap();
     while !g.step(&m).unwrap() {}
     let walked = g.finish(&m).unwrap();
     let edit = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
-    let mut g = start(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None }).unwrap();
+    let mut g = start(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None, ..Default::default() }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 60);
     // Regenerating a range keeps the length; in-betweening pins poses.
     let masked = Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
-    let mut g = start(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }).unwrap();
+    let mut g = start(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() }).unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 59);
     // Bad recipes are typed errors.
@@ -117,7 +117,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     assert!(matches!(start(&m, &bad, &inputs), Err(StudioError::Input { what: "frames", .. })));
     let bad = Recipe { task: "inbetween".into(), frames: 60, steps: 2, keyframes: vec![100], ..Default::default() };
     assert!(matches!(
-        start(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None }),
+        start(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() }),
         Err(StudioError::Input { what: "keyframes", .. })
     ));
     // A drawn floor path and pinned keyframes are met exactly (hint projection), the path's
@@ -137,7 +137,7 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let free = run(&Recipe { no_hint_projection: true, ..traj.clone() }, &Inputs::default());
     assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05), "without projection the path is only a condition");
     let inb = Recipe { task: "inbetween".into(), frames: 59, steps: 3, seed: 2, keyframes: vec![0, 20, 58], ..Default::default() };
-    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None });
+    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() });
     for &k in &[0usize, 20, 58] {
         for j in 0..22 {
             let (a, b) = (pinned.poses[k][j], walked.poses[k][j]);
@@ -296,7 +296,7 @@ fn trajectory_edit_meets_the_edited_pelvis_path() {
     let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).unwrap();
     let e = enc.encode("walk to the right").unwrap();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let tinputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: Some(source.clone()), style: None };
+    let tinputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: Some(source.clone()), style: None, ..Default::default() };
     let tr = run(&m, &Recipe { task: "text-trajectory-edit".into(), text: "walk to the right".into(), ..edit.clone() }, &tinputs);
     let worst = path.iter().map(|&(f, x, z)| off(tr.poses[f][0], x, z)).fold(0f32, f32::max);
     assert!(tr.poses.len() == ts && worst < 1e-3, "text-trajectory-edit: {} frames, worst {worst} m", tr.poses.len());
@@ -507,7 +507,7 @@ fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
     let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).unwrap();
     let e = enc.encode("a person walks forward").unwrap();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let inputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: None, style: None };
+    let inputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: None, style: None, ..Default::default() };
     let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 80, steps: 10, seed: 1, ..Default::default() };
     let locked = run(&m, &rec, &inputs);
     let raw = run(&m, &Recipe { no_foot_lock: true, ..rec.clone() }, &inputs);

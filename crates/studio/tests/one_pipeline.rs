@@ -135,7 +135,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     let recipe = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 4, seed: 8, ..Default::default() };
     let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
     let a = run_cli(Task::TextEdit, &Request { text_tokens: Some(tokens()), source: Some(rows), seed: 8, ..base.clone() });
-    let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None });
+    let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None, ..Default::default() });
     let d = max_dist(&a, &b);
     eprintln!("text-edit (3-pass CFG): max joint distance {d:.2e} m");
     assert!(d < 1e-4, "text-edit: {d} m");
