@@ -1,6 +1,7 @@
 //! `motionlab bench`: time per sample (frames, steps, CFG) of every backend present — candle on
-//! the CPU and the wgpu runtime — with model load time, time per Euler step, GPU memory (sum of
-//! buffer sizes) and the adapter's name. Needs only the binary, a checkpoint (or a config name
+//! each `--device` (the CPU; CUDA in a `cuda` build) and the wgpu runtime — with model load time,
+//! time per Euler step, GPU memory (sum of buffer sizes) and the adapter's name, all on the same
+//! weights, and the ratios between them. Needs only the binary, a checkpoint (or a config name
 //! for random weights) and, for wgpu, a Vulkan/GL driver.
 
 use std::path::PathBuf;
@@ -38,6 +39,10 @@ pub struct BenchArgs {
     /// Noise seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Devices of the candle runs, comma-separated: cpu, cuda, cuda:N (e.g. `cuda,cpu`). Ratios
+    /// are given against the first.
+    #[arg(long, default_value = "cpu", value_delimiter = ',')]
+    pub device: Vec<String>,
 }
 
 fn randn(seed: u64, n: usize) -> Vec<f32> {
@@ -69,24 +74,33 @@ pub fn run(a: BenchArgs) -> Result<()> {
         }
     };
     let read_s = t0.elapsed().as_secs_f64();
-    let dev = Device::Cpu;
-    let t = |v: Vec<f32>, s: &[usize]| Tensor::from_vec(v, s, &dev);
+    // Every device is opened before anything is timed: a GPU that is not there is said at once.
+    let mut devices = Vec::new();
+    if run_candle {
+        for name in &a.device {
+            devices.push(mft::device::open(name)?.1);
+        }
+    }
     let l = a.text_tokens.clamp(1, cfg.max_text_tokens);
-    let req = SampleRequest {
-        frames: a.frames,
-        steps: a.steps,
-        guidance: Guidance::Generation { lambda_c: a.lambda },
-        seed: a.seed,
-        target_mask: None,
-        instruction: t(randn(11, cfg.instruction_dim), &[1, cfg.instruction_dim])?,
-        uncond_instruction: Some(t(randn(12, cfg.instruction_dim), &[1, cfg.instruction_dim])?),
-        source_instruction: None,
-        source: None,
-        text: Some((t(randn(13, l * cfg.text_dim), &[1, l, cfg.text_dim])?, Tensor::ones((1, l), candle_core::DType::F32, &dev)?)),
-        hint: None,
-        style: None,
-        stack: StackMode::Masked,
+    let request = |dev: &Device, steps: usize| -> Result<SampleRequest> {
+        let t = |v: Vec<f32>, s: &[usize]| Tensor::from_vec(v, s, dev);
+        Ok(SampleRequest {
+            frames: a.frames,
+            steps,
+            guidance: Guidance::Generation { lambda_c: a.lambda },
+            seed: a.seed,
+            target_mask: None,
+            instruction: t(randn(11, cfg.instruction_dim), &[1, cfg.instruction_dim])?,
+            uncond_instruction: Some(t(randn(12, cfg.instruction_dim), &[1, cfg.instruction_dim])?),
+            source_instruction: None,
+            source: None,
+            text: Some((t(randn(13, l * cfg.text_dim), &[1, l, cfg.text_dim])?, Tensor::ones((1, l), candle_core::DType::F32, dev)?)),
+            hint: None,
+            style: None,
+            stack: StackMode::Masked,
+        })
     };
+    let req = request(&Device::Cpu, a.steps)?;
     println!(
         "bench: config {} (d {}, {} layers, {} frames/token, {:.1} M parameters), {} frames, {} Euler steps, CFG 2 passes, {} text tokens; weights {} ({:.1} MB read in {:.3} s)",
         a.config,
@@ -101,18 +115,29 @@ pub fn run(a: BenchArgs) -> Result<()> {
         bytes.len() as f64 / 1e6,
         read_s
     );
-    let mut candle_s = None;
-    let mut candle_out = None;
-    if run_candle {
+    // (label, seconds per sample, the sample on the CPU)
+    let mut timed: Vec<(String, f64, Tensor)> = Vec::new();
+    for dev in &devices {
+        let label = format!("candle {}", mft::device::describe(dev));
         let t1 = Instant::now();
-        let model = mft::checkpoint::inference_model(&cfg, &bytes, &dev)?;
+        let model = mft::checkpoint::inference_model(&cfg, &bytes, dev)?;
+        dev.synchronize()?;
         let load = t1.elapsed().as_secs_f64();
+        let mut warm = String::new();
+        if dev.is_cuda() {
+            // The first launches load the PTX modules and create the cuBLAS handles: time them apart.
+            let t = Instant::now();
+            mft::sample(&model, &request(dev, 1)?, &mut |_, _| true)?;
+            dev.synchronize()?;
+            warm = format!(" | warm-up (1 step) {:.3} s", t.elapsed().as_secs_f64());
+        }
+        let req_dev = request(dev, a.steps)?;
         let t2 = Instant::now();
-        let out = mft::sample(&model, &req, &mut |_, _| true)?;
+        let out = mft::sample(&model, &req_dev, &mut |_, _| true)?;
+        dev.synchronize()?;
         let s = t2.elapsed().as_secs_f64();
-        println!("candle CPU : load {load:.3} s | sample {s:.3} s | per Euler step {:.1} ms", 1e3 * s / a.steps as f64);
-        candle_s = Some(s);
-        candle_out = Some(out);
+        println!("{label:<11}: load {load:.3} s{warm} | sample {s:.3} s | per Euler step {:.1} ms", 1e3 * s / a.steps as f64);
+        timed.push((label, s, out.to_device(&Device::Cpu)?));
     }
     if run_wgpu {
         let t1 = Instant::now();
@@ -139,14 +164,15 @@ pub fn run(a: BenchArgs) -> Result<()> {
                     model.weight_bytes() as f64 / 1e6,
                     stats.activation_bytes as f64 / 1e6
                 );
-                if let Some(c) = candle_s {
-                    println!("ratio      : wgpu / candle = {:.3} (time per sample)", s / c);
-                }
-                if let Some(c) = &candle_out {
-                    let d = (out - c)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
-                    println!("agreement  : max |wgpu − candle| over the sample = {d:.3e}");
-                }
+                let out = out.to_device(&Device::Cpu)?;
+                timed.push(("wgpu".to_string(), s, out));
             }
+        }
+    }
+    if let Some((first, s0, out0)) = timed.first() {
+        for (label, s, out) in timed.iter().skip(1) {
+            let d = (out - out0)?.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>()?;
+            println!("ratio      : {label} / {first} = {:.3} (time per sample; {:.2}x the speed) | max |difference| over the sample {d:.3e}", s / s0, s0 / s);
         }
     }
     Ok(())

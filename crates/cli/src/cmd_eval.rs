@@ -4,7 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::dataset::PreparedSet;
 use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
@@ -136,9 +136,21 @@ pub struct EvalArgs {
     /// Installed MiniLM directory for the following and paths prompts (default: .cache/minilm).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
+    /// Where the model samples: cpu, or cuda / cuda:N (a binary built with `--features cuda`).
+    /// The CUDA device is opened and checked; sampling on it waits for `generation::Model` to
+    /// hold its tensors on a device other than the CPU (docs/GPU.md).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
 pub fn eval(a: EvalArgs) -> Result<()> {
+    let (choice, _device) = mft::device::open(&a.device)?;
+    if choice.is_cuda() {
+        bail!(
+            "--device {choice}: the GPU is there, but `motionlab eval` samples through generation::Model, whose \
+             tensors live on the CPU (generation::bundle fixes its device); run eval with --device cpu (docs/GPU.md)"
+        );
+    }
     let gen = Model::load(&a.checkpoint).with_context(|| format!("--checkpoint {}", a.checkpoint.display()))?;
     let ev = Evaluator::load(&a.evaluator).with_context(|| format!("--evaluator {}", a.evaluator.display()))?;
     let (set, cache) = open(&a.data)?;

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 use std::sync::Mutex;
 
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::prepare::{prepare_bandai, prepare_humanml3d, PrepareOptions, Progress};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -43,6 +43,14 @@ pub struct PrepareArgs {
     /// Do not add the retimed (ER) copies.
     #[arg(long)]
     pub no_retime: bool,
+    /// Cut a shard of this prepared directory instead (clips of whole pairs of every kind, then
+    /// single clips evenly spaced, the same statistics and text cache) for a machine that is not
+    /// sent the whole set; a checkpoint of either resumes on the other (docs/GPU.md).
+    #[arg(long, conflicts_with_all = ["bandai", "humanml3d"])]
+    pub shard_of: Option<PathBuf>,
+    /// Size of the shard in all its files, MB (with --shard-of).
+    #[arg(long, default_value_t = 60.0, requires = "shard_of")]
+    pub max_mb: f64,
 }
 
 /// An indicatif bar on stderr, one per stage.
@@ -93,7 +101,58 @@ impl Bar {
     }
 }
 
+fn shard(src: &std::path::Path, a: &PrepareArgs) -> Result<()> {
+    if !(a.max_mb.is_finite() && a.max_mb > 0.0) {
+        bail!("--max-mb {}: must be positive", a.max_mb);
+    }
+    let t0 = std::time::Instant::now();
+    let set = data::dataset::PreparedSet::open(src).with_context(|| format!("--shard-of {}", src.display()))?;
+    let parent_cache = src.join(data::dataset::TEXT_CACHE);
+    let cache = if parent_cache.exists() {
+        Some(text::EmbeddingCache::load(&parent_cache).with_context(|| format!("text cache {}", parent_cache.display()))?)
+    } else {
+        eprintln!("note: {} has no text cache; the shard will build its own (needs the text encoder)", src.display());
+        None
+    };
+    let max = (a.max_mb * 1e6) as u64;
+    // The shard's text cache takes a share of the budget; cut again smaller until both fit.
+    let mut budget = max - max / 8;
+    for _ in 0..4 {
+        let r = data::shard::write_shard(&set, &a.output, budget)?;
+        let mut cache_bytes = 0;
+        if let Some(c) = &cache {
+            let shard = data::dataset::PreparedSet::open(&a.output)?;
+            let path = a.output.join(data::dataset::TEXT_CACHE);
+            c.subset(&shard.texts()).save(&path)?;
+            cache_bytes = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        }
+        let total = r.bytes + cache_bytes;
+        if total <= max {
+            eprintln!(
+                "shard of {}: {} of {} clips, {} of {} rows, {} pairs {:?}; {:.1} MB ({:.1} MB text cache) in {} ({:.1} s)",
+                src.display(),
+                r.clips,
+                set.len(),
+                r.rows,
+                set.num_rows(),
+                r.pairs,
+                r.manifest.counts.pairs_by_kind,
+                total as f64 / 1e6,
+                cache_bytes as f64 / 1e6,
+                a.output.display(),
+                t0.elapsed().as_secs_f64()
+            );
+            return Ok(());
+        }
+        budget = budget.saturating_sub(total - max + max / 50);
+    }
+    bail!("--max-mb {}: could not fit the shard with its text cache", a.max_mb)
+}
+
 pub fn prepare(a: PrepareArgs) -> Result<()> {
+    if let Some(src) = &a.shard_of {
+        return shard(src, &a);
+    }
     let opts = PrepareOptions {
         min_rows: a.min_frames,
         max_rows: a.max_frames,

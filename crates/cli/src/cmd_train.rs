@@ -104,6 +104,14 @@ pub struct TrainArgs {
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
+    /// Where the model trains: cpu, or cuda / cuda:N (a binary built with `--features cuda`,
+    /// scripts/build-cuda.sh). Checkpoints are the same files on either, so a run may move.
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
+    /// With --resume: start AdamW's moments afresh instead of reading optimizer.safetensors
+    /// (a checkpoint may then be sent without it, a third of the size).
+    #[arg(long, requires = "resume")]
+    pub fresh_optimizer: bool,
 }
 
 /// Re-executes the current command with `GLIBC_TUNABLES` set when it is not (it must be set
@@ -211,6 +219,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
             bail!("--minutes {m}: must be positive");
         }
     }
+    // Before the data is read: a GPU that is not there is said at once.
+    let (_, device) = mft::device::open(&a.device)?;
     let (config, config_name) = match (&a.config, a.resume) {
         (Some(spec), _) => resolve_config(spec)?,
         (None, true) => {
@@ -250,6 +260,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.balance = a.balance.unwrap_or(0.0);
     opts.resume_balance = if a.resume { a.balance } else { None };
     opts.init_from = a.init.clone();
+    opts.device = device;
+    opts.fresh_optimizer = a.fresh_optimizer;
     opts.curriculum = CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
     opts.resume = a.resume;
     opts.config_name = config_name.clone();
@@ -285,7 +297,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         .context("cannot install the Ctrl-C handler")?;
     }
     eprintln!(
-        "training {}{} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}, loss weight {:?}{}",
+        "training {}{} ({} parameters) on {} clips / {} pairs ({} train clips), batch {}, schedule scale {}, loss weight {:?}, device {}{}",
         config_name.as_deref().unwrap_or("custom config"),
         if a.tasks.is_empty() { String::new() } else { format!(" as a specialist on {:?}", a.tasks.iter().map(|t| t.cli_name()).collect::<Vec<_>>()) },
         config.parameter_count(),
@@ -295,6 +307,7 @@ pub fn run(a: TrainArgs) -> Result<()> {
         opts.batch,
         opts.curriculum.schedule_scale,
         opts.loss_weight,
+        mft::device::describe(&opts.device),
         if excluded_style { "; no style embeddings: style tasks excluded" } else { "" }
     );
     let s = train(&p.set, &texts, &p.train, &p.val, &config, &opts, &stop)?;

@@ -111,6 +111,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         joint_stats,
         style_embeddings: None,
         manifest_hash: "fixture".into(),
+        shard_of: None,
     };
     let mut strings = tset.all_texts();
     for c in &set.test {

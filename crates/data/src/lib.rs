@@ -14,3 +14,4 @@ pub mod dataset;
 pub mod hml3d_dir;
 pub mod pairs;
 pub mod prepare;
+pub mod shard;

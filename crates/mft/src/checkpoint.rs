@@ -145,6 +145,8 @@ pub fn load_into_varmap(varmap: &VarMap, mut tensors: HashMap<String, Tensor>) -
                 ),
             });
         }
+        // Checkpoints are read on the CPU; a model on another device takes a copy there.
+        let t = if t.device().same_device(var.device()) { t } else { t.to_device(var.device())? };
         var.set(&t)?;
     }
     if let Some(extra) = tensors.keys().min() {

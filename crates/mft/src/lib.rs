@@ -4,7 +4,9 @@
 //! target, source, text, hint, style — joint attention with a padding mask, Aligned RoPE + xPos,
 //! Task Instruction Modulation), the rectified-flow loss ([`flow`]), the Euler sampler with
 //! classifier-free guidance ([`sampler`], paper eq. 7 and 8), safetensors checkpoints
-//! ([`checkpoint`]) and the style encoder whose embedding feeds the style stream ([`style`]).
+//! ([`checkpoint`]), the style encoder whose embedding feeds the style stream ([`style`]), and the
+//! `--device cpu|cuda` choice the training, evaluation and benchmark verbs share ([`device`]; CUDA
+//! with the `cuda` feature).
 //!
 //! Knows nothing of motion file formats, the dataset, text tokenisation or browsers: every input
 //! is a tensor (normalised features, MiniLM token states, instruction vectors) supplied by the
@@ -12,6 +14,7 @@
 
 pub mod checkpoint;
 pub mod config;
+pub mod device;
 mod error;
 pub mod flow;
 pub mod model;
@@ -19,6 +22,7 @@ pub mod ops;
 pub mod sampler;
 pub mod style;
 
+pub use device::{DeviceChoice, DeviceError};
 pub use config::{MftConfig, Prediction, ResidualMode, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
 pub use error::{MftError, Result};
 pub use flow::{flow_loss, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch, LossWeight};

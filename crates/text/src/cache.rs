@@ -228,6 +228,32 @@ impl EmbeddingCache {
         Ok(Self { strings, index, offsets, sentences, tokens, encoder })
     }
 
+    /// The cache of the given strings only (those it holds), in their order: what a shard of the
+    /// prepared data carries instead of the whole cache.
+    pub fn subset<S: AsRef<str>>(&self, keep: &[S]) -> Self {
+        let mut out = EmbeddingCache {
+            strings: Vec::new(),
+            index: HashMap::new(),
+            offsets: vec![0],
+            sentences: Vec::new(),
+            tokens: Vec::new(),
+            encoder: self.encoder.clone(),
+        };
+        for s in keep {
+            let s = s.as_ref();
+            let Some(&i) = self.index.get(s) else { continue };
+            if out.index.contains_key(s) {
+                continue;
+            }
+            out.index.insert(s.to_string(), out.strings.len());
+            out.strings.push(s.to_string());
+            out.sentences.extend_from_slice(&self.sentences[i * HIDDEN..(i + 1) * HIDDEN]);
+            out.tokens.extend_from_slice(&self.tokens[self.offsets[i] * HIDDEN..self.offsets[i + 1] * HIDDEN]);
+            out.offsets.push(out.tokens.len() / HIDDEN);
+        }
+        out
+    }
+
     /// Number of strings.
     pub fn len(&self) -> usize {
         self.strings.len()

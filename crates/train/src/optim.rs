@@ -119,6 +119,8 @@ impl AdamW {
                 if t.dims() != slot.dims() || t.dtype() != slot.dtype() {
                     return Err(bad(format!("tensor `{key}` is {:?} {:?}, expected {:?} {:?}", t.dtype(), t.dims(), slot.dtype(), slot.dims())));
                 }
+                // Read on the CPU; the slots live where the model does.
+                let t = if t.device().same_device(slot.device()) { t } else { t.to_device(slot.device())? };
                 slot.set(&t)?;
             }
         }

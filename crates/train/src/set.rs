@@ -65,6 +65,9 @@ pub struct TrainSet {
     pub style_embeddings: Option<Vec<Vec<f32>>>,
     /// Hash of the prepared data's manifest (recorded in checkpoints).
     pub manifest_hash: String,
+    /// When the data is a shard (`motionlab prepare --shard-of`), the manifest hash of the set it
+    /// was cut from: a checkpoint of either resumes on the other.
+    pub shard_of: Option<String>,
 }
 
 impl TrainSet {
@@ -213,6 +216,7 @@ impl TrainSet {
             joint_stats: p.joint_stats().clone(),
             style_embeddings: None,
             manifest_hash: manifest_hash(&p.dir)?,
+            shard_of: data::shard::shard_parent(&p.manifest),
         };
         let sel = |sp: Split| Selection {
             clips: p.split(sp).to_vec(),

@@ -80,10 +80,16 @@ pub struct TrainOptions {
     /// web model) instead of random ones: a fine-tune. The data's statistics must equal the
     /// model's.
     pub init_from: Option<PathBuf>,
+    /// The candle device the model, the optimiser and the batches live on (`--device`, opened by
+    /// [`mft::device`]); checkpoints are the same files whatever the device.
+    pub device: Device,
+    /// A resumed run starts AdamW's moments afresh instead of reading `optimizer.safetensors`
+    /// (which may then be absent: a checkpoint sent without it is a third of the size).
+    pub fresh_optimizer: bool,
 }
 
 impl TrainOptions {
-    /// Defaults: batch 32, checkpoints every 5 minutes, seed 0, AdamW lr 1e-4.
+    /// Defaults: batch 32, checkpoints every 5 minutes, seed 0, AdamW lr 1e-4, the CPU.
     pub fn new(out_dir: impl Into<PathBuf>) -> Self {
         TrainOptions {
             out_dir: out_dir.into(),
@@ -106,6 +112,8 @@ impl TrainOptions {
             balance: 1.0,
             resume_balance: None,
             init_from: None,
+            device: Device::Cpu,
+            fresh_optimizer: false,
         }
     }
 }
@@ -277,7 +285,7 @@ pub fn train(
     opts: &TrainOptions,
     stop: &AtomicBool,
 ) -> Result<TrainSummary> {
-    let device = Device::Cpu;
+    let device = opts.device.clone();
     if opts.batch == 0 || opts.batch > 4096 {
         return Err(TrainError::invalid("batch", format!("{} (1 to 4096 allowed)", opts.batch)));
     }
@@ -307,7 +315,9 @@ pub fn train(
     let dir = &opts.out_dir;
     let (varmap, model, mut opt, mut state) = if opts.resume {
         let mut state = checkpoint::read_state(dir)?;
-        if state.manifest_hash != set.manifest_hash {
+        // A shard of the run's data (or the whole set a shard run was cut from) resumes it.
+        let related = set.shard_of.as_deref() == Some(state.manifest_hash.as_str());
+        if state.manifest_hash != set.manifest_hash && !related {
             return Err(TrainError::checkpoint(
                 dir,
                 format!("trained on data with manifest hash {}, but this data has {}", state.manifest_hash, set.manifest_hash),
@@ -321,7 +331,9 @@ pub fn train(
         }
         state.balance = balance;
         let mut opt = AdamW::new(&vars_of(&loaded.varmap), state.adamw.clone())?;
-        checkpoint::load_optimizer(dir, &mut opt)?;
+        if !opts.fresh_optimizer {
+            checkpoint::load_optimizer(dir, &mut opt)?;
+        }
         (loaded.varmap, loaded.model, opt, state)
     } else {
         if dir.join(checkpoint::STATE_FILE).exists() {

@@ -62,6 +62,7 @@ fn synthetic_set(per_combo: usize, seed: u64) -> TrainSet {
         joint_stats: JointStats { mean: [[0.0; 3]; 22], std: [[1.0; 3]; 22] },
         style_embeddings: None,
         manifest_hash: "synthetic".into(),
+        shard_of: None,
     }
 }
 

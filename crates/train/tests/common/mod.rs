@@ -50,7 +50,7 @@ pub fn tiny_set() -> TrainSet {
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let style_embeddings = Some((0..clips.len()).map(|_| (0..STYLE_DIM).map(|_| rng.random_range(-1.0f32..1.0)).collect()).collect());
-    TrainSet { clips, pairs, stats, joint_stats, style_embeddings, manifest_hash: "fixture-0001".into() }
+    TrainSet { clips, pairs, stats, joint_stats, style_embeddings, manifest_hash: "fixture-0001".into(), shard_of: None }
 }
 
 /// Deterministic vectors per string: 3 + (length mod 5) tokens, unit sentence vector.
