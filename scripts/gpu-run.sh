@@ -16,7 +16,7 @@
 #       bash scripts/gpu-run.sh                               # the dry run on a CPU (docs/GPU.md)
 #
 # Knobs (environment): MINUTES (20), DEVICE (cuda), BIN, DATA, CKPT, OUT ($OUT or gpu-out),
-# BENCH_STEPS (50), BENCH_FRAMES (196), BENCH_MAX_S (300), BATCH (the checkpoint's), LR,
+# BENCH_STEPS (50), BENCH_FRAMES (196), BENCH_MAX_S (a quarter of MINUTES, 300 at most), BATCH (the checkpoint's), LR,
 # CHECKPOINT_MINUTES (5), FRESH_OPTIMIZER (1 when the checkpoint has no optimizer.safetensors),
 # TRAIN_ARGS (more `motionlab train` options), SKIP_BENCH=1.
 set -uo pipefail
@@ -27,10 +27,15 @@ DEVICE=${DEVICE:-cuda}
 OUT=${OUT:-gpu-out}
 BENCH_STEPS=${BENCH_STEPS:-50}
 BENCH_FRAMES=${BENCH_FRAMES:-196}
-BENCH_MAX_S=${BENCH_MAX_S:-300}
+# The bench takes at most a quarter of the time (5 minutes at most); the end keeps a sixth (a minute at
+# most) for the last checkpoint and the summary.
+BENCH_MAX_S=${BENCH_MAX_S:-$(( MINUTES * 15 < 300 ? MINUTES * 15 : 300 ))}
+RESERVE_S=$(( MINUTES * 10 < 60 ? MINUTES * 10 : 60 ))
 CHECKPOINT_MINUTES=${CHECKPOINT_MINUTES:-5}
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
+# wgpu's Vulkan/GL loaders want a runtime directory.
+export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 log() { echo "== [$(( $(date +%s) - T0 )) s] $*" | tee -a "$OUT/facts.txt"; }
 fail() { echo "gpu-run: $*" | tee -a "$OUT/ERROR.txt" >&2; exit 2; }
 
@@ -112,8 +117,8 @@ else
     log "bench skipped (SKIP_BENCH=1 or a custom config)"
 fi
 
-# 3. Training until the time is up: one minute is kept for the last checkpoint and the summary.
-left=$(( MINUTES * 60 - ($(date +%s) - T0) - 60 ))
+# 3. Training until the time is up, less RESERVE_S for the last checkpoint and the summary.
+left=$(( MINUTES * 60 - ($(date +%s) - T0) - RESERVE_S ))
 if [ "$left" -lt 30 ]; then
     log "no time left to train ($left s)"
 else
@@ -129,9 +134,13 @@ else
     [ "$fresh" = 1 ] && args+=(--fresh-optimizer)
     # shellcheck disable=SC2206
     args+=(${TRAIN_ARGS:-})
+    # The trainer's malloc settings set here, so that it does not re-run itself (a re-run child
+    # would not hear timeout's SIGINT).
+    export GLIBC_TUNABLES=${GLIBC_TUNABLES:-glibc.malloc.mmap_threshold=4294967295:glibc.malloc.trim_threshold=4294967295:glibc.malloc.top_pad=1073741824}
     log "train: $BIN ${args[*]}"
-    # SIGINT first (the trainer saves a checkpoint on Ctrl-C), then a hard stop.
-    timeout -s INT -k 60 $(( left + 90 )) "$BIN" "${args[@]}" 2>&1 | tee "$OUT/train.log"
+    # The trainer stops itself at --minutes (counted from its first step); past the reserve, SIGINT
+    # (the trainer answers Ctrl-C with a checkpoint), then a hard stop.
+    timeout -s INT -k 60 $(( left + RESERVE_S )) "$BIN" "${args[@]}" 2>&1 | tee "$OUT/train.log"
     log "train exit ${PIPESTATUS[0]}"
     [ -n "${SMI:-}" ] && kill "$SMI" 2>/dev/null
 fi
@@ -140,7 +149,7 @@ fi
 {
     echo "device $DEVICE, $MINUTES minutes, $(( $(date +%s) - T0 )) s used"
     grep -E '^(candle|wgpu|ratio)' "$OUT/bench.txt" 2>/dev/null
-    grep -E '^steps ' "$OUT/train.log" 2>/dev/null
-    grep -E 'samples/s' "$OUT/train.log" 2>/dev/null | tail -1
+    grep -E '^(steps |  mean loss)' "$OUT/train.log" 2>/dev/null
+    echo "checkpoint: $RUN (step $(python3 -c 'import json,sys; print(json.load(open(sys.argv[1]))["step"])' "$RUN/train_state.json" 2>/dev/null))"
 } > "$OUT/summary.txt"
 log "summary:"; cat "$OUT/summary.txt"

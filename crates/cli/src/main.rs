@@ -48,7 +48,7 @@ enum Command {
     Studio(cmd_studio::StudioArgs),
     /// Show how a BVH file is read: rig mapping, unit, up axis, frame time, frames, duration, warnings.
     Inspect(cmd_inspect::InspectArgs),
-    /// Time one sample (196 frames, 50 steps, CFG) on every backend present: candle CPU and wgpu.
+    /// Time one sample (196 frames, 50 steps, CFG) on every backend present: candle on each --device (cpu, cuda) and wgpu.
     Bench(cmd_bench::BenchArgs),
     /// Train the evaluator (text-motion encoder, style and content classifiers) on the train split.
     TrainEval(cmd_eval::TrainEvalArgs),
