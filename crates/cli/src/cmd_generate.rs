@@ -144,10 +144,10 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         None => None,
     };
     let path_mode: PathMode = a.path_mode.parse()?;
-    // A pelvis path without text is warped with the motion of "a person walks".
+    // A pelvis path without text is warped with the motion of PATH_WALK_TEXT.
     let pelvis_path = hint_points.as_ref().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p.joint == 0));
     let path_text_tokens =
-        if task == Task::Trajectory && path_mode != PathMode::Model && pelvis_path { Some(encode("a person walks")?) } else { None };
+        if task == Task::Trajectory && path_mode != PathMode::Model && pelvis_path { Some(encode(generation::PATH_WALK_TEXT)?) } else { None };
     let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
     let req = Request {
         text_tokens,

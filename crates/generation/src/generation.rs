@@ -38,23 +38,6 @@ pub struct Generation {
     warp_fallback: Vec<JointTarget>,
 }
 
-impl Finished {
-    /// How the path was followed, in a user's words, where that is worth saying.
-    pub fn note(&self) -> Option<String> {
-        let n = self.rows.len();
-        match (self.warped, self.glide_frames) {
-            (true, 0) => Some("the path is walked by the text's own gait (path mode auto)".into()),
-            (true, g) => Some(format!(
-                "the path is walked by the text's own gait; it outruns the walk on its last {g} of {n} frames, where the pose is held: ask for a faster motion"
-            )),
-            (false, g) if g > 0 => Some(
-                "the text's motion does not cover the path, so it is moved along it and glides: ask for a walk or a run".into(),
-            ),
-            _ => None,
-        }
-    }
-}
-
 /// A finished generation: the rows and how the path was followed.
 #[derive(Clone, Debug)]
 pub struct Finished {
@@ -65,6 +48,23 @@ pub struct Finished {
     /// Frames at the end where the path outran the generated walk (the pose is held there);
     /// all frames where the text's motion did not travel and its root was moved onto the path.
     pub glide_frames: usize,
+}
+
+impl Finished {
+    /// How the path was followed, in a user's words, where that is worth saying.
+    pub fn note(&self) -> Option<String> {
+        let n = self.rows.len();
+        match (self.warped, self.glide_frames) {
+            (true, 0) => Some("the path is walked by the text's own gait".into()),
+            (true, g) => Some(format!(
+                "the path is walked by the text's own gait; it outruns the walk on its last {g} of {n} frames, where the pose is held: ask for a faster motion"
+            )),
+            (false, g) if g > 0 => Some(
+                "the text's motion does not cover the path, so it is moved along it and glides: ask for a walk or a run".into(),
+            ),
+            _ => None,
+        }
+    }
 }
 
 /// The guidance of a task given the request's scales (`None`: the task's default, Table 12).
@@ -375,11 +375,6 @@ impl Generation {
             motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
         }
         Ok(Finished { rows, warped, glide_frames })
-    }
-
-    /// Whether the result's root is warped onto a drawn path ([`PathMode::Warp`]).
-    pub fn warps(&self) -> bool {
-        self.warp.is_some()
     }
 
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for

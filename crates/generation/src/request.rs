@@ -53,6 +53,10 @@ pub struct Placement {
 /// (the page's sketch gives a point every few frames).
 const PATH_SPAN_SLACK: usize = 8;
 
+/// The caption whose motion walks a pelvis path drawn without a text ([`PathMode::Warp`];
+/// [`Request::path_text_tokens`] holds its encoding).
+pub const PATH_WALK_TEXT: &str = "a person walks";
+
 /// How a trajectory generation follows a path drawn for the pelvis alone.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -139,7 +143,7 @@ impl Request {
         // the motion to the model, which a warp would freeze.
         let (first, last) = points.iter().fold((usize::MAX, 0), |(a, b), p| (a.min(p.frame), b.max(p.frame)));
         let whole_clip = first <= PATH_SPAN_SLACK && last + PATH_SPAN_SLACK + 1 >= self.frames;
-        let text = if task == Task::Text || task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
+        let text = if task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
         match self.path_mode {
             PathMode::Model => return Ok(None),
             PathMode::Auto if !(path_task && pelvis_only && whole_clip && text && self.hint_projection && self.placement.is_none()) => {

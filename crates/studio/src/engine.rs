@@ -173,8 +173,8 @@ pub struct Recipe {
     pub path_mode: Option<PathMode>,
 }
 
-/// The caption whose motion walks a pelvis path drawn without a text ([`PathMode::Warp`]).
-pub const PATH_WALK_TEXT: &str = "a person walks";
+/// The caption whose motion walks a pelvis path drawn without a text.
+pub use generation::PATH_WALK_TEXT;
 
 /// The inputs of one generation besides the recipe.
 #[derive(Default)]
