@@ -94,7 +94,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
             uncond_instruction: Some(t(randn(12, cfg.instruction_dim), &[1, cfg.instruction_dim])?),
             source_instruction: None,
             source: None,
-            text: Some((t(randn(13, l * cfg.text_dim), &[1, l, cfg.text_dim])?, Tensor::ones((1, l), candle_core::DType::F32, dev)?)),
+            text: Some((
+                t(randn(13, l * cfg.text_dim), &[1, l, cfg.text_dim])?,
+                Tensor::ones((1, l), candle_core::DType::F32, dev)?,
+            )),
             hint: None,
             style: None,
             stack: StackMode::Masked,
@@ -136,7 +139,10 @@ pub fn run(a: BenchArgs) -> Result<()> {
         let out = mft::sample(&model, &req_dev, &mut |_, _| true)?;
         dev.synchronize()?;
         let s = t2.elapsed().as_secs_f64();
-        println!("{label:<11}: load {load:.3} s{warm} | sample {s:.3} s | per Euler step {:.1} ms", 1e3 * s / a.steps as f64);
+        println!(
+            "{label:<11}: load {load:.3} s{warm} | sample {s:.3} s | per Euler step {:.1} ms",
+            1e3 * s / a.steps as f64
+        );
         timed.push((label, s, out.to_device(&Device::Cpu)?));
     }
     if run_wgpu {

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::dataset::PreparedSet;
-use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
 use eval::bench::{self, BenchInputs, BenchOptions};
+use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
 use eval::EvalSet;
 use generation::Model;
 use text::EmbeddingCache;
@@ -78,14 +78,24 @@ pub fn train_eval(a: TrainEvalArgs) -> Result<()> {
         "training: contrastive {} steps {:.0} s (loss {:.3} -> {:.3}), style {} steps {:.0} s, content {} steps {:.0} s, RAYON_NUM_THREADS={}",
         r.contrastive_steps, r.seconds[0], r.contrastive_loss_first, r.contrastive_loss_last_epoch, r.style_steps, r.seconds[1], r.content_steps, r.seconds[2], r.threads
     );
-    let rp = q.r_precision.map(|r| format!("{:.3}/{:.3}/{:.3}", r[0], r[1], r[2])).unwrap_or_else(|| "n/a (fewer than 32 distinct keys)".into());
-    println!("test split: text->motion R@1/2/3 {rp} over {} rows (groups of 32), MM-Dist {:.3}, Diversity {:.3}", q.r_precision_rows, q.mm_dist, q.diversity);
+    let rp = q
+        .r_precision
+        .map(|r| format!("{:.3}/{:.3}/{:.3}", r[0], r[1], r[2]))
+        .unwrap_or_else(|| "n/a (fewer than 32 distinct keys)".into());
+    println!(
+        "test split: text->motion R@1/2/3 {rp} over {} rows (groups of 32), MM-Dist {:.3}, Diversity {:.3}",
+        q.r_precision_rows, q.mm_dist, q.diversity
+    );
     println!(
         "classifiers: style {:.1} % (train {:.1} %), content {:.1} % (train {:.1} %) on {} labelled test clips",
         q.style_accuracy, q.style_accuracy_train, q.content_accuracy, q.content_accuracy_train, q.labelled_test_clips
     );
     let pct = |v: Option<f64>| v.map(|v| format!("{v:.1} %")).unwrap_or_else(|| "n/a".into());
-    println!("classifiers, mean per-label recall on the test clips: style {}, content {}", pct(q.style_accuracy_balanced), pct(q.content_accuracy_balanced));
+    println!(
+        "classifiers, mean per-label recall on the test clips: style {}, content {}",
+        pct(q.style_accuracy_balanced),
+        pct(q.content_accuracy_balanced)
+    );
     Ok(())
 }
 
@@ -155,7 +165,10 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     let ev = Evaluator::load(&a.evaluator).with_context(|| format!("--evaluator {}", a.evaluator.display()))?;
     let (set, cache) = open(&a.data)?;
     if ev.config.data_hash != set.data_hash {
-        eprintln!("warning: the evaluator was trained on data with manifest hash {}, this data has {}", ev.config.data_hash, set.data_hash);
+        eprintln!(
+            "warning: the evaluator was trained on data with manifest hash {}, this data has {}",
+            ev.config.data_hash, set.data_hash
+        );
     }
     let mut opts = if a.quick { BenchOptions::quick(a.seed) } else { BenchOptions::full(a.seed) };
     if let Some(s) = a.steps {
@@ -173,12 +186,18 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     }
     opts.check_sections()?;
     opts.progress = !a.quiet;
-    eprintln!("evaluating {} ({} samples planned, {} steps)", a.checkpoint.display(), bench::planned_samples(&opts), opts.steps);
+    eprintln!(
+        "evaluating {} ({} samples planned, {} steps)",
+        a.checkpoint.display(),
+        bench::planned_samples(&opts),
+        opts.steps
+    );
     // The following and paths sections ask in words the data's text cache does not hold.
     let prompts = if opts.runs("following") || opts.runs("paths") {
         let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
-        let encoder = text::TextEncoder::load(&dir)
-            .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder` first)", dir.display()))?;
+        let encoder = text::TextEncoder::load(&dir).with_context(|| {
+            format!("cannot load the text encoder from {} (run `motionlab text-encoder` first)", dir.display())
+        })?;
         let mut table = text::table::MemoryTextTable::new();
         for p in eval::following::prompts() {
             let e = encoder.encode(&p).with_context(|| format!("encoding {p:?}"))?;
@@ -207,6 +226,10 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         std::fs::write(p, &md).with_context(|| format!("cannot write {}", p.display()))?;
     }
     println!("{md}");
-    println!("results -> {}{}", a.out.display(), a.markdown.as_ref().map(|p| format!(", {}", p.display())).unwrap_or_default());
+    println!(
+        "results -> {}{}",
+        a.out.display(),
+        a.markdown.as_ref().map(|p| format!(", {}", p.display())).unwrap_or_default()
+    );
     Ok(())
 }

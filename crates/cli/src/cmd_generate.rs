@@ -5,10 +5,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::task::Task;
+use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, PathMode, Request, MAX_FRAMES};
 use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
-use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, PathMode, Request, MAX_FRAMES};
 
 use crate::cmd_motion::{load_motion, save_motion};
 
@@ -100,15 +100,21 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     if !matches!(ext.as_str(), "bvh" | "json" | "npy") {
         bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
     }
-    let checkpoint = a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
+    let checkpoint =
+        a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
     let g = Model::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
 
     let source_rows = match &a.source {
         Some(p) => {
             let m = load_motion(p, a.asf.as_deref())?;
-            let rows = extract_features(&m.poses, ExtractMode::Hml3d).with_context(|| format!("features of {}", p.display()))?;
+            let rows = extract_features(&m.poses, ExtractMode::Hml3d)
+                .with_context(|| format!("features of {}", p.display()))?;
             if rows.len() > MAX_FRAMES {
-                bail!("--source {}: {} frames at 20 fps, at most {MAX_FRAMES} can be used (trim it first)", p.display(), rows.len());
+                bail!(
+                    "--source {}: {} frames at 20 fps, at most {MAX_FRAMES} can be used (trim it first)",
+                    p.display(),
+                    rows.len()
+                );
             }
             Some(rows)
         }
@@ -117,7 +123,8 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let style = match &a.style {
         Some(p) => {
             let m = load_motion(p, None)?;
-            let rows = extract_features(&m.poses, ExtractMode::Hml3d).with_context(|| format!("features of {}", p.display()))?;
+            let rows = extract_features(&m.poses, ExtractMode::Hml3d)
+                .with_context(|| format!("features of {}", p.display()))?;
             Some(g.style_embedding(&rows).with_context(|| format!("--style {}", p.display()))?)
         }
         None => None,
@@ -133,8 +140,9 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let keyframes = a.keyframes.as_deref().map(parse_keyframes).transpose()?;
     let encode = |t: &str| -> Result<(Vec<f32>, usize)> {
         let dir = a.text_encoder.clone().unwrap_or_else(text::weights::default_dir);
-        let enc = TextEncoder::load(&dir)
-            .with_context(|| format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display()))?;
+        let enc = TextEncoder::load(&dir).with_context(|| {
+            format!("cannot load the text encoder from {} (run `motionlab text-encoder`)", dir.display())
+        })?;
         let e = enc.encode(t)?;
         Ok((e.tokens.flatten_all()?.to_vec1::<f32>()?, e.ids.len()))
     };
@@ -146,8 +154,11 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let path_mode: PathMode = a.path_mode.parse()?;
     // A pelvis path without text is warped with the motion of PATH_WALK_TEXT.
     let pelvis_path = hint_points.as_ref().is_some_and(|p| !p.is_empty() && p.iter().all(|p| p.joint == 0));
-    let path_text_tokens =
-        if task == Task::Trajectory && path_mode != PathMode::Model && pelvis_path { Some(encode(generation::PATH_WALK_TEXT)?) } else { None };
+    let path_text_tokens = if task == Task::Trajectory && path_mode != PathMode::Model && pelvis_path {
+        Some(encode(generation::PATH_WALK_TEXT)?)
+    } else {
+        None
+    };
     let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
     let req = Request {
         text_tokens,
@@ -176,6 +187,13 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let m = JointMotion::new(FPS, recover_joints(&rows));
     save_motion(&m, &a.out)?;
     let how = if done.warped { ", path walked by warping (--path-mode model: by the model)" } else { "" };
-    println!("{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}", rows.len(), a.steps, a.seed, secs, a.out.display());
+    println!(
+        "{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}",
+        rows.len(),
+        a.steps,
+        a.seed,
+        secs,
+        a.out.display()
+    );
     Ok(())
 }

@@ -68,7 +68,10 @@ fn poses_from_array(a: &npy::NpyArray, path: &Path) -> Result<Vec<Pose>> {
     if a.shape.len() != 3 || a.shape[1] != NUM_JOINTS || a.shape[2] != 3 {
         bail!("{}: expected joint positions of shape (T, 22, 3), found {:?}", path.display(), a.shape);
     }
-    Ok(a.data.chunks_exact(NUM_JOINTS * 3).map(|f| std::array::from_fn(|j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]])).collect())
+    Ok(a.data
+        .chunks_exact(NUM_JOINTS * 3)
+        .map(|f| std::array::from_fn(|j| [f[3 * j], f[3 * j + 1], f[3 * j + 2]]))
+        .collect())
 }
 
 fn rows_from_array(a: &npy::NpyArray, path: &Path) -> Result<Vec<features::FeatureRow>> {

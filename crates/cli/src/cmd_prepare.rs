@@ -109,7 +109,10 @@ fn shard(src: &std::path::Path, a: &PrepareArgs) -> Result<()> {
     let set = data::dataset::PreparedSet::open(src).with_context(|| format!("--shard-of {}", src.display()))?;
     let parent_cache = src.join(data::dataset::TEXT_CACHE);
     let cache = if parent_cache.exists() {
-        Some(text::EmbeddingCache::load(&parent_cache).with_context(|| format!("text cache {}", parent_cache.display()))?)
+        Some(
+            text::EmbeddingCache::load(&parent_cache)
+                .with_context(|| format!("text cache {}", parent_cache.display()))?,
+        )
     } else {
         eprintln!("note: {} has no text cache; the shard will build its own (needs the text encoder)", src.display());
         None

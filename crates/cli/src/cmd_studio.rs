@@ -46,10 +46,13 @@ pub fn workspace_root() -> PathBuf {
 }
 
 fn default_stats_bvh() -> Vec<PathBuf> {
-    let shared = std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("../shared"));
+    let shared =
+        std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| workspace_root().join("../shared"));
     let dir = shared.join("data/bandai-namco/dataset-1/data");
     let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .map(|r| r.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "bvh")).collect())
+        .map(|r| {
+            r.filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.extension().is_some_and(|x| x == "bvh")).collect()
+        })
         .unwrap_or_default();
     v.sort();
     v.truncate(8);
@@ -70,7 +73,15 @@ pub fn export(a: ExportWebArgs) -> Result<()> {
         stats_bvh,
         out: a.output.clone(),
     })?;
-    println!("wrote {} ({} files, {} bytes, {:.1} s; origin {}{})", a.output.display(), m.files.len(), m.total_bytes(), t0.elapsed().as_secs_f64(), m.origin, if m.trained { "" } else { ", untrained" });
+    println!(
+        "wrote {} ({} files, {} bytes, {:.1} s; origin {}{})",
+        a.output.display(),
+        m.files.len(),
+        m.total_bytes(),
+        t0.elapsed().as_secs_f64(),
+        m.origin,
+        if m.trained { "" } else { ", untrained" }
+    );
     for f in &m.files {
         println!("  {:<32} {:>10} bytes  sha256 {}", f.name, f.bytes, f.sha256);
     }
@@ -121,12 +132,22 @@ pub fn build_wasm(root: &Path) -> Result<()> {
     }
     if !wasm_bindgen_version().is_some_and(|v| v.ends_with(WASM_BINDGEN)) {
         eprintln!("installing wasm-bindgen-cli {WASM_BINDGEN} (cargo install, about 7 minutes on 2 cores)…");
-        run(Command::new("cargo").args(["install", "wasm-bindgen-cli", "--version", WASM_BINDGEN]), "cargo install wasm-bindgen-cli")?;
+        run(
+            Command::new("cargo").args(["install", "wasm-bindgen-cli", "--version", WASM_BINDGEN]),
+            "cargo install wasm-bindgen-cli",
+        )?;
     }
     eprintln!("building the studio for wasm32 (release)…");
     let t0 = Instant::now();
     run(
-        Command::new("cargo").current_dir(root).args(["build", "-p", "studio", "--release", "--target", "wasm32-unknown-unknown"]),
+        Command::new("cargo").current_dir(root).args([
+            "build",
+            "-p",
+            "studio",
+            "--release",
+            "--target",
+            "wasm32-unknown-unknown",
+        ]),
         "cargo build -p studio --target wasm32-unknown-unknown",
     )?;
     let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"));
@@ -181,7 +202,19 @@ fn optimise_wasm(root: &Path, wasm: &Path) -> Result<()> {
     eprintln!("wasm-opt {version} -Oz ({})…", tool.display());
     let t0 = Instant::now();
     run(
-        Command::new(&tool).arg("-Oz").args(["--enable-bulk-memory", "--enable-nontrapping-float-to-int", "--enable-sign-ext", "--enable-mutable-globals", "--enable-reference-types", "--enable-multivalue"]).arg(wasm).arg("-o").arg(&tmp),
+        Command::new(&tool)
+            .arg("-Oz")
+            .args([
+                "--enable-bulk-memory",
+                "--enable-nontrapping-float-to-int",
+                "--enable-sign-ext",
+                "--enable-mutable-globals",
+                "--enable-reference-types",
+                "--enable-multivalue",
+            ])
+            .arg(wasm)
+            .arg("-o")
+            .arg(&tmp),
         "wasm-opt",
     )?;
     std::fs::rename(&tmp, wasm).with_context(|| format!("replacing {}", wasm.display()))?;
@@ -209,7 +242,10 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         let ckpt = a.checkpoint.clone().or_else(|| default_ckpt.join("config.json").is_file().then_some(default_ckpt));
         let (weights, what) = match ckpt {
             Some(c) => (WeightsSource::Checkpoint(c.clone()), format!("checkpoint {}", c.display())),
-            None => (WeightsSource::Random { config: "mft-s".into(), seed: 0 }, "a randomly initialised mft-s (no trained checkpoint found; motions will be noise)".into()),
+            None => (
+                WeightsSource::Random { config: "mft-s".into(), seed: 0 },
+                "a randomly initialised mft-s (no trained checkpoint found; motions will be noise)".into(),
+            ),
         };
         eprintln!("exporting {what} to {}…", model_dir.display());
         let minilm = text::weights::default_dir();
@@ -228,7 +264,8 @@ pub fn studio(a: StudioArgs) -> Result<()> {
 /// The keyframe library's clips: CMU ASF/AMC trials of the shared sample (trial, label). The
 /// Bandai-Namco files must not be shipped in a public build, so the library is made from the
 /// CMU sample, converted to BVH by the motion core.
-const LIBRARY: [(&str, &str); 4] = [("02_01", "walk"), ("07_05", "slow walk"), ("09_06", "run"), ("05_03", "dance: sideways arabesque, turn step")];
+const LIBRARY: [(&str, &str); 4] =
+    [("02_01", "walk"), ("07_05", "slow walk"), ("09_06", "run"), ("05_03", "dance: sideways arabesque, turn step")];
 
 /// Writes `web/library/` (the keyframe library, index.json + BVH) from the shared CMU sample
 /// when it is missing; a made-again folder, kept out of git.
@@ -240,7 +277,10 @@ fn write_library(root: &Path) -> Result<()> {
     let shared = std::env::var_os("MOTIONLAB_SHARED").map(PathBuf::from).unwrap_or_else(|| root.join("../shared"));
     let subjects = shared.join("data/cmu-asfamc/subjects");
     if !subjects.is_dir() {
-        eprintln!("no keyframe library: {} is missing (the page then offers only the current motion's poses)", subjects.display());
+        eprintln!(
+            "no keyframe library: {} is missing (the page then offers only the current motion's poses)",
+            subjects.display()
+        );
         return Ok(());
     }
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -248,13 +288,17 @@ fn write_library(root: &Path) -> Result<()> {
     for (trial, label) in LIBRARY {
         let subject = trial.split('_').next().unwrap_or_default();
         let sdir = subjects.join(subject);
-        let m = crate::cmd_motion::load_motion(&sdir.join(format!("{trial}.amc")), Some(&sdir.join(format!("{subject}.asf"))))?;
+        let m = crate::cmd_motion::load_motion(
+            &sdir.join(format!("{trial}.amc")),
+            Some(&sdir.join(format!("{subject}.asf"))),
+        )?;
         let file = format!("cmu-{trial}.bvh");
         crate::cmd_motion::save_motion(&m, &dir.join(&file))?;
         clips.push(serde_json::json!({ "file": file, "label": format!("{label} (CMU {trial})"), "frames": m.len(), "fps": m.fps }));
     }
     let index = serde_json::json!({ "format": "motionlab-library/1", "clips": clips });
-    std::fs::write(dir.join("index.json"), serde_json::to_string_pretty(&index)?).with_context(|| format!("cannot write {}/index.json", dir.display()))?;
+    std::fs::write(dir.join("index.json"), serde_json::to_string_pretty(&index)?)
+        .with_context(|| format!("cannot write {}/index.json", dir.display()))?;
     std::fs::write(
         dir.join("README.md"),
         "# Keyframe library\n\nMade by `motionlab studio` from the CMU Graphics Lab Motion Capture sample (ASF/AMC converted to BVH\nby the motion core); the studio offers these clips as the source of pinned poses for in-betweening.\n\nThe data used in this project was obtained from mocap.cs.cmu.edu. The database was created with funding\nfrom NSF EIA-0196217.\n",
@@ -273,17 +317,29 @@ fn complete_text_encoder(model_dir: &Path) -> Result<()> {
     let manifest = Manifest::from_json(&std::fs::read(&mpath).with_context(|| format!("reading {}", mpath.display()))?)
         .with_context(|| format!("{}", mpath.display()))?;
     let minilm = text::weights::default_dir();
-    for (name, src) in [(MINILM_WEIGHTS, text::weights::MODEL_F16), (MINILM_TOKENIZER, text::weights::TOKENIZER), (MINILM_CONFIG, text::weights::CONFIG)] {
+    for (name, src) in [
+        (MINILM_WEIGHTS, text::weights::MODEL_F16),
+        (MINILM_TOKENIZER, text::weights::TOKENIZER),
+        (MINILM_CONFIG, text::weights::CONFIG),
+    ] {
         let dst = model_dir.join(name);
         if manifest.file(name).is_none() || dst.is_file() {
             continue;
         }
         let from = minilm.join(src);
         let bytes = std::fs::read(&from).with_context(|| {
-            format!("{} needs the text encoder: run `motionlab text-encoder` first ({} is missing)", model_dir.display(), from.display())
+            format!(
+                "{} needs the text encoder: run `motionlab text-encoder` first ({} is missing)",
+                model_dir.display(),
+                from.display()
+            )
         })?;
         manifest.verify(name, &bytes).with_context(|| {
-            format!("the installed text encoder ({}) is not the one {} was exported with", from.display(), model_dir.display())
+            format!(
+                "the installed text encoder ({}) is not the one {} was exported with",
+                from.display(),
+                model_dir.display()
+            )
         })?;
         if let Some(parent) = dst.parent() {
             std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
@@ -336,7 +392,8 @@ fn handle(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
     let (method, target) = (parts.next().unwrap_or(""), parts.next().unwrap_or("/"));
     let path = target.split(['?', '#']).next().unwrap_or("/");
     let rel = if path == "/" { "index.html" } else { path.trim_start_matches('/') };
-    let ok_path = !rel.split('/').any(|c| c == ".." || c.starts_with('.')) && (rel == "index.html" || rel.starts_with("web/"));
+    let ok_path =
+        !rel.split('/').any(|c| c == ".." || c.starts_with('.')) && (rel == "index.html" || rel.starts_with("web/"));
     let file = root.join(rel);
     let respond = |s: &mut TcpStream, code: &str, ctype: &str, body: &[u8], head: bool| -> std::io::Result<()> {
         write!(s, "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n", body.len())?;

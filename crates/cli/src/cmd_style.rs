@@ -93,7 +93,8 @@ pub fn run(a: TrainStyleArgs) -> Result<()> {
         eval_every: a.eval_every,
         ..Default::default()
     };
-    let prepared = PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
+    let prepared =
+        PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
     let names = prepared.manifest.vocab.styles.clone();
     let p = TrainSet::from_prepared(&prepared)?;
     drop(prepared);
@@ -133,11 +134,6 @@ pub fn run(a: TrainStyleArgs) -> Result<()> {
             100.0 * s.nearest_neighbour
         );
     }
-    println!(
-        "wrote {} ({}, {})",
-        a.out.display(),
-        CENTROIDS_FILE,
-        REPORT_FILE
-    );
+    println!("wrote {} ({}, {})", a.out.display(), CENTROIDS_FILE, REPORT_FILE);
     Ok(())
 }

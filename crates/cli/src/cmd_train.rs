@@ -165,8 +165,13 @@ pub fn resolve_config(spec: &str) -> Result<(MftConfig, Option<String>)> {
 pub fn text_cache(data: &Path, texts: &[String], encoder_dir: Option<&Path>) -> Result<EmbeddingCache> {
     let path = data.join(TEXT_CACHE);
     let dir = encoder_dir.map(Path::to_path_buf).unwrap_or_else(text::weights::default_dir);
-    EmbeddingCache::load_or_build(&path, texts, &dir, &mut |m| eprintln!("{m}"))
-        .with_context(|| format!("text cache {} (the text encoder is read from {}; run `motionlab text-encoder` first)", path.display(), dir.display()))
+    EmbeddingCache::load_or_build(&path, texts, &dir, &mut |m| eprintln!("{m}")).with_context(|| {
+        format!(
+            "text cache {} (the text encoder is read from {}; run `motionlab text-encoder` first)",
+            path.display(),
+            dir.display()
+        )
+    })
 }
 
 /// Loads the style encoder (`--style-encoder`, or the checkpoint's own on `--resume`), fills
@@ -175,11 +180,17 @@ fn style_embeddings(a: &TrainArgs, set: &mut TrainSet) -> Result<Option<(PathBuf
     let own = if a.resume { train::checkpoint::style_encoder_files(&a.out) } else { None };
     let files = match (&a.style_encoder, own) {
         (Some(dir), own) => {
-            let (w, c) = train::style::encoder_files(dir).with_context(|| format!("--style-encoder {}", dir.display()))?;
+            let (w, c) =
+                train::style::encoder_files(dir).with_context(|| format!("--style-encoder {}", dir.display()))?;
             if let Some((ow, oc)) = own {
-                let same = |x: &Path, y: &Path| std::fs::read(x).ok().zip(std::fs::read(y).ok()).is_some_and(|(p, q)| p == q);
+                let same =
+                    |x: &Path, y: &Path| std::fs::read(x).ok().zip(std::fs::read(y).ok()).is_some_and(|(p, q)| p == q);
                 if !(same(&w, &ow) && same(&c, &oc)) {
-                    bail!("--style-encoder {}: the checkpoint in {} was trained with another style encoder", dir.display(), a.out.display());
+                    bail!(
+                        "--style-encoder {}: the checkpoint in {} was trained with another style encoder",
+                        dir.display(),
+                        a.out.display()
+                    );
                 }
             }
             (w, c)
@@ -198,7 +209,12 @@ fn style_embeddings(a: &TrainArgs, set: &mut TrainSet) -> Result<Option<(PathBuf
     }
     let t0 = std::time::Instant::now();
     let emb = train::style::embed_set(&enc, set, &mut |_, _| {})?;
-    eprintln!("style embeddings of {} clips from {} in {:.1} s", emb.len(), files.0.display(), t0.elapsed().as_secs_f64());
+    eprintln!(
+        "style embeddings of {} clips from {} in {:.1} s",
+        emb.len(),
+        files.0.display(),
+        t0.elapsed().as_secs_f64()
+    );
     set.style_embeddings = Some(emb);
     set.validate()?;
     Ok(Some(files))
@@ -230,7 +246,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
         (None, false) => bail!("--config is required (mft-tiny, mft-s, mft-l or a JSON file)"),
     };
-    let prepared = PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
+    let prepared =
+        PreparedSet::open(&a.data).with_context(|| format!("cannot open prepared data {}", a.data.display()))?;
     let mut p = TrainSet::from_prepared(&prepared)?;
     drop(prepared);
     let texts = text_cache(&a.data, &p.set.all_texts(), a.text_encoder.as_deref())?;
@@ -262,7 +279,8 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.init_from = a.init.clone();
     opts.device = device;
     opts.fresh_optimizer = a.fresh_optimizer;
-    opts.curriculum = CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
+    opts.curriculum =
+        CurriculumConfig { schedule_scale: a.schedule_scale, eval_every_epochs: a.eval_every, ..Default::default() };
     opts.resume = a.resume;
     opts.config_name = config_name.clone();
     opts.val_items = a.val_items;

@@ -3,20 +3,24 @@
 
 use clap::{Parser, Subcommand};
 
-mod cmd_text;
-mod cmd_prepare;
-mod cmd_motion;
-mod cmd_train;
-mod cmd_style;
+mod cmd_bench;
+mod cmd_eval;
 mod cmd_generate;
 mod cmd_inspect;
-mod cmd_bench;
+mod cmd_motion;
+mod cmd_prepare;
 mod cmd_studio;
-mod cmd_eval;
+mod cmd_style;
+mod cmd_text;
+mod cmd_train;
 mod render;
 
 #[derive(Parser)]
-#[command(name = "motionlab", version, about = "MotionLab: one rectified-flow model for generating and editing human motion")]
+#[command(
+    name = "motionlab",
+    version,
+    about = "MotionLab: one rectified-flow model for generating and editing human motion"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

@@ -74,13 +74,19 @@ pub fn filmstrip(m: &JointMotion, poses: usize, title: &str, path: &Path) -> Res
             .caption(format!("{:.2} s", t as f32 / m.fps), ("sans-serif", 14))
             .build_cartesian_2d(-half..half, -0.1f32..height)
             .map_err(to_err)?;
-        chart.draw_series(std::iter::once(PathElement::new(vec![(-half, 0.0), (half, 0.0)], RGBColor(150, 150, 150)))).map_err(to_err)?;
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(-half, 0.0), (half, 0.0)], RGBColor(150, 150, 150))))
+            .map_err(to_err)?;
         for (c, chain) in KINEMATIC_CHAIN.iter().enumerate() {
             let pts: Vec<(f32, f32)> = chain.iter().map(|&j| (along(pose[j]), pose[j][1])).collect();
-            chart.draw_series(std::iter::once(PathElement::new(pts, chain_colour(c).stroke_width(3)))).map_err(to_err)?;
+            chart
+                .draw_series(std::iter::once(PathElement::new(pts, chain_colour(c).stroke_width(3))))
+                .map_err(to_err)?;
         }
         let head = pose[15];
-        chart.draw_series(std::iter::once(Circle::new((along(head), head[1]), 6, RGBColor(60, 60, 60).filled()))).map_err(to_err)?;
+        chart
+            .draw_series(std::iter::once(Circle::new((along(head), head[1]), 6, RGBColor(60, 60, 60).filled())))
+            .map_err(to_err)?;
     }
 
     // Top view of the root path (x right, z up the page), equal axes.
@@ -98,13 +104,21 @@ pub fn filmstrip(m: &JointMotion, poses: usize, title: &str, path: &Path) -> Res
         .build_cartesian_2d((cx - span)..(cx + span), (cz - span)..(cz + span))
         .map_err(to_err)?;
     chart.configure_mesh().light_line_style(RGBColor(235, 235, 235)).draw().map_err(to_err)?;
-    chart.draw_series(LineSeries::new(xs.iter().copied().zip(zs.iter().copied()), RGBColor(60, 60, 60).stroke_width(2))).map_err(to_err)?;
+    chart
+        .draw_series(LineSeries::new(xs.iter().copied().zip(zs.iter().copied()), RGBColor(60, 60, 60).stroke_width(2)))
+        .map_err(to_err)?;
     for &t in &frames {
-        chart.draw_series(std::iter::once(Circle::new((xs[t], zs[t]), 3, RGBColor(40, 90, 200).filled()))).map_err(to_err)?;
+        chart
+            .draw_series(std::iter::once(Circle::new((xs[t], zs[t]), 3, RGBColor(40, 90, 200).filled())))
+            .map_err(to_err)?;
     }
-    chart.draw_series(std::iter::once(Circle::new((xs[0], zs[0]), 6, RGBColor(40, 160, 60).filled()))).map_err(to_err)?;
+    chart
+        .draw_series(std::iter::once(Circle::new((xs[0], zs[0]), 6, RGBColor(40, 160, 60).filled())))
+        .map_err(to_err)?;
     let e = m.len() - 1;
-    chart.draw_series(std::iter::once(Circle::new((xs[e], zs[e]), 6, RGBColor(200, 60, 50).filled()))).map_err(to_err)?;
+    chart
+        .draw_series(std::iter::once(Circle::new((xs[e], zs[e]), 6, RGBColor(200, 60, 50).filled())))
+        .map_err(to_err)?;
     root.present().map_err(to_err)?;
     Ok(())
 }

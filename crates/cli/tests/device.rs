@@ -29,8 +29,33 @@ fn device_cuda_without_gpu_or_feature_is_a_clear_error() {
     let out = dir.join("run");
     let out = out.to_str().unwrap();
     // The data directory does not exist: the device error must come first.
-    expect_device_error(&["train", "--data", "/nonexistent", "--config", "mft-tiny", "--steps", "1", "-o", out, "--device", "cuda", "--no-malloc-tuning"]);
-    expect_device_error(&["bench", "--config", "mft-tiny", "--backend", "candle", "--frames", "8", "--steps", "1", "--device", "cuda"]);
+    expect_device_error(&[
+        "train",
+        "--data",
+        "/nonexistent",
+        "--config",
+        "mft-tiny",
+        "--steps",
+        "1",
+        "-o",
+        out,
+        "--device",
+        "cuda",
+        "--no-malloc-tuning",
+    ]);
+    expect_device_error(&[
+        "bench",
+        "--config",
+        "mft-tiny",
+        "--backend",
+        "candle",
+        "--frames",
+        "8",
+        "--steps",
+        "1",
+        "--device",
+        "cuda",
+    ]);
     expect_device_error(&["eval", "--checkpoint", "/nonexistent", "--device", "cuda"]);
     assert!(!dir.join("run").exists(), "nothing is written before the device is open");
     // An unknown name is refused as such.

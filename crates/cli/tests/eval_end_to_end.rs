@@ -15,11 +15,11 @@ use data::pairs::PairKind;
 use eval::bench::{self, BenchInputs, BenchOptions, Report};
 use eval::evaluator::{fit, self_quality, Evaluator, FitOptions};
 use eval::set::{clip_key, EvalClip, EvalPair, EvalSet};
+use generation::Model;
 use motion::features::{recover_joints, FeatureRow, JointStats, Stats};
 use motion::io::npy::read_npy_file;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use generation::Model;
 use train::set::{Clip, Selection, TrainSet};
 use train::texts::MemoryTextTable;
 use train::trainer::{train, TrainOptions};
@@ -59,7 +59,10 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     let dir = shared().join("data/humanml3d-reference/HumanML3D");
     let t0 = std::time::Instant::now();
     let raw: Vec<FeatureRow> = read_npy_file(&dir.join("new_joint_vecs/012314.npy")).unwrap().to_rows::<263>().unwrap();
-    let stats = Stats { mean: read_npy_file(&dir.join("Mean.npy")).unwrap().data, std: read_npy_file(&dir.join("Std.npy")).unwrap().data };
+    let stats = Stats {
+        mean: read_npy_file(&dir.join("Mean.npy")).unwrap().data,
+        std: read_npy_file(&dir.join("Std.npy")).unwrap().data,
+    };
     let len = 60;
     let windows = (raw.len() - len) / 5;
     assert!(windows >= 18, "reference clip too short: {} rows", raw.len());
@@ -71,7 +74,10 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
             id: format!("{split}{i}"),
             joints: recover_joints(&features),
             features,
-            captions: vec![format!("a person does {} in a {} way", CONTENTS[c], STYLES[s]), format!("someone {}s, {}", CONTENTS[c], STYLES[s])],
+            captions: vec![
+                format!("a person does {} in a {} way", CONTENTS[c], STYLES[s]),
+                format!("someone {}s, {}", CONTENTS[c], STYLES[s]),
+            ],
             content: Some(c),
             style: Some(s),
             key: clip_key(Some(CONTENTS[c]), Some(STYLES[s]), false, "t"),
@@ -80,7 +86,14 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     };
     let train_clips: Vec<EvalClip> = (0..12).map(|i| make(i, "train")).collect();
     let test_clips: Vec<EvalClip> = (12..18).map(|i| make(i, "test")).collect();
-    let pair = |kind, source, target, style: Option<usize>, texts: &[&str]| EvalPair { kind, source, source_range: None, target, style, texts: texts.iter().map(|s| s.to_string()).collect() };
+    let pair = |kind, source, target, style: Option<usize>, texts: &[&str]| EvalPair {
+        kind,
+        source,
+        source_range: None,
+        target,
+        style,
+        texts: texts.iter().map(|s| s.to_string()).collect(),
+    };
     let test_pairs = vec![
         pair(PairKind::ES, 0, 3, None, &["do it in a sad way"]),
         pair(PairKind::EC, 1, 2, None, &["kick instead of waving"]),
@@ -103,9 +116,21 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     set.validate().unwrap();
 
     // An mft-tiny checkpoint trained for two steps on the same windows.
-    let norm = |rows: &[FeatureRow]| -> Vec<FeatureRow> { rows.iter().map(|r| std::array::from_fn(|i| (r[i] - stats.mean[i]) / stats.std[i])).collect() };
+    let norm = |rows: &[FeatureRow]| -> Vec<FeatureRow> {
+        rows.iter().map(|r| std::array::from_fn(|i| (r[i] - stats.mean[i]) / stats.std[i])).collect()
+    };
     let tset = TrainSet {
-        clips: set.train.iter().map(|c| Clip { id: c.id.clone(), features: norm(&c.features), captions: c.captions.clone(), style: c.style, content: c.content }).collect(),
+        clips: set
+            .train
+            .iter()
+            .map(|c| Clip {
+                id: c.id.clone(),
+                features: norm(&c.features),
+                captions: c.captions.clone(),
+                style: c.style,
+                content: c.content,
+            })
+            .collect(),
         pairs: vec![],
         stats: stats.clone(),
         joint_stats,
@@ -138,7 +163,8 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     let gen = Model::load(&ckpt).unwrap();
 
     // A one-epoch evaluator, saved and loaded back.
-    let fopts = FitOptions { contrastive_epochs: 1, classifier_epochs: 1, batch: 4, max_frames: 60, ..Default::default() };
+    let fopts =
+        FitOptions { contrastive_epochs: 1, classifier_epochs: 1, batch: 4, max_frames: 60, ..Default::default() };
     let mut ev = fit(&set, &texts, &fopts, false).unwrap();
     let q = self_quality(&ev, &set, &texts, 1).unwrap();
     assert!(q.style_accuracy >= 0.0 && q.style_accuracy <= 100.0 && q.labelled_test_clips == 6);
@@ -155,8 +181,32 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     std::fs::write(bad.join(eval::evaluator::CONFIG_FILE), "{\"format\": 1}").unwrap();
     assert!(Evaluator::load(&bad).err().unwrap().to_string().contains("not an evaluator config"));
 
-    let bopts = BenchOptions { quick: true, seed: 3, steps: 2, text: 4, trajectory: 2, inbetween: 2, edit: 3, style: 2, mm_texts: 1, mm_gens: 2, mm_draws: 2, progress: false, sections: Vec::new(), following: 1, path_seeds: 1 };
-    let inputs = BenchInputs { set: &set, texts: &texts, evaluator: &ev2, evaluator_dir: &evdir, generator: &gen, checkpoint_dir: &ckpt, prompts: None };
+    let bopts = BenchOptions {
+        quick: true,
+        seed: 3,
+        steps: 2,
+        text: 4,
+        trajectory: 2,
+        inbetween: 2,
+        edit: 3,
+        style: 2,
+        mm_texts: 1,
+        mm_gens: 2,
+        mm_draws: 2,
+        progress: false,
+        sections: Vec::new(),
+        following: 1,
+        path_seeds: 1,
+    };
+    let inputs = BenchInputs {
+        set: &set,
+        texts: &texts,
+        evaluator: &ev2,
+        evaluator_dir: &evdir,
+        generator: &gen,
+        checkpoint_dir: &ckpt,
+        prompts: None,
+    };
     let report = bench::run(&inputs, &bopts).unwrap();
     let names: Vec<&str> = report.sections.iter().map(|s| s.name.as_str()).collect();
     assert_eq!(
@@ -174,7 +224,18 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         ]
     );
     let get = |sec: &str, method: &str, key: &str| -> Option<f64> {
-        report.sections.iter().find(|s| s.name == sec).unwrap().rows.iter().find(|r| r.method == method).unwrap().metrics.get(key).copied()
+        report
+            .sections
+            .iter()
+            .find(|s| s.name == sec)
+            .unwrap()
+            .rows
+            .iter()
+            .find(|r| r.method == method)
+            .unwrap()
+            .metrics
+            .get(key)
+            .copied()
     };
     // Ground truth against its own joints: no control error; the model's sampled rows exist.
     assert_eq!(get("Trajectory generation (pelvis)", "ground truth", "error"), Some(0.0));
@@ -193,7 +254,10 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
     // cannot add foot sliding.
     for (sec, key) in [("Trajectory generation (pelvis)", "error"), ("In-betweening (5 keyframes)", "keyframe error")] {
         assert!(get(sec, "model + hint projection + foot lock", key).unwrap() < 1e-3, "{sec}");
-        let (p, l) = (get(sec, "model + hint projection", "foot skating").unwrap(), get(sec, "model + hint projection + foot lock", "foot skating").unwrap());
+        let (p, l) = (
+            get(sec, "model + hint projection", "foot skating").unwrap(),
+            get(sec, "model + hint projection + foot lock", "foot skating").unwrap(),
+        );
         assert!(l <= p, "{sec}: foot skating {p} -> {l} with foot lock");
     }
     // Four unhinted floor checks, and the two hinted ones for each of three rows (plain, with

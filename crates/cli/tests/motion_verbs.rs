@@ -75,7 +75,12 @@ fn amc_converts_to_bvh_that_reimports() {
     let dir = shared().join("data/cmu-asfamc/subjects/09");
     let (bvh, json) = (tmp("run.bvh"), tmp("run.json"));
     let out = motionlab(&[
-        "convert", dir.join("09_06.amc").to_str().unwrap(), "--asf", dir.join("09.asf").to_str().unwrap(), "-o", bvh.to_str().unwrap(),
+        "convert",
+        dir.join("09_06.amc").to_str().unwrap(),
+        "--asf",
+        dir.join("09.asf").to_str().unwrap(),
+        "-o",
+        bvh.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let out = motionlab(&["convert", bvh.to_str().unwrap(), "-o", json.to_str().unwrap()]);
@@ -99,7 +104,11 @@ fn inspect_reports_the_mapping_unit_and_axis() {
     std::fs::write(&chain, "HIERARCHY\nROOT A\n{\n OFFSET 0 0 0\n CHANNELS 3 Zrotation Xrotation Yrotation\n JOINT B\n {\n  OFFSET 0 10 0\n  CHANNELS 3 Zrotation Xrotation Yrotation\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.033333\n0 0 0 0 0 0\n").unwrap();
     let out = motionlab(&["inspect", chain.to_str().unwrap()]);
     assert!(!out.status.success(), "a two-joint chain is not a humanoid");
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot map skeleton"), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cannot map skeleton"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
 
 /// A Reallusion CC-style rig (`CC_Base_Hip`, a `CC_Base_Pelvis` carrying the legs beside

@@ -69,31 +69,171 @@ use Lateral::{Direction, Hand, None as Sym};
 /// The 25 merged contents: dataset-1's 17 in its cfg order, then dataset-2's 8 new ones
 /// (walk and run are shared).
 pub const CONTENTS: [Content; 25] = [
-    c("walk", &["walks forward", "walks ahead", "takes a walk forward"], "walking forward", "walk forward", "walk", Sym),
+    c(
+        "walk",
+        &["walks forward", "walks ahead", "takes a walk forward"],
+        "walking forward",
+        "walk forward",
+        "walk",
+        Sym,
+    ),
     c("run", &["runs forward", "runs ahead", "jogs forward"], "running forward", "run forward", "run", Sym),
-    c("dash", &["dashes forward", "sprints ahead", "runs forward at full speed"], "dashing forward", "dash forward", "dash", Sym),
-    c("walk-back", &["walks backwards", "steps backwards", "walks back"], "walking backwards", "walk backwards", "walk-back", Sym),
-    c("walk-left", &["walks to the left", "walks toward the left", "moves to the left at a walk"], "walking to the left", "walk to the left", "walk-right", Direction),
-    c("walk-right", &["walks to the right", "walks toward the right", "moves to the right at a walk"], "walking to the right", "walk to the right", "walk-left", Direction),
+    c(
+        "dash",
+        &["dashes forward", "sprints ahead", "runs forward at full speed"],
+        "dashing forward",
+        "dash forward",
+        "dash",
+        Sym,
+    ),
+    c(
+        "walk-back",
+        &["walks backwards", "steps backwards", "walks back"],
+        "walking backwards",
+        "walk backwards",
+        "walk-back",
+        Sym,
+    ),
+    c(
+        "walk-left",
+        &["walks to the left", "walks toward the left", "moves to the left at a walk"],
+        "walking to the left",
+        "walk to the left",
+        "walk-right",
+        Direction,
+    ),
+    c(
+        "walk-right",
+        &["walks to the right", "walks toward the right", "moves to the right at a walk"],
+        "walking to the right",
+        "walk to the right",
+        "walk-left",
+        Direction,
+    ),
     c("bow", &["bows", "bows down", "makes a bow"], "bowing", "bow", "bow", Sym),
-    c("bye", &["waves goodbye", "says goodbye with a wave", "waves farewell"], "waving goodbye", "wave goodbye", "bye", Sym),
-    c("guide", &["guides someone the way", "shows someone the way with a gesture", "gestures to guide someone"], "guiding someone", "guide someone the way", "guide", Sym),
-    c("byebye", &["waves bye-bye", "says bye-bye while waving", "waves bye-bye repeatedly"], "waving bye-bye", "wave bye-bye", "byebye", Sym),
-    c("respond", &["responds to someone", "answers someone with a gesture", "reacts to being called"], "responding to someone", "respond to someone", "respond", Sym),
-    c("call", &["calls someone over", "calls out to someone", "beckons someone to come"], "calling someone over", "call someone over", "call", Sym),
+    c(
+        "bye",
+        &["waves goodbye", "says goodbye with a wave", "waves farewell"],
+        "waving goodbye",
+        "wave goodbye",
+        "bye",
+        Sym,
+    ),
+    c(
+        "guide",
+        &["guides someone the way", "shows someone the way with a gesture", "gestures to guide someone"],
+        "guiding someone",
+        "guide someone the way",
+        "guide",
+        Sym,
+    ),
+    c(
+        "byebye",
+        &["waves bye-bye", "says bye-bye while waving", "waves bye-bye repeatedly"],
+        "waving bye-bye",
+        "wave bye-bye",
+        "byebye",
+        Sym,
+    ),
+    c(
+        "respond",
+        &["responds to someone", "answers someone with a gesture", "reacts to being called"],
+        "responding to someone",
+        "respond to someone",
+        "respond",
+        Sym,
+    ),
+    c(
+        "call",
+        &["calls someone over", "calls out to someone", "beckons someone to come"],
+        "calling someone over",
+        "call someone over",
+        "call",
+        Sym,
+    ),
     c("punch", &["throws a punch", "punches", "strikes with a punch"], "punching", "throw a punch", "punch", Sym),
     c("kick", &["kicks", "does a kick", "kicks with a leg"], "kicking", "kick", "kick", Sym),
-    c("slash", &["slashes with a sword", "swings a sword", "makes a slashing attack"], "slashing with a sword", "slash with a sword", "slash", Sym),
+    c(
+        "slash",
+        &["slashes with a sword", "swings a sword", "makes a slashing attack"],
+        "slashing with a sword",
+        "slash with a sword",
+        "slash",
+        Sym,
+    ),
     c("dance-long", &["dances", "performs a long dance", "dances for a while"], "dancing", "dance", "dance-long", Sym),
-    c("dance-short", &["dances", "performs a short dance", "does a short dance"], "dancing", "dance", "dance-short", Sym),
-    c("walk-turn-left", &["walks and turns left", "walks forward and turns to the left", "turns left while walking"], "walking and turning left", "walk and turn left", "walk-turn-right", Direction),
-    c("walk-turn-right", &["walks and turns right", "walks forward and turns to the right", "turns right while walking"], "walking and turning right", "walk and turn right", "walk-turn-left", Direction),
-    c("wave-both-hands", &["waves with both hands", "waves both hands", "waves both arms in greeting"], "waving with both hands", "wave with both hands", "wave-both-hands", Sym),
-    c("wave-left-hand", &["waves with the left hand", "waves the left hand", "waves hello with the left hand"], "waving with the left hand", "wave with the left hand", "wave-right-hand", Hand),
-    c("wave-right-hand", &["waves with the right hand", "waves the right hand", "waves hello with the right hand"], "waving with the right hand", "wave with the right hand", "wave-left-hand", Hand),
-    c("raise-up-both-hands", &["raises both hands", "raises both hands up", "lifts both arms up"], "raising both hands", "raise both hands", "raise-up-both-hands", Sym),
-    c("raise-up-left-hand", &["raises the left hand", "raises the left hand up", "lifts the left arm up"], "raising the left hand", "raise the left hand", "raise-up-right-hand", Hand),
-    c("raise-up-right-hand", &["raises the right hand", "raises the right hand up", "lifts the right arm up"], "raising the right hand", "raise the right hand", "raise-up-left-hand", Hand),
+    c(
+        "dance-short",
+        &["dances", "performs a short dance", "does a short dance"],
+        "dancing",
+        "dance",
+        "dance-short",
+        Sym,
+    ),
+    c(
+        "walk-turn-left",
+        &["walks and turns left", "walks forward and turns to the left", "turns left while walking"],
+        "walking and turning left",
+        "walk and turn left",
+        "walk-turn-right",
+        Direction,
+    ),
+    c(
+        "walk-turn-right",
+        &["walks and turns right", "walks forward and turns to the right", "turns right while walking"],
+        "walking and turning right",
+        "walk and turn right",
+        "walk-turn-left",
+        Direction,
+    ),
+    c(
+        "wave-both-hands",
+        &["waves with both hands", "waves both hands", "waves both arms in greeting"],
+        "waving with both hands",
+        "wave with both hands",
+        "wave-both-hands",
+        Sym,
+    ),
+    c(
+        "wave-left-hand",
+        &["waves with the left hand", "waves the left hand", "waves hello with the left hand"],
+        "waving with the left hand",
+        "wave with the left hand",
+        "wave-right-hand",
+        Hand,
+    ),
+    c(
+        "wave-right-hand",
+        &["waves with the right hand", "waves the right hand", "waves hello with the right hand"],
+        "waving with the right hand",
+        "wave with the right hand",
+        "wave-left-hand",
+        Hand,
+    ),
+    c(
+        "raise-up-both-hands",
+        &["raises both hands", "raises both hands up", "lifts both arms up"],
+        "raising both hands",
+        "raise both hands",
+        "raise-up-both-hands",
+        Sym,
+    ),
+    c(
+        "raise-up-left-hand",
+        &["raises the left hand", "raises the left hand up", "lifts the left arm up"],
+        "raising the left hand",
+        "raise the left hand",
+        "raise-up-right-hand",
+        Hand,
+    ),
+    c(
+        "raise-up-right-hand",
+        &["raises the right hand", "raises the right hand up", "lifts the right arm up"],
+        "raising the right hand",
+        "raise the right hand",
+        "raise-up-left-hand",
+        Hand,
+    ),
 ];
 
 const fn s(
@@ -114,17 +254,94 @@ pub const STYLES: [Style; 16] = [
     s("sad", &["sad"], "sad", &["sadly", "in a gloomy way", "sorrowfully"], "sad", "sad"),
     s("angry", &["angry"], "angry", &["angrily", "in a furious way", "with anger"], "angry", "angry"),
     s("proud", &["proud"], "proud", &["proudly", "with a proud posture", "in a self-satisfied way"], "proud", "proud"),
-    s("not-confident", &["not-confident"], "insecure", &["timidly", "without confidence", "in an unsure way"], "unconfident", "not confident"),
-    s("masculine", &["masculinity", "masculine"], "masculine", &["in a masculine way", "in a manly manner", "with a masculine posture"], "masculine", "masculine"),
-    s("feminine", &["feminine"], "feminine", &["in a feminine way", "gracefully in a feminine manner", "with a feminine posture"], "feminine", "feminine"),
-    s("childish", &["childish"], "childish", &["like a child", "in a childish way", "playfully like a kid"], "childish", "childish"),
-    s("elderly", &["old", "elderly"], "elderly", &["like an old person", "in an elderly way", "slowly like an aged person"], "elderly", "elderly"),
-    s("exhausted", &["tired", "exhausted"], "exhausted", &["wearily", "in a tired way", "as if exhausted"], "tired", "exhausted"),
-    s("active", &["active"], "energetic", &["energetically", "in an active way", "with lots of energy"], "energetic", "active"),
-    s("musical", &["musical"], "theatrical", &["like in a musical", "in a musical way", "theatrically"], "musical", "musical"),
-    s("giant", &["giant"], "giant", &["like a giant", "with heavy giant-like movements", "in a lumbering way"], "giant-like", "giant"),
-    s("chimpira", &["chimpira"], "thuggish", &["like a street thug", "in a swaggering way", "like a punk"], "thuggish", "thug-like"),
-    s("youthful", &["youthful"], "youthful", &["youthfully", "in a youthful way", "with youthful energy"], "youthful", "youthful"),
+    s(
+        "not-confident",
+        &["not-confident"],
+        "insecure",
+        &["timidly", "without confidence", "in an unsure way"],
+        "unconfident",
+        "not confident",
+    ),
+    s(
+        "masculine",
+        &["masculinity", "masculine"],
+        "masculine",
+        &["in a masculine way", "in a manly manner", "with a masculine posture"],
+        "masculine",
+        "masculine",
+    ),
+    s(
+        "feminine",
+        &["feminine"],
+        "feminine",
+        &["in a feminine way", "gracefully in a feminine manner", "with a feminine posture"],
+        "feminine",
+        "feminine",
+    ),
+    s(
+        "childish",
+        &["childish"],
+        "childish",
+        &["like a child", "in a childish way", "playfully like a kid"],
+        "childish",
+        "childish",
+    ),
+    s(
+        "elderly",
+        &["old", "elderly"],
+        "elderly",
+        &["like an old person", "in an elderly way", "slowly like an aged person"],
+        "elderly",
+        "elderly",
+    ),
+    s(
+        "exhausted",
+        &["tired", "exhausted"],
+        "exhausted",
+        &["wearily", "in a tired way", "as if exhausted"],
+        "tired",
+        "exhausted",
+    ),
+    s(
+        "active",
+        &["active"],
+        "energetic",
+        &["energetically", "in an active way", "with lots of energy"],
+        "energetic",
+        "active",
+    ),
+    s(
+        "musical",
+        &["musical"],
+        "theatrical",
+        &["like in a musical", "in a musical way", "theatrically"],
+        "musical",
+        "musical",
+    ),
+    s(
+        "giant",
+        &["giant"],
+        "giant",
+        &["like a giant", "with heavy giant-like movements", "in a lumbering way"],
+        "giant-like",
+        "giant",
+    ),
+    s(
+        "chimpira",
+        &["chimpira"],
+        "thuggish",
+        &["like a street thug", "in a swaggering way", "like a punk"],
+        "thuggish",
+        "thug-like",
+    ),
+    s(
+        "youthful",
+        &["youthful"],
+        "youthful",
+        &["youthfully", "in a youthful way", "with youthful energy"],
+        "youthful",
+        "youthful",
+    ),
 ];
 
 /// Merged content index of a per-dataset content label (with or without the `dataset-N_` prefix).
@@ -208,17 +425,55 @@ fn dedup(v: Vec<String>) -> Vec<String> {
 /// HumanML3D's annotations. `None` for a trial not in the sample.
 pub fn cmu_captions(trial: &str) -> Option<Vec<String>> {
     let v: &[&str] = match trial {
-        "01_01" => &["a person jumps forward several times and turns around", "someone does forward jumps on a playground and then turns back", "a person hops forward repeatedly and turns around"],
-        "01_08" => &["a person climbs up, sits down, swings the legs and lowers down to the ground", "someone climbs onto playground equipment, sits and then climbs back down", "a person climbs, sits with dangling legs and rocks back"],
-        "02_01" | "16_15" | "35_09" | "38_01" | "39_01" => &["a person walks forward", "someone walks straight ahead", "a person takes a few steps forward"],
-        "05_02" => &["a person dances expressively with the arms and does a pirouette", "someone performs a modern dance with a spin", "a dancer moves the arms expressively and turns on one foot"],
-        "05_03" => &["a person dances a sideways arabesque, a turning step and folds the arms", "someone performs ballet steps and folds the arms", "a dancer does an arabesque to the side and turns"],
-        "05_16" => &["a person performs ballet jumps and turns", "someone dances a coupe dessous and a turning leap", "a dancer leaps while turning in the air"],
-        "07_05" => &["a person walks forward slowly", "someone walks slowly straight ahead", "a person takes slow steps forward"],
+        "01_01" => &[
+            "a person jumps forward several times and turns around",
+            "someone does forward jumps on a playground and then turns back",
+            "a person hops forward repeatedly and turns around",
+        ],
+        "01_08" => &[
+            "a person climbs up, sits down, swings the legs and lowers down to the ground",
+            "someone climbs onto playground equipment, sits and then climbs back down",
+            "a person climbs, sits with dangling legs and rocks back",
+        ],
+        "02_01" | "16_15" | "35_09" | "38_01" | "39_01" => {
+            &["a person walks forward", "someone walks straight ahead", "a person takes a few steps forward"]
+        }
+        "05_02" => &[
+            "a person dances expressively with the arms and does a pirouette",
+            "someone performs a modern dance with a spin",
+            "a dancer moves the arms expressively and turns on one foot",
+        ],
+        "05_03" => &[
+            "a person dances a sideways arabesque, a turning step and folds the arms",
+            "someone performs ballet steps and folds the arms",
+            "a dancer does an arabesque to the side and turns",
+        ],
+        "05_16" => &[
+            "a person performs ballet jumps and turns",
+            "someone dances a coupe dessous and a turning leap",
+            "a dancer leaps while turning in the air",
+        ],
+        "07_05" => &[
+            "a person walks forward slowly",
+            "someone walks slowly straight ahead",
+            "a person takes slow steps forward",
+        ],
         "09_06" => &["a person runs forward", "someone runs straight ahead", "a person jogs forward quickly"],
-        "13_30" => &["a person does jumping jacks, twists to the sides, squats and jogs", "someone exercises with jumping jacks, side twists and squats", "a person warms up with jumping jacks and squats, then jogs"],
-        "60_10" => &["a person dances salsa", "someone dances salsa steps in place", "a person moves the hips and feet in a salsa dance"],
-        "131_04" => &["a person starts, hops and stops in a michael jackson style", "someone hops in a stylised dance and then stops", "a person does a stylised hop and comes to a stop"],
+        "13_30" => &[
+            "a person does jumping jacks, twists to the sides, squats and jogs",
+            "someone exercises with jumping jacks, side twists and squats",
+            "a person warms up with jumping jacks and squats, then jogs",
+        ],
+        "60_10" => &[
+            "a person dances salsa",
+            "someone dances salsa steps in place",
+            "a person moves the hips and feet in a salsa dance",
+        ],
+        "131_04" => &[
+            "a person starts, hops and stops in a michael jackson style",
+            "someone hops in a stylised dance and then stops",
+            "a person does a stylised hop and comes to a stop",
+        ],
         _ => return None,
     };
     Some(v.iter().map(|s| s.to_string()).collect())
@@ -228,7 +483,11 @@ pub fn cmu_captions(trial: &str) -> Option<Vec<String>> {
 /// description as written ("walk" → "a person: walk"). Used only for trials outside the sample.
 pub fn cmu_fallback_captions(description: &str) -> Vec<String> {
     let d = description.trim().to_lowercase();
-    vec![format!("a person performs the motion: {d}"), format!("someone does this: {d}"), format!("motion of a person: {d}")]
+    vec![
+        format!("a person performs the motion: {d}"),
+        format!("someone does this: {d}"),
+        format!("motion of a person: {d}"),
+    ]
 }
 
 /// ES edit texts: same content, style `from` → style `to`.
@@ -277,16 +536,56 @@ pub const CONTENT_EDITS: &[(&str, &str, &[&str])] = &[
     ("run", "walk", &["walk instead of running", "slow down to a walk", "stop running and walk"]),
     ("walk", "walk-turn-left", &["turn left while walking", "walk and turn to the left", "make a left turn"]),
     ("walk", "walk-turn-right", &["turn right while walking", "walk and turn to the right", "make a right turn"]),
-    ("walk-turn-left", "walk", &["walk straight instead of turning", "do not turn, keep walking forward", "walk straight ahead"]),
-    ("walk-turn-right", "walk", &["walk straight instead of turning", "do not turn, keep walking forward", "walk straight ahead"]),
-    ("wave-left-hand", "wave-both-hands", &["use both hands", "wave with both hands instead", "wave with the right hand too"]),
-    ("wave-right-hand", "wave-both-hands", &["use both hands", "wave with both hands instead", "wave with the left hand too"]),
-    ("wave-both-hands", "wave-left-hand", &["use only the left hand", "wave with the left hand only", "do not use the right hand"]),
-    ("wave-both-hands", "wave-right-hand", &["use only the right hand", "wave with the right hand only", "do not use the left hand"]),
-    ("raise-up-left-hand", "raise-up-both-hands", &["use both hands", "raise both hands instead", "raise the right hand too"]),
-    ("raise-up-right-hand", "raise-up-both-hands", &["use both hands", "raise both hands instead", "raise the left hand too"]),
-    ("raise-up-both-hands", "raise-up-left-hand", &["use only the left hand", "raise only the left hand", "keep the right hand down"]),
-    ("raise-up-both-hands", "raise-up-right-hand", &["use only the right hand", "raise only the right hand", "keep the left hand down"]),
+    (
+        "walk-turn-left",
+        "walk",
+        &["walk straight instead of turning", "do not turn, keep walking forward", "walk straight ahead"],
+    ),
+    (
+        "walk-turn-right",
+        "walk",
+        &["walk straight instead of turning", "do not turn, keep walking forward", "walk straight ahead"],
+    ),
+    (
+        "wave-left-hand",
+        "wave-both-hands",
+        &["use both hands", "wave with both hands instead", "wave with the right hand too"],
+    ),
+    (
+        "wave-right-hand",
+        "wave-both-hands",
+        &["use both hands", "wave with both hands instead", "wave with the left hand too"],
+    ),
+    (
+        "wave-both-hands",
+        "wave-left-hand",
+        &["use only the left hand", "wave with the left hand only", "do not use the right hand"],
+    ),
+    (
+        "wave-both-hands",
+        "wave-right-hand",
+        &["use only the right hand", "wave with the right hand only", "do not use the left hand"],
+    ),
+    (
+        "raise-up-left-hand",
+        "raise-up-both-hands",
+        &["use both hands", "raise both hands instead", "raise the right hand too"],
+    ),
+    (
+        "raise-up-right-hand",
+        "raise-up-both-hands",
+        &["use both hands", "raise both hands instead", "raise the left hand too"],
+    ),
+    (
+        "raise-up-both-hands",
+        "raise-up-left-hand",
+        &["use only the left hand", "raise only the left hand", "keep the right hand down"],
+    ),
+    (
+        "raise-up-both-hands",
+        "raise-up-right-hand",
+        &["use only the right hand", "raise only the right hand", "keep the left hand down"],
+    ),
 ];
 
 /// EC edit texts for `from → to` (merged content names); `None` when the swap is not an EC edit.
@@ -308,11 +607,13 @@ mod tests {
 
     #[test]
     fn vocabularies_merge_to_25_and_16() {
-        let mut contents: Vec<usize> = DS1_CONTENT.split(' ').chain(DS2_CONTENT.split(' ')).map(|l| content_index(l).unwrap()).collect();
+        let mut contents: Vec<usize> =
+            DS1_CONTENT.split(' ').chain(DS2_CONTENT.split(' ')).map(|l| content_index(l).unwrap()).collect();
         contents.sort();
         contents.dedup();
         assert_eq!(contents.len(), 25);
-        let mut styles: Vec<usize> = DS1_STYLE.split(' ').chain(DS2_STYLE.split(' ')).map(|l| style_index(l).unwrap()).collect();
+        let mut styles: Vec<usize> =
+            DS1_STYLE.split(' ').chain(DS2_STYLE.split(' ')).map(|l| style_index(l).unwrap()).collect();
         styles.sort();
         styles.dedup();
         assert_eq!(styles.len(), 16);

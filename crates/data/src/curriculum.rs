@@ -211,7 +211,10 @@ impl CurriculumConfig {
             }
         }
         if self.p_unconditional + self.p_reconstruction + self.p_old > 1.0 {
-            return bad("p_unconditional + p_reconstruction + p_old", self.p_unconditional + self.p_reconstruction + self.p_old);
+            return bad(
+                "p_unconditional + p_reconstruction + p_old",
+                self.p_unconditional + self.p_reconstruction + self.p_old,
+            );
         }
         if self.virtual_epoch_samples == 0 {
             return bad("virtual_epoch_samples", 0.0);
@@ -302,7 +305,12 @@ impl Curriculum {
     pub fn new(config: CurriculumConfig) -> Result<Self, CurriculumError> {
         config.validate()?;
         let floor = config.weight_floor;
-        Ok(Curriculum { config, replay: ReplayWeights::new(floor), excluded: Default::default(), only: Default::default() })
+        Ok(Curriculum {
+            config,
+            replay: ReplayWeights::new(floor),
+            excluded: Default::default(),
+            only: Default::default(),
+        })
     }
 
     /// A specialist's schedule: only `tasks` (plus unconditional batches for guidance), no

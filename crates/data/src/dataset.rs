@@ -55,13 +55,21 @@ pub const FORMAT_VERSION: u32 = 1;
 #[derive(Debug, thiserror::Error)]
 pub enum DatasetError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Invalid { path: PathBuf, message: String },
     #[error("{path}, line {line}: {message}")]
     Line { path: PathBuf, line: usize, message: String },
     #[error("{path}: {source}")]
-    Motion { path: PathBuf, #[source] source: motion::MotionError },
+    Motion {
+        path: PathBuf,
+        #[source]
+        source: motion::MotionError,
+    },
     #[error("{0}")]
     Input(String),
 }
@@ -235,18 +243,27 @@ impl PreparedSet {
         let manifest: Manifest =
             serde_json::from_str(&mtext).map_err(|e| DatasetError::invalid(&mpath, format!("not a manifest: {e}")))?;
         if manifest.format != FORMAT_NAME {
-            return Err(DatasetError::invalid(&mpath, format!("format is '{}', expected '{FORMAT_NAME}'", manifest.format)));
+            return Err(DatasetError::invalid(
+                &mpath,
+                format!("format is '{}', expected '{FORMAT_NAME}'", manifest.format),
+            ));
         }
         if manifest.version != FORMAT_VERSION {
             return Err(DatasetError::invalid(
                 &mpath,
-                format!("format version {} is not supported (this build reads version {FORMAT_VERSION})", manifest.version),
+                format!(
+                    "format version {} is not supported (this build reads version {FORMAT_VERSION})",
+                    manifest.version
+                ),
             ));
         }
         if manifest.feature_dim != FEATURE_DIM || manifest.num_joints != NUM_JOINTS {
             return Err(DatasetError::invalid(
                 &mpath,
-                format!("feature_dim {} / num_joints {} (expected {FEATURE_DIM} / {NUM_JOINTS})", manifest.feature_dim, manifest.num_joints),
+                format!(
+                    "feature_dim {} / num_joints {} (expected {FEATURE_DIM} / {NUM_JOINTS})",
+                    manifest.feature_dim, manifest.num_joints
+                ),
             ));
         }
         for name in REQUIRED_FILES {
@@ -259,12 +276,18 @@ impl PreparedSet {
             let path = dir.join(name);
             let data = fs::read(&path).map_err(|e| DatasetError::io(&path, e))?;
             if data.len() as u64 != entry.bytes {
-                return Err(DatasetError::invalid(&path, format!("{} bytes, the manifest says {}", data.len(), entry.bytes)));
+                return Err(DatasetError::invalid(
+                    &path,
+                    format!("{} bytes, the manifest says {}", data.len(), entry.bytes),
+                ));
             }
             if opts.verify_hashes {
                 let h = sha256_hex(&data);
                 if h != entry.sha256 {
-                    return Err(DatasetError::invalid(&path, format!("sha256 {h} does not match the manifest's {}", entry.sha256)));
+                    return Err(DatasetError::invalid(
+                        &path,
+                        format!("sha256 {h} does not match the manifest's {}", entry.sha256),
+                    ));
                 }
             }
             bytes_of.insert(name.as_str(), data);
@@ -272,7 +295,8 @@ impl PreparedSet {
 
         let fpath = dir.join("features.safetensors");
         let (features, offsets) = read_shard(&fpath, &bytes_of["features.safetensors"], "features", &[FEATURE_DIM])?;
-        let features: Vec<FeatureRow> = features.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i])).collect();
+        let features: Vec<FeatureRow> =
+            features.chunks_exact(FEATURE_DIM).map(|r| std::array::from_fn(|i| r[i])).collect();
         let jpath = dir.join("joints.safetensors");
         let (joints, joffsets) = read_shard(&jpath, &bytes_of["joints.safetensors"], "joints", &[NUM_JOINTS, 3])?;
         if joffsets != offsets {
@@ -283,13 +307,19 @@ impl PreparedSet {
             .map(|p| std::array::from_fn(|j| [p[3 * j], p[3 * j + 1], p[3 * j + 2]]))
             .collect();
         if joints.len() != features.len() {
-            return Err(DatasetError::invalid(&jpath, format!("{} rows, features have {}", joints.len(), features.len())));
+            return Err(DatasetError::invalid(
+                &jpath,
+                format!("{} rows, features have {}", joints.len(), features.len()),
+            ));
         }
 
         let meta_path = dir.join("meta.jsonl");
         let clips: Vec<ClipMeta> = read_jsonl(&meta_path, &bytes_of["meta.jsonl"])?;
         if clips.len() + 1 != offsets.len() {
-            return Err(DatasetError::invalid(&meta_path, format!("{} clips, the shards index {}", clips.len(), offsets.len() - 1)));
+            return Err(DatasetError::invalid(
+                &meta_path,
+                format!("{} clips, the shards index {}", clips.len(), offsets.len() - 1),
+            ));
         }
         let mut index = HashMap::with_capacity(clips.len());
         for (i, c) in clips.iter().enumerate() {
@@ -302,7 +332,11 @@ impl PreparedSet {
                 });
             }
             if index.insert(c.id.clone(), i).is_some() {
-                return Err(DatasetError::Line { path: meta_path.clone(), line: i + 1, message: format!("duplicate id '{}'", c.id) });
+                return Err(DatasetError::Line {
+                    path: meta_path.clone(),
+                    line: i + 1,
+                    message: format!("duplicate id '{}'", c.id),
+                });
             }
         }
 
@@ -339,7 +373,11 @@ impl PreparedSet {
             let mut ids = Vec::new();
             for (line, id) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
                 let Some(&i) = index.get(id.trim()) else {
-                    return Err(DatasetError::Line { path, line: line + 1, message: format!("unknown clip '{}'", id.trim()) });
+                    return Err(DatasetError::Line {
+                        path,
+                        line: line + 1,
+                        message: format!("unknown clip '{}'", id.trim()),
+                    });
                 };
                 if clips[i].split != split {
                     return Err(DatasetError::Line {
@@ -359,14 +397,17 @@ impl PreparedSet {
             return Err(DatasetError::invalid(dir.join("Std.npy"), format!("std[{i}] = {} is not positive", std[i])));
         }
         let js = read_vec(&dir.join("joint_stats.npy"), &bytes_of["joint_stats.npy"], &[2, NUM_JOINTS, 3])?;
-        let pose_at = |base: usize| -> Pose { std::array::from_fn(|j| [js[base + 3 * j], js[base + 3 * j + 1], js[base + 3 * j + 2]]) };
+        let pose_at = |base: usize| -> Pose {
+            std::array::from_fn(|j| [js[base + 3 * j], js[base + 3 * j + 1], js[base + 3 * j + 2]])
+        };
         let joint_stats = JointStats { mean: pose_at(0), std: pose_at(NUM_JOINTS * 3) };
         if let Some(i) = joint_stats.std.iter().flatten().position(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(DatasetError::invalid(dir.join("joint_stats.npy"), format!("std entry {i} is not positive")));
         }
         let stats = Stats { mean, std };
 
-        let set = PreparedSet { dir, manifest, clips, offsets, features, joints, pairs, stats, joint_stats, splits, index };
+        let set =
+            PreparedSet { dir, manifest, clips, offsets, features, joints, pairs, stats, joint_stats, splits, index };
         let counts = set.count();
         if counts != set.manifest.counts {
             return Err(DatasetError::invalid(
@@ -485,7 +526,8 @@ pub(crate) fn sha256_hex(data: &[u8]) -> String {
 
 fn read_shard(path: &Path, bytes: &[u8], name: &str, row_shape: &[usize]) -> Result<(Vec<f32>, Vec<usize>)> {
     use safetensors::{Dtype, SafeTensors};
-    let st = SafeTensors::deserialize(bytes).map_err(|e| DatasetError::invalid(path, format!("not a safetensors file: {e}")))?;
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|e| DatasetError::invalid(path, format!("not a safetensors file: {e}")))?;
     let t = st.tensor(name).map_err(|e| DatasetError::invalid(path, format!("tensor '{name}': {e}")))?;
     if t.dtype() != Dtype::F32 || t.shape().len() != 1 + row_shape.len() || t.shape()[1..] != *row_shape {
         return Err(DatasetError::invalid(
@@ -497,7 +539,10 @@ fn read_shard(path: &Path, bytes: &[u8], name: &str, row_shape: &[usize]) -> Res
     let data: Vec<f32> = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
     let o = st.tensor("offsets").map_err(|e| DatasetError::invalid(path, format!("tensor 'offsets': {e}")))?;
     if o.dtype() != Dtype::I64 || o.shape().len() != 1 || o.shape()[0] == 0 {
-        return Err(DatasetError::invalid(path, format!("tensor 'offsets' is {:?} {:?}, expected I64 [N_clips + 1]", o.dtype(), o.shape())));
+        return Err(DatasetError::invalid(
+            path,
+            format!("tensor 'offsets' is {:?} {:?}, expected I64 [N_clips + 1]", o.dtype(), o.shape()),
+        ));
     }
     let mut offsets = Vec::with_capacity(o.shape()[0]);
     for b in o.data().chunks_exact(8) {
@@ -520,8 +565,11 @@ fn read_jsonl<T: serde::de::DeserializeOwned>(path: &Path, bytes: &[u8]) -> Resu
         if line.trim().is_empty() {
             continue;
         }
-        let v = serde_json::from_str(line)
-            .map_err(|e| DatasetError::Line { path: path.to_path_buf(), line: i + 1, message: e.to_string() })?;
+        let v = serde_json::from_str(line).map_err(|e| DatasetError::Line {
+            path: path.to_path_buf(),
+            line: i + 1,
+            message: e.to_string(),
+        })?;
         out.push(v);
     }
     Ok(out)
@@ -554,7 +602,12 @@ impl DatasetWriter {
     /// Adds one clip; `features` and `joints` must have `meta.frames` rows.
     pub fn push(&mut self, mut meta: ClipMeta, features: &[FeatureRow], joints: &[Pose]) -> Result<()> {
         if features.len() != joints.len() {
-            return Err(DatasetError::Input(format!("clip '{}': {} feature rows but {} poses", meta.id, features.len(), joints.len())));
+            return Err(DatasetError::Input(format!(
+                "clip '{}': {} feature rows but {} poses",
+                meta.id,
+                features.len(),
+                joints.len()
+            )));
         }
         meta.frames = features.len();
         for r in features {
@@ -607,7 +660,14 @@ impl DatasetWriter {
     /// Writes every file of the dataset into `out` (created if missing), the manifest last.
     /// `manifest` supplies source, feature mode, vocab, params, skipped and stats source;
     /// counts and files are filled in here.
-    pub fn write(self, out: &Path, pairs: &[Pair], stats: &Stats, joint_stats: &JointStats, mut manifest: Manifest) -> Result<Manifest> {
+    pub fn write(
+        self,
+        out: &Path,
+        pairs: &[Pair],
+        stats: &Stats,
+        joint_stats: &JointStats,
+        mut manifest: Manifest,
+    ) -> Result<Manifest> {
         fs::create_dir_all(out).map_err(|e| DatasetError::io(out, e))?;
         let mpath = out.join("manifest.json");
         if mpath.exists() {
@@ -622,14 +682,20 @@ impl DatasetWriter {
             files.insert(name.to_string(), FileEntry { bytes: data.len() as u64, sha256: sha256_hex(data) });
             Ok(())
         };
-        put("features.safetensors", &safetensors_bytes(&[
-            ("features", safetensors::Dtype::F32, vec![n_rows, FEATURE_DIM], &self.features),
-            ("offsets", safetensors::Dtype::I64, vec![self.offsets.len()], &offsets_bytes),
-        ])?)?;
-        put("joints.safetensors", &safetensors_bytes(&[
-            ("joints", safetensors::Dtype::F32, vec![n_rows, NUM_JOINTS, 3], &self.joints),
-            ("offsets", safetensors::Dtype::I64, vec![self.offsets.len()], &offsets_bytes),
-        ])?)?;
+        put(
+            "features.safetensors",
+            &safetensors_bytes(&[
+                ("features", safetensors::Dtype::F32, vec![n_rows, FEATURE_DIM], &self.features),
+                ("offsets", safetensors::Dtype::I64, vec![self.offsets.len()], &offsets_bytes),
+            ])?,
+        )?;
+        put(
+            "joints.safetensors",
+            &safetensors_bytes(&[
+                ("joints", safetensors::Dtype::F32, vec![n_rows, NUM_JOINTS, 3], &self.joints),
+                ("offsets", safetensors::Dtype::I64, vec![self.offsets.len()], &offsets_bytes),
+            ])?,
+        )?;
         let mut meta = String::new();
         for m in &self.clips {
             meta.push_str(&serde_json::to_string(m).expect("clip meta serialises"));

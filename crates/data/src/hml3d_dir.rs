@@ -130,7 +130,11 @@ pub fn read_hml3d_dir(root: &Path) -> Result<Hml3dDir> {
                 continue;
             }
             if name.contains('/') || name.contains('\\') || name.starts_with('.') {
-                return Err(DatasetError::Line { path: path.clone(), line: i + 1, message: format!("'{name}' is not a clip name") });
+                return Err(DatasetError::Line {
+                    path: path.clone(),
+                    line: i + 1,
+                    message: format!("'{name}' is not a clip name"),
+                });
             }
             if let Some(prev) = seen.get(name) {
                 return Err(DatasetError::Line {
@@ -182,7 +186,12 @@ fn read_clip(root: &Path, name: &str, split: Split) -> Result<Hml3dClip> {
                 format!("shape {:?}, expected ({}, {NUM_JOINTS}, 3) to match new_joint_vecs", j.shape, features.len()),
             ));
         }
-        Some(j.data.chunks_exact(NUM_JOINTS * 3).map(|p| std::array::from_fn(|k| [p[3 * k], p[3 * k + 1], p[3 * k + 2]])).collect())
+        Some(
+            j.data
+                .chunks_exact(NUM_JOINTS * 3)
+                .map(|p| std::array::from_fn(|k| [p[3 * k], p[3 * k + 1], p[3 * k + 2]]))
+                .collect(),
+        )
     } else {
         None
     };

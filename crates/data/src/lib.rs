@@ -5,13 +5,13 @@
 //!
 //! It must not know about models, tensors or devices: it depends on `motion` only for motion
 //! math and file formats.
-pub mod curriculum;
-pub mod masks;
-pub mod task;
 pub mod captions;
-pub mod splits;
+pub mod curriculum;
 pub mod dataset;
 pub mod hml3d_dir;
+pub mod masks;
 pub mod pairs;
 pub mod prepare;
 pub mod shard;
+pub mod splits;
+pub mod task;

@@ -108,7 +108,12 @@ pub fn pelvis(frames: usize) -> JointMask {
 }
 
 /// Draw the hint mask of a task's hint kind; `prompt` is the caption or edit text (trajectory masks).
-pub fn hint_mask<R: Rng + ?Sized>(kind: HintKind, prompt: &str, frames: usize, rng: &mut R) -> Result<JointMask, MaskError> {
+pub fn hint_mask<R: Rng + ?Sized>(
+    kind: HintKind,
+    prompt: &str,
+    frames: usize,
+    rng: &mut R,
+) -> Result<JointMask, MaskError> {
     match kind {
         HintKind::RandomJoints => Ok(random_joints(frames, rng)),
         HintKind::Keyframes => keyframes(frames, rng),

@@ -11,7 +11,9 @@ use std::fmt;
 
 use serde::{Deserialize, Serialize};
 
-use crate::captions::{content_edit_texts, mirror_edit_texts, retime_edit_texts, style_edit_texts, STYLES, RETIME_SPEEDS};
+use crate::captions::{
+    content_edit_texts, mirror_edit_texts, retime_edit_texts, style_edit_texts, RETIME_SPEEDS, STYLES,
+};
 use crate::dataset::{ClipMeta, Role};
 use crate::splits::{pick, unit, Split};
 
@@ -193,7 +195,8 @@ pub fn build_pairs(clips: &[ClipMeta]) -> Vec<Pair> {
         }
         // GS: a style clip of the same style, preferring another content.
         let styled = &by_style[&(a.split, s)];
-        let mut cands: Vec<usize> = styled.iter().copied().filter(|&k| k != i && clips[k].content.as_deref() != Some(c)).collect();
+        let mut cands: Vec<usize> =
+            styled.iter().copied().filter(|&k| k != i && clips[k].content.as_deref() != Some(c)).collect();
         if cands.is_empty() {
             cands = styled.iter().copied().filter(|&k| k != i && clips[k].take != a.take).collect();
         }
@@ -274,7 +277,9 @@ mod tests {
                     }
                     PairKind::EC => {
                         assert_eq!(s.style, t.style);
-                        assert!(content_edit_texts(s.content.as_deref().unwrap(), t.content.as_deref().unwrap()).is_some());
+                        assert!(
+                            content_edit_texts(s.content.as_deref().unwrap(), t.content.as_deref().unwrap()).is_some()
+                        );
                     }
                     PairKind::TS => {
                         let b = by_id[p.style.as_deref().unwrap()];

@@ -27,7 +27,9 @@ use motion::mirror::mirror_poses;
 use motion::resample::retime_poses;
 use motion::{Pose, FPS};
 
-use crate::captions::{self, cmu_captions, cmu_fallback_captions, compose_captions, mirrored_content, CONTENTS, STYLES};
+use crate::captions::{
+    self, cmu_captions, cmu_fallback_captions, compose_captions, mirrored_content, CONTENTS, STYLES,
+};
 use crate::dataset::{ClipMeta, DatasetError, DatasetWriter, Labels, Manifest, Result, Role, Skipped, Vocab};
 use crate::hml3d_dir::read_hml3d_dir;
 use crate::pairs::{build_pairs, plan_retime, retime_pair, Pair, MAX_ROWS, MIN_ROWS};
@@ -73,7 +75,15 @@ pub struct PrepareOptions {
 
 impl Default for PrepareOptions {
     fn default() -> Self {
-        PrepareOptions { min_rows: MIN_ROWS, max_rows: MAX_ROWS, stride: 98, threads: 0, retime: true, keep_stats: false, unpack_dir: None }
+        PrepareOptions {
+            min_rows: MIN_ROWS,
+            max_rows: MAX_ROWS,
+            stride: 98,
+            threads: 0,
+            retime: true,
+            keep_stats: false,
+            unpack_dir: None,
+        }
     }
 }
 
@@ -255,7 +265,10 @@ fn bandai_takes(dir: &Path, takes: &mut Vec<Take>, skipped: &mut Vec<Skipped>) -
             }
         };
         let (Some(ci), Some(si)) = (captions::content_index(&rc), captions::style_index(&rs)) else {
-            skipped.push(Skipped { id: stem, reason: format!("labels '{rc}' / '{rs}' are not in the merged vocabularies") });
+            skipped.push(Skipped {
+                id: stem,
+                reason: format!("labels '{rc}' / '{rs}' are not in the merged vocabularies"),
+            });
             continue;
         };
         let dataset = rc.split_once('_').map(|(d, _)| d.to_string()).unwrap_or_else(|| "bandai-namco".into());
@@ -285,7 +298,11 @@ fn cmu_takes(dir: &Path, takes: &mut Vec<Take>, skipped: &mut Vec<Skipped>) -> R
         }
         let cols: Vec<&str> = line.split('\t').collect();
         if cols.len() < 3 {
-            return Err(DatasetError::Line { path, line: i + 1, message: "expected trial, subject, description".into() });
+            return Err(DatasetError::Line {
+                path,
+                line: i + 1,
+                message: "expected trial, subject, description".into(),
+            });
         }
         let (trial, subject, description) = (cols[0].trim(), cols[1].trim(), cols[2].trim());
         let id = format!("cmu_{trial}");
@@ -350,7 +367,11 @@ fn process_take(t: &Take, opts: &PrepareOptions) -> std::result::Result<TakeOutp
             let id = if mirrored { format!("M{base}") } else { base };
             let features = all[a..b].to_vec();
             let joints = recover_joints(&features);
-            clips.push(ClipData { meta: meta(t, id, mirrored, content, Role::Clip, [a, b], None, caps.clone()), features, joints });
+            clips.push(ClipData {
+                meta: meta(t, id, mirrored, content, Role::Clip, [a, b], None, caps.clone()),
+                features,
+                joints,
+            });
         }
     }
     let mut retime = None;
@@ -360,13 +381,23 @@ fn process_take(t: &Take, opts: &PrepareOptions) -> std::result::Result<TakeOutp
             // Rows a..a+n come from joint frames a..=a+n.
             let crop = &poses[a..a + n + 1];
             let rposes = retime_poses(crop, speed).map_err(|e| format!("retime: {e}"))?;
-            let mut rrows = extract_features(&rposes, ExtractMode::Hml3d).map_err(|e| format!("features of the retimed copy: {e}"))?;
+            let mut rrows = extract_features(&rposes, ExtractMode::Hml3d)
+                .map_err(|e| format!("features of the retimed copy: {e}"))?;
             rrows.truncate(opts.max_rows);
             if rrows.len() >= opts.min_rows {
                 let src_id = clips[0].meta.id.clone();
                 let id = format!("{src_id}_r{speed:.2}");
                 let joints = recover_joints(&rrows);
-                let m = meta(t, id.clone(), false, t.content, Role::Retimed, [a, a + n], Some(speed), clips[0].meta.captions.clone());
+                let m = meta(
+                    t,
+                    id.clone(),
+                    false,
+                    t.content,
+                    Role::Retimed,
+                    [a, a + n],
+                    Some(speed),
+                    clips[0].meta.captions.clone(),
+                );
                 clips.push(ClipData { meta: m, features: rrows, joints });
                 retime = Some((src_id, id, speed, n));
             }
@@ -376,7 +407,16 @@ fn process_take(t: &Take, opts: &PrepareOptions) -> std::result::Result<TakeOutp
 }
 
 #[allow(clippy::too_many_arguments)]
-fn meta(t: &Take, id: String, mirrored: bool, content: Option<usize>, role: Role, window: [usize; 2], speed: Option<f32>, captions: Vec<String>) -> ClipMeta {
+fn meta(
+    t: &Take,
+    id: String,
+    mirrored: bool,
+    content: Option<usize>,
+    role: Role,
+    window: [usize; 2],
+    speed: Option<f32>,
+    captions: Vec<String>,
+) -> ClipMeta {
     ClipMeta {
         id,
         source: t.source.to_string(),
@@ -410,7 +450,12 @@ fn threads(opts: &PrepareOptions) -> usize {
 }
 
 /// Runs `f` over `items` on `n` threads; results in input order.
-fn parallel_map<T: Sync, R: Send>(items: &[T], n: usize, progress: &dyn Progress, f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    n: usize,
+    progress: &dyn Progress,
+    f: impl Fn(&T) -> R + Sync,
+) -> Vec<R> {
     let next = AtomicUsize::new(0);
     let mut parts: Vec<Vec<(usize, R)>> = Vec::new();
     std::thread::scope(|s| {
@@ -446,7 +491,13 @@ fn vocab() -> Vocab {
     }
 }
 
-fn empty_manifest(source: &str, stats_source: &str, params: serde_json::Value, skipped: Vec<Skipped>, vocab: Vocab) -> Manifest {
+fn empty_manifest(
+    source: &str,
+    stats_source: &str,
+    params: serde_json::Value,
+    skipped: Vec<Skipped>,
+    vocab: Vocab,
+) -> Manifest {
     Manifest {
         format: String::new(),
         version: 0,
@@ -466,7 +517,8 @@ fn empty_manifest(source: &str, stats_source: &str, params: serde_json::Value, s
 
 /// Statistics over the train split's single clips.
 fn train_stats(clips: &[ClipData]) -> Result<(Stats, JointStats)> {
-    let train: Vec<&ClipData> = clips.iter().filter(|c| c.meta.split == Split::Train && c.meta.role == Role::Clip).collect();
+    let train: Vec<&ClipData> =
+        clips.iter().filter(|c| c.meta.split == Split::Train && c.meta.role == Role::Clip).collect();
     let f: Vec<&[FeatureRow]> = train.iter().map(|c| c.features.as_slice()).collect();
     let j: Vec<&[Pose]> = train.iter().map(|c| c.joints.as_slice()).collect();
     let stats = Stats::from_features(&f).map_err(|e| DatasetError::Input(format!("train statistics: {e}")))?;
@@ -474,7 +526,14 @@ fn train_stats(clips: &[ClipData]) -> Result<(Stats, JointStats)> {
     Ok((stats, js))
 }
 
-fn write_all(out: &Path, clips: Vec<ClipData>, pairs: &[Pair], stats: &Stats, js: &JointStats, manifest: Manifest) -> Result<Manifest> {
+fn write_all(
+    out: &Path,
+    clips: Vec<ClipData>,
+    pairs: &[Pair],
+    stats: &Stats,
+    js: &JointStats,
+    manifest: Manifest,
+) -> Result<Manifest> {
     let mut w = DatasetWriter::new();
     for c in clips {
         w.push(c.meta, &c.features, &c.joints)?;
@@ -483,7 +542,13 @@ fn write_all(out: &Path, clips: Vec<ClipData>, pairs: &[Pair], stats: &Stats, js
 }
 
 /// Builds a prepared dataset from Bandai-Namco (and optionally the CMU sample) into `out`.
-pub fn prepare_bandai(bandai_dir: &Path, cmu_dir: Option<&Path>, out: &Path, opts: &PrepareOptions, progress: &dyn Progress) -> Result<PrepareReport> {
+pub fn prepare_bandai(
+    bandai_dir: &Path,
+    cmu_dir: Option<&Path>,
+    out: &Path,
+    opts: &PrepareOptions,
+    progress: &dyn Progress,
+) -> Result<PrepareReport> {
     let t0 = Instant::now();
     let mut takes = Vec::new();
     let mut skipped = Vec::new();
@@ -550,17 +615,24 @@ pub fn prepare_bandai(bandai_dir: &Path, cmu_dir: Option<&Path>, out: &Path, opt
     });
     let source = if cmu_dir.is_some() { "bandai-namco+cmu" } else { "bandai-namco" };
     progress.stage("write", 0);
-    let manifest = write_all(out, clips, &pairs, &stats, &js, empty_manifest(source, "train split", params, skipped, vocab()))?;
+    let manifest =
+        write_all(out, clips, &pairs, &stats, &js, empty_manifest(source, "train split", params, skipped, vocab()))?;
     Ok(PrepareReport { manifest, seconds: t0.elapsed().as_secs_f64() })
 }
 
 /// Builds a prepared dataset from a directory in the HumanML3D layout. Clips (and caption
 /// sub-clips) keep HumanML3D's length rule `min_rows ≤ rows < 200`; EM pairs join `X` and `MX`.
-pub fn prepare_humanml3d(dir: &Path, out: &Path, opts: &PrepareOptions, progress: &dyn Progress) -> Result<PrepareReport> {
+pub fn prepare_humanml3d(
+    dir: &Path,
+    out: &Path,
+    opts: &PrepareOptions,
+    progress: &dyn Progress,
+) -> Result<PrepareReport> {
     let t0 = Instant::now();
     progress.stage("read HumanML3D directory", 0);
     let h = read_hml3d_dir(dir)?;
-    let mut skipped: Vec<Skipped> = h.missing.iter().map(|(n, r)| Skipped { id: n.clone(), reason: r.clone() }).collect();
+    let mut skipped: Vec<Skipped> =
+        h.missing.iter().map(|(n, r)| Skipped { id: n.clone(), reason: r.clone() }).collect();
     const HML3D_MAX: usize = 200;
     let mut clips = Vec::new();
     progress.stage("clips", h.clips.len() as u64);
@@ -589,7 +661,10 @@ pub fn prepare_humanml3d(dir: &Path, out: &Path, opts: &PrepareOptions, progress
             let joints = c.joints.clone().unwrap_or_else(|| recover_joints(&c.features));
             clips.push(ClipData { meta: mk(c.name.clone(), [0, n], whole), features: c.features.clone(), joints });
         } else {
-            skipped.push(Skipped { id: c.name.clone(), reason: format!("{n} rows outside [{}, {HML3D_MAX})", opts.min_rows) });
+            skipped.push(Skipped {
+                id: c.name.clone(),
+                reason: format!("{n} rows outside [{}, {HML3D_MAX})", opts.min_rows),
+            });
         }
         // Sub-clips: one per distinct time range, in order of appearance.
         let mut ranges: Vec<((usize, usize), Vec<String>)> = Vec::new();
@@ -605,7 +680,10 @@ pub fn prepare_humanml3d(dir: &Path, out: &Path, opts: &PrepareOptions, progress
             let id = format!("{}_sub{k}", c.name);
             let b = b.min(n);
             if a >= b || !(opts.min_rows..HML3D_MAX).contains(&(b - a)) {
-                skipped.push(Skipped { id, reason: format!("sub-clip rows [{a}, {b}) of {n}: length outside [{}, {HML3D_MAX})", opts.min_rows) });
+                skipped.push(Skipped {
+                    id,
+                    reason: format!("sub-clip rows [{a}, {b}) of {n}: length outside [{}, {HML3D_MAX})", opts.min_rows),
+                });
                 continue;
             }
             let features = c.features[a..b].to_vec();
@@ -621,7 +699,10 @@ pub fn prepare_humanml3d(dir: &Path, out: &Path, opts: &PrepareOptions, progress
     let pairs = build_pairs(&metas);
     let (mut stats, js) = train_stats(&clips)?;
     let stats_source = if opts.keep_stats {
-        stats = h.stats.clone().ok_or_else(|| DatasetError::invalid(dir, "--keep-stats needs Mean.npy and Std.npy in the directory"))?;
+        stats = h
+            .stats
+            .clone()
+            .ok_or_else(|| DatasetError::invalid(dir, "--keep-stats needs Mean.npy and Std.npy in the directory"))?;
         "kept from input"
     } else {
         "train split"
@@ -634,7 +715,14 @@ pub fn prepare_humanml3d(dir: &Path, out: &Path, opts: &PrepareOptions, progress
         "tool": concat!("motionlab ", env!("CARGO_PKG_VERSION")),
     });
     progress.stage("write", 0);
-    let manifest = write_all(out, clips, &pairs, &stats, &js, empty_manifest("humanml3d", stats_source, params, skipped, Vocab::default()))?;
+    let manifest = write_all(
+        out,
+        clips,
+        &pairs,
+        &stats,
+        &js,
+        empty_manifest("humanml3d", stats_source, params, skipped, Vocab::default()),
+    )?;
     Ok(PrepareReport { manifest, seconds: t0.elapsed().as_secs_f64() })
 }
 

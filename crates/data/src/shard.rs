@@ -42,7 +42,10 @@ pub fn shard_parent(manifest: &Manifest) -> Option<String> {
 pub fn write_shard(src: &PreparedSet, out: &Path, max_bytes: u64) -> Result<ShardReport> {
     let fixed = 64 * 1024;
     if max_bytes <= fixed + 1000 * ROW_BYTES {
-        return Err(DatasetError::Input(format!("a shard of {:.1} MB leaves no room for clips (1.5 MB at least)", max_bytes as f64 / 1e6)));
+        return Err(DatasetError::Input(format!(
+            "a shard of {:.1} MB leaves no room for clips (1.5 MB at least)",
+            max_bytes as f64 / 1e6
+        )));
     }
     // meta.jsonl and pairs.jsonl grow with the clips: count them at a third of the row bytes.
     let row_budget = ((max_bytes - fixed) as f64 / (ROW_BYTES as f64 * 1.33)) as usize;
@@ -67,7 +70,12 @@ pub fn write_shard(src: &PreparedSet, out: &Path, max_bytes: u64) -> Result<Shar
         .map(|mut v| {
             // Spread through each kind's list (stable): every k-th first.
             let k = (v.len() / 64).max(1);
-            v.sort_by_key(|p| (crate::splits::stable_hash(&p.target) % k as u64, crate::splits::stable_hash(&format!("{:?}{}", p.kind, p.target))));
+            v.sort_by_key(|p| {
+                (
+                    crate::splits::stable_hash(&p.target) % k as u64,
+                    crate::splits::stable_hash(&format!("{:?}{}", p.kind, p.target)),
+                )
+            });
             v.into_iter().collect()
         })
         .collect();
@@ -118,7 +126,10 @@ pub fn write_shard(src: &PreparedSet, out: &Path, max_bytes: u64) -> Result<Shar
     let pairs: Vec<Pair> = src
         .pairs()
         .iter()
-        .filter(|p| kept.contains(p.target.as_str()) && p.source.iter().chain(p.style.iter()).all(|id| kept.contains(id.as_str())))
+        .filter(|p| {
+            kept.contains(p.target.as_str())
+                && p.source.iter().chain(p.style.iter()).all(|id| kept.contains(id.as_str()))
+        })
         .cloned()
         .collect();
     let mut manifest = src.manifest.clone();

@@ -161,7 +161,8 @@ mod tests {
     #[test]
     fn small_strata_by_hash() {
         // Over many single-take strata the hash gives roughly 10 % each to val and test.
-        let t: Vec<TakeKey> = (0..2000).map(|i| TakeKey { stratum: format!("s{i}"), name: format!("take{i}") }).collect();
+        let t: Vec<TakeKey> =
+            (0..2000).map(|i| TakeKey { stratum: format!("s{i}"), name: format!("take{i}") }).collect();
         let s = assign_splits(&t);
         let test = s.iter().filter(|v| **v == Split::Test).count();
         let val = s.iter().filter(|v| **v == Split::Val).count();

@@ -255,11 +255,7 @@ impl FromStr for Task {
     type Err = UnknownTask;
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         let key = s.trim().to_ascii_lowercase().replace('_', "-");
-        Task::ALL
-            .iter()
-            .copied()
-            .find(|t| t.cli_name() == key)
-            .ok_or_else(|| UnknownTask { name: s.to_string() })
+        Task::ALL.iter().copied().find(|t| t.cli_name() == key).ok_or_else(|| UnknownTask { name: s.to_string() })
     }
 }
 

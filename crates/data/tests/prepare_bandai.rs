@@ -63,7 +63,11 @@ fn subset(root: &Path) -> PathBuf {
     fs::write(d1.join("data/dataset-1_bow_proud_001.bvh"), &text[..text.len() * 2 / 3]).unwrap();
     fs::copy(src.join("data/dataset-1_bow_proud_001.json"), d1.join("data/dataset-1_bow_proud_001.json")).unwrap();
     // Labels only, as upstream's missing clip.
-    fs::copy(src.join("data/dataset-1_dance-long_normal_001.json"), d1.join("data/dataset-1_dance-long_normal_001.json")).unwrap();
+    fs::copy(
+        src.join("data/dataset-1_dance-long_normal_001.json"),
+        d1.join("data/dataset-1_dance-long_normal_001.json"),
+    )
+    .unwrap();
     root.to_path_buf()
 }
 
@@ -101,14 +105,27 @@ fn bandai_subset() {
             assert_eq!(twin.meta.split, c.meta.split);
         }
     }
-    let kick: Vec<&str> = set.metas().iter().filter(|c| c.take == "dataset-1_kick_normal_001" && c.role == Role::Clip).map(|c| c.id.as_str()).collect();
+    let kick: Vec<&str> = set
+        .metas()
+        .iter()
+        .filter(|c| c.take == "dataset-1_kick_normal_001" && c.role == Role::Clip)
+        .map(|c| c.id.as_str())
+        .collect();
     assert_eq!(
         kick,
-        ["dataset-1_kick_normal_001_w00", "dataset-1_kick_normal_001_w01", "Mdataset-1_kick_normal_001_w00", "Mdataset-1_kick_normal_001_w01"]
+        [
+            "dataset-1_kick_normal_001_w00",
+            "dataset-1_kick_normal_001_w01",
+            "Mdataset-1_kick_normal_001_w00",
+            "Mdataset-1_kick_normal_001_w01"
+        ]
     );
 
     // Stored features are exactly what the motion crate extracts from the BVH (and its mirror).
-    let bvh = fs::read_to_string(input.join("dataset/Bandai-Namco-Research-Motiondataset-1/data/dataset-1_bow_angry_001.bvh")).unwrap();
+    let bvh = fs::read_to_string(
+        input.join("dataset/Bandai-Namco-Research-Motiondataset-1/data/dataset-1_bow_angry_001.bvh"),
+    )
+    .unwrap();
     let poses = motion::io::bvh::import_bvh(&bvh).unwrap().poses;
     let rows = extract_features(&poses, ExtractMode::Hml3d).unwrap();
     let c = set.clip_by_id("dataset-1_bow_angry_001").unwrap();
@@ -116,7 +133,10 @@ fn bandai_subset() {
     assert_eq!(c.joints, recover_joints(&rows).as_slice());
     let mrows = extract_features(&mirror_poses(&poses), ExtractMode::Hml3d).unwrap();
     assert_eq!(set.clip_by_id("Mdataset-1_bow_angry_001").unwrap().features, mrows.as_slice());
-    let kick_bvh = fs::read_to_string(input.join("dataset/Bandai-Namco-Research-Motiondataset-1/data/dataset-1_kick_normal_001.bvh")).unwrap();
+    let kick_bvh = fs::read_to_string(
+        input.join("dataset/Bandai-Namco-Research-Motiondataset-1/data/dataset-1_kick_normal_001.bvh"),
+    )
+    .unwrap();
     let krows = extract_features(&motion::io::bvh::import_bvh(&kick_bvh).unwrap().poses, ExtractMode::Hml3d).unwrap();
     let w1 = set.clip_by_id("dataset-1_kick_normal_001_w01").unwrap();
     let [a, b] = w1.meta.window.unwrap();
@@ -174,8 +194,12 @@ fn bandai_subset() {
 
     // Deterministic: a second run writes identical clips, pairs and shards.
     let out2 = root.join("out2");
-    let m2 = prepare_bandai(&input, None, &out2, &PrepareOptions { threads: 1, ..Default::default() }, &NoProgress).unwrap().manifest;
-    for f in ["features.safetensors", "joints.safetensors", "meta.jsonl", "pairs.jsonl", "Mean.npy", "train.txt", "test.txt"] {
+    let m2 = prepare_bandai(&input, None, &out2, &PrepareOptions { threads: 1, ..Default::default() }, &NoProgress)
+        .unwrap()
+        .manifest;
+    for f in
+        ["features.safetensors", "joints.safetensors", "meta.jsonl", "pairs.jsonl", "Mean.npy", "train.txt", "test.txt"]
+    {
         assert_eq!(m.files[f], m2.files[f], "{f} differs between runs");
     }
     fs::remove_dir_all(&root).unwrap();
@@ -184,12 +208,15 @@ fn bandai_subset() {
 #[test]
 fn bandai_bad_input_is_a_typed_error() {
     let root = temp_dir("bandai-bad");
-    let e = prepare_bandai(&root, None, &root.join("out"), &PrepareOptions::default(), &NoProgress).unwrap_err().to_string();
+    let e = prepare_bandai(&root, None, &root.join("out"), &PrepareOptions::default(), &NoProgress)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not a Bandai-Namco folder"), "{e}");
     let d = root.join("only");
     fs::create_dir_all(d.join("cfg")).unwrap();
     fs::create_dir_all(d.join("data")).unwrap();
-    let e = prepare_bandai(&d, None, &root.join("out"), &PrepareOptions::default(), &NoProgress).unwrap_err().to_string();
+    let e =
+        prepare_bandai(&d, None, &root.join("out"), &PrepareOptions::default(), &NoProgress).unwrap_err().to_string();
     assert!(e.contains("content_label.txt"), "{e}");
     fs::remove_dir_all(&root).unwrap();
 }
@@ -201,7 +228,14 @@ fn bandai_bad_input_is_a_typed_error() {
 fn bandai_full_set() {
     let s = shared();
     let out = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../target/test-prepared-full"));
-    let r = prepare_bandai(&s.join("data/bandai-namco"), Some(&s.join("data/cmu-asfamc")), &out, &PrepareOptions::default(), &NoProgress).unwrap();
+    let r = prepare_bandai(
+        &s.join("data/bandai-namco"),
+        Some(&s.join("data/cmu-asfamc")),
+        &out,
+        &PrepareOptions::default(),
+        &NoProgress,
+    )
+    .unwrap();
     let m = &r.manifest;
     // Only the missing clip and too-short takes may be skipped.
     for sk in &m.skipped {
@@ -209,7 +243,13 @@ fn bandai_full_set() {
     }
     let t = std::time::Instant::now();
     let set = PreparedSet::open(&out).unwrap();
-    eprintln!("prepare {:.1} s; PreparedSet::open {:.2} s ({} clips, {} rows)", r.seconds, t.elapsed().as_secs_f64(), set.len(), set.num_rows());
+    eprintln!(
+        "prepare {:.1} s; PreparedSet::open {:.2} s ({} clips, {} rows)",
+        r.seconds,
+        t.elapsed().as_secs_f64(),
+        set.len(),
+        set.num_rows()
+    );
     let t = std::time::Instant::now();
     PreparedSet::open_with(&out, OpenOptions { verify_hashes: true }).unwrap();
     eprintln!("PreparedSet::open_with(verify_hashes) {:.2} s", t.elapsed().as_secs_f64());

@@ -52,10 +52,16 @@ struct Written {
 
 fn write_clip(dir: &Path, name: &str, poses: &[Pose], texts: &str, joints: bool, w: &mut Written) {
     let rows = extract_features(poses, ExtractMode::Hml3d).unwrap();
-    write_npy_file(&dir.join("new_joint_vecs").join(format!("{name}.npy")), &[rows.len(), FEATURE_DIM], &flat_rows(&rows)).unwrap();
+    write_npy_file(
+        &dir.join("new_joint_vecs").join(format!("{name}.npy")),
+        &[rows.len(), FEATURE_DIM],
+        &flat_rows(&rows),
+    )
+    .unwrap();
     if joints {
         let j = recover_joints(&rows);
-        write_npy_file(&dir.join("new_joints").join(format!("{name}.npy")), &[j.len(), NUM_JOINTS, 3], &flat_poses(&j)).unwrap();
+        write_npy_file(&dir.join("new_joints").join(format!("{name}.npy")), &[j.len(), NUM_JOINTS, 3], &flat_poses(&j))
+            .unwrap();
     }
     fs::write(dir.join("texts").join(format!("{name}.txt")), texts).unwrap();
     w.rows.push((name.to_string(), rows));
@@ -68,7 +74,14 @@ fn build_folder(dir: &Path) -> Written {
     let mut w = Written { rows: Vec::new() };
     let a = walk(81, 1.2, 0.0);
     write_clip(dir, "000001", &a, "a person walks forward and turns left.#a/DET person/NOUN#0.0#0.0\nsomeone walks.#someone/PRON walk/VERB#0.0#0.0\n", true, &mut w);
-    write_clip(dir, "M000001", &mirror_poses(&a), "a person walks forward and turns right.#a/DET person/NOUN#0.0#0.0\n", false, &mut w);
+    write_clip(
+        dir,
+        "M000001",
+        &mirror_poses(&a),
+        "a person walks forward and turns right.#a/DET person/NOUN#0.0#0.0\n",
+        false,
+        &mut w,
+    );
     write_clip(dir, "000002", &walk(31, 1.0, 0.5), "too short.#too/ADV short/ADJ#0.0#0.0\n", false, &mut w);
     write_clip(
         dir,
@@ -200,11 +213,16 @@ fn reader_rejects_damaged_sets() {
     assert!(PreparedSet::open(&out).is_err());
 
     // Input problems are typed errors.
-    let e = prepare_humanml3d(&root.join("nowhere"), &root.join("x"), &PrepareOptions::default(), &NoProgress).unwrap_err();
+    let e =
+        prepare_humanml3d(&root.join("nowhere"), &root.join("x"), &PrepareOptions::default(), &NoProgress).unwrap_err();
     assert!(e.to_string().contains("new_joint_vecs"), "{e}");
     fs::write(input.join("texts/000004.txt"), "broken line without tags\n").unwrap();
     let r = prepare_humanml3d(&input, &root.join("y"), &PrepareOptions::default(), &NoProgress).unwrap();
-    assert!(r.manifest.skipped.iter().any(|s| s.id == "000004" && s.reason.contains("line 1")), "{:?}", r.manifest.skipped);
+    assert!(
+        r.manifest.skipped.iter().any(|s| s.id == "000004" && s.reason.contains("line 1")),
+        "{:?}",
+        r.manifest.skipped
+    );
 
     fs::remove_dir_all(&root).unwrap();
 }

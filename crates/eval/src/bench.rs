@@ -14,6 +14,7 @@ use std::time::Instant;
 
 use data::pairs::PairKind;
 use data::task::Task;
+use generation::{HintPoint, Model, Request, MAX_FRAMES, MIN_FRAMES};
 use motion::features::{recover_joints, FeatureRow};
 use motion::skeleton::CONTROL_JOINTS;
 use motion::{Pose, FPS, NUM_JOINTS};
@@ -21,9 +22,8 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use sha2::{Digest, Sha256};
-use text::HIDDEN;
-use generation::{HintPoint, Model, Request, MAX_FRAMES, MIN_FRAMES};
 use text::table::TextTable;
+use text::HIDDEN;
 
 use crate::evaluator::{Evaluator, Quality};
 use crate::metrics::{self, ControlSample};
@@ -65,7 +65,8 @@ pub struct BenchOptions {
 }
 
 /// The section keys of [`BenchOptions::sections`].
-pub const SECTION_KEYS: [&str; 8] = ["text", "trajectory", "inbetween", "text-edit", "trajectory-edit", "style", "following", "paths"];
+pub const SECTION_KEYS: [&str; 8] =
+    ["text", "trajectory", "inbetween", "text-edit", "trajectory-edit", "style", "following", "paths"];
 
 impl BenchOptions {
     /// Whether the section `key` runs.
@@ -75,7 +76,9 @@ impl BenchOptions {
     /// Checks the section keys.
     pub fn check_sections(&self) -> Result<()> {
         match self.sections.iter().find(|s| !SECTION_KEYS.contains(&s.as_str())) {
-            Some(bad) => Err(EvalError::Data(format!("unknown section '{bad}'; expected one of {}", SECTION_KEYS.join(", ")))),
+            Some(bad) => {
+                Err(EvalError::Data(format!("unknown section '{bad}'; expected one of {}", SECTION_KEYS.join(", "))))
+            }
             None => Ok(()),
         }
     }
@@ -84,11 +87,43 @@ impl BenchOptions {
 impl BenchOptions {
     /// The protocol's counts (hours on a CPU; meant for a GPU or a long background run).
     pub fn full(seed: u64) -> Self {
-        BenchOptions { quick: false, seed, steps: 50, text: 512, trajectory: 256, inbetween: 128, edit: 256, style: 256, mm_texts: 100, mm_gens: 30, mm_draws: 10, progress: true, sections: Vec::new(), following: 8, path_seeds: 4 }
+        BenchOptions {
+            quick: false,
+            seed,
+            steps: 50,
+            text: 512,
+            trajectory: 256,
+            inbetween: 128,
+            edit: 256,
+            style: 256,
+            mm_texts: 100,
+            mm_gens: 30,
+            mm_draws: 10,
+            progress: true,
+            sections: Vec::new(),
+            following: 8,
+            path_seeds: 4,
+        }
     }
     /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
     pub fn quick(seed: u64) -> Self {
-        BenchOptions { quick: true, seed, steps: 10, text: 32, trajectory: 32, inbetween: 16, edit: 32, style: 32, mm_texts: 3, mm_gens: 4, mm_draws: 3, progress: true, sections: Vec::new(), following: 2, path_seeds: 1 }
+        BenchOptions {
+            quick: true,
+            seed,
+            steps: 10,
+            text: 32,
+            trajectory: 32,
+            inbetween: 16,
+            edit: 32,
+            style: 32,
+            mm_texts: 3,
+            mm_gens: 4,
+            mm_draws: 3,
+            progress: true,
+            sections: Vec::new(),
+            following: 2,
+            path_seeds: 1,
+        }
     }
 }
 
@@ -219,7 +254,11 @@ impl Ctx<'_> {
         let t0 = Instant::now();
         let rows = self.gen.generate(task, req, &mut |_, _| true)?;
         let secs = t0.elapsed().as_secs_f64();
-        let key = if req.hint_projection { format!("{} + hint projection", task.cli_name()) } else { task.cli_name().to_string() };
+        let key = if req.hint_projection {
+            format!("{} + hint projection", task.cli_name())
+        } else {
+            task.cli_name().to_string()
+        };
         let e = self.sampling.entry(key).or_insert((0.0, 0));
         e.0 += secs;
         e.1 += 1;
@@ -238,9 +277,12 @@ impl Ctx<'_> {
     /// Test singles with captions, ordered so that consecutive groups of 32 have distinct keys
     /// (the first `n`; fewer when the split cannot fill them).
     fn pick_captioned(&self, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
-        let idx: Vec<usize> = (0..self.set.test.len()).filter(|&i| self.set.test[i].single && !self.set.test[i].captions.is_empty()).collect();
+        let idx: Vec<usize> = (0..self.set.test.len())
+            .filter(|&i| self.set.test[i].single && !self.set.test[i].captions.is_empty())
+            .collect();
         let keys: Vec<String> = idx.iter().map(|&i| self.set.test[i].key.clone()).collect();
-        let mut out: Vec<usize> = metrics::distinct_key_groups(&keys, 32, rng).into_iter().flatten().map(|k| idx[k]).collect();
+        let mut out: Vec<usize> =
+            metrics::distinct_key_groups(&keys, 32, rng).into_iter().flatten().map(|k| idx[k]).collect();
         if out.len() < n {
             // Not enough for full groups: top up with the rest (R-precision then uses fewer rows).
             let have: HashSet<usize> = out.iter().copied().collect();
@@ -258,7 +300,14 @@ impl Ctx<'_> {
 
     /// Text-motion figures of one row: FID, R@1/2/3 (when 32 distinct keys fit), MM-Dist,
     /// Diversity.
-    fn text_metrics(&self, m: &mut BTreeMap<String, f64>, text_emb: &[Vec<f32>], emb: &[Vec<f32>], keys: &[String], rng: &mut ChaCha8Rng) {
+    fn text_metrics(
+        &self,
+        m: &mut BTreeMap<String, f64>,
+        text_emb: &[Vec<f32>],
+        emb: &[Vec<f32>],
+        keys: &[String],
+        rng: &mut ChaCha8Rng,
+    ) {
         insert(m, "FID", self.fid_real(emb));
         if let Ok((r, _)) = metrics::r_precision(text_emb, emb, keys, 32, rng) {
             insert(m, "R@1", r[0]);
@@ -284,14 +333,24 @@ fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
 
 fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 { f64::NAN } else { s / n as f64 }
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
 }
 
 /// Text generation.
 fn text_generation(c: &mut Ctx) -> Result<Section> {
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed(1, 0));
     let picked = c.pick_captioned(c.opts.text, &mut rng);
-    let captions: Vec<String> = picked.iter().map(|&i| { let cs = &c.set.test[i].captions; cs[rng.random_range(0..cs.len())].clone() }).collect();
+    let captions: Vec<String> = picked
+        .iter()
+        .map(|&i| {
+            let cs = &c.set.test[i].captions;
+            cs[rng.random_range(0..cs.len())].clone()
+        })
+        .collect();
     let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
     let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
     let text_emb = c.ev.embed_sentences(&sents)?;
@@ -309,11 +368,22 @@ fn text_generation(c: &mut Ctx) -> Result<Section> {
     let mut m = BTreeMap::new();
     c.text_metrics(&mut m, &text_emb, &nn_emb, &keys, &mut rng);
     insert(&mut m, "MultiModality", 0.0);
-    rows.push(row("nearest-neighbour retrieval", picked.len(), m, Some("deterministic: one motion per text, MultiModality 0".into())));
+    rows.push(row(
+        "nearest-neighbour retrieval",
+        picked.len(),
+        m,
+        Some("deterministic: one motion per text, MultiModality 0".into()),
+    ));
     // Model.
     let mut gen = Vec::new();
     for (k, (&i, cap)) in picked.iter().zip(&captions).enumerate() {
-        let req = Request { text_tokens: Some(c.tokens(cap)?), frames: clamp_frames(c.set.test[i].features.len()), steps: c.opts.steps, seed: c.seed(1, k), ..Default::default() };
+        let req = Request {
+            text_tokens: Some(c.tokens(cap)?),
+            frames: clamp_frames(c.set.test[i].features.len()),
+            steps: c.opts.steps,
+            seed: c.seed(1, k),
+            ..Default::default()
+        };
         gen.push(c.generate(Task::Text, &req)?);
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
@@ -326,7 +396,13 @@ fn text_generation(c: &mut Ctx) -> Result<Section> {
         let frames = clamp_frames(c.set.test[picked[t]].features.len());
         let mut g = Vec::new();
         for s in 0..c.opts.mm_gens {
-            let req = Request { text_tokens: Some(c.tokens(cap)?), frames, steps: c.opts.steps, seed: c.seed(2, t * 1000 + s), ..Default::default() };
+            let req = Request {
+                text_tokens: Some(c.tokens(cap)?),
+                frames,
+                steps: c.opts.steps,
+                seed: c.seed(2, t * 1000 + s),
+                ..Default::default()
+            };
             g.push(c.generate(Task::Text, &req)?);
         }
         let r: Vec<&[FeatureRow]> = g.iter().map(|r| r.as_slice()).collect();
@@ -347,8 +423,19 @@ fn text_generation(c: &mut Ctx) -> Result<Section> {
 }
 
 /// Control figures of generated motions against hints.
-fn control_metrics(m: &mut BTreeMap<String, f64>, motions: &[Vec<Pose>], hints: &[&[Pose]], masks: &[Vec<[bool; NUM_JOINTS]>], prefix: &str) -> Result<()> {
-    let samples: Vec<ControlSample> = motions.iter().zip(hints).zip(masks).map(|((g, h), mk)| ControlSample { generated: g, hint: h, mask: mk }).collect();
+fn control_metrics(
+    m: &mut BTreeMap<String, f64>,
+    motions: &[Vec<Pose>],
+    hints: &[&[Pose]],
+    masks: &[Vec<[bool; NUM_JOINTS]>],
+    prefix: &str,
+) -> Result<()> {
+    let samples: Vec<ControlSample> = motions
+        .iter()
+        .zip(hints)
+        .zip(masks)
+        .map(|((g, h), mk)| ControlSample { generated: g, hint: h, mask: mk })
+        .collect();
     let e = metrics::control_errors(&samples)?;
     insert(m, &format!("{prefix}error"), e.avg_error);
     if prefix.is_empty() {
@@ -384,12 +471,20 @@ fn hinted_section(
 ) -> Result<Section> {
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
     let picked = c.pick_captioned(n, &mut rng);
-    let captions: Vec<String> = picked.iter().map(|&i| { let cs = &c.set.test[i].captions; cs[rng.random_range(0..cs.len())].clone() }).collect();
+    let captions: Vec<String> = picked
+        .iter()
+        .map(|&i| {
+            let cs = &c.set.test[i].captions;
+            cs[rng.random_range(0..cs.len())].clone()
+        })
+        .collect();
     let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
     let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
     let text_emb = c.ev.embed_sentences(&sents)?;
-    let frames: Vec<usize> = picked.iter().map(|&i| clamp_frames(c.set.test[i].features.len()).min(c.set.test[i].features.len())).collect();
-    let masks: Vec<Vec<[bool; NUM_JOINTS]>> = picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| mask_of(k, f, &mut rng)).collect();
+    let frames: Vec<usize> =
+        picked.iter().map(|&i| clamp_frames(c.set.test[i].features.len()).min(c.set.test[i].features.len())).collect();
+    let masks: Vec<Vec<[bool; NUM_JOINTS]>> =
+        picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| mask_of(k, f, &mut rng)).collect();
     let hints: Vec<&[Pose]> = picked.iter().map(|&i| c.set.test[i].joints.as_slice()).collect();
     let score = |c: &Ctx, rows: &[&[FeatureRow]], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
         let emb = c.embed(rows)?;
@@ -411,7 +506,12 @@ fn hinted_section(
     rows.push(row("ground truth", gt.len(), score(c, &gt, &mut rng)?, None));
     let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
     let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
-    rows.push(row("nearest-neighbour retrieval", nn_rows.len(), score(c, &nn_rows, &mut rng)?, Some("control error over the frames the retrieved clip covers".into())));
+    rows.push(row(
+        "nearest-neighbour retrieval",
+        nn_rows.len(),
+        score(c, &nn_rows, &mut rng)?,
+        Some("control error over the frames the retrieved clip covers".into()),
+    ));
     let mut gen = Vec::new();
     let mut projected = Vec::new();
     let mut locked = Vec::new();
@@ -419,7 +519,13 @@ fn hinted_section(
         let i = picked[k];
         let joints = &c.set.test[i].joints;
         let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
-        let mut req = Request { text_tokens: Some(c.tokens(&captions[k])?), frames: frames[k], steps: c.opts.steps, seed: c.seed(section, k), ..Default::default() };
+        let mut req = Request {
+            text_tokens: Some(c.tokens(&captions[k])?),
+            frames: frames[k],
+            steps: c.opts.steps,
+            seed: c.seed(section, k),
+            ..Default::default()
+        };
         if keyframe_task {
             req.keyframes = Some((0..frames[k]).filter(|&t| masks[k][t].iter().any(|&b| b)).collect());
             req.keyframe_poses = Some(joints[..frames[k]].to_vec());
@@ -449,7 +555,12 @@ fn hinted_section(
     let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
     rows.push(row("model + hint projection", p_rows.len(), score(c, &p_rows, &mut rng)?, Some(PROJECTION_NOTE.into())));
     let l_rows: Vec<&[FeatureRow]> = locked.iter().map(|r| r.as_slice()).collect();
-    rows.push(row("model + hint projection + foot lock", l_rows.len(), score(c, &l_rows, &mut rng)?, Some(FOOT_LOCK_NOTE.into())));
+    rows.push(row(
+        "model + hint projection + foot lock",
+        l_rows.len(),
+        score(c, &l_rows, &mut rng)?,
+        Some(FOOT_LOCK_NOTE.into()),
+    ));
     let err_cols: Vec<String> = if error_name == "error" {
         ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
     } else {
@@ -466,8 +577,12 @@ fn pick_edits(c: &Ctx, n: usize, rng: &mut ChaCha8Rng) -> Vec<usize> {
     let mut idx: Vec<usize> = (0..c.set.test_pairs.len())
         .filter(|&k| {
             let p = &c.set.test_pairs[k];
-            let src_len = p.source_range.map(|r| r[1].saturating_sub(r[0])).unwrap_or(c.set.test[p.source].features.len());
-            matches!(p.kind, PairKind::ES | PairKind::EM | PairKind::ER | PairKind::EC) && !p.texts.is_empty() && (4..=MAX_FRAMES).contains(&src_len) && c.set.test[p.target].features.len() >= MIN_FRAMES
+            let src_len =
+                p.source_range.map(|r| r[1].saturating_sub(r[0])).unwrap_or(c.set.test[p.source].features.len());
+            matches!(p.kind, PairKind::ES | PairKind::EM | PairKind::ER | PairKind::EC)
+                && !p.texts.is_empty()
+                && (4..=MAX_FRAMES).contains(&src_len)
+                && c.set.test[p.target].features.len() >= MIN_FRAMES
         })
         .collect();
     idx.shuffle(rng);
@@ -490,7 +605,13 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     if picked.len() < 2 {
         return Err(EvalError::Data(format!("{} usable test edit pairs", picked.len())));
     }
-    let targets: Vec<&[FeatureRow]> = picked.iter().map(|&k| { let f = &c.set.test[c.set.test_pairs[k].target].features; &f[..f.len().min(MAX_FRAMES)] }).collect();
+    let targets: Vec<&[FeatureRow]> = picked
+        .iter()
+        .map(|&k| {
+            let f = &c.set.test[c.set.test_pairs[k].target].features;
+            &f[..f.len().min(MAX_FRAMES)]
+        })
+        .collect();
     let sources: Vec<Vec<FeatureRow>> = picked.iter().map(|&k| source_rows(c, k)).collect();
     let t_emb = c.embed(&targets)?;
     let t_ref = metrics::FidReference::new(&t_emb).ok();
@@ -499,7 +620,8 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     let trajectory = task == Task::TrajectoryEdit;
     // Trajectory edits: the target's pelvis on every frame.
     let masks: Vec<Vec<[bool; NUM_JOINTS]>> = targets.iter().map(|t| data::masks::pelvis(t.len())).collect();
-    let hints: Vec<&[Pose]> = picked.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].joints.as_slice()).collect();
+    let hints: Vec<&[Pose]> =
+        picked.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].joints.as_slice()).collect();
     let score = |rows: &[&[FeatureRow]], emb: &[Vec<f32>], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
         let mut m = BTreeMap::new();
         let to_t = metrics::edit_retrieval(emb, &t_emb, 32, rng)?;
@@ -525,10 +647,17 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     for (n, &k) in picked.iter().enumerate() {
         let p = &c.set.test_pairs[k];
         let frames = clamp_frames(targets[n].len());
-        let mut req = Request { source: Some(sources[n].clone()), frames, steps: c.opts.steps, seed: c.seed(section, n), ..Default::default() };
+        let mut req = Request {
+            source: Some(sources[n].clone()),
+            frames,
+            steps: c.opts.steps,
+            seed: c.seed(section, n),
+            ..Default::default()
+        };
         if trajectory {
             let tj = &c.set.test[p.target].joints;
-            req.hint_points = Some((0..frames.min(tj.len())).map(|t| HintPoint { frame: t, joint: 0, position: tj[t][0] }).collect());
+            req.hint_points =
+                Some((0..frames.min(tj.len())).map(|t| HintPoint { frame: t, joint: 0, position: tj[t][0] }).collect());
         } else {
             let text = p.texts[rng.random_range(0..p.texts.len())].clone();
             req.text_tokens = Some(c.tokens(&text)?);
@@ -545,13 +674,21 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
     if trajectory {
         let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
         let p_emb = c.embed(&p_rows)?;
-        rows.push(row("model + hint projection", p_rows.len(), score(&p_rows, &p_emb, &mut rng)?, Some(PROJECTION_NOTE.into())));
+        rows.push(row(
+            "model + hint projection",
+            p_rows.len(),
+            score(&p_rows, &p_emb, &mut rng)?,
+            Some(PROJECTION_NOTE.into()),
+        ));
     }
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
     for &k in &picked {
         *kinds.entry(c.set.test_pairs[k].kind.to_string()).or_default() += 1;
     }
-    let mut columns: Vec<String> = ["->target R@1", "->target R@2", "->target R@3", "->target AvgR", "->source R@1", "->source AvgR", "FID"].map(String::from).to_vec();
+    let mut columns: Vec<String> =
+        ["->target R@1", "->target R@2", "->target R@3", "->target AvgR", "->source R@1", "->source AvgR", "FID"]
+            .map(String::from)
+            .to_vec();
     if trajectory {
         columns.push("error".into());
     }
@@ -572,31 +709,47 @@ fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
 /// model's row only when the checkpoint has a style encoder.
 fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed(9, 0));
-    let mut idx: Vec<usize> = (0..c.set.test_pairs.len()).filter(|&k| c.set.test_pairs[k].kind == PairKind::TS && c.set.test_pairs[k].style.is_some()).collect();
+    let mut idx: Vec<usize> = (0..c.set.test_pairs.len())
+        .filter(|&k| c.set.test_pairs[k].kind == PairKind::TS && c.set.test_pairs[k].style.is_some())
+        .collect();
     idx.shuffle(&mut rng);
     idx.truncate(c.opts.style);
     let columns: Vec<String> = ["SRA", "CRA", "TSI", "FID"].map(String::from).to_vec();
     let mut rows = Vec::new();
     let mut style_real: Option<metrics::FidReference> = None;
     if !idx.is_empty() {
-        let want_style: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
-        let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
+        let want_style: Vec<usize> =
+            idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
+        let want_content: Vec<usize> =
+            idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
         let styles: HashSet<usize> = want_style.iter().copied().collect();
-        let real: Vec<&[FeatureRow]> = c.set.test.iter().filter(|cl| cl.single && cl.style.is_some_and(|s| styles.contains(&s))).map(|cl| cl.features.as_slice()).collect();
+        let real: Vec<&[FeatureRow]> = c
+            .set
+            .test
+            .iter()
+            .filter(|cl| cl.single && cl.style.is_some_and(|s| styles.contains(&s)))
+            .map(|cl| cl.features.as_slice())
+            .collect();
         let real_ref = metrics::FidReference::new(&c.embed(&real)?).ok();
         style_real = real_ref.clone();
         let score = |rows: &[&[FeatureRow]]| -> Result<BTreeMap<String, f64>> {
             let mut m = BTreeMap::new();
             insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(rows)?, &want_style)?);
             insert(&mut m, "CRA", metrics::accuracy(&c.ev.classify_content(rows)?, &want_content)?);
-            let tsi: Vec<f64> = rows.iter().zip(&idx).map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints)).collect::<Result<_>>()?;
+            let tsi: Vec<f64> = rows
+                .iter()
+                .zip(&idx)
+                .map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints))
+                .collect::<Result<_>>()?;
             insert(&mut m, "TSI", mean(tsi.into_iter()));
             insert(&mut m, "FID", real_ref.as_ref().and_then(|r| r.fid(&c.embed(rows).ok()?).ok()).unwrap_or(f64::NAN));
             Ok(m)
         };
-        let targets: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].features.as_slice()).collect();
+        let targets: Vec<&[FeatureRow]> =
+            idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].features.as_slice()).collect();
         rows.push(row("ground truth (target)", targets.len(), score(&targets)?, None));
-        let sources: Vec<&[FeatureRow]> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].features.as_slice()).collect();
+        let sources: Vec<&[FeatureRow]> =
+            idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].features.as_slice()).collect();
         rows.push(row("source itself", sources.len(), score(&sources)?, None));
     }
     if !has_style {
@@ -611,7 +764,14 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
             let content = &content[..content.len().min(MAX_FRAMES)];
             let style_rows = &c.set.test[p.style.unwrap_or(0)].features;
             let emb = c.gen.style_embedding(style_rows)?;
-            let req = Request { source: Some(content.to_vec()), style: Some(emb), frames: clamp_frames(content.len()), steps: c.opts.steps, seed: c.seed(9, n), ..Default::default() };
+            let req = Request {
+                source: Some(content.to_vec()),
+                style: Some(emb),
+                frames: clamp_frames(content.len()),
+                steps: c.opts.steps,
+                seed: c.seed(9, n),
+                ..Default::default()
+            };
             match c.generate(Task::StyleTransfer, &req) {
                 Ok(r) => gen.push(r),
                 Err(EvalError::Generation(e)) => {
@@ -625,12 +785,20 @@ fn style_section(c: &mut Ctx, has_style: bool) -> Result<Section> {
             Some(why) => rows.push(row("model", 0, BTreeMap::new(), Some(format!("not available: {why}")))),
             None => {
                 let g: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
-                let want_style: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0)).collect();
-                let want_content: Vec<usize> = idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
+                let want_style: Vec<usize> = idx
+                    .iter()
+                    .map(|&k| c.set.test[c.set.test_pairs[k].style.unwrap_or(0)].style.unwrap_or(0))
+                    .collect();
+                let want_content: Vec<usize> =
+                    idx.iter().map(|&k| c.set.test[c.set.test_pairs[k].source].content.unwrap_or(0)).collect();
                 let mut m = BTreeMap::new();
                 insert(&mut m, "SRA", metrics::accuracy(&c.ev.classify_style(&g)?, &want_style)?);
                 insert(&mut m, "CRA", metrics::accuracy(&c.ev.classify_content(&g)?, &want_content)?);
-                let tsi: Vec<f64> = g.iter().zip(&idx).map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints)).collect::<Result<_>>()?;
+                let tsi: Vec<f64> = g
+                    .iter()
+                    .zip(&idx)
+                    .map(|(r, &k)| metrics::tsi(&joints_of(r), &c.set.test[c.set.test_pairs[k].source].joints))
+                    .collect::<Result<_>>()?;
                 insert(&mut m, "TSI", mean(tsi.into_iter()));
                 if let Some(r) = &style_real {
                     insert(&mut m, "FID", r.fid(&c.embed(&g)?).unwrap_or(f64::NAN));
@@ -681,7 +849,9 @@ pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
             let (sk, skg) = (figure(s, method, "foot skating"), figure(s, "ground truth", "foot skating"));
             if e.is_some() || method == "model" {
                 out.push(FloorCheck {
-                    check: format!("trajectory (pelvis){suffix}: average error <= 0.05 m and foot skating <= ground truth + 0.05"),
+                    check: format!(
+                        "trajectory (pelvis){suffix}: average error <= 0.05 m and foot skating <= ground truth + 0.05"
+                    ),
                     pass: matches!((e, sk, skg), (Some(e), Some(s), Some(g)) if e <= 0.05 && s <= g + 0.05),
                     detail: format!("error {} m; foot skating {} vs ground truth {}", fmt(e), fmt(sk), fmt(skg)),
                 });
@@ -765,13 +935,29 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     }
     let pb = if opts.progress {
         let pb = indicatif::ProgressBar::new(planned_samples(opts) as u64);
-        pb.set_style(indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})").expect("template").progress_chars("=> "));
+        pb.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{prefix:>10} [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})",
+            )
+            .expect("template")
+            .progress_chars("=> "),
+        );
         pb.set_prefix("eval");
         pb
     } else {
         indicatif::ProgressBar::hidden()
     };
-    let mut c = Ctx { set, texts: inp.texts, ev: inp.evaluator, gen: inp.generator, opts, real, train_captions, sampling: BTreeMap::new(), pb };
+    let mut c = Ctx {
+        set,
+        texts: inp.texts,
+        ev: inp.evaluator,
+        gen: inp.generator,
+        opts,
+        real,
+        train_captions,
+        sampling: BTreeMap::new(),
+        pb,
+    };
     opts.check_sections()?;
     let mut sections = Vec::new();
     if opts.runs("text") {
@@ -831,10 +1017,19 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     }
     let named = |k: &str| opts.sections.iter().any(|s| s == k);
     if inp.prompts.is_none() && (named("following") || named("paths")) {
-        return Err(EvalError::Data("the following and paths sections need their prompts encoded (BenchInputs::prompts)".into()));
+        return Err(EvalError::Data(
+            "the following and paths sections need their prompts encoded (BenchInputs::prompts)".into(),
+        ));
     }
     if let Some(texts) = inp.prompts.filter(|_| opts.runs("following") || opts.runs("paths")) {
-        let f = crate::following::Following { texts, per_label: opts.following, path_seeds: opts.path_seeds, frames: 120, steps: opts.steps, seed: opts.seed };
+        let f = crate::following::Following {
+            texts,
+            per_label: opts.following,
+            path_seeds: opts.path_seeds,
+            frames: 120,
+            steps: opts.steps,
+            seed: opts.seed,
+        };
         let ev = inp.evaluator;
         let generator = inp.generator;
         let mut gen = |task: Task, req: &Request| c.generate(task, req);
@@ -843,7 +1038,9 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
             sections.extend(crate::following::style_sections(&f, set, ev, &mut gen)?);
         }
         if opts.runs("paths") {
-            let lock = |rows: &mut Vec<FeatureRow>, req: &Request| -> Result<()> { generator.lock_feet(rows, req).map(|_| ()).map_err(EvalError::from) };
+            let lock = |rows: &mut Vec<FeatureRow>, req: &Request| -> Result<()> {
+                generator.lock_feet(rows, req).map(|_| ()).map_err(EvalError::from)
+            };
             sections.push(crate::following::path_section(&f, set, generator.joint_stats.mean[0][1], &mut gen, &lock)?);
         }
     }
@@ -890,7 +1087,12 @@ pub fn markdown(r: &Report) -> String {
     let o = &r.options;
     s.push_str("# Results\n\n");
     s.push_str("Generated by `motionlab eval`; do not edit by hand. Embedding metrics live in our own evaluator's space (docs/EVAL.md): absolute values are not comparable with the paper's tables; compare rows within a table.\n\n");
-    s.push_str(&format!("- checkpoint: `{}` (step {}), weights sha256 `{}`\n", r.checkpoint, r.checkpoint_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()), r.checkpoint_sha256));
+    s.push_str(&format!(
+        "- checkpoint: `{}` (step {}), weights sha256 `{}`\n",
+        r.checkpoint,
+        r.checkpoint_step.map(|s| s.to_string()).unwrap_or_else(|| "?".into()),
+        r.checkpoint_sha256
+    ));
     s.push_str(&format!("- evaluator: `{}`, evaluator.safetensors sha256 `{}`\n", r.evaluator, r.evaluator_sha256));
     if let Some(q) = &r.evaluator_quality {
         let rp = q.r_precision.map(|r| format!("{:.3}/{:.3}/{:.3}", r[0], r[1], r[2])).unwrap_or_else(|| "n/a".into());
@@ -910,7 +1112,13 @@ pub fn markdown(r: &Report) -> String {
         s.push_str(&format!("|---|---|{}---|\n", "---|".repeat(sec.columns.len())));
         for row in &sec.rows {
             let cells: Vec<String> = sec.columns.iter().map(|k| cell(row.metrics.get(k).copied())).collect();
-            s.push_str(&format!("| {} | {} | {} | {} |\n", row.method, row.samples, cells.join(" | "), row.note.clone().unwrap_or_default()));
+            s.push_str(&format!(
+                "| {} | {} | {} | {} |\n",
+                row.method,
+                row.samples,
+                cells.join(" | "),
+                row.note.clone().unwrap_or_default()
+            ));
         }
         s.push('\n');
     }
@@ -938,7 +1146,9 @@ mod tests {
 
     #[test]
     fn floor_checks_read_the_table() {
-        let r = |method: &str, kv: &[(&str, f64)]| row(method, 32, kv.iter().map(|(k, v)| (k.to_string(), *v)).collect(), None);
+        let r = |method: &str, kv: &[(&str, f64)]| {
+            row(method, 32, kv.iter().map(|(k, v)| (k.to_string(), *v)).collect(), None)
+        };
         let text = Section {
             name: "Text generation".into(),
             task: "text".into(),
@@ -960,7 +1170,10 @@ mod tests {
             task: String::new(),
             protocol: String::new(),
             columns: vec![],
-            rows: vec![r("ground truth", &[("foot skating", 0.1)]), r("model", &[("error", 0.04), ("foot skating", 0.2)])],
+            rows: vec![
+                r("ground truth", &[("foot skating", 0.1)]),
+                r("model", &[("error", 0.04), ("foot skating", 0.2)]),
+            ],
         };
         assert!(!floor_checks(&[traj])[0].pass, "skating 0.2 > 0.1 + 0.05");
     }

@@ -28,7 +28,11 @@ pub enum EvalError {
     #[error("{what}: {message}")]
     Invalid { what: &'static str, message: String },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 impl EvalError {

@@ -12,8 +12,8 @@ use motion::features::{FeatureRow, Stats, FEATURE_DIM};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use text::HIDDEN;
 use text::table::TextTable;
+use text::HIDDEN;
 
 use crate::metrics;
 use crate::models::{motion_batch, Architecture, ConvNet, Networks, Params};
@@ -185,7 +185,11 @@ fn crop<'a, R: Rng>(rows: &'a [FeatureRow], min_crop: f32, max: usize, rng: &mut
 }
 
 fn mean_f64(v: &[f64]) -> f64 {
-    if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
 }
 
 fn bar(len: u64, label: &str, show: bool) -> indicatif::ProgressBar {
@@ -193,7 +197,11 @@ fn bar(len: u64, label: &str, show: bool) -> indicatif::ProgressBar {
         return indicatif::ProgressBar::hidden();
     }
     let pb = indicatif::ProgressBar::new(len);
-    pb.set_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})").expect("template").progress_chars("=> "));
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg} ({elapsed}, eta {eta})")
+            .expect("template")
+            .progress_chars("=> "),
+    );
     pb.set_prefix(label.to_string());
     pb
 }
@@ -201,12 +209,18 @@ fn bar(len: u64, label: &str, show: bool) -> indicatif::ProgressBar {
 /// Trains the three parts on `set.train` and returns the evaluator (without its quality).
 pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bool) -> Result<Evaluator> {
     if opts.batch < 2 || opts.max_frames < 8 {
-        return Err(EvalError::invalid("fit", format!("batch {} and max_frames {} are too small", opts.batch, opts.max_frames)));
+        return Err(EvalError::invalid(
+            "fit",
+            format!("batch {} and max_frames {} are too small", opts.batch, opts.max_frames),
+        ));
     }
     let arch = Architecture::default_for(set.styles.len(), set.contents.len(), opts.seed);
     let nets = Networks::new(&arch)?;
     let stats = set.stats.clone();
-    let mut report = FitReport { threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()), ..Default::default() };
+    let mut report = FitReport {
+        threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+        ..Default::default()
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(opts.seed ^ 0xe7a1);
     let adam = |lr| ParamsAdamW { lr, weight_decay: opts.weight_decay, ..Default::default() };
     let vars = |p: &Params| p.vars.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>();
@@ -219,7 +233,11 @@ pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bo
         .map(|c| Ok((c, c.captions.iter().map(|s| sentence_of(texts, s)).collect::<Result<Vec<_>>>()?)))
         .collect::<Result<_>>()?;
     if captioned.len() < opts.batch {
-        return Err(EvalError::Data(format!("{} captioned training clips, fewer than one batch of {}", captioned.len(), opts.batch)));
+        return Err(EvalError::Data(format!(
+            "{} captioned training clips, fewer than one batch of {}",
+            captioned.len(),
+            opts.batch
+        )));
     }
     report.train_clips = captioned.len();
     let steps_per_epoch = captioned.len() / opts.batch;
@@ -231,8 +249,17 @@ pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bo
         order.shuffle(&mut rng);
         let mut losses = Vec::new();
         for chunk in order.chunks_exact(opts.batch) {
-            let rows: Vec<&[FeatureRow]> = chunk.iter().map(|&i| crop(&captioned[i].0.features, opts.min_crop, opts.max_frames, &mut rng)).collect();
-            let sent: Vec<f32> = chunk.iter().flat_map(|&i| { let c = &captioned[i].1; c[rng.random_range(0..c.len())] }).collect();
+            let rows: Vec<&[FeatureRow]> = chunk
+                .iter()
+                .map(|&i| crop(&captioned[i].0.features, opts.min_crop, opts.max_frames, &mut rng))
+                .collect();
+            let sent: Vec<f32> = chunk
+                .iter()
+                .flat_map(|&i| {
+                    let c = &captioned[i].1;
+                    c[rng.random_range(0..c.len())]
+                })
+                .collect();
             let keys: Vec<&str> = chunk.iter().map(|&i| captioned[i].0.key.as_str()).collect();
             let m = nets.embed_motion(&motion_batch(&rows, &stats)?)?;
             let t = nets.text.forward(&Tensor::from_vec(sent, (chunk.len(), HIDDEN), &Device::Cpu)?)?;
@@ -255,7 +282,11 @@ pub fn fit(set: &EvalSet, texts: &dyn TextTable, opts: &FitOptions, progress: bo
     // --- Classifiers on the labelled clips.
     let labelled: Vec<&EvalClip> = set.train.iter().filter(|c| c.style.is_some() && c.content.is_some()).collect();
     if labelled.len() < opts.batch {
-        return Err(EvalError::Data(format!("{} labelled training clips, fewer than one batch of {}", labelled.len(), opts.batch)));
+        return Err(EvalError::Data(format!(
+            "{} labelled training clips, fewer than one batch of {}",
+            labelled.len(),
+            opts.batch
+        )));
     }
     report.labelled_clips = labelled.len();
     let t1 = Instant::now();
@@ -311,7 +342,10 @@ pub fn train_classifier(
 ) -> Result<(usize, f64)> {
     let co = &opts.classifier;
     if clips.len() < opts.batch || !(co.lr > 0.0 && co.balance.is_finite() && co.final_lr_fraction >= 0.0) {
-        return Err(EvalError::invalid("classifier", format!("{} clips for batches of {}, options {co:?}", clips.len(), opts.batch)));
+        return Err(EvalError::invalid(
+            "classifier",
+            format!("{} clips for batches of {}, options {co:?}", clips.len(), opts.batch),
+        ));
     }
     let vars = params.vars.iter().map(|(_, v)| v.clone()).collect::<Vec<_>>();
     let mut opt = AdamW::new(vars, ParamsAdamW { lr: co.lr, weight_decay: opts.weight_decay, ..Default::default() })?;
@@ -324,8 +358,13 @@ pub fn train_classifier(
         order.shuffle(rng);
         let mut losses = Vec::new();
         for k in 0..steps_per_epoch {
-            let chunk: Vec<usize> = if co.balance == 0.0 { order[k * opts.batch..(k + 1) * opts.batch].to_vec() } else { (0..opts.batch).map(|_| sampler.draw(rng)).collect() };
-            let rows: Vec<&[FeatureRow]> = chunk.iter().map(|&i| crop(&clips[i].features, opts.min_crop, opts.max_frames, rng)).collect();
+            let chunk: Vec<usize> = if co.balance == 0.0 {
+                order[k * opts.batch..(k + 1) * opts.batch].to_vec()
+            } else {
+                (0..opts.batch).map(|_| sampler.draw(rng)).collect()
+            };
+            let rows: Vec<&[FeatureRow]> =
+                chunk.iter().map(|&i| crop(&clips[i].features, opts.min_crop, opts.max_frames, rng)).collect();
             let y: Vec<u32> = chunk.iter().map(|&i| label(clips[i]) as u32).collect();
             let b = motion_batch(&rows, stats)?;
             let logits = net.forward(&b.x, &b.lens)?;
@@ -417,26 +456,37 @@ impl Evaluator {
     pub fn load(dir: &Path) -> Result<Self> {
         let c = dir.join(CONFIG_FILE);
         let text = std::fs::read_to_string(&c).map_err(|e| EvalError::io(&c, e))?;
-        let config: EvaluatorConfig = serde_json::from_str(&text).map_err(|e| EvalError::evaluator(&c, format!("not an evaluator config: {e}")))?;
+        let config: EvaluatorConfig = serde_json::from_str(&text)
+            .map_err(|e| EvalError::evaluator(&c, format!("not an evaluator config: {e}")))?;
         if config.format != FORMAT {
             return Err(EvalError::evaluator(&c, format!("format {:?}, expected {FORMAT:?}", config.format)));
         }
-        if config.mean.len() != FEATURE_DIM || config.std.len() != FEATURE_DIM || config.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        if config.mean.len() != FEATURE_DIM
+            || config.std.len() != FEATURE_DIM
+            || config.std.iter().any(|s| !(s.is_finite() && *s > 0.0))
+        {
             return Err(EvalError::evaluator(&c, "mean/std must have 263 values, std positive"));
         }
-        if config.architecture.style.out != config.styles.len() || config.architecture.content.out != config.contents.len() {
+        if config.architecture.style.out != config.styles.len()
+            || config.architecture.content.out != config.contents.len()
+        {
             return Err(EvalError::evaluator(&c, "classifier widths do not match the label vocabularies"));
         }
         let nets = Networks::new(&config.architecture)?;
         let w = dir.join(WEIGHTS_FILE);
-        let tensors: HashMap<String, Tensor> = candle_core::safetensors::load(&w, &Device::Cpu).map_err(|e| EvalError::evaluator(&w, e.to_string()))?;
+        let tensors: HashMap<String, Tensor> =
+            candle_core::safetensors::load(&w, &Device::Cpu).map_err(|e| EvalError::evaluator(&w, e.to_string()))?;
         nets.load(&tensors).map_err(|e| EvalError::evaluator(&w, e))?;
         let stats = Stats { mean: config.mean.clone(), std: config.std.clone() };
         Ok(Evaluator { config, nets, stats })
     }
 
     /// Runs `f` over batches of motions sorted by length (less padding), in input order.
-    fn batched(&self, motions: &[&[FeatureRow]], f: &dyn Fn(&crate::models::MotionBatch) -> Result<Tensor>) -> Result<Vec<Vec<f32>>> {
+    fn batched(
+        &self,
+        motions: &[&[FeatureRow]],
+        f: &dyn Fn(&crate::models::MotionBatch) -> Result<Tensor>,
+    ) -> Result<Vec<Vec<f32>>> {
         let mut order: Vec<usize> = (0..motions.len()).collect();
         order.sort_by_key(|&i| motions[i].len());
         let mut out = vec![Vec::new(); motions.len()];
@@ -461,11 +511,17 @@ impl Evaluator {
             return Ok(Vec::new());
         }
         let flat: Vec<f32> = sentences.iter().flatten().copied().collect();
-        Ok(self.nets.text.forward(&Tensor::from_vec(flat, (sentences.len(), HIDDEN), &Device::Cpu)?)?.to_vec2::<f32>()?)
+        Ok(self
+            .nets
+            .text
+            .forward(&Tensor::from_vec(flat, (sentences.len(), HIDDEN), &Device::Cpu)?)?
+            .to_vec2::<f32>()?)
     }
 
     fn argmax(rows: Vec<Vec<f32>>) -> Vec<usize> {
-        rows.iter().map(|r| r.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (i, &v)| if v > a.1 { (i, v) } else { a }).0).collect()
+        rows.iter()
+            .map(|r| r.iter().enumerate().fold((0, f32::NEG_INFINITY), |a, (i, &v)| if v > a.1 { (i, v) } else { a }).0)
+            .collect()
     }
 
     /// Predicted style labels.
@@ -486,7 +542,10 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
     let test: Vec<&EvalClip> = set.test.iter().filter(|c| c.single && !c.captions.is_empty()).collect();
     let rows: Vec<&[FeatureRow]> = test.iter().map(|c| c.features.as_slice()).collect();
     let m = ev.embed_motions(&rows)?;
-    let sents: Vec<[f32; HIDDEN]> = test.iter().map(|c| sentence_of(texts, &c.captions[rng.random_range(0..c.captions.len())])).collect::<Result<_>>()?;
+    let sents: Vec<[f32; HIDDEN]> = test
+        .iter()
+        .map(|c| sentence_of(texts, &c.captions[rng.random_range(0..c.captions.len())]))
+        .collect::<Result<_>>()?;
     let t = ev.embed_sentences(&sents)?;
     let keys: Vec<String> = test.iter().map(|c| c.key.clone()).collect();
     let (r, n) = match metrics::r_precision(&t, &m, &keys, 32, &mut rng) {
@@ -504,9 +563,16 @@ pub fn self_quality(ev: &Evaluator, set: &EvalSet, texts: &dyn TextTable, seed: 
         let k = ev.classify_content(&rows)?;
         let ys: Vec<usize> = clips.iter().map(|c| c.style.unwrap_or(0)).collect();
         let yk: Vec<usize> = clips.iter().map(|c| c.content.unwrap_or(0)).collect();
-        Ok((metrics::accuracy(&s, &ys)?, metrics::accuracy(&k, &yk)?, clips.len(), Some(balanced_accuracy(&s, &ys)?), Some(balanced_accuracy(&k, &yk)?)))
+        Ok((
+            metrics::accuracy(&s, &ys)?,
+            metrics::accuracy(&k, &yk)?,
+            clips.len(),
+            Some(balanced_accuracy(&s, &ys)?),
+            Some(balanced_accuracy(&k, &yk)?),
+        ))
     };
-    let (sa, ca, nl, sb, cb) = acc(set.test.iter().filter(|c| c.single && c.style.is_some() && c.content.is_some()).collect())?;
+    let (sa, ca, nl, sb, cb) =
+        acc(set.test.iter().filter(|c| c.single && c.style.is_some() && c.content.is_some()).collect())?;
     let (sat, cat, _, _, _) = acc(set.train.iter().filter(|c| c.style.is_some() && c.content.is_some()).collect())?;
     Ok(Quality {
         r_precision: r,
@@ -578,23 +644,54 @@ mod tests {
                     .map(|t| {
                         std::array::from_fn(|k| {
                             let noise: f32 = rng.random_range(-0.5..0.5);
-                            if k < 8 { (t as f32 * 0.25 * (label + 1) as f32 + phase + k as f32).sin() + noise } else { noise }
+                            if k < 8 {
+                                (t as f32 * 0.25 * (label + 1) as f32 + phase + k as f32).sin() + noise
+                            } else {
+                                noise
+                            }
                         })
                     })
                     .collect();
-                EvalClip { id: format!("c{i}"), joints: vec![[[0.0; 3]; motion::NUM_JOINTS]; len], features, captions: vec![], content: Some(0), style: Some(label), key: format!("k{i}"), single: true }
+                EvalClip {
+                    id: format!("c{i}"),
+                    joints: vec![[[0.0; 3]; motion::NUM_JOINTS]; len],
+                    features,
+                    captions: vec![],
+                    content: Some(0),
+                    style: Some(label),
+                    key: format!("k{i}"),
+                    single: true,
+                }
             })
             .collect();
         let refs: Vec<&EvalClip> = clips.iter().collect();
         let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
-        let cfg = ConvNetConfig { layers: vec![ConvSpec { out: 16, kernel: 5, stride: 2 }, ConvSpec { out: 16, kernel: 3, stride: 1 }], out: 3 };
+        let cfg = ConvNetConfig {
+            layers: vec![ConvSpec { out: 16, kernel: 5, stride: 2 }, ConvSpec { out: 16, kernel: 3, stride: 1 }],
+            out: 3,
+        };
         let mut p = Params::default();
         let net = ConvNet::new(&cfg, MOTION_DIM, "toy", &mut p, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
-        let opts = FitOptions { classifier_epochs: 15, batch: 8, classifier: ClassifierOptions { warmup_steps: 5, ..Default::default() }, ..Default::default() };
-        let (steps, last) = train_classifier(&net, &p, &refs, &|c| c.style.unwrap(), &stats, &opts, &mut rng, &|_, _, _| {}).unwrap();
+        let opts = FitOptions {
+            classifier_epochs: 15,
+            batch: 8,
+            classifier: ClassifierOptions { warmup_steps: 5, ..Default::default() },
+            ..Default::default()
+        };
+        let (steps, last) =
+            train_classifier(&net, &p, &refs, &|c| c.style.unwrap(), &stats, &opts, &mut rng, &|_, _, _| {}).unwrap();
         assert_eq!(steps, 15 * 6);
         let b = motion_batch(&refs.iter().map(|c| c.features.as_slice()).collect::<Vec<_>>(), &stats).unwrap();
-        let pred: Vec<usize> = net.forward(&b.x, &b.lens).unwrap().argmax(1).unwrap().to_vec1::<u32>().unwrap().into_iter().map(|v| v as usize).collect();
+        let pred: Vec<usize> = net
+            .forward(&b.x, &b.lens)
+            .unwrap()
+            .argmax(1)
+            .unwrap()
+            .to_vec1::<u32>()
+            .unwrap()
+            .into_iter()
+            .map(|v| v as usize)
+            .collect();
         let truth: Vec<usize> = refs.iter().map(|c| c.style.unwrap()).collect();
         let acc = metrics::accuracy(&pred, &truth).unwrap();
         assert!(acc >= 95.0 && last < 0.8, "train accuracy {acc} %, last-epoch loss {last}");

@@ -17,11 +17,11 @@ use std::collections::BTreeMap;
 
 use data::captions::{compose_captions, CONTENTS, STYLES};
 use data::task::Task;
+use generation::{HintPoint, Request};
 use motion::features::FeatureRow;
 use motion::{Pose, FPS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use generation::{HintPoint, Request};
 use text::table::TextTable;
 
 use crate::bench::{Row, Section};
@@ -30,51 +30,251 @@ use crate::{EvalError, Result};
 /// Held-out paraphrases, four per content in [`CONTENTS`] order: how a user might ask, in words
 /// no training caption uses.
 pub const CONTENT_PARAPHRASES: [[&str; 4]; 25] = [
-    ["someone strolls straight ahead", "a man goes for a walk", "a woman walks at a steady pace", "a figure strolls forward"],
+    [
+        "someone strolls straight ahead",
+        "a man goes for a walk",
+        "a woman walks at a steady pace",
+        "a figure strolls forward",
+    ],
     ["someone jogs straight ahead", "a man goes for a run", "a woman runs at a steady pace", "a figure runs along"],
-    ["someone sprints as fast as they can", "a man bolts forward", "a woman races ahead at top speed", "a figure sprints off"],
-    ["someone backs away step by step", "a man retreats walking backward", "a woman moves backward on foot", "a figure steps back several times"],
-    ["someone strolls off to their left", "a man heads left on foot", "a woman walks sideways to the left", "a figure walks leftward"],
-    ["someone strolls off to their right", "a man heads right on foot", "a woman walks sideways to the right", "a figure walks rightward"],
-    ["someone bends at the waist in a bow", "a man bows politely", "a woman takes a deep bow", "a figure leans forward in a respectful bow"],
-    ["someone waves farewell to a friend", "a man waves to say goodbye", "a woman waves as she says goodbye", "a figure lifts a hand to wave goodbye"],
-    ["someone points out the way with an arm", "a man gestures where to go", "a woman directs someone with her hand", "a figure shows the direction with an open hand"],
-    ["someone waves bye bye over and over", "a man waves bye bye quickly", "a woman keeps waving bye bye", "a figure waves bye bye several times"],
-    ["someone answers when their name is called", "a man reacts to a call", "a woman turns to reply to someone", "a figure acknowledges someone with a gesture"],
-    ["someone beckons a friend to come closer", "a man waves someone over to him", "a woman calls a person over with her hand", "a figure motions someone to come here"],
-    ["someone throws a jab with a fist", "a man hits forward with his fist", "a woman punches the air", "a figure delivers a punch"],
-    ["someone delivers a kick with one leg", "a man kicks forward with his foot", "a woman swings her leg up in a kick", "a figure kicks the air"],
-    ["someone cuts the air with a blade", "a man swings a sword down", "a woman attacks with a sword", "a figure slashes with a blade"],
-    ["someone dances for a long time", "a man performs a long dance routine", "a woman dances on and on", "a figure keeps dancing"],
-    ["someone dances briefly", "a man does a quick dance", "a woman performs a short dance routine", "a figure dances for a moment"],
-    ["someone walks and then turns to the left", "a man walks and veers left", "a woman walks forward and turns left", "a figure walks and makes a left turn"],
-    ["someone walks and then turns to the right", "a man walks and veers right", "a woman walks forward and turns right", "a figure walks and makes a right turn"],
-    ["someone waves both arms in the air", "a man waves with two hands", "a woman waves hello with both hands", "a figure waves both hands over the head"],
-    ["someone waves hello with their left hand", "a man waves his left hand", "a woman greets by waving her left hand", "a figure waves the left arm"],
-    ["someone waves hello with their right hand", "a man waves his right hand", "a woman greets by waving her right hand", "a figure waves the right arm"],
-    ["someone lifts both arms overhead", "a man puts both hands up", "a woman raises her arms up high", "a figure holds both hands up"],
-    ["someone lifts their left arm overhead", "a man puts his left hand up", "a woman raises her left arm up high", "a figure holds the left hand up"],
-    ["someone lifts their right arm overhead", "a man puts his right hand up", "a woman raises her right arm up high", "a figure holds the right hand up"],
+    [
+        "someone sprints as fast as they can",
+        "a man bolts forward",
+        "a woman races ahead at top speed",
+        "a figure sprints off",
+    ],
+    [
+        "someone backs away step by step",
+        "a man retreats walking backward",
+        "a woman moves backward on foot",
+        "a figure steps back several times",
+    ],
+    [
+        "someone strolls off to their left",
+        "a man heads left on foot",
+        "a woman walks sideways to the left",
+        "a figure walks leftward",
+    ],
+    [
+        "someone strolls off to their right",
+        "a man heads right on foot",
+        "a woman walks sideways to the right",
+        "a figure walks rightward",
+    ],
+    [
+        "someone bends at the waist in a bow",
+        "a man bows politely",
+        "a woman takes a deep bow",
+        "a figure leans forward in a respectful bow",
+    ],
+    [
+        "someone waves farewell to a friend",
+        "a man waves to say goodbye",
+        "a woman waves as she says goodbye",
+        "a figure lifts a hand to wave goodbye",
+    ],
+    [
+        "someone points out the way with an arm",
+        "a man gestures where to go",
+        "a woman directs someone with her hand",
+        "a figure shows the direction with an open hand",
+    ],
+    [
+        "someone waves bye bye over and over",
+        "a man waves bye bye quickly",
+        "a woman keeps waving bye bye",
+        "a figure waves bye bye several times",
+    ],
+    [
+        "someone answers when their name is called",
+        "a man reacts to a call",
+        "a woman turns to reply to someone",
+        "a figure acknowledges someone with a gesture",
+    ],
+    [
+        "someone beckons a friend to come closer",
+        "a man waves someone over to him",
+        "a woman calls a person over with her hand",
+        "a figure motions someone to come here",
+    ],
+    [
+        "someone throws a jab with a fist",
+        "a man hits forward with his fist",
+        "a woman punches the air",
+        "a figure delivers a punch",
+    ],
+    [
+        "someone delivers a kick with one leg",
+        "a man kicks forward with his foot",
+        "a woman swings her leg up in a kick",
+        "a figure kicks the air",
+    ],
+    [
+        "someone cuts the air with a blade",
+        "a man swings a sword down",
+        "a woman attacks with a sword",
+        "a figure slashes with a blade",
+    ],
+    [
+        "someone dances for a long time",
+        "a man performs a long dance routine",
+        "a woman dances on and on",
+        "a figure keeps dancing",
+    ],
+    [
+        "someone dances briefly",
+        "a man does a quick dance",
+        "a woman performs a short dance routine",
+        "a figure dances for a moment",
+    ],
+    [
+        "someone walks and then turns to the left",
+        "a man walks and veers left",
+        "a woman walks forward and turns left",
+        "a figure walks and makes a left turn",
+    ],
+    [
+        "someone walks and then turns to the right",
+        "a man walks and veers right",
+        "a woman walks forward and turns right",
+        "a figure walks and makes a right turn",
+    ],
+    [
+        "someone waves both arms in the air",
+        "a man waves with two hands",
+        "a woman waves hello with both hands",
+        "a figure waves both hands over the head",
+    ],
+    [
+        "someone waves hello with their left hand",
+        "a man waves his left hand",
+        "a woman greets by waving her left hand",
+        "a figure waves the left arm",
+    ],
+    [
+        "someone waves hello with their right hand",
+        "a man waves his right hand",
+        "a woman greets by waving her right hand",
+        "a figure waves the right arm",
+    ],
+    [
+        "someone lifts both arms overhead",
+        "a man puts both hands up",
+        "a woman raises her arms up high",
+        "a figure holds both hands up",
+    ],
+    [
+        "someone lifts their left arm overhead",
+        "a man puts his left hand up",
+        "a woman raises her left arm up high",
+        "a figure holds the left hand up",
+    ],
+    [
+        "someone lifts their right arm overhead",
+        "a man puts his right hand up",
+        "a woman raises her right arm up high",
+        "a figure holds the right hand up",
+    ],
 ];
 
 /// Held-out paraphrases of a walk in each style, four per style in [`STYLES`] order.
 pub const STYLE_PARAPHRASES: [[&str; 4]; 16] = [
-    ["someone walks in an everyday manner", "a man walks the usual way", "a woman strolls along plainly", "a figure walks casually"],
-    ["someone walks along cheerfully", "a man walks with a big smile in his step", "a woman strolls in a joyful mood", "a glad figure walks"],
-    ["someone walks along unhappily", "a man walks with his head down in sorrow", "a woman strolls in a gloomy mood", "a sorrowful figure walks"],
-    ["someone stomps along furiously", "a man walks in a rage", "a woman strolls in an irritated mood", "a furious figure walks"],
-    ["someone walks with the chest puffed out", "a man walks full of pride", "a woman strolls in a haughty manner", "a proud figure struts"],
-    ["someone walks hesitantly", "a man walks shyly with his shoulders hunched", "a woman strolls without any confidence", "a timid figure walks"],
-    ["someone walks in a macho way", "a man walks with a manly swagger", "a woman strolls in a masculine manner", "a masculine figure walks"],
-    ["someone walks in a ladylike way", "a man walks in a feminine manner", "a woman strolls gracefully", "a feminine figure walks"],
-    ["someone walks like a little kid", "a man walks in a childlike way", "a woman strolls like a young child", "a childish figure walks"],
-    ["someone walks like a very old person", "a man walks like an aged grandfather", "a woman strolls slowly with age", "an old figure walks"],
-    ["someone drags themselves along wearily", "a man walks completely worn out", "a woman strolls as if drained of energy", "a tired figure walks"],
-    ["someone walks along full of energy", "a man walks briskly and lively", "a woman strolls in a very energetic way", "an energetic figure walks"],
-    ["someone walks as if on a theatre stage", "a man walks in a showy musical manner", "a woman strolls theatrically", "a theatrical figure walks"],
-    ["someone walks with huge heavy steps", "a man walks like an enormous giant", "a woman strolls with lumbering strides", "a giant figure walks"],
-    ["someone walks like a street punk", "a man walks with a thuggish swagger", "a woman strolls like a gangster", "a thug-like figure walks"],
-    ["someone walks in a young fresh way", "a man walks youthfully", "a woman strolls with a youthful bounce", "a youthful figure walks"],
+    [
+        "someone walks in an everyday manner",
+        "a man walks the usual way",
+        "a woman strolls along plainly",
+        "a figure walks casually",
+    ],
+    [
+        "someone walks along cheerfully",
+        "a man walks with a big smile in his step",
+        "a woman strolls in a joyful mood",
+        "a glad figure walks",
+    ],
+    [
+        "someone walks along unhappily",
+        "a man walks with his head down in sorrow",
+        "a woman strolls in a gloomy mood",
+        "a sorrowful figure walks",
+    ],
+    [
+        "someone stomps along furiously",
+        "a man walks in a rage",
+        "a woman strolls in an irritated mood",
+        "a furious figure walks",
+    ],
+    [
+        "someone walks with the chest puffed out",
+        "a man walks full of pride",
+        "a woman strolls in a haughty manner",
+        "a proud figure struts",
+    ],
+    [
+        "someone walks hesitantly",
+        "a man walks shyly with his shoulders hunched",
+        "a woman strolls without any confidence",
+        "a timid figure walks",
+    ],
+    [
+        "someone walks in a macho way",
+        "a man walks with a manly swagger",
+        "a woman strolls in a masculine manner",
+        "a masculine figure walks",
+    ],
+    [
+        "someone walks in a ladylike way",
+        "a man walks in a feminine manner",
+        "a woman strolls gracefully",
+        "a feminine figure walks",
+    ],
+    [
+        "someone walks like a little kid",
+        "a man walks in a childlike way",
+        "a woman strolls like a young child",
+        "a childish figure walks",
+    ],
+    [
+        "someone walks like a very old person",
+        "a man walks like an aged grandfather",
+        "a woman strolls slowly with age",
+        "an old figure walks",
+    ],
+    [
+        "someone drags themselves along wearily",
+        "a man walks completely worn out",
+        "a woman strolls as if drained of energy",
+        "a tired figure walks",
+    ],
+    [
+        "someone walks along full of energy",
+        "a man walks briskly and lively",
+        "a woman strolls in a very energetic way",
+        "an energetic figure walks",
+    ],
+    [
+        "someone walks as if on a theatre stage",
+        "a man walks in a showy musical manner",
+        "a woman strolls theatrically",
+        "a theatrical figure walks",
+    ],
+    [
+        "someone walks with huge heavy steps",
+        "a man walks like an enormous giant",
+        "a woman strolls with lumbering strides",
+        "a giant figure walks",
+    ],
+    [
+        "someone walks like a street punk",
+        "a man walks with a thuggish swagger",
+        "a woman strolls like a gangster",
+        "a thug-like figure walks",
+    ],
+    [
+        "someone walks in a young fresh way",
+        "a man walks youthfully",
+        "a woman strolls with a youthful bounce",
+        "a youthful figure walks",
+    ],
 ];
 
 /// Every prompt these sections encode (templates and paraphrases), for the text table.
@@ -159,7 +359,8 @@ struct LabelRun {
 
 impl LabelRun {
     fn sections(&self, rng: &mut ChaCha8Rng, protocol: String) -> Vec<Section> {
-        let common = |idx: &dyn Fn(usize) -> bool| -> Vec<usize> { (0..self.labels.len()).filter(|&i| idx(i)).collect() };
+        let common =
+            |idx: &dyn Fn(usize) -> bool| -> Vec<usize> { (0..self.labels.len()).filter(|&i| idx(i)).collect() };
         let all = common(&|_| true);
         let frequent = self.takes.as_ref().map(|t| common(&|i| t[i] >= 15));
         let rare = self.takes.as_ref().map(|t| common(&|i| t[i] <= 2));
@@ -181,7 +382,11 @@ impl LabelRun {
                 put(&mut m, "≥15 takes mean %", pct(mean));
                 put(&mut m, "≥15 lo", pct(lo));
                 put(&mut m, "≥15 hi", pct(hi));
-                put(&mut m, "≥15 takes min %", pct(f.iter().filter_map(|&i| acc(&hits[i])).fold(f64::INFINITY, f64::min)));
+                put(
+                    &mut m,
+                    "≥15 takes min %",
+                    pct(f.iter().filter_map(|&i| acc(&hits[i])).fold(f64::INFINITY, f64::min)),
+                );
             }
             if let Some(r) = &rare {
                 put(&mut m, "1-2 takes mean %", pct(mean_accuracy_interval(&pick(r), 1, rng).0));
@@ -191,12 +396,29 @@ impl LabelRun {
         let n = |h: &[Vec<bool>]| h.iter().map(Vec::len).sum::<usize>();
         let mut columns: Vec<String> = ["mean %", "95% lo", "95% hi", "min %"].map(String::from).to_vec();
         if self.takes.is_some() {
-            columns.extend(["≥15 takes mean %", "≥15 lo", "≥15 hi", "≥15 takes min %", "1-2 takes mean %"].map(String::from));
+            columns.extend(
+                ["≥15 takes mean %", "≥15 lo", "≥15 hi", "≥15 takes min %", "1-2 takes mean %"].map(String::from),
+            );
         }
         let rows = vec![
-            Row { method: "ground truth (test clips)".into(), samples: n(&self.real), metrics: summary(&self.real, rng), note: Some("labels without test clips are left out of this row".into()) },
-            Row { method: "model, training templates".into(), samples: n(&self.templates), metrics: summary(&self.templates, rng), note: None },
-            Row { method: "model, held-out paraphrases".into(), samples: n(&self.paraphrases), metrics: summary(&self.paraphrases, rng), note: None },
+            Row {
+                method: "ground truth (test clips)".into(),
+                samples: n(&self.real),
+                metrics: summary(&self.real, rng),
+                note: Some("labels without test clips are left out of this row".into()),
+            },
+            Row {
+                method: "model, training templates".into(),
+                samples: n(&self.templates),
+                metrics: summary(&self.templates, rng),
+                note: None,
+            },
+            Row {
+                method: "model, held-out paraphrases".into(),
+                samples: n(&self.paraphrases),
+                metrics: summary(&self.paraphrases, rng),
+                note: None,
+            },
         ];
         let mut per = Vec::new();
         for (i, label) in self.labels.iter().enumerate() {
@@ -204,12 +426,21 @@ impl LabelRun {
             if let Some(t) = &self.takes {
                 m.insert("takes".to_string(), t[i] as f64);
             }
-            for (k, h) in [("real %", &self.real[i]), ("templates %", &self.templates[i]), ("paraphrases %", &self.paraphrases[i])] {
+            for (k, h) in [
+                ("real %", &self.real[i]),
+                ("templates %", &self.templates[i]),
+                ("paraphrases %", &self.paraphrases[i]),
+            ] {
                 if let Some(a) = acc(h) {
                     m.insert(k.to_string(), pct(a));
                 }
             }
-            per.push(Row { method: label.clone(), samples: self.templates[i].len() + self.paraphrases[i].len(), metrics: m, note: None });
+            per.push(Row {
+                method: label.clone(),
+                samples: self.templates[i].len() + self.paraphrases[i].len(),
+                metrics: m,
+                note: None,
+            });
         }
         let mut per_cols: Vec<String> = Vec::new();
         if self.takes.is_some() {
@@ -217,8 +448,20 @@ impl LabelRun {
         }
         per_cols.extend(["real %", "templates %", "paraphrases %"].map(String::from));
         vec![
-            Section { name: format!("Text following: {}", self.name), task: "text".into(), protocol: protocol.clone(), columns, rows },
-            Section { name: format!("Text following per {}", self.name), task: "text".into(), protocol, columns: per_cols, rows: per },
+            Section {
+                name: format!("Text following: {}", self.name),
+                task: "text".into(),
+                protocol: protocol.clone(),
+                columns,
+                rows,
+            },
+            Section {
+                name: format!("Text following per {}", self.name),
+                task: "text".into(),
+                protocol,
+                columns: per_cols,
+                rows: per,
+            },
         ]
     }
 }
@@ -240,8 +483,17 @@ fn label_hits(
             let mut motions = Vec::new();
             for k in 0..f.per_label {
                 let prompt = &ps[k % ps.len()];
-                let seed = f.seed.wrapping_mul(7919).wrapping_add(salt * 1_000_000 + (label * 1000 + k) as u64 + if paraphrase { 500 } else { 0 });
-                let req = Request { text_tokens: Some(f.tokens(prompt)?), frames: f.frames, steps: f.steps, seed, ..Default::default() };
+                let seed = f
+                    .seed
+                    .wrapping_mul(7919)
+                    .wrapping_add(salt * 1_000_000 + (label * 1000 + k) as u64 + if paraphrase { 500 } else { 0 });
+                let req = Request {
+                    text_tokens: Some(f.tokens(prompt)?),
+                    frames: f.frames,
+                    steps: f.steps,
+                    seed,
+                    ..Default::default()
+                };
                 motions.push(gen(Task::Text, &req)?);
             }
             let rows: Vec<&[FeatureRow]> = motions.iter().map(|m| m.as_slice()).collect();
@@ -260,7 +512,13 @@ fn real_hits(
     label_of: impl Fn(&crate::EvalClip) -> Option<usize>,
     classify: &dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>>,
 ) -> Result<Vec<Vec<bool>>> {
-    let test: Vec<(&crate::EvalClip, usize)> = set.test.iter().filter(|c| c.single).filter_map(|c| Some((c, label_of(c)?))).filter(|(_, l)| *l < labels).collect();
+    let test: Vec<(&crate::EvalClip, usize)> = set
+        .test
+        .iter()
+        .filter(|c| c.single)
+        .filter_map(|c| Some((c, label_of(c)?)))
+        .filter(|(_, l)| *l < labels)
+        .collect();
     let rows: Vec<&[FeatureRow]> = test.iter().map(|(c, _)| c.features.as_slice()).collect();
     let mut real = vec![Vec::new(); labels];
     for ((_, want), p) in test.iter().zip(classify(&rows)?) {
@@ -288,7 +546,14 @@ pub(crate) fn content_sections(
     let classify = |rows: &[&[FeatureRow]]| ev.classify_content(rows);
     let (templates, paraphrases) = label_hits(f, gen, &prompts, n, 11, &classify)?;
     let real = real_hits(set, n, |c| c.content, &classify)?;
-    let run = LabelRun { name: "content", labels: CONTENTS.iter().map(|c| c.name.to_string()).collect(), takes: Some(set.takes_by_content.clone()), real, templates, paraphrases };
+    let run = LabelRun {
+        name: "content",
+        labels: CONTENTS.iter().map(|c| c.name.to_string()).collect(),
+        takes: Some(set.takes_by_content.clone()),
+        real,
+        templates,
+        paraphrases,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(f.seed ^ 0xC0_4E47);
     Ok(run.sections(
         &mut rng,
@@ -318,7 +583,14 @@ pub(crate) fn style_sections(
     let classify = |rows: &[&[FeatureRow]]| ev.classify_style(rows);
     let (templates, paraphrases) = label_hits(f, gen, &prompts, n, 12, &classify)?;
     let real = real_hits(set, n, |c| c.style, &classify)?;
-    let run = LabelRun { name: "style", labels: STYLES.iter().map(|s| s.name.to_string()).collect(), takes: None, real, templates, paraphrases };
+    let run = LabelRun {
+        name: "style",
+        labels: STYLES.iter().map(|s| s.name.to_string()).collect(),
+        takes: None,
+        real,
+        templates,
+        paraphrases,
+    };
     let mut rng = ChaCha8Rng::seed_from_u64(f.seed ^ 0x57_7E);
     Ok(run.sections(
         &mut rng,
@@ -370,7 +642,10 @@ pub fn gait(joints: &[Pose], fps: f32) -> Gait {
         runs += (run >= 2) as usize;
     }
     let seconds = (n.max(1) as f64) / fps as f64;
-    Gait { planted_toe_speed: if speed_n == 0 { f64::NAN } else { speed_sum / speed_n as f64 }, steps_per_foot_s: runs as f64 / 2.0 / seconds }
+    Gait {
+        planted_toe_speed: if speed_n == 0 { f64::NAN } else { speed_sum / speed_n as f64 },
+        steps_per_foot_s: runs as f64 / 2.0 / seconds,
+    }
 }
 
 /// One synthetic pelvis path: floor positions (x, z) per frame, metres, in the model's canonical
@@ -386,7 +661,9 @@ pub struct SketchPath {
 /// arcs of radius 1.5 and 3 m and an S-curve at 1.2 m/s, and a line that stops halfway.
 pub fn sketch_paths(frames: usize) -> Vec<SketchPath> {
     let dt = 1.0 / FPS;
-    let along = |speed: f32, shape: &dyn Fn(f32) -> [f32; 2]| -> Vec<[f32; 2]> { (0..frames).map(|t| shape(speed * t as f32 * dt)).collect() };
+    let along = |speed: f32, shape: &dyn Fn(f32) -> [f32; 2]| -> Vec<[f32; 2]> {
+        (0..frames).map(|t| shape(speed * t as f32 * dt)).collect()
+    };
     let line = |s: f32| [0.0, s];
     let arc = |r: f32| move |s: f32| [r - r * (s / r).cos(), r * (s / r).sin()];
     let s_curve = |s: f32| [0.6 * (s * std::f32::consts::PI / 3.6).sin(), s];
@@ -412,7 +689,11 @@ fn pelvis_floor_error(joints: &[Pose], path: &[[f32; 2]], every: usize) -> f64 {
         s += (((p[0] - path[t][0]).powi(2) + (p[2] - path[t][1]).powi(2)) as f64).sqrt();
         n += 1;
     }
-    if n == 0 { f64::NAN } else { s / n as f64 }
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
 }
 
 /// Figures of a set of motions against their paths.
@@ -420,7 +701,11 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
     let mut m = BTreeMap::new();
     let mean = |v: Vec<f64>| {
         let v: Vec<f64> = v.into_iter().filter(|x| x.is_finite()).collect();
-        if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 }
+        if v.is_empty() {
+            f64::NAN
+        } else {
+            v.iter().sum::<f64>() / v.len() as f64
+        }
     };
     let put = |m: &mut BTreeMap<String, f64>, k: &str, v: f64| {
         if v.is_finite() {
@@ -428,10 +713,18 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
         }
     };
     let gaits: Vec<Gait> = motions.iter().map(|(j, _)| gait(j, FPS)).collect();
-    put(&mut m, "pelvis error", mean(motions.iter().map(|(j, p)| pelvis_floor_error(j, &paths[*p].points, every)).collect()));
+    put(
+        &mut m,
+        "pelvis error",
+        mean(motions.iter().map(|(j, p)| pelvis_floor_error(j, &paths[*p].points, every)).collect()),
+    );
     put(&mut m, "planted toe m/s", mean(gaits.iter().map(|g| g.planted_toe_speed).collect()));
     put(&mut m, "steps /foot/s", mean(gaits.iter().map(|g| g.steps_per_foot_s).collect()));
-    put(&mut m, "foot skating", mean(motions.iter().map(|(j, _)| crate::metrics::foot_skating_ratio(j, FPS)).collect()));
+    put(
+        &mut m,
+        "foot skating",
+        mean(motions.iter().map(|(j, _)| crate::metrics::foot_skating_ratio(j, FPS)).collect()),
+    );
     m
 }
 
@@ -455,13 +748,26 @@ pub(crate) fn path_section(
     let mut per_path: Vec<Vec<(Vec<Pose>, usize)>> = vec![Vec::new(); paths.len()];
     let mut walking_defaults: Vec<(Vec<Pose>, usize)> = Vec::new();
     for (p, path) in paths.iter().enumerate() {
-        let points: Vec<HintPoint> =
-            (0..f.frames).step_by(EVERY).map(|t| HintPoint { frame: t, joint: 0, position: [path.points[t][0], pelvis_height, path.points[t][1]] }).collect();
+        let points: Vec<HintPoint> = (0..f.frames)
+            .step_by(EVERY)
+            .map(|t| HintPoint { frame: t, joint: 0, position: [path.points[t][0], pelvis_height, path.points[t][1]] })
+            .collect();
         for with_text in [true, false] {
             for s in 0..f.path_seeds {
                 let seed = f.seed.wrapping_mul(104_729).wrapping_add((p * 100 + s * 2 + with_text as usize) as u64);
-                let (task, text_tokens) = if with_text { (Task::TextTrajectory, Some(f.tokens(path.text)?)) } else { (Task::Trajectory, None) };
-                let mut req = Request { text_tokens, hint_points: Some(points.clone()), frames: f.frames, steps: f.steps, seed, ..Default::default() };
+                let (task, text_tokens) = if with_text {
+                    (Task::TextTrajectory, Some(f.tokens(path.text)?))
+                } else {
+                    (Task::Trajectory, None)
+                };
+                let mut req = Request {
+                    text_tokens,
+                    hint_points: Some(points.clone()),
+                    frames: f.frames,
+                    steps: f.steps,
+                    seed,
+                    ..Default::default()
+                };
                 let rows = gen(task, &req)?;
                 alone.push((motion::features::recover_joints(&rows), p));
                 req.hint_projection = true;
@@ -484,9 +790,16 @@ pub(crate) fn path_section(
     for (p, path) in paths.iter().enumerate() {
         for s in 0..f.path_seeds {
             let seed = f.seed.wrapping_mul(104_729).wrapping_add((p * 100 + s * 2 + 1) as u64);
-            let req = Request { text_tokens: Some(f.tokens(path.text)?), frames: f.frames, steps: f.steps, seed, ..Default::default() };
+            let req = Request {
+                text_tokens: Some(f.tokens(path.text)?),
+                frames: f.frames,
+                steps: f.steps,
+                seed,
+                ..Default::default()
+            };
             let rows = gen(Task::Text, &req)?;
-            let w = motion::pathwarp::warp_onto_path(&rows, &path.points).map_err(|e| EvalError::Data(format!("path warp of {}: {e}", path.name)))?;
+            let w = motion::pathwarp::warp_onto_path(&rows, &path.points)
+                .map_err(|e| EvalError::Data(format!("path warp of {}: {e}", path.name)))?;
             glide += w.glide_frames;
             let mut rows = w.rows;
             lock(&mut rows, &req)?;
@@ -508,8 +821,18 @@ pub(crate) fn path_section(
         .collect();
     let mut real_m = path_figures(&real, &paths, EVERY);
     real_m.remove("pelvis error");
-    rows.push(Row { method: "real walks (test clips, normal style)".into(), samples: real.len(), metrics: real_m, note: Some("no path: the gait reference".into()) });
-    rows.push(Row { method: "model alone".into(), samples: alone.len(), metrics: path_figures(&alone, &paths, EVERY), note: Some("the hint only conditions the model".into()) });
+    rows.push(Row {
+        method: "real walks (test clips, normal style)".into(),
+        samples: real.len(),
+        metrics: real_m,
+        note: Some("no path: the gait reference".into()),
+    });
+    rows.push(Row {
+        method: "model alone".into(),
+        samples: alone.len(),
+        metrics: path_figures(&alone, &paths, EVERY),
+        note: Some("the hint only conditions the model".into()),
+    });
     rows.push(Row {
         method: "model + hint projection + foot lock".into(),
         samples: defaults.len(),
@@ -528,9 +851,19 @@ pub(crate) fn path_section(
         metrics: path_figures(&warped, &paths, EVERY),
         note: Some(format!("the baseline without learning: a walk (or run) from the path's text, its root carried along the path by arc length (motion::pathwarp); {glide} frames where the path outran the walk")),
     });
-    rows.push(Row { method: "root warp, walking paths".into(), samples: warped_walking.len(), metrics: path_figures(&warped_walking, &paths, EVERY), note: None });
+    rows.push(Row {
+        method: "root warp, walking paths".into(),
+        samples: warped_walking.len(),
+        metrics: path_figures(&warped_walking, &paths, EVERY),
+        note: None,
+    });
     for (p, path) in paths.iter().enumerate() {
-        rows.push(Row { method: format!("defaults: {}", path.name), samples: per_path[p].len(), metrics: path_figures(&per_path[p], &paths, EVERY), note: Some(format!("text \"{}\" and none", path.text)) });
+        rows.push(Row {
+            method: format!("defaults: {}", path.name),
+            samples: per_path[p].len(),
+            metrics: path_figures(&per_path[p], &paths, EVERY),
+            note: Some(format!("text \"{}\" and none", path.text)),
+        });
     }
     Ok(Section {
         name: "Sketched paths".into(),
@@ -609,7 +942,8 @@ mod tests {
     fn sketch_paths_have_the_asked_speed() {
         for p in sketch_paths(120) {
             assert_eq!(p.points.len(), 120);
-            let len: f32 = p.points.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum();
+            let len: f32 =
+                p.points.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum();
             let want = match p.name.as_str() {
                 "line 0.8 m/s" => 0.8 * 119.0 / FPS,
                 "line 1.4 m/s" => 1.4 * 119.0 / FPS,

@@ -53,7 +53,10 @@ pub fn symmetric_eigen(a: &[f64], n: usize) -> (Vec<f64>, Vec<f64>) {
     }
     let scale: f64 = m.iter().map(|x| x * x).sum::<f64>().sqrt().max(f64::MIN_POSITIVE);
     for _sweep in 0..100 {
-        let off: f64 = (0..n).flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j))).map(|(i, j)| m[i * n + j].powi(2)).sum();
+        let off: f64 = (0..n)
+            .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| m[i * n + j].powi(2))
+            .sum();
         if off.sqrt() <= 1e-15 * scale {
             break;
         }
@@ -219,7 +222,10 @@ impl FidReference {
     pub fn fid(&self, generated: &[Vec<f32>]) -> Result<f64> {
         let (mg, cg) = mean_cov(generated)?;
         if mg.len() != self.mu.len() {
-            return Err(EvalError::invalid("fid", format!("real embeddings have {} values, generated {}", self.mu.len(), mg.len())));
+            return Err(EvalError::invalid(
+                "fid",
+                format!("real embeddings have {} values, generated {}", self.mu.len(), mg.len()),
+            ));
         }
         Ok(self.distance(&mg, &cg, generated.len()))
     }
@@ -270,15 +276,27 @@ pub fn distinct_key_groups<R: Rng + ?Sized>(keys: &[String], size: usize, rng: &
 /// R-precision top-1/2/3: over groups of `size` (text, motion) pairs with distinct `keys`, the
 /// fraction of rows whose own motion is among the k nearest motions (Euclidean) of the text.
 /// Returns the three fractions and the number of rows scored.
-pub fn r_precision<R: Rng + ?Sized>(text: &[Vec<f32>], motion: &[Vec<f32>], keys: &[String], size: usize, rng: &mut R) -> Result<([f64; 3], usize)> {
+pub fn r_precision<R: Rng + ?Sized>(
+    text: &[Vec<f32>],
+    motion: &[Vec<f32>],
+    keys: &[String],
+    size: usize,
+    rng: &mut R,
+) -> Result<([f64; 3], usize)> {
     if text.len() != motion.len() || text.len() != keys.len() {
-        return Err(EvalError::invalid("r_precision", format!("{} texts, {} motions, {} keys", text.len(), motion.len(), keys.len())));
+        return Err(EvalError::invalid(
+            "r_precision",
+            format!("{} texts, {} motions, {} keys", text.len(), motion.len(), keys.len()),
+        ));
     }
     check_rows("texts", text)?;
     check_rows("motions", motion)?;
     let groups = distinct_key_groups(keys, size, rng);
     if groups.is_empty() {
-        return Err(EvalError::invalid("r_precision", format!("{} pairs with distinct keys do not fill a group of {size}", text.len())));
+        return Err(EvalError::invalid(
+            "r_precision",
+            format!("{} pairs with distinct keys do not fill a group of {size}", text.len()),
+        ));
     }
     let mut hits = [0usize; 3];
     let mut rows = 0;
@@ -328,7 +346,10 @@ pub fn multimodality<R: Rng + ?Sized>(per_text: &[Vec<Vec<f32>>], draws: usize, 
     let mut total = 0.0;
     for (t, g) in per_text.iter().enumerate() {
         if g.len() < 2 {
-            return Err(EvalError::invalid("multimodality", format!("text {t} has {} generations, at least 2 needed", g.len())));
+            return Err(EvalError::invalid(
+                "multimodality",
+                format!("text {t} has {} generations, at least 2 needed", g.len()),
+            ));
         }
         let k = draws.min(g.len());
         let a = sample(rng, g.len(), k).into_vec();
@@ -402,10 +423,14 @@ pub fn control_errors(samples: &[ControlSample]) -> Result<ControlErrors> {
     if samples.is_empty() {
         return Err(EvalError::invalid("control_errors", "no samples"));
     }
-    let (mut sum, mut points, mut loc20, mut loc50, mut tr20, mut tr50) = (0.0f64, 0usize, 0usize, 0usize, 0usize, 0usize);
+    let (mut sum, mut points, mut loc20, mut loc50, mut tr20, mut tr50) =
+        (0.0f64, 0usize, 0usize, 0usize, 0usize, 0usize);
     for (s_i, s) in samples.iter().enumerate() {
         if s.hint.len() < s.mask.len().min(s.generated.len()) {
-            return Err(EvalError::invalid("control_errors", format!("sample {s_i}: the hint has {} frames, the mask {}", s.hint.len(), s.mask.len())));
+            return Err(EvalError::invalid(
+                "control_errors",
+                format!("sample {s_i}: the hint has {} frames, the mask {}", s.hint.len(), s.mask.len()),
+            ));
         }
         let mut worst = 0.0f64;
         for t in 0..s.mask.len().min(s.generated.len()) {
@@ -465,10 +490,18 @@ fn cosine(a: &[f32], b: &[f32]) -> f64 {
 /// one batch of all pairs when there are fewer), cosine similarity between each generated
 /// embedding and every target of its batch, the rank of its own target (1-based, ties
 /// averaged), R@k = 100·fraction with rank ≤ k, AvgR = mean rank; averaged over batches.
-pub fn edit_retrieval<R: Rng + ?Sized>(generated: &[Vec<f32>], target: &[Vec<f32>], batch: usize, rng: &mut R) -> Result<EditRetrieval> {
+pub fn edit_retrieval<R: Rng + ?Sized>(
+    generated: &[Vec<f32>],
+    target: &[Vec<f32>],
+    batch: usize,
+    rng: &mut R,
+) -> Result<EditRetrieval> {
     let n = generated.len();
     if n != target.len() || n < 2 {
-        return Err(EvalError::invalid("edit_retrieval", format!("{n} generated and {} targets; at least 2 pairs needed", target.len())));
+        return Err(EvalError::invalid(
+            "edit_retrieval",
+            format!("{n} generated and {} targets; at least 2 pairs needed", target.len()),
+        ));
     }
     check_rows("generated", generated)?;
     check_rows("targets", target)?;
@@ -508,7 +541,12 @@ pub fn edit_retrieval<R: Rng + ?Sized>(generated: &[Vec<f32>], target: &[Vec<f32
         rank_sum += ranks / b as f64;
         batches += 1;
     }
-    Ok(EditRetrieval { r_at: r_sum.map(|r| r / batches as f64), avg_rank: rank_sum / batches as f64, batch: b, batches })
+    Ok(EditRetrieval {
+        r_at: r_sum.map(|r| r / batches as f64),
+        avg_rank: rank_sum / batches as f64,
+        batch: b,
+        batches,
+    })
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -517,7 +555,10 @@ pub fn edit_retrieval<R: Rng + ?Sized>(generated: &[Vec<f32>], target: &[Vec<f32
 /// Top-1 accuracy (%) of `predicted` against `expected` labels.
 pub fn accuracy(predicted: &[usize], expected: &[usize]) -> Result<f64> {
     if predicted.len() != expected.len() || predicted.is_empty() {
-        return Err(EvalError::invalid("accuracy", format!("{} predictions, {} labels", predicted.len(), expected.len())));
+        return Err(EvalError::invalid(
+            "accuracy",
+            format!("{} predictions, {} labels", predicted.len(), expected.len()),
+        ));
     }
     Ok(100.0 * predicted.iter().zip(expected).filter(|(a, b)| a == b).count() as f64 / predicted.len() as f64)
 }
@@ -531,7 +572,11 @@ pub fn canonical_root_xz(joints: &[Pose]) -> Vec<[f32; 2]> {
     let (c, s) = match motion::features::facing_direction(first) {
         Some(f) => {
             let n = (f[0] * f[0] + f[2] * f[2]).sqrt();
-            if n > 1e-6 { (f[2] / n, f[0] / n) } else { (1.0, 0.0) }
+            if n > 1e-6 {
+                (f[2] / n, f[0] / n)
+            } else {
+                (1.0, 0.0)
+            }
         }
         None => (1.0, 0.0),
     };
@@ -553,7 +598,8 @@ pub fn tsi(generated: &[Pose], content: &[Pose]) -> Result<f64> {
     if n == 0 {
         return Err(EvalError::invalid("tsi", "an empty motion"));
     }
-    Ok((0..n).map(|i| (((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2)) as f64).sqrt()).sum::<f64>() / n as f64)
+    Ok((0..n).map(|i| (((a[i][0] - b[i][0]).powi(2) + (a[i][1] - b[i][1]).powi(2)) as f64).sqrt()).sum::<f64>()
+        / n as f64)
 }
 
 #[cfg(test)]
@@ -576,7 +622,12 @@ mod tests {
         let n = 6;
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let b: Vec<f64> = (0..n * n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let a: Vec<f64> = (0..n * n).map(|k| { let (i, j) = (k / n, k % n); b[i * n + j] + b[j * n + i] }).collect();
+        let a: Vec<f64> = (0..n * n)
+            .map(|k| {
+                let (i, j) = (k / n, k % n);
+                b[i * n + j] + b[j * n + i]
+            })
+            .collect();
         let (e, v) = symmetric_eigen(&a, n);
         for i in 0..n {
             for j in 0..n {
@@ -736,7 +787,11 @@ mod tests {
         for row in mask.iter_mut() {
             row[0] = true;
         }
-        let c = control_errors(&[ControlSample { generated: &gen, hint: &hint, mask: &mask }, ControlSample { generated: &hint, hint: &hint, mask: &mask }]).unwrap();
+        let c = control_errors(&[
+            ControlSample { generated: &gen, hint: &hint, mask: &mask },
+            ControlSample { generated: &hint, hint: &hint, mask: &mask },
+        ])
+        .unwrap();
         assert_eq!(c.points, 20);
         assert!((c.avg_error - 0.3 / 20.0).abs() < 1e-6, "{}", c.avg_error);
         assert_eq!(c.traj_fail_20cm, 0.5);

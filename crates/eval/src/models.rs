@@ -52,13 +52,7 @@ pub struct Params {
 }
 
 impl Params {
-    fn uniform(
-        &mut self,
-        name: String,
-        shape: &[usize],
-        fan_in: usize,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Tensor> {
+    fn uniform(&mut self, name: String, shape: &[usize], fan_in: usize, rng: &mut ChaCha8Rng) -> Result<Tensor> {
         let n: usize = shape.iter().product();
         let b = 1.0 / (fan_in as f32).sqrt();
         let v: Vec<f32> = (0..n).map(|_| rng.random_range(-b..b)).collect();
@@ -70,27 +64,17 @@ impl Params {
 
     /// All tensors by name (for saving).
     pub fn tensors(&self) -> HashMap<String, Tensor> {
-        self.vars
-            .iter()
-            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
-            .collect()
+        self.vars.iter().map(|(n, v)| (n.clone(), v.as_tensor().clone())).collect()
     }
 
     /// Overwrites every parameter from `tensors` (loading), checking names and shapes.
     pub fn load(&self, tensors: &HashMap<String, Tensor>) -> std::result::Result<(), String> {
         for (n, v) in &self.vars {
-            let t = tensors
-                .get(n)
-                .ok_or_else(|| format!("tensor '{n}' is missing"))?;
+            let t = tensors.get(n).ok_or_else(|| format!("tensor '{n}' is missing"))?;
             if t.dims() != v.dims() {
-                return Err(format!(
-                    "tensor '{n}' has shape {:?}, expected {:?}",
-                    t.dims(),
-                    v.dims()
-                ));
+                return Err(format!("tensor '{n}' has shape {:?}, expected {:?}", t.dims(), v.dims()));
             }
-            v.set(&t.to_dtype(DType::F32).map_err(|e| e.to_string())?)
-                .map_err(|e| e.to_string())?;
+            v.set(&t.to_dtype(DType::F32).map_err(|e| e.to_string())?).map_err(|e| e.to_string())?;
         }
         Ok(())
     }
@@ -108,13 +92,7 @@ struct Linear {
 }
 
 impl Linear {
-    fn new(
-        p: &mut Params,
-        name: &str,
-        inp: usize,
-        out: usize,
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Self> {
+    fn new(p: &mut Params, name: &str, inp: usize, out: usize, rng: &mut ChaCha8Rng) -> Result<Self> {
         Ok(Linear {
             w: p.uniform(format!("{name}.weight"), &[out, inp], inp, rng)?,
             b: p.uniform(format!("{name}.bias"), &[out], inp, rng)?,
@@ -142,39 +120,24 @@ impl ConvNet {
         rng: &mut ChaCha8Rng,
     ) -> Result<Self> {
         if config.layers.is_empty()
-            || config
-                .layers
-                .iter()
-                .any(|l| l.out == 0 || l.kernel == 0 || l.stride == 0)
+            || config.layers.iter().any(|l| l.out == 0 || l.kernel == 0 || l.stride == 0)
             || config.out == 0
         {
-            return Err(EvalError::invalid(
-                "network",
-                format!("{config:?} is not a valid conv stack"),
-            ));
+            return Err(EvalError::invalid("network", format!("{config:?} is not a valid conv stack")));
         }
         let mut convs = Vec::new();
         let mut c = in_dim;
         for (i, spec) in config.layers.iter().enumerate() {
             let fan = c * spec.kernel;
             convs.push(Conv {
-                w: p.uniform(
-                    format!("{prefix}.conv{i}.weight"),
-                    &[spec.out, c, spec.kernel],
-                    fan,
-                    rng,
-                )?,
+                w: p.uniform(format!("{prefix}.conv{i}.weight"), &[spec.out, c, spec.kernel], fan, rng)?,
                 b: p.uniform(format!("{prefix}.conv{i}.bias"), &[spec.out], fan, rng)?,
                 spec: *spec,
             });
             c = spec.out;
         }
         let head = Linear::new(p, &format!("{prefix}.head"), c, config.out, rng)?;
-        Ok(ConvNet {
-            config: config.clone(),
-            convs,
-            head,
-        })
+        Ok(ConvNet { config: config.clone(), convs, head })
     }
 
     /// `x`: `(B, T, C_in)` with padded frames zero; `lens`: valid frames per item. Returns `(B, out)`.
@@ -231,7 +194,8 @@ impl Conv {
 
 /// `(B, T, 1)` mask: 1 on the first `lens[b]` frames (clamped to `t`).
 fn frame_mask(lens: &[usize], t: usize, dev: &Device) -> Result<Tensor> {
-    let m: Vec<f32> = lens.iter().flat_map(|&l| (0..t).map(move |i| if i < l.min(t).max(1) { 1.0 } else { 0.0 })).collect();
+    let m: Vec<f32> =
+        lens.iter().flat_map(|&l| (0..t).map(move |i| if i < l.min(t).max(1) { 1.0 } else { 0.0 })).collect();
     Ok(Tensor::from_vec(m, (lens.len(), t, 1), dev)?)
 }
 
@@ -278,30 +242,13 @@ impl Architecture {
     /// The default: a 3-layer conv encoder (259→256→256→256, kernels 5/3/3, strides 2/2/1) and
     /// two lighter classifiers with other kernels and seeds.
     pub fn default_for(n_styles: usize, n_contents: usize, seed: u64) -> Self {
-        let c = |out, kernel, stride| ConvSpec {
-            out,
-            kernel,
-            stride,
-        };
+        let c = |out, kernel, stride| ConvSpec { out, kernel, stride };
         Architecture {
-            motion: ConvNetConfig {
-                layers: vec![c(256, 5, 2), c(256, 3, 2), c(256, 3, 1)],
-                out: EMBED_DIM,
-            },
+            motion: ConvNetConfig { layers: vec![c(256, 5, 2), c(256, 3, 2), c(256, 3, 1)], out: EMBED_DIM },
             text_hidden: 512,
-            style: ConvNetConfig {
-                layers: vec![c(128, 7, 2), c(128, 5, 2), c(128, 3, 1)],
-                out: n_styles,
-            },
-            content: ConvNetConfig {
-                layers: vec![c(128, 7, 2), c(128, 5, 2), c(128, 3, 1)],
-                out: n_contents,
-            },
-            seeds: [
-                seed,
-                seed.wrapping_add(0x5157_1e00),
-                seed.wrapping_add(0xc0_7e07),
-            ],
+            style: ConvNetConfig { layers: vec![c(128, 7, 2), c(128, 5, 2), c(128, 3, 1)], out: n_styles },
+            content: ConvNetConfig { layers: vec![c(128, 7, 2), c(128, 5, 2), c(128, 3, 1)], out: n_contents },
+            seeds: [seed, seed.wrapping_add(0x5157_1e00), seed.wrapping_add(0xc0_7e07)],
         }
     }
 }
@@ -326,21 +273,11 @@ impl Networks {
         let motion = ConvNet::new(&arch.motion, MOTION_DIM, "motion", &mut pc, &mut rng)?;
         let text = TextHead::new(arch.text_hidden, &mut pc, &mut rng)?;
         let mut ps = Params::default();
-        let style = ConvNet::new(
-            &arch.style,
-            MOTION_DIM,
-            "style",
-            &mut ps,
-            &mut ChaCha8Rng::seed_from_u64(arch.seeds[1]),
-        )?;
+        let style =
+            ConvNet::new(&arch.style, MOTION_DIM, "style", &mut ps, &mut ChaCha8Rng::seed_from_u64(arch.seeds[1]))?;
         let mut pk = Params::default();
-        let content = ConvNet::new(
-            &arch.content,
-            MOTION_DIM,
-            "content",
-            &mut pk,
-            &mut ChaCha8Rng::seed_from_u64(arch.seeds[2]),
-        )?;
+        let content =
+            ConvNet::new(&arch.content, MOTION_DIM, "content", &mut pk, &mut ChaCha8Rng::seed_from_u64(arch.seeds[2]))?;
         Ok(Networks {
             arch: arch.clone(),
             motion,
@@ -413,36 +350,19 @@ mod tests {
     use super::*;
 
     fn toy(len: usize, phase: f32) -> Vec<FeatureRow> {
-        (0..len)
-            .map(|t| std::array::from_fn(|k| (t as f32 * 0.1 + k as f32 * 0.01 + phase).sin()))
-            .collect()
+        (0..len).map(|t| std::array::from_fn(|k| (t as f32 * 0.1 + k as f32 * 0.01 + phase).sin())).collect()
     }
 
     #[test]
     fn an_embedding_does_not_depend_on_its_batch_and_is_unit_length() {
         let arch = Architecture::default_for(16, 25, 1);
         let net = Networks::new(&arch).unwrap();
-        let stats = Stats {
-            mean: vec![0.0; 263],
-            std: vec![1.0; 263],
-        };
+        let stats = Stats { mean: vec![0.0; 263], std: vec![1.0; 263] };
         let a = toy(50, 0.0);
         let b = toy(120, 1.0);
-        let alone = net
-            .embed_motion(&motion_batch(&[&a], &stats).unwrap())
-            .unwrap()
-            .to_vec2::<f32>()
-            .unwrap();
-        let both = net
-            .embed_motion(&motion_batch(&[&a, &b], &stats).unwrap())
-            .unwrap()
-            .to_vec2::<f32>()
-            .unwrap();
-        let diff: f32 = alone[0]
-            .iter()
-            .zip(&both[0])
-            .map(|(x, y)| (x - y).abs())
-            .fold(0.0, f32::max);
+        let alone = net.embed_motion(&motion_batch(&[&a], &stats).unwrap()).unwrap().to_vec2::<f32>().unwrap();
+        let both = net.embed_motion(&motion_batch(&[&a, &b], &stats).unwrap()).unwrap().to_vec2::<f32>().unwrap();
+        let diff: f32 = alone[0].iter().zip(&both[0]).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max);
         assert!(diff < 1e-5, "padding changed the embedding by {diff}");
         let norm: f32 = both[1].iter().map(|v| v * v).sum::<f32>().sqrt();
         assert!((norm - 1.0).abs() < 1e-5);
@@ -480,16 +400,26 @@ mod tests {
     #[test]
     fn the_convolution_matches_its_definition() {
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        for spec in [ConvSpec { out: 4, kernel: 7, stride: 2 }, ConvSpec { out: 3, kernel: 3, stride: 1 }, ConvSpec { out: 2, kernel: 4, stride: 3 }] {
+        for spec in [
+            ConvSpec { out: 4, kernel: 7, stride: 2 },
+            ConvSpec { out: 3, kernel: 3, stride: 1 },
+            ConvSpec { out: 2, kernel: 4, stride: 3 },
+        ] {
             let c = 5;
             let mut p = Params::default();
             let w = p.uniform("w".into(), &[spec.out, c, spec.kernel], c * spec.kernel, &mut rng).unwrap();
             let b = p.uniform("b".into(), &[spec.out], c * spec.kernel, &mut rng).unwrap();
             let conv = Conv { w: w.clone(), b: b.clone(), spec };
             for t in [1usize, 2, 9, 16] {
-                let x: Vec<Vec<Vec<f32>>> = (0..2).map(|_| (0..t).map(|_| (0..c).map(|_| rng.random_range(-1.0..1.0)).collect()).collect()).collect();
+                let x: Vec<Vec<Vec<f32>>> = (0..2)
+                    .map(|_| (0..t).map(|_| (0..c).map(|_| rng.random_range(-1.0..1.0)).collect()).collect())
+                    .collect();
                 let flat: Vec<f32> = x.iter().flatten().flatten().copied().collect();
-                let got = conv.forward(&Tensor::from_vec(flat, (2, t, c), &Device::Cpu).unwrap()).unwrap().to_vec3::<f32>().unwrap();
+                let got = conv
+                    .forward(&Tensor::from_vec(flat, (2, t, c), &Device::Cpu).unwrap())
+                    .unwrap()
+                    .to_vec3::<f32>()
+                    .unwrap();
                 let want = naive_conv(&x, &w.flatten_all().unwrap().to_vec1().unwrap(), &b.to_vec1().unwrap(), spec, c);
                 assert_eq!(got.len(), want.len());
                 for (g, w) in got.iter().flatten().flatten().zip(want.iter().flatten().flatten()) {
@@ -505,7 +435,10 @@ mod tests {
     /// a step of 1e-3 keeps the ReLU kinks from spoiling the differences).
     #[test]
     fn gradients_reach_every_layer_and_match_finite_differences() {
-        let cfg = ConvNetConfig { layers: vec![ConvSpec { out: 6, kernel: 5, stride: 2 }, ConvSpec { out: 5, kernel: 3, stride: 1 }], out: 3 };
+        let cfg = ConvNetConfig {
+            layers: vec![ConvSpec { out: 6, kernel: 5, stride: 2 }, ConvSpec { out: 5, kernel: 3, stride: 1 }],
+            out: 3,
+        };
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let mut p = Params::default();
         let net = ConvNet::new(&cfg, 4, "t", &mut p, &mut rng).unwrap();
@@ -521,7 +454,13 @@ mod tests {
         let loss = |net: &ConvNet| candle_nn::loss::cross_entropy(&net.forward(&x, &lens).unwrap(), &y).unwrap();
         let grads = loss(&net).backward().unwrap();
         for (name, var) in &p.vars {
-            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("no gradient for {name}")).flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            let g = grads
+                .get(var.as_tensor())
+                .unwrap_or_else(|| panic!("no gradient for {name}"))
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap();
             let w0 = var.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
             let dims = var.dims().to_vec();
             let eps = 1e-3f32;
@@ -539,7 +478,10 @@ mod tests {
             var.set(&Tensor::from_vec(w0, dims.clone(), &Device::Cpu).unwrap()).unwrap();
             let scale = g.iter().fold(0f32, |a, v| a.max(v.abs()));
             assert!(scale > 1e-4, "{name}: gradient is zero");
-            assert!(worst < 2e-3 + 0.02 * scale, "{name}: backprop and finite differences differ by {worst} (largest gradient {scale})");
+            assert!(
+                worst < 2e-3 + 0.02 * scale,
+                "{name}: backprop and finite differences differ by {worst} (largest gradient {scale})"
+            );
         }
     }
 
@@ -547,40 +489,14 @@ mod tests {
     fn seeds_decide_the_weights_and_loading_restores_them() {
         let a = Networks::new(&Architecture::default_for(16, 25, 1)).unwrap();
         let b = Networks::new(&Architecture::default_for(16, 25, 2)).unwrap();
-        let w = |n: &Networks| {
-            n.tensors()["motion.conv0.weight"]
-                .flatten_all()
-                .unwrap()
-                .to_vec1::<f32>()
-                .unwrap()
-        };
+        let w = |n: &Networks| n.tensors()["motion.conv0.weight"].flatten_all().unwrap().to_vec1::<f32>().unwrap();
         assert_ne!(w(&a), w(&b));
         b.load(&a.tensors()).unwrap();
         assert_eq!(w(&a), w(&b));
         let mut t = a.tensors();
         t.remove("style.head.bias");
         assert!(b.load(&t).unwrap_err().contains("style.head.bias"));
-        assert_eq!(
-            conv_len(
-                10,
-                &ConvSpec {
-                    out: 1,
-                    kernel: 5,
-                    stride: 2
-                }
-            ),
-            5
-        );
-        assert_eq!(
-            conv_len(
-                1,
-                &ConvSpec {
-                    out: 1,
-                    kernel: 3,
-                    stride: 2
-                }
-            ),
-            1
-        );
+        assert_eq!(conv_len(10, &ConvSpec { out: 1, kernel: 5, stride: 2 }), 5);
+        assert_eq!(conv_len(1, &ConvSpec { out: 1, kernel: 3, stride: 2 }), 1);
     }
 }

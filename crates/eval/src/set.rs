@@ -81,7 +81,8 @@ impl EvalSet {
         let mut train = Vec::new();
         let mut test = Vec::new();
         let mut test_index: HashMap<&str, usize> = HashMap::new();
-        let mut takes: Vec<std::collections::HashSet<String>> = vec![Default::default(); p.manifest.vocab.contents.len()];
+        let mut takes: Vec<std::collections::HashSet<String>> =
+            vec![Default::default(); p.manifest.vocab.contents.len()];
         for c in p.clips() {
             let m = c.meta;
             if let Some(k) = m.labels.content_id.filter(|&k| k < takes.len() && !m.mirrored) {
@@ -113,7 +114,10 @@ impl EvalSet {
             }
         }
         let idx = |id: &str| -> Result<usize> {
-            test_index.get(id).copied().ok_or_else(|| EvalError::Data(format!("test pair refers to '{id}', which is not a test clip")))
+            test_index
+                .get(id)
+                .copied()
+                .ok_or_else(|| EvalError::Data(format!("test pair refers to '{id}', which is not a test clip")))
         };
         let mut test_pairs = Vec::new();
         for pr in p.pairs().iter().filter(|pr| pr.split == Split::Test) {
@@ -145,11 +149,20 @@ impl EvalSet {
     /// Checks shapes, labels and pair indices.
     pub fn validate(&self) -> Result<()> {
         if self.train.is_empty() || self.test.is_empty() {
-            return Err(EvalError::Data(format!("{} train and {} test clips; both splits are needed", self.train.len(), self.test.len())));
+            return Err(EvalError::Data(format!(
+                "{} train and {} test clips; both splits are needed",
+                self.train.len(),
+                self.test.len()
+            )));
         }
         for c in self.train.iter().chain(&self.test) {
             if c.features.len() != c.joints.len() || c.features.is_empty() {
-                return Err(EvalError::Data(format!("clip '{}': {} feature rows and {} poses", c.id, c.features.len(), c.joints.len())));
+                return Err(EvalError::Data(format!(
+                    "clip '{}': {} feature rows and {} poses",
+                    c.id,
+                    c.features.len(),
+                    c.joints.len()
+                )));
             }
             if c.content.is_some_and(|v| v >= self.contents.len()) || c.style.is_some_and(|v| v >= self.styles.len()) {
                 return Err(EvalError::Data(format!("clip '{}': label outside the vocabulary", c.id)));

@@ -125,11 +125,17 @@ impl Manifest {
     pub fn verify(&self, name: &str, bytes: &[u8]) -> Result<()> {
         let f = self.file(name).ok_or_else(|| GenerationError::Manifest(format!("file {name} is not listed")))?;
         if bytes.len() as u64 != f.bytes {
-            return Err(GenerationError::file(name, format!("{} bytes, the manifest says {} (damaged or replaced file)", bytes.len(), f.bytes)));
+            return Err(GenerationError::file(
+                name,
+                format!("{} bytes, the manifest says {} (damaged or replaced file)", bytes.len(), f.bytes),
+            ));
         }
         let got = sha256_hex(bytes);
         if got != f.sha256 {
-            return Err(GenerationError::file(name, format!("sha256 {got}, the manifest says {} (damaged or replaced file)", f.sha256)));
+            return Err(GenerationError::file(
+                name,
+                format!("sha256 {got}, the manifest says {} (damaged or replaced file)", f.sha256),
+            ));
         }
         Ok(())
     }
@@ -161,7 +167,8 @@ pub fn parse_stats(bytes: &[u8]) -> Result<(Stats, JointStats)> {
     if let Some(i) = std.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
         return Err(GenerationError::file(STATS_FILE, format!("std[{i}] = {} is not positive", std[i])));
     }
-    let joints = |v: Vec<f32>| -> [[f32; 3]; NUM_JOINTS] { std::array::from_fn(|j| [v[3 * j], v[3 * j + 1], v[3 * j + 2]]) };
+    let joints =
+        |v: Vec<f32>| -> [[f32; 3]; NUM_JOINTS] { std::array::from_fn(|j| [v[3 * j], v[3 * j + 1], v[3 * j + 2]]) };
     let jm = joints(take_vec(&mut t, STATS_FILE, "joint_mean", NUM_JOINTS * 3)?);
     let js = joints(take_vec(&mut t, STATS_FILE, "joint_std", NUM_JOINTS * 3)?);
     Ok((Stats { mean, std }, JointStats { mean: jm, std: js }))
@@ -182,7 +189,8 @@ pub fn parse_style_encoder(config_json: &[u8], weights: &[u8]) -> Result<mft::St
     let bad = |e: String| GenerationError::file(STYLE_ENCODER_CONFIG, e);
     let s = std::str::from_utf8(config_json).map_err(|e| bad(e.to_string()))?;
     let cfg = mft::StyleEncoderConfig::from_json(s).map_err(|e| bad(e.to_string()))?;
-    mft::StyleEncoder::from_safetensors(&cfg, weights, &Device::Cpu).map_err(|e| GenerationError::file(STYLE_ENCODER_FILE, e.to_string()))
+    mft::StyleEncoder::from_safetensors(&cfg, weights, &Device::Cpu)
+        .map_err(|e| GenerationError::file(STYLE_ENCODER_FILE, e.to_string()))
 }
 
 /// Reads [`STYLE_CENTROIDS_FILE`]: (label name, vector of `dim` values), sorted by name.
@@ -202,7 +210,10 @@ pub fn parse_style_centroids(bytes: &[u8], dim: usize) -> Result<Vec<(String, Ve
 /// normalises with its own statistics. It is the `style` input of the style tasks.
 pub fn style_embedding(enc: &mft::StyleEncoder, rows: &[FeatureRow]) -> Result<Vec<f32>> {
     if enc.config().feature_dim != FEATURE_DIM {
-        return Err(GenerationError::input("style encoder", format!("takes {} features per frame, clips have {FEATURE_DIM}", enc.config().feature_dim)));
+        return Err(GenerationError::input(
+            "style encoder",
+            format!("takes {} features per frame, clips have {FEATURE_DIM}", enc.config().feature_dim),
+        ));
     }
     let flat: Vec<f32> = rows.iter().flatten().copied().collect();
     Ok(enc.embed_rows(&flat)?)
@@ -226,8 +237,23 @@ pub struct Model {
 impl Model {
     /// A model from loaded parts (on the candle CPU device), without style encoder or excluded
     /// tasks.
-    pub fn new(config: MftConfig, model: Mft, stats: Stats, joint_stats: JointStats, instructions: HashMap<Task, Vec<f32>>) -> Model {
-        Model { config, model, stats, joint_stats, instructions, style_encoder: None, excluded_tasks: Vec::new(), device: Device::Cpu }
+    pub fn new(
+        config: MftConfig,
+        model: Mft,
+        stats: Stats,
+        joint_stats: JointStats,
+        instructions: HashMap<Task, Vec<f32>>,
+    ) -> Model {
+        Model {
+            config,
+            model,
+            stats,
+            joint_stats,
+            instructions,
+            style_encoder: None,
+            excluded_tasks: Vec::new(),
+            device: Device::Cpu,
+        }
     }
 
     /// A model from its parts: MFT weights (f32, or f16/bf16 widened to f32), and the contents
@@ -253,7 +279,9 @@ impl Model {
 
     /// The instruction vector of a task as (1, 384).
     pub fn instruction(&self, task: Task) -> Result<Tensor> {
-        let v = self.instructions.get(&task).ok_or_else(|| GenerationError::input("instruction", format!("the model has no instruction vector for task {task}")))?;
+        let v = self.instructions.get(&task).ok_or_else(|| {
+            GenerationError::input("instruction", format!("the model has no instruction vector for task {task}"))
+        })?;
         Ok(Tensor::from_vec(v.clone(), (1, TEXT_DIM), &self.device)?)
     }
 
@@ -318,11 +346,15 @@ mod native {
             return Err(bad(dir, "not a directory"));
         }
         let path = dir.join(STATE_FILE);
-        let s = std::fs::read_to_string(&path).map_err(|_| bad(dir, format!("no {STATE_FILE}: not a checkpoint written by `motionlab train`")))?;
+        let s = std::fs::read_to_string(&path)
+            .map_err(|_| bad(dir, format!("no {STATE_FILE}: not a checkpoint written by `motionlab train`")))?;
         let v: serde_json::Value = serde_json::from_str(&s).map_err(|e| bad(&path, format!("not JSON: {e}")))?;
         let format = v.get("format").and_then(|f| f.as_str()).unwrap_or("<none>");
         if format != TRAIN_FORMAT {
-            return Err(bad(&path, format!("format {format:?}, expected {TRAIN_FORMAT:?} (a checkpoint of another format)")));
+            return Err(bad(
+                &path,
+                format!("format {format:?}, expected {TRAIN_FORMAT:?} (a checkpoint of another format)"),
+            ));
         }
         serde_json::from_value(v).map_err(|e| bad(&path, format!("malformed state: {e}")))
     }

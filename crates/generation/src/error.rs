@@ -10,7 +10,11 @@ pub enum GenerationError {
     #[error("{file}: {reason}")]
     File { file: String, reason: String },
     #[error("{path}: {source}")]
-    Io { path: String, #[source] source: std::io::Error },
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
     /// A request's value is missing, not used by its task, or out of range.
     #[error("{what}: {message}")]
     Input { what: &'static str, message: String },

@@ -82,11 +82,15 @@ pub fn guidance(task: Task, scales: Option<&[f64]>) -> Result<Guidance> {
             [c] => Guidance::Generation { lambda_c: *c },
             _ => return Err(bad("guidance", format!("task {task} takes one scale (λ_C), got {}", g.len()))),
         },
-        (CfgRule::Editing { source, condition }, None) => Guidance::Editing { lambda_s: source as f64, lambda_c: condition as f64 },
+        (CfgRule::Editing { source, condition }, None) => {
+            Guidance::Editing { lambda_s: source as f64, lambda_c: condition as f64 }
+        }
         (CfgRule::Editing { .. }, Some(g)) => match g {
             [s] => Guidance::Editing { lambda_s: *s, lambda_c: *s },
             [s, c] => Guidance::Editing { lambda_s: *s, lambda_c: *c },
-            _ => return Err(bad("guidance", format!("task {task} takes λ_S,λ_C (one or two scales), got {}", g.len()))),
+            _ => {
+                return Err(bad("guidance", format!("task {task} takes λ_S,λ_C (one or two scales), got {}", g.len())))
+            }
         },
     })
 }
@@ -96,7 +100,8 @@ impl Generation {
     pub fn new(m: &Model, task: Task, req: &Request) -> Result<Generation> {
         if let Some(path) = req.warp_path(task)? {
             // A motion from the text alone, whose root finish_rows carries along the path.
-            let text_tokens = if task == Task::TextTrajectory { req.text_tokens.clone() } else { req.path_text_tokens.clone() };
+            let text_tokens =
+                if task == Task::TextTrajectory { req.text_tokens.clone() } else { req.path_text_tokens.clone() };
             let from_text = Request {
                 text_tokens,
                 hint_points: None,
@@ -116,7 +121,10 @@ impl Generation {
         let st = task.streams();
         let frames = req.frames;
         if !(MIN_FRAMES..=MAX_FRAMES).contains(&frames) {
-            return Err(bad("frames", format!("{frames} frames is out of range: {MIN_FRAMES} to {MAX_FRAMES} (2 to 9.8 s at 20 fps)")));
+            return Err(bad(
+                "frames",
+                format!("{frames} frames is out of range: {MIN_FRAMES} to {MAX_FRAMES} (2 to 9.8 s at 20 fps)"),
+            ));
         }
         if req.steps == 0 || req.steps > 1000 {
             return Err(bad("steps", format!("{} Euler steps; 1 to 1000 allowed", req.steps)));
@@ -157,7 +165,10 @@ impl Generation {
             (Some(rows), true) => {
                 let ts = rows.len();
                 if !(4..=MAX_FRAMES).contains(&ts) {
-                    return Err(bad("source", format!("the source has {ts} frames; 4 to {MAX_FRAMES} allowed (trim it first)")));
+                    return Err(bad(
+                        "source",
+                        format!("the source has {ts} frames; 4 to {MAX_FRAMES} allowed (trim it first)"),
+                    ));
                 }
                 let mut data = m.normalise(rows);
                 let mut mask = vec![1f32; ts];
@@ -177,7 +188,14 @@ impl Generation {
         let text = match &req.text_tokens {
             Some((tok, l)) => {
                 if *l == 0 || *l > m.config.max_text_tokens || tok.len() != l * TEXT_DIM {
-                    return Err(bad("text", format!("{} token values for {l} tokens (1 to {} tokens of {TEXT_DIM})", tok.len(), m.config.max_text_tokens)));
+                    return Err(bad(
+                        "text",
+                        format!(
+                            "{} token values for {l} tokens (1 to {} tokens of {TEXT_DIM})",
+                            tok.len(),
+                            m.config.max_text_tokens
+                        ),
+                    ));
                 }
                 Some((Tensor::from_vec(tok.clone(), (1, *l, TEXT_DIM), dev)?, Tensor::ones((1, *l), DType::F32, dev)?))
             }
@@ -189,7 +207,16 @@ impl Generation {
             }
             for p in points {
                 if p.frame >= frames || p.joint >= NUM_JOINTS {
-                    return Err(bad("hint", format!("joint {} on frame {} is outside the clip (frames 0..{}, joints 0..{})", p.joint, p.frame, frames - 1, NUM_JOINTS - 1)));
+                    return Err(bad(
+                        "hint",
+                        format!(
+                            "joint {} on frame {} is outside the clip (frames 0..{}, joints 0..{})",
+                            p.joint,
+                            p.frame,
+                            frames - 1,
+                            NUM_JOINTS - 1
+                        ),
+                    ));
                 }
                 if p.position.iter().any(|v| !v.is_finite()) {
                     return Err(bad("hint", format!("position {:?} is not finite", p.position)));
@@ -203,7 +230,13 @@ impl Generation {
             }
             for &k in keys {
                 if k >= frames || k >= src.len() {
-                    return Err(bad("keyframes", format!("keyframe {k} is outside the target ({frames} frames) or the source motion ({} frames)", src.len())));
+                    return Err(bad(
+                        "keyframes",
+                        format!(
+                            "keyframe {k} is outside the target ({frames} frames) or the source motion ({} frames)",
+                            src.len()
+                        ),
+                    ));
                 }
             }
         }
@@ -231,7 +264,14 @@ impl Generation {
         let style = match &req.style {
             Some(e) => {
                 if e.len() != m.config.style_dim || e.iter().any(|v| !v.is_finite()) {
-                    return Err(bad("style", format!("the style embedding has {} values, the model takes {} finite ones", e.len(), m.config.style_dim)));
+                    return Err(bad(
+                        "style",
+                        format!(
+                            "the style embedding has {} values, the model takes {} finite ones",
+                            e.len(),
+                            m.config.style_dim
+                        ),
+                    ));
                 }
                 Some((Tensor::from_vec(e.clone(), (1, e.len()), dev)?, Tensor::ones(1, DType::F32, dev)?))
             }
@@ -306,7 +346,8 @@ impl Generation {
         // x̂₀ (1, T, 263) normalised → raw rows → projected → normalised again.
         let mut project = |x0: &Tensor, _sigma: f64| -> mft::Result<Tensor> {
             let mut rows = m.denormalise(&x0.flatten_all()?.to_vec1::<f32>()?);
-            project_rows(&mut rows, targets, placement.as_ref()).map_err(|e| mft::MftError::Input { what: "hint projection", message: e.to_string() })?;
+            project_rows(&mut rows, targets, placement.as_ref())
+                .map_err(|e| mft::MftError::Input { what: "hint projection", message: e.to_string() })?;
             Ok(Tensor::from_vec(m.normalise(&rows), x0.dims(), x0.device())?)
         };
         self.sampler.advance_with(pass_velocities, Some(&mut project))?;
@@ -372,7 +413,8 @@ impl Generation {
             }
         }
         if let Some(keep) = &self.foot_lock {
-            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))?;
+            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default())
+                .map_err(|e| bad("foot lock", e.to_string()))?;
         }
         Ok(Finished { rows, warped, glide_frames })
     }
@@ -416,12 +458,22 @@ fn project_rows(rows: &mut [FeatureRow], targets: &[JointTarget], placement: Opt
 impl Model {
     /// Generates one motion: denormalised feature rows `(frames, 263)`. `on_step(done, total)`
     /// is called after every step; returning false cancels.
-    pub fn generate(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Vec<FeatureRow>> {
+    pub fn generate(
+        &self,
+        task: Task,
+        req: &Request,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> Result<Vec<FeatureRow>> {
         Ok(self.generate_detail(task, req, on_step)?.rows)
     }
 
     /// [`Model::generate`] with how the path was followed.
-    pub fn generate_detail(&self, task: Task, req: &Request, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<Finished> {
+    pub fn generate_detail(
+        &self,
+        task: Task,
+        req: &Request,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> Result<Finished> {
         let mut g = Generation::new(self, task, req)?;
         while !g.step(self)? {
             let (done, steps) = g.progress();
@@ -437,6 +489,7 @@ impl Model {
     /// Foot locking of generated rows with the default settings, leaving the legs `req`'s hint
     /// constrains alone (what [`Request::foot_lock`] applies after sampling).
     pub fn lock_feet(&self, rows: &mut [FeatureRow], req: &Request) -> Result<motion::footlock::FootLockReport> {
-        motion::footlock::lock_feet(rows, &req.joint_targets(), &motion::footlock::FootLock::default()).map_err(|e| bad("foot lock", e.to_string()))
+        motion::footlock::lock_feet(rows, &req.joint_targets(), &motion::footlock::FootLock::default())
+            .map_err(|e| bad("foot lock", e.to_string()))
     }
 }

@@ -19,7 +19,9 @@ pub mod request;
 pub use bundle::{Manifest, ManifestFile, Model};
 pub use error::{GenerationError, Result};
 pub use frame::TrackFrame;
-pub use generation::Generation;
 pub use generation::Finished;
-pub use request::{parse_guidance, parse_hint_json, parse_keyframes, HintPoint, PathMode, Placement, Request, MAX_FRAMES, MIN_FRAMES,
-    PATH_WALK_TEXT};
+pub use generation::Generation;
+pub use request::{
+    parse_guidance, parse_hint_json, parse_keyframes, HintPoint, PathMode, Placement, Request, MAX_FRAMES, MIN_FRAMES,
+    PATH_WALK_TEXT,
+};

@@ -143,20 +143,37 @@ impl Request {
         // the motion to the model, which a warp would freeze.
         let (first, last) = points.iter().fold((usize::MAX, 0), |(a, b), p| (a.min(p.frame), b.max(p.frame)));
         let whole_clip = first <= PATH_SPAN_SLACK && last + PATH_SPAN_SLACK + 1 >= self.frames;
-        let text = if task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
+        let text =
+            if task == Task::TextTrajectory { self.text_tokens.is_some() } else { self.path_text_tokens.is_some() };
         match self.path_mode {
             PathMode::Model => return Ok(None),
-            PathMode::Auto if !(path_task && pelvis_only && whole_clip && text && self.hint_projection && self.placement.is_none()) => {
+            PathMode::Auto
+                if !(path_task
+                    && pelvis_only
+                    && whole_clip
+                    && text
+                    && self.hint_projection
+                    && self.placement.is_none()) =>
+            {
                 return Ok(None)
             }
-            PathMode::Warp if !path_task => return bad(format!("a path is warped for the trajectory tasks, not {task}")),
-            PathMode::Warp if !pelvis_only => return bad("warping follows a pelvis path; this hint controls other joints (use the model)".into()),
+            PathMode::Warp if !path_task => {
+                return bad(format!("a path is warped for the trajectory tasks, not {task}"))
+            }
+            PathMode::Warp if !pelvis_only => {
+                return bad("warping follows a pelvis path; this hint controls other joints (use the model)".into())
+            }
             PathMode::Warp if !text => return bad("warping needs a text to walk the path with".into()),
-            PathMode::Warp if self.placement.is_some() => return bad("a path edit keeps its source motion; it is not warped".into()),
+            PathMode::Warp if self.placement.is_some() => {
+                return bad("a path edit keeps its source motion; it is not warped".into())
+            }
             _ => {}
         }
         if let Some(p) = points.iter().find(|p| p.frame >= self.frames || p.position.iter().any(|v| !v.is_finite())) {
-            return bad(format!("the path point on frame {} at {:?} is outside the clip (frames 0..{}) or not finite", p.frame, p.position, self.frames));
+            return bad(format!(
+                "the path point on frame {} at {:?} is outside the clip (frames 0..{}) or not finite",
+                p.frame, p.position, self.frames
+            ));
         }
         // The representation starts the root at the origin (as hint projection, which can only
         // set a frame-0 pelvis target's height): the path leaves from there.
@@ -216,7 +233,13 @@ pub fn parse_hint_json(text: &str, frames: usize) -> Result<Vec<HintPoint>> {
             serde_json::Value::String(s) => JOINT_NAMES.iter().position(|n| n.eq_ignore_ascii_case(s)),
             _ => None,
         }
-        .ok_or_else(|| bad(format!("point {i}: joint {} is not an index 0..21 or a joint name ({})", p.joint, JOINT_NAMES.join(", "))))?;
+        .ok_or_else(|| {
+            bad(format!(
+                "point {i}: joint {} is not an index 0..21 or a joint name ({})",
+                p.joint,
+                JOINT_NAMES.join(", ")
+            ))
+        })?;
         if p.frame >= frames {
             return Err(bad(format!("point {i}: frame {} is outside the clip (frames 0..{})", p.frame, frames - 1)));
         }
@@ -232,7 +255,10 @@ pub fn parse_hint_json(text: &str, frames: usize) -> Result<Vec<HintPoint>> {
 pub fn parse_keyframes(s: &str) -> Result<Vec<usize>> {
     let mut out = Vec::new();
     for part in s.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-        out.push(part.parse::<usize>().map_err(|_| GenerationError::input("keyframes", format!("{part:?} is not a frame number")))?);
+        out.push(
+            part.parse::<usize>()
+                .map_err(|_| GenerationError::input("keyframes", format!("{part:?} is not a frame number")))?,
+        );
     }
     if out.is_empty() {
         return Err(GenerationError::input("keyframes", "no frames given"));
@@ -246,7 +272,9 @@ pub fn parse_keyframes(s: &str) -> Result<Vec<usize>> {
 pub fn parse_guidance(s: &str) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
         .split(',')
-        .map(|p| p.trim().parse::<f64>().map_err(|_| GenerationError::input("guidance", format!("{p:?} is not a number"))))
+        .map(|p| {
+            p.trim().parse::<f64>().map_err(|_| GenerationError::input("guidance", format!("{p:?} is not a number")))
+        })
         .collect::<Result<_>>()?;
     if v.is_empty() || v.len() > 2 || v.iter().any(|x| !x.is_finite() || x.abs() > 100.0) {
         return Err(GenerationError::input("guidance", format!("{s:?}: give one or two finite scales")));

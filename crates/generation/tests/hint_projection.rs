@@ -3,8 +3,8 @@
 //! projection; keyframes too. Without projection the same request still samples.
 
 use data::task::Task;
-use motion::features::recover_joints;
 use generation::{HintPoint, Model, Request};
+use motion::features::recover_joints;
 
 fn default_model() -> Model {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default");
@@ -16,7 +16,8 @@ fn pelvis_error(rows: &[motion::features::FeatureRow], points: &[HintPoint]) -> 
     let mut worst = 0f32;
     for p in points {
         let q = joints[p.frame][p.joint];
-        let d = ((q[0] - p.position[0]).powi(2) + (q[1] - p.position[1]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt();
+        let d =
+            ((q[0] - p.position[0]).powi(2) + (q[1] - p.position[1]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt();
         worst = worst.max(d);
     }
     worst
@@ -26,7 +27,8 @@ fn pelvis_error(rows: &[motion::features::FeatureRow], points: &[HintPoint]) -> 
 fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
     let g = default_model();
     let frames = 60;
-    let points: Vec<HintPoint> = (0..frames).map(|f| HintPoint { frame: f, joint: 0, position: [f as f32 * 0.025, 0.93, 0.0] }).collect();
+    let points: Vec<HintPoint> =
+        (0..frames).map(|f| HintPoint { frame: f, joint: 0, position: [f as f32 * 0.025, 0.93, 0.0] }).collect();
     let mut req = Request { hint_points: Some(points.clone()), frames, steps: 8, seed: 3, ..Default::default() };
     let plain = g.generate(Task::Trajectory, &req, &mut |_, _| true).unwrap();
     req.hint_projection = true;
@@ -46,7 +48,16 @@ fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
     }
     poses[0] = src[0]; // frame 0 stays at the origin (the representation pins it)
     let keys = vec![0, 30, 59];
-    let req = Request { keyframes: Some(keys.clone()), keyframe_poses: Some(poses.clone()), source: Some(plain.clone()), frames, steps: 8, seed: 4, hint_projection: true, ..Default::default() };
+    let req = Request {
+        keyframes: Some(keys.clone()),
+        keyframe_poses: Some(poses.clone()),
+        source: Some(plain.clone()),
+        frames,
+        steps: 8,
+        seed: 4,
+        hint_projection: true,
+        ..Default::default()
+    };
     let out = g.generate(Task::Inbetween, &req, &mut |_, _| true).unwrap();
     let joints = recover_joints(&out);
     for &k in &keys {
@@ -71,8 +82,10 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
         let a = f as f32 * 0.04 / 3.0;
         [3.0 * a.sin(), 0.93, 3.0 * (1.0 - a.cos())]
     };
-    let points: Vec<HintPoint> = (0..frames).step_by(4).map(|f| HintPoint { frame: f, joint: 0, position: at(f) }).collect();
-    let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).expect("the text encoder (motionlab text-encoder)");
+    let points: Vec<HintPoint> =
+        (0..frames).step_by(4).map(|f| HintPoint { frame: f, joint: 0, position: at(f) }).collect();
+    let enc =
+        text::TextEncoder::load_f16(&text::weights::default_dir()).expect("the text encoder (motionlab text-encoder)");
     let e = enc.encode("a person walks forward").unwrap();
     let tokens = (e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap(), e.ids.len());
     let req = Request {
@@ -102,21 +115,37 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     assert!(!g.generate_detail(Task::TextTrajectory, &off, &mut |_, _| true).unwrap().warped);
     let no_text = Request { text_tokens: None, ..req.clone() };
     assert!(!g.generate_detail(Task::Trajectory, &no_text, &mut |_, _| true).unwrap().warped);
-    let window = Request { hint_points: Some(points.iter().copied().filter(|p| (20..50).contains(&p.frame)).collect()), ..req.clone() };
-    assert!(!g.generate_detail(Task::TextTrajectory, &window, &mut |_, _| true).unwrap().warped, "a path over a window is the model's");
+    let window = Request {
+        hint_points: Some(points.iter().copied().filter(|p| (20..50).contains(&p.frame)).collect()),
+        ..req.clone()
+    };
+    assert!(
+        !g.generate_detail(Task::TextTrajectory, &window, &mut |_, _| true).unwrap().warped,
+        "a path over a window is the model's"
+    );
     let walk_text = Request { text_tokens: None, path_text_tokens: Some(tokens), ..req.clone() };
-    assert!(g.generate_detail(Task::Trajectory, &walk_text, &mut |_, _| true).unwrap().warped, "the walk caption stands in for the text");
+    assert!(
+        g.generate_detail(Task::Trajectory, &walk_text, &mut |_, _| true).unwrap().warped,
+        "the walk caption stands in for the text"
+    );
     // A text whose motion stays in place: auto moves its root onto the path instead (it glides,
     // and says so), still meeting the points.
     let e = enc.encode("a person waves with the right hand").unwrap();
-    let wave = Request { text_tokens: Some((e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap(), e.ids.len())), ..req.clone() };
+    let wave = Request {
+        text_tokens: Some((e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap(), e.ids.len())),
+        ..req.clone()
+    };
     let w = g.generate_detail(Task::TextTrajectory, &wave, &mut |_, _| true).unwrap();
     let joints = recover_joints(&w.rows);
     for p in &points {
         let q = joints[p.frame][0];
         assert!(((q[0] - p.position[0]).powi(2) + (q[2] - p.position[2]).powi(2)).sqrt() < 0.02, "frame {}", p.frame);
     }
-    assert!(w.warped || w.glide_frames == frames, "either warped, or moved onto the path and every frame reported gliding ({})", w.glide_frames);
+    assert!(
+        w.warped || w.glide_frames == frames,
+        "either warped, or moved onto the path and every frame reported gliding ({})",
+        w.glide_frames
+    );
     // `warp` on a hint that controls a wrist, or on a task without a path: typed errors.
     let mut wrist = req.clone();
     wrist.path_mode = PathMode::Warp;

@@ -141,7 +141,9 @@ impl Gpu {
             // Browsers hide the adapter's description unless asked for developer features.
             name: match (info.name.is_empty(), info.backend, info.device_type) {
                 (false, ..) => info.name.clone(),
-                (true, wgpu::Backend::BrowserWebGpu, wgpu::DeviceType::Cpu) => "WebGPU adapter (software fallback)".into(),
+                (true, wgpu::Backend::BrowserWebGpu, wgpu::DeviceType::Cpu) => {
+                    "WebGPU adapter (software fallback)".into()
+                }
                 (true, wgpu::Backend::BrowserWebGpu, _) => "WebGPU adapter".into(),
                 (true, b, _) => format!("{b:?} adapter"),
             },
@@ -154,13 +156,29 @@ impl Gpu {
             return Err(GpuError::MissingFeature { adapter: name, feature: "compute shaders".into() });
         }
         let al = adapter.limits();
-        check_limit(&name, "max_storage_buffers_per_shader_stage", NEEDED_STORAGE_BUFFERS as u64, al.max_storage_buffers_per_shader_stage as u64)?;
-        check_limit(&name, "max_compute_workgroup_storage_size", NEEDED_WORKGROUP_STORAGE as u64, al.max_compute_workgroup_storage_size as u64)?;
-        check_limit(&name, "max_compute_invocations_per_workgroup", NEEDED_INVOCATIONS as u64, al.max_compute_invocations_per_workgroup as u64)?;
+        check_limit(
+            &name,
+            "max_storage_buffers_per_shader_stage",
+            NEEDED_STORAGE_BUFFERS as u64,
+            al.max_storage_buffers_per_shader_stage as u64,
+        )?;
+        check_limit(
+            &name,
+            "max_compute_workgroup_storage_size",
+            NEEDED_WORKGROUP_STORAGE as u64,
+            al.max_compute_workgroup_storage_size as u64,
+        )?;
+        check_limit(
+            &name,
+            "max_compute_invocations_per_workgroup",
+            NEEDED_INVOCATIONS as u64,
+            al.max_compute_invocations_per_workgroup as u64,
+        )?;
         check_limit(&name, "max_compute_workgroup_size_x", 256, al.max_compute_workgroup_size_x as u64)?;
         check_limit(&name, "max_compute_workgroup_size_y", 16, al.max_compute_workgroup_size_y as u64)?;
         let mut limits = wgpu::Limits::downlevel_defaults();
-        limits.max_storage_buffers_per_shader_stage = NEEDED_STORAGE_BUFFERS.max(8).min(al.max_storage_buffers_per_shader_stage);
+        limits.max_storage_buffers_per_shader_stage =
+            NEEDED_STORAGE_BUFFERS.max(8).min(al.max_storage_buffers_per_shader_stage);
         limits.max_compute_workgroup_storage_size = al.max_compute_workgroup_storage_size.min(32768);
         limits.max_compute_invocations_per_workgroup = NEEDED_INVOCATIONS;
         limits.max_compute_workgroup_size_x = 256;
@@ -257,7 +275,10 @@ impl Gpu {
     /// Overwrites a tensor's contents (`data.len()` must equal its length).
     pub fn write(&self, t: &GpuTensor, data: &[f32]) -> Result<()> {
         if data.len() != t.len {
-            return Err(GpuError::Shape { op: "write", message: format!("{} values into a tensor of {}", data.len(), t.len) });
+            return Err(GpuError::Shape {
+                op: "write",
+                message: format!("{} values into a tensor of {}", data.len(), t.len),
+            });
         }
         if !data.is_empty() {
             self.queue.write_buffer(&t.buffer, 0, bytemuck::cast_slice(data));

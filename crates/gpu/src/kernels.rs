@@ -190,7 +190,15 @@ pub struct MatmulArgs<'a> {
 
 impl<'a> MatmulArgs<'a> {
     /// Plain `C = A Wᵀ + b` on contiguous (m, k) and (m, n) buffers.
-    pub fn linear(a: &'a GpuTensor, w: &'a GpuTensor, bias: Option<&'a GpuTensor>, c: &'a GpuTensor, m: usize, n: usize, k: usize) -> Self {
+    pub fn linear(
+        a: &'a GpuTensor,
+        w: &'a GpuTensor,
+        bias: Option<&'a GpuTensor>,
+        c: &'a GpuTensor,
+        m: usize,
+        n: usize,
+        k: usize,
+    ) -> Self {
         MatmulArgs {
             a,
             w,
@@ -259,7 +267,10 @@ impl Gpu {
     pub fn matmul(&self, x: &MatmulArgs<'_>) -> Result<Dispatch> {
         const OP: &str = "matmul";
         if x.lda < x.k || x.ldc < x.c_col_off + x.n {
-            return Err(shape(OP, format!("lda {} < k {} or ldc {} < col_off {} + n {}", x.lda, x.k, x.ldc, x.c_col_off, x.n)));
+            return Err(shape(
+                OP,
+                format!("lda {} < k {} or ldc {} < col_off {} + n {}", x.lda, x.k, x.ldc, x.c_col_off, x.n),
+            ));
         }
         if x.m > 0 {
             let last_a = (0..x.m).map(|r| x.a_rows.apply(r)).max().unwrap();
@@ -277,10 +288,22 @@ impl Gpu {
             Activation::Silu => 2,
         };
         let params = [
-            u(x.m)?, u(x.n)?, u(x.k)?, act,
-            x.bias.is_some() as u32, x.accumulate as u32, u(x.lda)?, u(x.ldc)?,
-            x.a_rows.group, x.a_rows.stride, x.a_rows.off, u(x.c_col_off)?,
-            x.c_rows.group, x.c_rows.stride, x.c_rows.off, 0,
+            u(x.m)?,
+            u(x.n)?,
+            u(x.k)?,
+            act,
+            x.bias.is_some() as u32,
+            x.accumulate as u32,
+            u(x.lda)?,
+            u(x.ldc)?,
+            x.a_rows.group,
+            x.a_rows.stride,
+            x.a_rows.off,
+            u(x.c_col_off)?,
+            x.c_rows.group,
+            x.c_rows.stride,
+            x.c_rows.off,
+            0,
         ];
         let bias = x.bias.unwrap_or(x.w);
         let groups = if x.m == 0 || x.n == 0 { [0, 0, 0] } else { [u(x.n.div_ceil(64))?, u(x.m.div_ceil(64))?, 1] };
@@ -290,7 +313,19 @@ impl Gpu {
     /// `y = LN(x)(1 + scale[b]) + shift[b]` over rows of `cols`, `b = row / tokens`; shift and
     /// scale are columns `shift_off..+cols`, `scale_off..+cols` of `modulation` rows of `mod_stride`.
     #[allow(clippy::too_many_arguments)]
-    pub fn layer_norm_mod(&self, x: &GpuTensor, modulation: &GpuTensor, y: &GpuTensor, rows: usize, cols: usize, tokens: usize, mod_stride: usize, shift_off: usize, scale_off: usize, eps: f32) -> Result<Dispatch> {
+    pub fn layer_norm_mod(
+        &self,
+        x: &GpuTensor,
+        modulation: &GpuTensor,
+        y: &GpuTensor,
+        rows: usize,
+        cols: usize,
+        tokens: usize,
+        mod_stride: usize,
+        shift_off: usize,
+        scale_off: usize,
+        eps: f32,
+    ) -> Result<Dispatch> {
         const OP: &str = "layer_norm_mod";
         need(OP, "x", x, rows * cols)?;
         need(OP, "y", y, rows * cols)?;
@@ -302,14 +337,25 @@ impl Gpu {
             need(OP, "modulation", modulation, (batches - 1) * mod_stride + shift_off.max(scale_off) + cols)?;
         }
         let g = grid(rows);
-        let params = [u(rows)?, u(cols)?, u(tokens.max(1))?, u(mod_stride)?, u(shift_off)?, u(scale_off)?, eps.to_bits(), g[0]];
+        let params =
+            [u(rows)?, u(cols)?, u(tokens.max(1))?, u(mod_stride)?, u(shift_off)?, u(scale_off)?, eps.to_bits(), g[0]];
         Ok(self.bind(Op::LayerNormMod, &params, &[&x.buffer, &modulation.buffer, &y.buffer], g))
     }
 
     /// In-place RMSNorm of every 64-channel head of one stream's rows in a joint (B, T, heads·64)
     /// buffer: `batch·n` rows at token offset `t_off`.
     #[allow(clippy::too_many_arguments)]
-    pub fn rms_norm_heads(&self, q: &GpuTensor, weight: &GpuTensor, batch: usize, n: usize, t_total: usize, t_off: usize, heads: usize, eps: f32) -> Result<Dispatch> {
+    pub fn rms_norm_heads(
+        &self,
+        q: &GpuTensor,
+        weight: &GpuTensor,
+        batch: usize,
+        n: usize,
+        t_total: usize,
+        t_off: usize,
+        heads: usize,
+        eps: f32,
+    ) -> Result<Dispatch> {
         const OP: &str = "rms_norm_heads";
         check_joint(OP, q, batch, n, t_total, t_off, heads)?;
         need(OP, "weight", weight, 64)?;
@@ -322,7 +368,17 @@ impl Gpu {
     /// In-place rotary + xPos on one stream's rows of a joint buffer; `table` from
     /// [`rope_table`] with at least `n` positions.
     #[allow(clippy::too_many_arguments)]
-    pub fn rope(&self, q: &GpuTensor, table: &GpuTensor, batch: usize, n: usize, t_total: usize, t_off: usize, heads: usize, is_key: bool) -> Result<Dispatch> {
+    pub fn rope(
+        &self,
+        q: &GpuTensor,
+        table: &GpuTensor,
+        batch: usize,
+        n: usize,
+        t_total: usize,
+        t_off: usize,
+        heads: usize,
+        is_key: bool,
+    ) -> Result<Dispatch> {
         const OP: &str = "rope";
         check_joint(OP, q, batch, n, t_total, t_off, heads)?;
         need(OP, "table", table, n * 32 * 4)?;
@@ -334,7 +390,16 @@ impl Gpu {
 
     /// In-place learned positions: `q[token i, head h, :] += table[i, :]` (table: (P, 64), P ≥ n).
     #[allow(clippy::too_many_arguments)]
-    pub fn pos_add(&self, q: &GpuTensor, table: &GpuTensor, batch: usize, n: usize, t_total: usize, t_off: usize, heads: usize) -> Result<Dispatch> {
+    pub fn pos_add(
+        &self,
+        q: &GpuTensor,
+        table: &GpuTensor,
+        batch: usize,
+        n: usize,
+        t_total: usize,
+        t_off: usize,
+        heads: usize,
+    ) -> Result<Dispatch> {
         const OP: &str = "pos_add";
         check_joint(OP, q, batch, n, t_total, t_off, heads)?;
         need(OP, "table", table, n * 64)?;
@@ -347,7 +412,20 @@ impl Gpu {
     /// Masked joint attention for queries `q_off..q_off + q_count` of every batch item.
     /// q, k, v, o: (batch, t_total, heads·64); valid: (batch, t_total), 1.0 = valid token.
     #[allow(clippy::too_many_arguments)]
-    pub fn attention(&self, q: &GpuTensor, k: &GpuTensor, v: &GpuTensor, valid: &GpuTensor, o: &GpuTensor, batch: usize, t_total: usize, heads: usize, q_off: usize, q_count: usize, scale: f32) -> Result<Dispatch> {
+    pub fn attention(
+        &self,
+        q: &GpuTensor,
+        k: &GpuTensor,
+        v: &GpuTensor,
+        valid: &GpuTensor,
+        o: &GpuTensor,
+        batch: usize,
+        t_total: usize,
+        heads: usize,
+        q_off: usize,
+        q_count: usize,
+        scale: f32,
+    ) -> Result<Dispatch> {
         const OP: &str = "attention";
         let len = batch * t_total * heads * 64;
         for (nm, t) in [("q", q), ("k", k), ("v", v), ("o", o)] {
@@ -360,7 +438,8 @@ impl Gpu {
         if heads > 65535 || batch > 65535 {
             return Err(shape(OP, format!("heads {heads} or batch {batch} above 65535")));
         }
-        let groups = if batch == 0 || q_count == 0 { [0, 0, 0] } else { [u(q_count.div_ceil(64))?, u(heads)?, u(batch)?] };
+        let groups =
+            if batch == 0 || q_count == 0 { [0, 0, 0] } else { [u(q_count.div_ceil(64))?, u(heads)?, u(batch)?] };
         let params = [u(t_total)?, u(heads)?, u(q_off)?, u(q_count)?, scale.to_bits(), 0, 0, 0];
         Ok(self.bind(Op::Attention, &params, &[&q.buffer, &k.buffer, &v.buffer, &valid.buffer, &o.buffer], groups))
     }
@@ -384,7 +463,15 @@ impl Gpu {
 
     /// In place `x[r] += g[r / tokens] ⊙ y[r]` over (rows, cols); `gate` = (modulation,
     /// mod_stride, gate_off), or `None` for `x += y`.
-    pub fn gated_residual(&self, x: &GpuTensor, y: &GpuTensor, gate: Option<(&GpuTensor, usize, usize)>, rows: usize, cols: usize, tokens: usize) -> Result<Dispatch> {
+    pub fn gated_residual(
+        &self,
+        x: &GpuTensor,
+        y: &GpuTensor,
+        gate: Option<(&GpuTensor, usize, usize)>,
+        rows: usize,
+        cols: usize,
+        tokens: usize,
+    ) -> Result<Dispatch> {
         const OP: &str = "gated_residual";
         need(OP, "x", x, rows * cols)?;
         need(OP, "y", y, rows * cols)?;
@@ -409,7 +496,19 @@ impl Gpu {
     /// writes the new state times the frame mask into every pass of `x_in`.
     /// v, x_in: (passes, len); x: (len); frame_mask: (len / cols). `lambda_s` is used by 3 passes only.
     #[allow(clippy::too_many_arguments)]
-    pub fn cfg_euler(&self, v: &GpuTensor, frame_mask: &GpuTensor, x: &GpuTensor, x_in: &GpuTensor, len: usize, cols: usize, passes: usize, lambda_s: f32, lambda_c: f32, dt: f32) -> Result<Dispatch> {
+    pub fn cfg_euler(
+        &self,
+        v: &GpuTensor,
+        frame_mask: &GpuTensor,
+        x: &GpuTensor,
+        x_in: &GpuTensor,
+        len: usize,
+        cols: usize,
+        passes: usize,
+        lambda_s: f32,
+        lambda_c: f32,
+        dt: f32,
+    ) -> Result<Dispatch> {
         const OP: &str = "cfg_euler";
         let mode = match passes {
             1 => 0,
@@ -425,14 +524,25 @@ impl Gpu {
         need(OP, "x", x, len)?;
         need(OP, "x_in", x_in, passes * len)?;
         let g = grid(len.div_ceil(256));
-        let params = [u(len)?, passes as u32, mode, g[0], lambda_s.to_bits(), lambda_c.to_bits(), dt.to_bits(), u(cols)?];
+        let params =
+            [u(len)?, passes as u32, mode, g[0], lambda_s.to_bits(), lambda_c.to_bits(), dt.to_bits(), u(cols)?];
         Ok(self.bind(Op::CfgEuler, &params, &[&v.buffer, &frame_mask.buffer, &x.buffer, &x_in.buffer], g))
     }
 
     /// Velocity of a data head, in place over `len` values of `y`:
     /// `y[i] = (x[i mod x_len] − y[i]) / max(sigma[(i / item)·s_stride], s_min)`.
     #[allow(clippy::too_many_arguments)]
-    pub fn data_velocity(&self, x: &GpuTensor, sigma: &GpuTensor, y: &GpuTensor, len: usize, x_len: usize, item: usize, per_row_sigma: bool, s_min: f32) -> Result<Dispatch> {
+    pub fn data_velocity(
+        &self,
+        x: &GpuTensor,
+        sigma: &GpuTensor,
+        y: &GpuTensor,
+        len: usize,
+        x_len: usize,
+        item: usize,
+        per_row_sigma: bool,
+        s_min: f32,
+    ) -> Result<Dispatch> {
         const OP: &str = "data_velocity";
         if x_len == 0 || item == 0 || len % x_len != 0 || len % item != 0 {
             return Err(shape(OP, format!("len {len} must be a multiple of x_len {x_len} and item {item}")));
@@ -446,7 +556,15 @@ impl Gpu {
     }
 
     /// In place per-column `x = x·std + mean` (`denormalise`) or `(x − mean)/std`.
-    pub fn normalize(&self, x: &GpuTensor, mean: &GpuTensor, std: &GpuTensor, rows: usize, cols: usize, denormalise: bool) -> Result<Dispatch> {
+    pub fn normalize(
+        &self,
+        x: &GpuTensor,
+        mean: &GpuTensor,
+        std: &GpuTensor,
+        rows: usize,
+        cols: usize,
+        denormalise: bool,
+    ) -> Result<Dispatch> {
         const OP: &str = "normalize";
         need(OP, "x", x, rows * cols)?;
         need(OP, "mean", mean, cols)?;
@@ -457,7 +575,15 @@ impl Gpu {
     }
 }
 
-fn check_joint(op: &'static str, q: &GpuTensor, batch: usize, n: usize, t_total: usize, t_off: usize, heads: usize) -> Result<()> {
+fn check_joint(
+    op: &'static str,
+    q: &GpuTensor,
+    batch: usize,
+    n: usize,
+    t_total: usize,
+    t_off: usize,
+    heads: usize,
+) -> Result<()> {
     if t_off + n > t_total {
         return Err(shape(op, format!("stream tokens {t_off}..{} beyond {t_total}", t_off + n)));
     }

@@ -16,7 +16,7 @@ mod model;
 
 pub use context::{AdapterSummary, BackendChoice, Gpu, GpuTensor};
 pub use error::{GpuError, Result};
-pub use model::{GpuMft, SampleStats};
 pub use kernels::{rope_table, Activation, Dispatch, MatmulArgs, Op, RowMap};
+pub use model::{GpuMft, SampleStats};
 /// The wgpu this runtime is built on (for [`BackendChoice::Only`]).
 pub use wgpu;

@@ -14,7 +14,9 @@ use std::path::Path;
 
 use candle_core::{DType, Device, Tensor};
 use mft::model::Stream;
-use mft::{Guidance, MftConfig, MftInput, Prediction, ResidualMode, SampleRequest, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM};
+use mft::{
+    Guidance, MftConfig, MftInput, Prediction, ResidualMode, SampleRequest, DATA_SIGMA_MIN, HEAD_DIM, TIMESTEP_DIM,
+};
 
 use crate::kernels::{rope_table, Activation, Dispatch, MatmulArgs, Op, RowMap};
 use crate::{Gpu, GpuError, GpuTensor, Result};
@@ -88,10 +90,9 @@ struct Loader<'a> {
 
 impl Loader<'_> {
     fn take(&mut self, name: &str, dims: &[usize]) -> Result<GpuTensor> {
-        let t = self
-            .tensors
-            .remove(name)
-            .ok_or_else(|| model_err(format!("checkpoint tensor `{name}` is missing (does the checkpoint's config match?)")))?;
+        let t = self.tensors.remove(name).ok_or_else(|| {
+            model_err(format!("checkpoint tensor `{name}` is missing (does the checkpoint's config match?)"))
+        })?;
         if t.dims() != dims || t.dtype() != DType::F32 {
             return Err(model_err(format!(
                 "checkpoint tensor `{name}` is {:?} {:?}, expected F32 {dims:?}",
@@ -103,7 +104,12 @@ impl Loader<'_> {
         self.gpu.upload(&v, name)
     }
     fn lin(&mut self, name: &str, inp: usize, out: usize) -> Result<Lin> {
-        Ok(Lin { w: self.take(&format!("{name}.weight"), &[out, inp])?, b: self.take(&format!("{name}.bias"), &[out])?, inp, out })
+        Ok(Lin {
+            w: self.take(&format!("{name}.weight"), &[out, inp])?,
+            b: self.take(&format!("{name}.bias"), &[out])?,
+            inp,
+            out,
+        })
     }
 }
 
@@ -186,7 +192,10 @@ impl GpuMft {
     pub fn from_tensors(gpu: Gpu, cfg: &MftConfig, tensors: HashMap<String, Tensor>) -> Result<GpuMft> {
         cfg.validate().map_err(from_mft)?;
         if cfg.residual != ResidualMode::Standard {
-            return Err(model_err(format!("residual mode {:?} is not implemented on the GPU (standard only)", cfg.residual)));
+            return Err(model_err(format!(
+                "residual mode {:?} is not implemented on the GPU (standard only)",
+                cfg.residual
+            )));
         }
         let before = gpu.allocated_bytes();
         let d = cfg.d_model;
@@ -226,7 +235,11 @@ impl GpuMft {
                         v: l.lin(&format!("{p}.v"), d, d)?,
                         norm_q: Some(l.take(&format!("{p}.norm_q"), &[HEAD_DIM])?),
                         norm_k: l.take(&format!("{p}.norm_k"), &[HEAD_DIM])?,
-                        post: Some((l.lin(&format!("{p}.out"), d, d)?, l.lin(&format!("{p}.ff1"), d, ff)?, l.lin(&format!("{p}.ff2"), ff, d)?)),
+                        post: Some((
+                            l.lin(&format!("{p}.out"), d, d)?,
+                            l.lin(&format!("{p}.ff1"), d, ff)?,
+                            l.lin(&format!("{p}.ff2"), ff, d)?,
+                        )),
                     }
                 });
             }
@@ -242,14 +255,31 @@ impl GpuMft {
         }
         let head_mod = l.lin("head.mod", d, 2 * d)?;
         let head_out = l.lin("head.out", d, cfg.feature_dim * fpt)?;
-        let align_hint = if cfg.aligned_hint { Some(l.take(mft::ALIGNED_HINT_WEIGHT, &[d, cfg.hint_dim * fpt])?) } else { None };
+        let align_hint =
+            if cfg.aligned_hint { Some(l.take(mft::ALIGNED_HINT_WEIGHT, &[d, cfg.hint_dim * fpt])?) } else { None };
         let pool_text = if cfg.pooled_text { Some(l.take(mft::POOLED_TEXT_WEIGHT, &[d, cfg.text_dim])?) } else { None };
         if let Some(extra) = l.tensors.keys().min() {
-            return Err(model_err(format!("checkpoint tensor `{extra}` is not a parameter of a model with this config")));
+            return Err(model_err(format!(
+                "checkpoint tensor `{extra}` is not a parameter of a model with this config"
+            )));
         }
         let weight_bytes = gpu.allocated_bytes() - before;
         gpu.check("uploading the weights")?;
-        Ok(GpuMft { gpu, cfg: cfg.clone(), time_l1, time_l2, instr_l1, instr_l2, embed, blocks, head_mod, head_out, align_hint, pool_text, weight_bytes })
+        Ok(GpuMft {
+            gpu,
+            cfg: cfg.clone(),
+            time_l1,
+            time_l2,
+            instr_l1,
+            instr_l2,
+            embed,
+            blocks,
+            head_mod,
+            head_out,
+            align_hint,
+            pool_text,
+            weight_bytes,
+        })
     }
 
     /// The config of the loaded model.
@@ -272,11 +302,17 @@ impl GpuMft {
         let cfg = &self.cfg;
         let (nb, t, c) = inp.target.dims3().map_err(from_candle)?;
         if c != cfg.feature_dim || nb == 0 || t == 0 {
-            return Err(GpuError::Shape { op: "forward", message: format!("target {:?}, expected (B ≥ 1, T ≥ 1, {})", inp.target.dims(), cfg.feature_dim) });
+            return Err(GpuError::Shape {
+                op: "forward",
+                message: format!("target {:?}, expected (B ≥ 1, T ≥ 1, {})", inp.target.dims(), cfg.feature_dim),
+            });
         }
         let dims = |what: &str, t: &Tensor, want: &[usize]| -> Result<()> {
             if t.dims() != want {
-                return Err(GpuError::Shape { op: "forward", message: format!("{what} is {:?}, expected {want:?}", t.dims()) });
+                return Err(GpuError::Shape {
+                    op: "forward",
+                    message: format!("{what} is {:?}, expected {want:?}", t.dims()),
+                });
             }
             Ok(())
         };
@@ -298,7 +334,10 @@ impl GpuMft {
             dims("text", s, &[nb, l, cfg.text_dim])?;
             dims("text mask", m, &[nb, l])?;
             if l == 0 || l > cfg.max_text_tokens {
-                return Err(GpuError::Shape { op: "forward", message: format!("{l} text tokens; 1 to {} allowed", cfg.max_text_tokens) });
+                return Err(GpuError::Shape {
+                    op: "forward",
+                    message: format!("{l} text tokens; 1 to {} allowed", cfg.max_text_tokens),
+                });
             }
             let text = plain(Stream::Text, l, cfg.text_dim, &tensor_vec(s)?, &mask_vec(m)?);
             if cfg.pooled_text {
@@ -335,7 +374,15 @@ impl GpuMft {
     }
 
     /// Masks and groups `fpt` frames per token: (nb, t, c) → (nb, ⌈t/fpt⌉, fpt·c).
-    fn grouped(&self, kind: Stream, nb: usize, t: usize, c: usize, x: &[f32], mask: &[f32]) -> (Stream, usize, usize, Vec<f32>, Vec<f32>) {
+    fn grouped(
+        &self,
+        kind: Stream,
+        nb: usize,
+        t: usize,
+        c: usize,
+        x: &[f32],
+        mask: &[f32],
+    ) -> (Stream, usize, usize, Vec<f32>, Vec<f32>) {
         let fpt = self.cfg.frames_per_token;
         let n = t.div_ceil(fpt);
         let mut data = vec![0f32; nb * n * fpt * c];
@@ -393,8 +440,11 @@ impl GpuMft {
         let rope = g.upload(&rope_table(max_rot, cfg.xpos_centre as f64), "rope")?;
 
         // Conditioning c = MLP_t(φ) + MLP_i(ι).
-        let phi = if sampling.is_some() { g.zeros(TIMESTEP_DIM, "phi")? } else {
-            let tau = Tensor::from_vec(p.sigma.clone(), nb, &Device::Cpu).and_then(|s| s * 1000.0).map_err(from_candle)?;
+        let phi = if sampling.is_some() {
+            g.zeros(TIMESTEP_DIM, "phi")?
+        } else {
+            let tau =
+                Tensor::from_vec(p.sigma.clone(), nb, &Device::Cpu).and_then(|s| s * 1000.0).map_err(from_candle)?;
             let phi = mft::ops::timestep_features(&tau, TIMESTEP_DIM).map_err(from_mft)?;
             g.upload(&tensor_vec(&phi)?, "phi")?
         };
@@ -434,7 +484,9 @@ impl GpuMft {
         let mut inputs: Vec<GpuTensor> = Vec::new();
         for (si, &(kind, n, _)) in layout.iter().enumerate() {
             let x = g.zeros(nb * n * d, "residual")?;
-            let src = if si == 0 { &x_in } else {
+            let src = if si == 0 {
+                &x_in
+            } else {
                 inputs.push(g.upload(&p.streams[si - 1].3, "stream input")?);
                 inputs.last().unwrap()
             };
@@ -454,7 +506,12 @@ impl GpuMft {
         let z = g.zeros(max_rows * d, "z")?;
         let y = g.zeros(max_rows * d, "y")?;
         let hid = g.zeros(max_rows * ff, "ff_hidden")?;
-        let (q, k, v, o) = (g.zeros(nb * t_total * d, "q")?, g.zeros(nb * t_total * d, "k")?, g.zeros(nb * t_total * d, "v")?, g.zeros(nb * t_total * d, "o")?);
+        let (q, k, v, o) = (
+            g.zeros(nb * t_total * d, "q")?,
+            g.zeros(nb * t_total * d, "k")?,
+            g.zeros(nb * t_total * d, "v")?,
+            g.zeros(nb * t_total * d, "o")?,
+        );
         let mods: Vec<GpuTensor> = layout.iter().map(|_| g.zeros(nb * 6 * d, "modulation")).collect::<Result<_>>()?;
 
         for (bi, block) in self.blocks.iter().enumerate() {
@@ -493,7 +550,11 @@ impl GpuMft {
                         }
                     }
                     Stream::Text | Stream::Style => {
-                        let (tk, tq) = if kind == Stream::Text { (&block.text_k, &block.text_q) } else { (&block.style_k, &block.style_q) };
+                        let (tk, tq) = if kind == Stream::Text {
+                            (&block.text_k, &block.text_q)
+                        } else {
+                            (&block.style_k, &block.style_q)
+                        };
                         ds.push(g.pos_add(&k, tk, nb, n, t_total, off, h)?);
                         if has_q {
                             let tq = tq.as_ref().ok_or_else(|| model_err("query position table missing"))?;
@@ -572,7 +633,11 @@ impl GpuMft {
 
     /// The whole sampler (blocking; native only); see [`GpuMft::sample_async`].
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn sample(&self, req: &SampleRequest, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<(Tensor, SampleStats)> {
+    pub fn sample(
+        &self,
+        req: &SampleRequest,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> Result<(Tensor, SampleStats)> {
         pollster::block_on(self.sample_async(req, on_step))
     }
 
@@ -582,7 +647,11 @@ impl GpuMft {
     /// all steps are queued without waiting and the result (B, frames, C) is read back once.
     /// `on_step(done, total)` is called as the device completes steps (the queue runs ahead:
     /// nothing waits for the callback); returning `false` cancels.
-    pub async fn sample_async(&self, req: &SampleRequest, on_step: &mut dyn FnMut(usize, usize) -> bool) -> Result<(Tensor, SampleStats)> {
+    pub async fn sample_async(
+        &self,
+        req: &SampleRequest,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> Result<(Tensor, SampleStats)> {
         self.sample_from_async(req, None, on_step).await
     }
 
@@ -607,7 +676,10 @@ impl GpuMft {
         let noise = match initial {
             Some(x) => {
                 if x.dims() != [b, req.frames, cols] {
-                    return Err(GpuError::Shape { op: "sample", message: format!("initial noise {:?}, expected [{b}, {}, {cols}]", x.dims(), req.frames) });
+                    return Err(GpuError::Shape {
+                        op: "sample",
+                        message: format!("initial noise {:?}, expected [{b}, {}, {cols}]", x.dims(), req.frames),
+                    });
                 }
                 x.clone()
             }
@@ -637,11 +709,21 @@ impl GpuMft {
         let t1 = web_time::Instant::now();
         let mut subs = Vec::with_capacity(steps);
         for i in 0..steps {
-            let mut enc = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("euler step") });
-            enc.copy_buffer_to_buffer(&phi_table.buffer, (i * TIMESTEP_DIM * 4) as u64, &plan.phi.buffer, 0, (TIMESTEP_DIM * 4) as u64);
+            let mut enc =
+                g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("euler step") });
+            enc.copy_buffer_to_buffer(
+                &phi_table.buffer,
+                (i * TIMESTEP_DIM * 4) as u64,
+                &plan.phi.buffer,
+                0,
+                (TIMESTEP_DIM * 4) as u64,
+            );
             enc.copy_buffer_to_buffer(&sigma_table.buffer, (i * 4) as u64, &sigma_cur.buffer, 0, 4);
             {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("mft step"), timestamp_writes: None });
+                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
+                    label: Some("mft step"),
+                    timestamp_writes: None,
+                });
                 for d in &plan.dispatches {
                     d.encode(g, &mut pass);
                 }
@@ -659,7 +741,8 @@ impl GpuMft {
         let run_s = t1.elapsed().as_secs_f64();
         let out = strip_padding(&out, b, p.ntok * fpt, req.frames, cols);
         let t = Tensor::from_vec(out, (b, req.frames, cols), &Device::Cpu).map_err(from_candle)?;
-        let activation_bytes = plan.bytes + (phi_table.len() + sigma_table.len() + x.len() + fmask.len() + 1) as u64 * 4;
+        let activation_bytes =
+            plan.bytes + (phi_table.len() + sigma_table.len() + x.len() + fmask.len() + 1) as u64 * 4;
         Ok((t, SampleStats { setup_s, run_s, activation_bytes }))
     }
 
@@ -677,7 +760,8 @@ impl GpuMft {
         let sigma_cur = g.upload(&[0.5], "sigma")?;
         let plan = self.plan(&p, Some(&StepState { x: &x, sigma: &sigma_cur }))?;
         let fmask = g.upload(&p.frame_mask[..len / cols], "frame_mask")?;
-        let euler = g.cfg_euler(&plan.v, &fmask, &x, &plan.x_in, len, cols, req.guidance.passes(), lambdas.0, lambdas.1, 0.1)?;
+        let euler =
+            g.cfg_euler(&plan.v, &fmask, &x, &plan.x_in, len, cols, req.guidance.passes(), lambdas.0, lambdas.1, 0.1)?;
         let mut all: Vec<&Dispatch> = plan.dispatches.iter().collect();
         all.push(&euler);
         let mut out = Vec::new();
@@ -713,8 +797,11 @@ impl GpuMft {
         }
         let b = idims[0];
         // (instruction, with_source, with_conditions) per pass: the sampler's own pass list.
-        let passes: Vec<(Tensor, bool, bool)> =
-            mft::sampler::passes(req).map_err(from_mft)?.into_iter().map(|p| (p.instruction, p.with_source, p.with_conditions)).collect();
+        let passes: Vec<(Tensor, bool, bool)> = mft::sampler::passes(req)
+            .map_err(from_mft)?
+            .into_iter()
+            .map(|p| (p.instruction, p.with_source, p.with_conditions))
+            .collect();
         let lambdas: (f32, f32) = match req.guidance {
             Guidance::None => (0.0, 0.0),
             Guidance::Generation { lambda_c } => (0.0, lambda_c as f32),
@@ -734,7 +821,10 @@ impl GpuMft {
             }
             let m = m.to_dtype(DType::F32).map_err(from_candle)?;
             let z = m.zeros_like().map_err(from_candle)?;
-            Ok(Some((cat(vec![x.clone(); np])?, cat(present.iter().map(|&p| if p { m.clone() } else { z.clone() }).collect())?)))
+            Ok(Some((
+                cat(vec![x.clone(); np])?,
+                cat(present.iter().map(|&p| if p { m.clone() } else { z.clone() }).collect())?,
+            )))
         };
         let src: Vec<bool> = passes.iter().map(|p| p.1).collect();
         let cond: Vec<bool> = passes.iter().map(|p| p.2).collect();
@@ -831,7 +921,8 @@ fn strip_padding(x: &[f32], nb: usize, padded: usize, t: usize, c: usize) -> Vec
 impl mft::VelocityModel for GpuMft {
     fn velocity(&self, input: &MftInput) -> mft::Result<Tensor> {
         let (b, t, c) = input.target.dims3()?;
-        let v = self.forward(input).map_err(|e| mft::MftError::Input { what: "gpu runtime", message: e.to_string() })?;
+        let v =
+            self.forward(input).map_err(|e| mft::MftError::Input { what: "gpu runtime", message: e.to_string() })?;
         Ok(Tensor::from_vec(v, (b, t, c), input.target.device())?)
     }
     fn feature_dim(&self) -> usize {

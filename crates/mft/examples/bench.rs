@@ -37,10 +37,8 @@ fn main() -> mft::Result<()> {
             cfg.parameter_count() as f64 / 1e6
         );
     }
-    let mut specs = vec![
-        ("mft-s".to_string(), MftConfig::named("mft-s")?),
-        ("mft-m".to_string(), MftConfig::named("mft-m")?),
-    ];
+    let mut specs =
+        vec![("mft-s".to_string(), MftConfig::named("mft-s")?), ("mft-m".to_string(), MftConfig::named("mft-m")?)];
     let sample_only = std::env::args().any(|a| a == "--sample-only");
     for a in std::env::args().skip(1).filter(|a| a != "--sample-only") {
         let mut cfg = MftConfig::named("mft-s")?;
@@ -59,10 +57,7 @@ fn main() -> mft::Result<()> {
             }
         }
         cfg.validate()?;
-        specs.push((
-            format!("{}x{}x{}", cfg.d_model, cfg.n_layers, cfg.frames_per_token),
-            cfg,
-        ));
+        specs.push((format!("{}x{}x{}", cfg.d_model, cfg.n_layers, cfg.frames_per_token), cfg));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     for (name, cfg) in specs {
@@ -76,21 +71,12 @@ fn main() -> mft::Result<()> {
             target_mask: Tensor::ones((b, t), DType::F32, &dev)?,
             instruction: randn(&mut rng, &[b, 384]),
             source: None,
-            text: Some((
-                randn(&mut rng, &[b, l, 384]),
-                Tensor::ones((b, l), DType::F32, &dev)?,
-            )),
+            text: Some((randn(&mut rng, &[b, l, 384]), Tensor::ones((b, l), DType::F32, &dev)?)),
             hint: None,
             style: None,
         };
         if !sample_only {
-            let mut opt = AdamW::new(
-                varmap.all_vars(),
-                ParamsAdamW {
-                    lr: 1e-4,
-                    ..Default::default()
-                },
-            )?;
+            let mut opt = AdamW::new(varmap.all_vars(), ParamsAdamW { lr: 1e-4, ..Default::default() })?;
             let loss = flow_loss(&model, &batch, &mut rng)?;
             opt.backward_step(&loss)?; // warm-up
             let steps = 3;
@@ -101,10 +87,10 @@ fn main() -> mft::Result<()> {
             }
             let secs = start.elapsed().as_secs_f64();
             println!(
-            "{name} (fpt {fpt}): training {:.2} samples/s (batch {b}, {t} frames, {l} text tokens, {:.2} s/step)",
-            (b * steps) as f64 / secs,
-            secs / steps as f64
-        );
+                "{name} (fpt {fpt}): training {:.2} samples/s (batch {b}, {t} frames, {l} text tokens, {:.2} s/step)",
+                (b * steps) as f64 / secs,
+                secs / steps as f64
+            );
         }
 
         let req = SampleRequest {
@@ -117,10 +103,7 @@ fn main() -> mft::Result<()> {
             uncond_instruction: Some(randn(&mut rng, &[1, 384])),
             source_instruction: None,
             source: None,
-            text: Some((
-                randn(&mut rng, &[1, l, 384]),
-                Tensor::ones((1, l), DType::F32, &dev)?,
-            )),
+            text: Some((randn(&mut rng, &[1, l, 384]), Tensor::ones((1, l), DType::F32, &dev)?)),
             hint: None,
             style: None,
             stack: StackMode::Masked,
@@ -129,7 +112,9 @@ fn main() -> mft::Result<()> {
         let out = sample(&model, &req, &mut |_, _| true)?;
         let secs = start.elapsed().as_secs_f64();
         assert_eq!(out.dims(), [1, 196, 263]);
-        println!("{name} (fpt {fpt}): sampling {secs:.2} s per 196-frame sample (50 steps, CFG 2 passes in one forward)");
+        println!(
+            "{name} (fpt {fpt}): sampling {secs:.2} s per 196-frame sample (50 steps, CFG 2 passes in one forward)"
+        );
     }
     Ok(())
 }

@@ -49,7 +49,8 @@ pub fn save(dir: &Path, cfg: &MftConfig, varmap: &VarMap) -> Result<()> {
 pub fn read_config(dir: &Path) -> Result<MftConfig> {
     let cpath = dir.join(CONFIG_FILE);
     let s = std::fs::read_to_string(&cpath).map_err(|e| io_err(&cpath, e))?;
-    MftConfig::from_json(&s).map_err(|e| MftError::Checkpoint { path: cpath.display().to_string(), reason: e.to_string() })
+    MftConfig::from_json(&s)
+        .map_err(|e| MftError::Checkpoint { path: cpath.display().to_string(), reason: e.to_string() })
 }
 
 /// Compares two configs field by field; the first differing field is reported.
@@ -60,7 +61,11 @@ pub fn check_config(found: &MftConfig, expected: &MftConfig) -> Result<()> {
         for (k, va) in a {
             let vb = b.get(k).cloned().unwrap_or(serde_json::Value::Null);
             if *va != vb {
-                return Err(MftError::ConfigMismatch { field: k.clone(), found: va.to_string(), expected: vb.to_string() });
+                return Err(MftError::ConfigMismatch {
+                    field: k.clone(),
+                    found: va.to_string(),
+                    expected: vb.to_string(),
+                });
             }
         }
     }
@@ -78,19 +83,17 @@ pub fn parse_weights(bytes: &[u8], device: &Device) -> Result<HashMap<String, Te
     if n > 100_000_000 || 8 + n as usize > bytes.len() {
         return Err(whole(format!("header of {n} bytes does not fit in a file of {} bytes (truncated?)", bytes.len())));
     }
-    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n as usize])
-        .map_err(|e| whole(format!("header is not JSON: {e}")))?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&bytes[8..8 + n as usize]).map_err(|e| whole(format!("header is not JSON: {e}")))?;
     let obj = header.as_object().ok_or_else(|| whole("header is not a JSON object".into()))?;
     let data_len = bytes.len() - 8 - n as usize;
     for (name, info) in obj {
         if name == "__metadata__" {
             continue;
         }
-        let end = info
-            .get("data_offsets")
-            .and_then(|o| o.get(1))
-            .and_then(|e| e.as_u64())
-            .ok_or_else(|| MftError::CheckpointTensor { tensor: name.clone(), reason: "header entry has no data_offsets".into() })?;
+        let end = info.get("data_offsets").and_then(|o| o.get(1)).and_then(|e| e.as_u64()).ok_or_else(|| {
+            MftError::CheckpointTensor { tensor: name.clone(), reason: "header entry has no data_offsets".into() }
+        })?;
         if end as usize > data_len {
             return Err(MftError::CheckpointTensor {
                 tensor: name.clone(),
@@ -208,13 +211,8 @@ pub fn inference_model(config: &MftConfig, weights: &[u8], device: &Device) -> R
 
 /// Rebuilds a model on plain tensors copied out of `varmap`, so it holds no trainable variables.
 fn detached_model(varmap: &VarMap, config: &MftConfig, device: &Device) -> Result<Mft> {
-    let tensors: HashMap<String, Tensor> = varmap
-        .data()
-        .lock()
-        .expect("varmap lock")
-        .iter()
-        .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
-        .collect();
+    let tensors: HashMap<String, Tensor> =
+        varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.as_tensor().detach())).collect();
     Mft::new(VarBuilder::from_tensors(tensors, DType::F32, device), config)
 }
 

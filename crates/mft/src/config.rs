@@ -133,10 +133,9 @@ impl MftConfig {
             "mft-s" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(128, 4, 4) }),
             "mft-m" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(256, 6, 2) }),
             "mft-tiny" => Ok(MftConfig { prediction: Prediction::Data, ..Self::base(64, 2, 1) }),
-            other => Err(MftError::Config(format!(
-                "unknown config name {other:?} (known: {})",
-                Self::NAMES.join(", ")
-            ))),
+            other => {
+                Err(MftError::Config(format!("unknown config name {other:?} (known: {})", Self::NAMES.join(", "))))
+            }
         }
     }
 
@@ -145,8 +144,7 @@ impl MftConfig {
 
     /// Reads a config from JSON and validates it.
     pub fn from_json(s: &str) -> Result<Self> {
-        let cfg: MftConfig = serde_json::from_str(s)
-            .map_err(|e| MftError::Config(format!("config JSON: {e}")))?;
+        let cfg: MftConfig = serde_json::from_str(s).map_err(|e| MftError::Config(format!("config JSON: {e}")))?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -155,10 +153,7 @@ impl MftConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(MftError::Config(m));
         if self.d_model == 0 || self.n_heads == 0 || self.d_model != self.n_heads * HEAD_DIM {
-            return bad(format!(
-                "d_model ({}) must equal n_heads ({}) × {HEAD_DIM}",
-                self.d_model, self.n_heads
-            ));
+            return bad(format!("d_model ({}) must equal n_heads ({}) × {HEAD_DIM}", self.d_model, self.n_heads));
         }
         if self.n_layers == 0 {
             return bad("n_layers must be at least 1".into());
@@ -181,7 +176,10 @@ impl MftConfig {
             return bad(format!("frames_per_token {} is above 16", self.frames_per_token));
         }
         if self.d_model > 8192 || self.n_layers > 128 || self.ff_mult > 16 || self.max_text_tokens > 4096 {
-            return bad("config sizes out of range (d_model ≤ 8192, n_layers ≤ 128, ff_mult ≤ 16, max_text_tokens ≤ 4096)".into());
+            return bad(
+                "config sizes out of range (d_model ≤ 8192, n_layers ≤ 128, ff_mult ≤ 16, max_text_tokens ≤ 4096)"
+                    .into(),
+            );
         }
         Ok(())
     }

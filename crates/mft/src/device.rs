@@ -35,7 +35,9 @@ pub enum DeviceError {
     )]
     NotBuilt(DeviceChoice),
     /// A CUDA build, but the driver gives no usable GPU of that ordinal.
-    #[error("--device {choice}: no usable NVIDIA GPU ({reason}); use --device cpu, or check `nvidia-smi` and the driver")]
+    #[error(
+        "--device {choice}: no usable NVIDIA GPU ({reason}); use --device cpu, or check `nvidia-smi` and the driver"
+    )]
     Unavailable { choice: DeviceChoice, reason: String },
 }
 
@@ -82,8 +84,14 @@ impl DeviceChoice {
                     Ok(Ok(d)) => Ok(d),
                     Ok(Err(e)) => Err(DeviceError::Unavailable { choice: self, reason: first_line(&e.to_string()) }),
                     Err(p) => {
-                        let reason = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
-                        Err(DeviceError::Unavailable { choice: self, reason: reason.unwrap_or_else(|| "the CUDA driver panicked".into()) })
+                        let reason = p
+                            .downcast_ref::<String>()
+                            .cloned()
+                            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()));
+                        Err(DeviceError::Unavailable {
+                            choice: self,
+                            reason: reason.unwrap_or_else(|| "the CUDA driver panicked".into()),
+                        })
                     }
                 }
             }

@@ -10,11 +10,7 @@ pub enum MftError {
     Candle(#[from] candle_core::Error),
     /// An input tensor has the wrong rank, size or dtype.
     #[error("input `{what}`: expected {expected}, got {got}")]
-    Shape {
-        what: &'static str,
-        expected: String,
-        got: String,
-    },
+    Shape { what: &'static str, expected: String, got: String },
     /// An input value is out of its allowed range.
     #[error("input `{what}`: {message}")]
     Input { what: &'static str, message: String },
@@ -29,11 +25,7 @@ pub enum MftError {
     Checkpoint { path: String, reason: String },
     /// A checkpoint's config differs from the one the caller expects.
     #[error("checkpoint config does not match: field `{field}` is {found} in the checkpoint, expected {expected}")]
-    ConfigMismatch {
-        field: String,
-        found: String,
-        expected: String,
-    },
+    ConfigMismatch { field: String, found: String, expected: String },
     /// File system error.
     #[error("i/o error on {path}: {source}")]
     Io {

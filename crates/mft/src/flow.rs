@@ -115,7 +115,11 @@ pub fn flow_loss_with_weighted<M: VelocityModel + ?Sized>(
     weight.validate()?;
     let (b, t, c) = batch.x0.dims3()?;
     if eps.dims() != [b, t, c] {
-        return Err(MftError::Shape { what: "eps", expected: format!("({b}, {t}, {c})"), got: format!("{:?}", eps.dims()) });
+        return Err(MftError::Shape {
+            what: "eps",
+            expected: format!("({b}, {t}, {c})"),
+            got: format!("{:?}", eps.dims()),
+        });
     }
     if sigma.dims() != [b] {
         return Err(MftError::Shape { what: "sigma", expected: format!("({b})"), got: format!("{:?}", sigma.dims()) });
@@ -147,7 +151,8 @@ pub fn flow_loss_with_weighted<M: VelocityModel + ?Sized>(
     let mask = if weight == LossWeight::Uniform {
         mask
     } else {
-        let w: Vec<f32> = sigma.to_dtype(DType::F32)?.to_vec1::<f32>()?.into_iter().map(|s| weight.at(s as f64) as f32).collect();
+        let w: Vec<f32> =
+            sigma.to_dtype(DType::F32)?.to_vec1::<f32>()?.into_iter().map(|s| weight.at(s as f64) as f32).collect();
         mask.broadcast_mul(&Tensor::from_vec(w, (b, 1), mask.device())?)?
     };
     if valid < 0.5 {

@@ -23,11 +23,14 @@ pub mod sampler;
 pub mod style;
 
 pub use config::{
-    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT, TIMESTEP_DIM,
+    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT,
+    TIMESTEP_DIM,
 };
 pub use device::{DeviceChoice, DeviceError};
 pub use error::{MftError, Result};
 pub use flow::{flow_loss, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch, LossWeight};
 pub use model::{Mft, MftInput, Stream};
-pub use sampler::{sample, sample_corrected, Correction, Guidance, Pass, SampleRequest, Sampler, StackMode, VelocityModel};
+pub use sampler::{
+    sample, sample_corrected, Correction, Guidance, Pass, SampleRequest, Sampler, StackMode, VelocityModel,
+};
 pub use style::{StyleEncoder, StyleEncoderConfig};

@@ -13,7 +13,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::config::{
-    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT, TIMESTEP_DIM,
+    MftConfig, Prediction, ResidualMode, ALIGNED_HINT_WEIGHT, DATA_SIGMA_MIN, HEAD_DIM, POOLED_TEXT_WEIGHT,
+    TIMESTEP_DIM,
 };
 use crate::ops::{self, RotaryTables};
 use crate::{MftError, Result};
@@ -266,7 +267,8 @@ impl Mft {
     /// Creates fresh parameters in `varmap` from a seeded generator (same seed → same weights
     /// on every platform), then builds the model on them.
     pub fn init_seeded(varmap: &VarMap, cfg: &MftConfig, seed: u64, device: &Device) -> Result<Self> {
-        let backend = SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(seed)), zeros: false };
+        let backend =
+            SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(seed)), zeros: false };
         let vb = VarBuilder::from_backend(Box::new(backend), DType::F32, device.clone());
         Self::new(vb, cfg)
     }
@@ -326,7 +328,8 @@ impl Mft {
 
     fn check_inputs(&self, inp: &MftInput) -> Result<(usize, usize)> {
         let cfg = &self.cfg;
-        let (b, t, c) = inp.target.dims3().map_err(|_| shape_err("target", "(B, T, feature_dim)", inp.target.shape()))?;
+        let (b, t, c) =
+            inp.target.dims3().map_err(|_| shape_err("target", "(B, T, feature_dim)", inp.target.shape()))?;
         if c != cfg.feature_dim {
             return Err(shape_err("target", format!("(B, T, {})", cfg.feature_dim), inp.target.shape()));
         }

@@ -60,9 +60,7 @@ pub fn rotate_pairs(x: &Tensor) -> Result<Tensor> {
 /// `tau`: (B) → (B, dim).
 pub fn timestep_features(tau: &Tensor, dim: usize) -> Result<Tensor> {
     let half = dim / 2;
-    let freqs: Vec<f32> = (0..half)
-        .map(|k| (-(10000f64.ln()) * k as f64 / half as f64).exp() as f32)
-        .collect();
+    let freqs: Vec<f32> = (0..half).map(|k| (-(10000f64.ln()) * k as f64 / half as f64).exp() as f32).collect();
     let freqs = Tensor::from_vec(freqs, (1, half), tau.device())?;
     let args = tau.to_dtype(DType::F32)?.unsqueeze(1)?.broadcast_mul(&freqs)?;
     Ok(Tensor::cat(&[&args.cos()?, &args.sin()?], 1)?)

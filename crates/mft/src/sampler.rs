@@ -162,10 +162,9 @@ pub fn passes(req: &SampleRequest) -> Result<Vec<Pass>> {
             if req.source.is_none() {
                 return Err(bad("source", "editing guidance needs a source motion".into()));
             }
-            let s_instr = req
-                .source_instruction
-                .clone()
-                .ok_or_else(|| bad("source_instruction", "editing guidance needs the reconstruction instruction".into()))?;
+            let s_instr = req.source_instruction.clone().ok_or_else(|| {
+                bad("source_instruction", "editing guidance needs the reconstruction instruction".into())
+            })?;
             vec![
                 Pass { instruction: uncond()?, with_source: false, with_conditions: false },
                 Pass { instruction: s_instr, with_source: true, with_conditions: false },
@@ -179,7 +178,10 @@ impl Guidance {
     /// Combines the velocities of [`passes`] (same order) into the guided velocity.
     pub fn combine(&self, v: &[Tensor]) -> Result<Tensor> {
         if v.len() != self.passes() {
-            return Err(MftError::Input { what: "guidance", message: format!("{} pass velocities for {} passes", v.len(), self.passes()) });
+            return Err(MftError::Input {
+                what: "guidance",
+                message: format!("{} pass velocities for {} passes", v.len(), self.passes()),
+            });
         }
         match *self {
             Guidance::None => Ok(v[0].clone()),
@@ -222,7 +224,13 @@ fn pass_input(req: &SampleRequest, p: &Pass, x: &Tensor, target_mask: &Tensor, s
 }
 
 /// All passes stacked along the batch ([`StackMode::Masked`]): pass i is rows `i·B..(i+1)·B`.
-fn stacked_input(req: &SampleRequest, passes: &[Pass], x: &Tensor, target_mask: &Tensor, sigma: f64) -> Result<MftInput> {
+fn stacked_input(
+    req: &SampleRequest,
+    passes: &[Pass],
+    x: &Tensor,
+    target_mask: &Tensor,
+    sigma: f64,
+) -> Result<MftInput> {
     let np = passes.len();
     let b = x.dim(0)?;
     let xs: Vec<&Tensor> = (0..np).map(|_| x).collect();
@@ -303,7 +311,11 @@ impl Sampler {
     pub fn with_noise(req: SampleRequest, x: Tensor) -> Result<Sampler> {
         let b = Self::check(&req)?;
         if x.rank() != 3 || x.dim(0)? != b || x.dim(1)? != req.frames {
-            return Err(MftError::Shape { what: "initial noise", expected: format!("({b}, {}, C)", req.frames), got: format!("{:?}", x.dims()) });
+            return Err(MftError::Shape {
+                what: "initial noise",
+                expected: format!("({b}, {}, C)", req.frames),
+                got: format!("{:?}", x.dims()),
+            });
         }
         let target_mask = match &req.target_mask {
             Some(m) => m.clone(),
@@ -322,7 +334,11 @@ impl Sampler {
             return Err(bad("frames", format!("{} frames; 1 to 100000 allowed", req.frames)));
         }
         if req.instruction.rank() != 2 {
-            return Err(MftError::Shape { what: "instruction", expected: "(B, instruction_dim)".into(), got: format!("{:?}", req.instruction.dims()) });
+            return Err(MftError::Shape {
+                what: "instruction",
+                expected: "(B, instruction_dim)".into(),
+                got: format!("{:?}", req.instruction.dims()),
+            });
         }
         Ok(req.instruction.dim(0)?)
     }
@@ -414,7 +430,11 @@ impl Sampler {
                 let x0 = (&self.x - (v * sigma)?)?;
                 let x0 = c(&x0, sigma)?;
                 if x0.dims() != self.x.dims() {
-                    return Err(MftError::Shape { what: "corrected estimate", expected: format!("{:?}", self.x.dims()), got: format!("{:?}", x0.dims()) });
+                    return Err(MftError::Shape {
+                        what: "corrected estimate",
+                        expected: format!("{:?}", self.x.dims()),
+                        got: format!("{:?}", x0.dims()),
+                    });
                 }
                 ((&self.x - x0)? / sigma)?
             }
@@ -429,7 +449,11 @@ impl Sampler {
     /// the sampler reads as done.
     pub fn complete_with(&mut self, x: Tensor) -> Result<()> {
         if x.dims() != self.x.dims() {
-            return Err(MftError::Shape { what: "sample", expected: format!("{:?}", self.x.dims()), got: format!("{:?}", x.dims()) });
+            return Err(MftError::Shape {
+                what: "sample",
+                expected: format!("{:?}", self.x.dims()),
+                got: format!("{:?}", x.dims()),
+            });
         }
         self.x = x.to_device(self.x.device())?;
         self.done = self.req.steps;

@@ -105,7 +105,10 @@ impl StyleEncoderConfig {
             "style-s" => Ok(Self::small()),
             "style-design" => Ok(Self::design()),
             "style-tiny" => Ok(Self::tiny()),
-            other => Err(MftError::Config(format!("unknown style encoder config {other:?}; expected one of {}", Self::NAMES.join(", ")))),
+            other => Err(MftError::Config(format!(
+                "unknown style encoder config {other:?}; expected one of {}",
+                Self::NAMES.join(", ")
+            ))),
         }
     }
 
@@ -173,7 +176,10 @@ struct Norm {
 impl Norm {
     fn new(vb: &VarBuilder, name: &str, d: usize) -> Result<Self> {
         let vb = vb.pp(name);
-        Ok(Norm { weight: vb.get_with_hints(d, "weight", Init::Const(1.0))?, bias: vb.get_with_hints(d, "bias", Init::Const(0.0))? })
+        Ok(Norm {
+            weight: vb.get_with_hints(d, "weight", Init::Const(1.0))?,
+            bias: vb.get_with_hints(d, "bias", Init::Const(0.0))?,
+        })
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -255,7 +261,8 @@ impl StyleEncoder {
     /// Creates the parameters in `varmap` from a seeded generator (reproducible initial
     /// weights); the statistics start as mean 0, std 1.
     pub fn init_seeded(varmap: &VarMap, cfg: &StyleEncoderConfig, seed: u64, device: &Device) -> Result<Self> {
-        let backend = SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(seed)), zeros: false };
+        let backend =
+            SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(seed)), zeros: false };
         Self::new(VarBuilder::from_backend(Box::new(backend), DType::F32, device.clone()), cfg)
     }
 
@@ -276,8 +283,13 @@ impl StyleEncoder {
         let backend = SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(0)), zeros: true };
         Self::new(VarBuilder::from_backend(Box::new(backend), DType::F32, device.clone()), cfg)?;
         crate::checkpoint::load_into_varmap(&varmap, tensors)?;
-        let plain: HashMap<String, Tensor> =
-            varmap.data().lock().expect("varmap lock").iter().map(|(k, v)| (k.clone(), v.as_tensor().detach())).collect();
+        let plain: HashMap<String, Tensor> = varmap
+            .data()
+            .lock()
+            .expect("varmap lock")
+            .iter()
+            .map(|(k, v)| (k.clone(), v.as_tensor().detach()))
+            .collect();
         Self::new(VarBuilder::from_tensors(plain, DType::F32, device), cfg)
     }
 
@@ -310,13 +322,21 @@ impl StyleEncoder {
 
     fn check_inputs(&self, x: &Tensor, mask: &Tensor) -> Result<(usize, usize)> {
         let f = self.cfg.feature_dim;
-        let shape_err = |what: &'static str, expected: String, got: &Shape| MftError::Shape { what, expected, got: format!("{:?}", got.dims()) };
+        let shape_err = |what: &'static str, expected: String, got: &Shape| MftError::Shape {
+            what,
+            expected,
+            got: format!("{:?}", got.dims()),
+        };
         let (b, t, c) = x.dims3().map_err(|_| shape_err("style features", format!("(B, T, {f})"), x.shape()))?;
         if c != f {
             return Err(shape_err("style features", format!("(B, T, {f})"), x.shape()));
         }
         if x.dtype() != DType::F32 {
-            return Err(MftError::Shape { what: "style features", expected: "dtype f32".into(), got: format!("{:?}", x.dtype()) });
+            return Err(MftError::Shape {
+                what: "style features",
+                expected: "dtype f32".into(),
+                got: format!("{:?}", x.dtype()),
+            });
         }
         if mask.dims() != [b, t] {
             return Err(shape_err("style mask", format!("({b}, {t})"), mask.shape()));
@@ -325,7 +345,10 @@ impl StyleEncoder {
             return Err(MftError::Input { what: "style features", message: "empty batch or clip".into() });
         }
         if t > self.cfg.max_frames {
-            return Err(MftError::Input { what: "style features", message: format!("{t} frames; at most {} per forward", self.cfg.max_frames) });
+            return Err(MftError::Input {
+                what: "style features",
+                message: format!("{t} frames; at most {} per forward", self.cfg.max_frames),
+            });
         }
         Ok((b, t))
     }
@@ -387,10 +410,16 @@ impl StyleEncoder {
     pub fn normalise(&self, rows: &[f32]) -> Result<Vec<f32>> {
         let f = self.cfg.feature_dim;
         if rows.is_empty() || rows.len() % f != 0 {
-            return Err(MftError::Input { what: "style rows", message: format!("{} values is not a whole number of {f}-value rows", rows.len()) });
+            return Err(MftError::Input {
+                what: "style rows",
+                message: format!("{} values is not a whole number of {f}-value rows", rows.len()),
+            });
         }
         let (mean, std) = self.stats()?;
-        Ok(rows.chunks_exact(f).flat_map(|r| r.iter().enumerate().map(|(i, v)| (v - mean[i]) / std[i]).collect::<Vec<_>>()).collect())
+        Ok(rows
+            .chunks_exact(f)
+            .flat_map(|r| r.iter().enumerate().map(|(i, v)| (v - mean[i]) / std[i]).collect::<Vec<_>>())
+            .collect())
     }
 
     /// The unit embedding of one clip of raw (denormalised) feature rows (`frames ×
@@ -401,7 +430,10 @@ impl StyleEncoder {
         let x = self.normalise(rows)?;
         let frames = x.len() / f;
         if frames < 4 {
-            return Err(MftError::Input { what: "style rows", message: format!("{frames} frames; a style clip needs at least 4") });
+            return Err(MftError::Input {
+                what: "style rows",
+                message: format!("{frames} frames; a style clip needs at least 4"),
+            });
         }
         if x.iter().any(|v| !v.is_finite()) {
             return Err(MftError::Input { what: "style rows", message: "non-finite feature value".into() });
@@ -414,4 +446,3 @@ impl StyleEncoder {
         Ok(self.forward(&x, &m)?.flatten_all()?.to_vec1()?)
     }
 }
-

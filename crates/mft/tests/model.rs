@@ -53,7 +53,12 @@ fn aligned_rope_same_frame_gets_the_same_rotation() {
     let q = randn(1, &[1, 1, n, HEAD_DIM]);
     let k = randn(2, &[1, 1, n, HEAD_DIM]);
     for i in [0, 1, 17, 59] {
-        let plain = (q.narrow(2, i, 1).unwrap() * k.narrow(2, i, 1).unwrap()).unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        let plain = (q.narrow(2, i, 1).unwrap() * k.narrow(2, i, 1).unwrap())
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         let rot = rotated_score(&rt, &q, &k, i, i);
         assert!((plain - rot).abs() < 1e-4 * plain.abs().max(1.0), "frame {i}: {plain} vs {rot}");
         // ... while different frames are rotated differently.
@@ -69,9 +74,8 @@ fn aligned_rope_scores_are_shift_invariant() {
     let b = RotaryTables::new(n, 37.0, 98.0, HEAD_DIM, &Device::Cpu).unwrap();
     let q = randn(3, &[1, 1, n, HEAD_DIM]);
     let k = randn(4, &[1, 1, n, HEAD_DIM]);
-    let scores = |rt: &RotaryTables| {
-        rt.apply_q(&q).unwrap().matmul(&rt.apply_k(&k).unwrap().transpose(2, 3).unwrap()).unwrap()
-    };
+    let scores =
+        |rt: &RotaryTables| rt.apply_q(&q).unwrap().matmul(&rt.apply_k(&k).unwrap().transpose(2, 3).unwrap()).unwrap();
     let (sa, sb) = (scores(&a), scores(&b));
     let rel = max_abs_diff(&sa, &sb) / max_abs(&sa);
     assert!(rel < 1e-5, "relative score change {rel}");
@@ -184,7 +188,12 @@ fn every_trainable_tensor_receives_a_gradient() {
                 _ => missing.push(name.clone()),
             }
         }
-        assert!(missing.is_empty(), "{residual:?}: {} of {} tensors without gradient: {missing:?}", missing.len(), names.len());
+        assert!(
+            missing.is_empty(),
+            "{residual:?}: {} of {} tensors without gradient: {missing:?}",
+            missing.len(),
+            names.len()
+        );
     }
 }
 

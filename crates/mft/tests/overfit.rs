@@ -91,7 +91,10 @@ fn overfit(cfg: &mft::MftConfig, steps: usize, frames: usize, b: usize) -> (f32,
     let out = sample(&m, &req, &mut |_, _| true).unwrap();
     let mse = (&out - &x0).unwrap().sqr().unwrap().mean_all().unwrap().to_scalar::<f32>().unwrap();
     let var = x0.sqr().unwrap().mean_all().unwrap().to_scalar::<f32>().unwrap();
-    eprintln!("{:?} fpt {}: loss first {first:.4} last {last:.4}; sample MSE {mse:.4} (clip mean square {var:.4})", cfg.prediction, cfg.frames_per_token);
+    eprintln!(
+        "{:?} fpt {}: loss first {first:.4} last {last:.4}; sample MSE {mse:.4} (clip mean square {var:.4})",
+        cfg.prediction, cfg.frames_per_token
+    );
     (first, last, mse, var)
 }
 

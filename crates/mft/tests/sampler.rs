@@ -165,7 +165,9 @@ fn cfg_combines_as_paper_equations_7_and_8() {
         assert!(d < 1e-3, "{stack:?} eq. 7 off by {d}");
         // Eq. 8: v(∅,∅) = 1, v(S,∅) = 2 + 10, v(S,C) = 3 + 10 + 100.
         let (ls, lc) = (1.5, 2.25);
-        let out = sample(&Probe, &conditioned(Guidance::Editing { lambda_s: ls, lambda_c: lc }, stack), &mut |_, _| true).unwrap();
+        let out =
+            sample(&Probe, &conditioned(Guidance::Editing { lambda_s: ls, lambda_c: lc }, stack), &mut |_, _| true)
+                .unwrap();
         let expect = 1.0 + ls * (12.0 - 1.0) + lc * (113.0 - 12.0);
         let d = max_abs_diff(&out, &(&x1 - expect).unwrap());
         assert!(d < 1e-3, "{stack:?} eq. 8 off by {d}");
@@ -198,12 +200,17 @@ fn masked_stacked_cfg_equals_per_pass_cfg_on_the_real_model() {
         r.stack = stack;
         r
     };
-    for g in [Guidance::None, Guidance::Generation { lambda_c: 2.0 }, Guidance::Editing { lambda_s: 1.5, lambda_c: 2.0 }] {
+    for g in
+        [Guidance::None, Guidance::Generation { lambda_c: 2.0 }, Guidance::Editing { lambda_s: 1.5, lambda_c: 2.0 }]
+    {
         let a = sample(&m, &mk(g, StackMode::Masked), &mut |_, _| true).unwrap();
         let b = sample(&m, &mk(g, StackMode::PerPass), &mut |_, _| true).unwrap();
         // Compare valid frames only.
         let d0 = max_abs_diff(&a.narrow(0, 0, 1).unwrap(), &b.narrow(0, 0, 1).unwrap());
-        let d1 = max_abs_diff(&a.narrow(0, 1, 1).unwrap().narrow(1, 0, 6).unwrap(), &b.narrow(0, 1, 1).unwrap().narrow(1, 0, 6).unwrap());
+        let d1 = max_abs_diff(
+            &a.narrow(0, 1, 1).unwrap().narrow(1, 0, 6).unwrap(),
+            &b.narrow(0, 1, 1).unwrap().narrow(1, 0, 6).unwrap(),
+        );
         assert!(d0 < 1e-5 && d1 < 1e-5, "{g:?}: masked vs per-pass {d0} {d1}");
     }
 }

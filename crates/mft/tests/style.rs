@@ -54,7 +54,12 @@ fn padding_frames_do_not_change_the_embedding() {
         let (e, _) = encoder(&cfg, 3);
         let len = 31; // odd: a partial last token when fpt > 1
         let clip = values(4, len * 263);
-        let alone = e.forward(&Tensor::from_vec(clip.clone(), (1, len, 263), &Device::Cpu).unwrap(), &Tensor::ones((1, len), DType::F32, &Device::Cpu).unwrap()).unwrap();
+        let alone = e
+            .forward(
+                &Tensor::from_vec(clip.clone(), (1, len, 263), &Device::Cpu).unwrap(),
+                &Tensor::ones((1, len), DType::F32, &Device::Cpu).unwrap(),
+            )
+            .unwrap();
         // The same clip padded to 50 frames with garbage, next to another clip.
         let t = 50;
         let mut data = clip.clone();
@@ -63,7 +68,10 @@ fn padding_frames_do_not_change_the_embedding() {
         let mut m: Vec<f32> = (0..t).map(|i| if i < len { 1.0 } else { 0.0 }).collect();
         m.extend(std::iter::repeat_n(1.0, t));
         let padded = e
-            .forward(&Tensor::from_vec(data, (2, t, 263), &Device::Cpu).unwrap(), &Tensor::from_vec(m, (2, t), &Device::Cpu).unwrap())
+            .forward(
+                &Tensor::from_vec(data, (2, t, 263), &Device::Cpu).unwrap(),
+                &Tensor::from_vec(m, (2, t), &Device::Cpu).unwrap(),
+            )
             .unwrap();
         let a = to_vec(&alone);
         let b = to_vec(&padded.narrow(0, 0, 1).unwrap());
@@ -72,7 +80,13 @@ fn padding_frames_do_not_change_the_embedding() {
         // And the valid frames do matter.
         let mut other = clip.clone();
         other[10 * 263 + 100] += 3.0;
-        let c = to_vec(&e.forward(&Tensor::from_vec(other, (1, len, 263), &Device::Cpu).unwrap(), &Tensor::ones((1, len), DType::F32, &Device::Cpu).unwrap()).unwrap());
+        let c = to_vec(
+            &e.forward(
+                &Tensor::from_vec(other, (1, len, 263), &Device::Cpu).unwrap(),
+                &Tensor::ones((1, len), DType::F32, &Device::Cpu).unwrap(),
+            )
+            .unwrap(),
+        );
         assert!(a.iter().zip(&c).any(|(x, y)| (x - y).abs() > 1e-5), "fpt {fpt}: a valid frame had no effect");
     }
 }
@@ -143,7 +157,9 @@ fn safetensors_round_trip_is_bit_identical_and_strict() {
 
     // Truncated bytes name a tensor.
     match StyleEncoder::from_safetensors(&cfg, &bytes[..bytes.len() - 100], &Device::Cpu) {
-        Err(MftError::CheckpointTensor { tensor, reason }) => assert!(reason.contains("truncated"), "{tensor}: {reason}"),
+        Err(MftError::CheckpointTensor { tensor, reason }) => {
+            assert!(reason.contains("truncated"), "{tensor}: {reason}")
+        }
         Err(other) => panic!("unexpected error {other}"),
         Ok(_) => panic!("truncated weights loaded"),
     }
@@ -156,7 +172,9 @@ fn safetensors_round_trip_is_bit_identical_and_strict() {
     }
     let deeper = StyleEncoderConfig { n_layers: 3, ..cfg.clone() };
     match StyleEncoder::from_safetensors(&deeper, &bytes, &Device::Cpu) {
-        Err(MftError::CheckpointTensor { tensor, reason }) => assert!(tensor.starts_with("layers.2") && reason.contains("missing"), "{tensor}: {reason}"),
+        Err(MftError::CheckpointTensor { tensor, reason }) => {
+            assert!(tensor.starts_with("layers.2") && reason.contains("missing"), "{tensor}: {reason}")
+        }
         Err(other) => panic!("unexpected error {other}"),
         Ok(_) => panic!("weights of another config loaded"),
     }
@@ -187,7 +205,10 @@ fn bad_inputs_are_refused() {
     let m = Tensor::from_vec([vec![1f32; 10], vec![0f32; 10]].concat(), (2, 10), &Device::Cpu).unwrap();
     assert!(matches!(e.forward(&x, &m), Err(MftError::Input { what: "style mask", .. })));
     let x = Tensor::zeros((1, 10, 200), DType::F32, &Device::Cpu).unwrap();
-    assert!(matches!(e.forward(&x, &Tensor::ones((1, 10), DType::F32, &Device::Cpu).unwrap()), Err(MftError::Shape { .. })));
+    assert!(matches!(
+        e.forward(&x, &Tensor::ones((1, 10), DType::F32, &Device::Cpu).unwrap()),
+        Err(MftError::Shape { .. })
+    ));
     // A long clip is embedded by its central window.
     let long = values(17, 300 * 263);
     let central = long[52 * 263..248 * 263].to_vec();

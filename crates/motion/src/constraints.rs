@@ -51,10 +51,13 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
     let n = rows.len();
     for (i, t) in targets.iter().enumerate() {
         if t.frame >= n || t.joint >= NUM_JOINTS {
-            return Err(MotionError::invalid("joint targets", format!(
-                "target {i}: joint {} on frame {} is outside the motion ({n} frames, {NUM_JOINTS} joints)",
-                t.joint, t.frame
-            )));
+            return Err(MotionError::invalid(
+                "joint targets",
+                format!(
+                    "target {i}: joint {} on frame {} is outside the motion ({n} frames, {NUM_JOINTS} joints)",
+                    t.joint, t.frame
+                ),
+            ));
         }
         if t.position.iter().any(|v| !v.is_finite()) {
             return Err(MotionError::invalid(
@@ -68,10 +71,7 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
     }
     // Headings θ_t and the current root track P_t, integrated as in `recover_joints`.
     let theta = headings(rows);
-    let track: Vec<[f64; 2]> = recover_joints(rows)
-        .iter()
-        .map(|p| [p[0][0] as f64, p[0][2] as f64])
-        .collect();
+    let track: Vec<[f64; 2]> = recover_joints(rows).iter().map(|p| [p[0][0] as f64, p[0][2] as f64]).collect();
 
     // Planar offsets at the anchors: frame 0 (always 0) and every pelvis target after it.
     let mut anchors: Vec<(usize, [f64; 2])> = vec![(0, [0.0, 0.0])];
@@ -84,10 +84,7 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
         if t.frame == 0 {
             continue;
         }
-        let o = [
-            t.position[0] as f64 - track[t.frame][0],
-            t.position[2] as f64 - track[t.frame][1],
-        ];
+        let o = [t.position[0] as f64 - track[t.frame][0], t.position[2] as f64 - track[t.frame][1]];
         match anchors.last_mut() {
             Some(last) if last.0 == t.frame => last.1 = o, // a repeated frame: the last one wins
             _ => anchors.push((t.frame, o)),
@@ -111,21 +108,14 @@ pub fn project_onto_targets(rows: &mut [FeatureRow], targets: &[JointTarget]) ->
             .collect();
         // Row t−1's velocity carries the root from t−1 to t, in the facing frame of t.
         for t in 1..n {
-            let d = [
-                moved[t][0] - moved[t - 1][0],
-                0.0,
-                moved[t][1] - moved[t - 1][1],
-            ];
+            let d = [moved[t][0] - moved[t - 1][0], 0.0, moved[t][1] - moved[t - 1][1]];
             let v = yaw_rotate(theta[t], d);
             rows[t - 1][1] = v[0] as f32;
             rows[t - 1][2] = v[2] as f32;
         }
     }
     // Root-relative joints, against the (possibly moved) root.
-    let track: Vec<[f64; 2]> = recover_joints(rows)
-        .iter()
-        .map(|p| [p[0][0] as f64, p[0][2] as f64])
-        .collect();
+    let track: Vec<[f64; 2]> = recover_joints(rows).iter().map(|p| [p[0][0] as f64, p[0][2] as f64]).collect();
     for t in targets.iter().filter(|t| t.joint > 0) {
         let f = t.frame;
         let c = RIC.start + 3 * (t.joint - 1);
@@ -171,12 +161,19 @@ mod tests {
     fn pelvis_path_is_met_on_every_constrained_frame() {
         let mut rows = turning_walk(60);
         // A straight line along +X, 2 m in 60 frames, at 0.95 m height, on every 3rd frame.
-        let targets: Vec<JointTarget> = (0..60).step_by(3).map(|f| JointTarget::at(f, 0, [f as f32 / 30.0, 0.95, 0.0])).collect();
+        let targets: Vec<JointTarget> =
+            (0..60).step_by(3).map(|f| JointTarget::at(f, 0, [f as f32 / 30.0, 0.95, 0.0])).collect();
         let before = recover_joints(&rows);
         project_onto_targets(&mut rows, &targets).unwrap();
         let after = recover_joints(&rows);
         for t in &targets {
-            assert!(dist(after[t.frame][0], t.position) < 1e-4, "frame {}: {:?} vs {:?}", t.frame, after[t.frame][0], t.position);
+            assert!(
+                dist(after[t.frame][0], t.position) < 1e-4,
+                "frame {}: {:?} vs {:?}",
+                t.frame,
+                after[t.frame][0],
+                t.position
+            );
         }
         // It really moved: before, the walk went along +Z.
         assert!(dist(before[57][0], targets[19].position) > 1.0);
@@ -221,8 +218,9 @@ mod tests {
     fn a_floor_path_leaves_the_height_alone() {
         let mut rows = turning_walk(30);
         let heights: Vec<f32> = rows.iter().map(|r| r[3]).collect();
-        let targets: Vec<JointTarget> =
-            (0..30).map(|f| JointTarget { frame: f, joint: 0, position: [0.0, 5.0, f as f32 * 0.02], height: false }).collect();
+        let targets: Vec<JointTarget> = (0..30)
+            .map(|f| JointTarget { frame: f, joint: 0, position: [0.0, 5.0, f as f32 * 0.02], height: false })
+            .collect();
         project_onto_targets(&mut rows, &targets).unwrap();
         let after = recover_joints(&rows);
         for t in &targets {

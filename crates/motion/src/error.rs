@@ -16,7 +16,11 @@ pub enum MotionError {
     #[error("motion too short: {frames} frames, at least {min} needed")]
     TooShort { frames: usize, min: usize },
     #[error("{path}: {source}")]
-    Io { path: String, #[source] source: std::io::Error },
+    Io {
+        path: String,
+        #[source]
+        source: std::io::Error,
+    },
 }
 
 impl MotionError {

@@ -572,7 +572,11 @@ impl JointStats {
         let std = sq.map(|s| {
             s.map(|x| {
                 let s = (x / count as f64).sqrt();
-                if s < MIN_STD || !s.is_finite() { 1.0 } else { s as f32 }
+                if s < MIN_STD || !s.is_finite() {
+                    1.0
+                } else {
+                    s as f32
+                }
             })
         });
         if mean.iter().flatten().any(|m| !m.is_finite()) {

@@ -155,7 +155,10 @@ fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
 /// rows of fewer than two frames are left as they are.
 pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
     if !(opts.height.is_finite() && opts.height > 0.0) || opts.blend > 1000 {
-        return Err(MotionError::invalid("foot lock", format!("height {} must be positive and blend {} at most 1000 frames", opts.height, opts.blend)));
+        return Err(MotionError::invalid(
+            "foot lock",
+            format!("height {} must be positive and blend {} at most 1000 frames", opts.height, opts.blend),
+        ));
     }
     let n = rows.len();
     let mut report = FootLockReport::default();
@@ -172,7 +175,8 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
         let mut shift: Vec<Option<([f64; 2], f64)>> = vec![None; n];
         for (s, e) in runs_of(&planted, opts.min_run) {
             let (lo, hi) = (s.saturating_sub(b), (e + b).min(n - 1));
-            let hinted = keep.iter().any(|k| (lo..=hi).contains(&k.frame) && [leg.knee, leg.ankle, leg.toe].contains(&k.joint));
+            let hinted =
+                keep.iter().any(|k| (lo..=hi).contains(&k.frame) && [leg.knee, leg.ankle, leg.toe].contains(&k.joint));
             if hinted {
                 report.kept_for_hints += 1;
                 continue;
@@ -198,7 +202,8 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                 .collect();
             // One scale for the whole run, so the pinned foot moves smoothly (at (1 − scale) of
             // its sliding speed) where the leg cannot reach the pin on every frame.
-            let scale = (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
+            let scale =
+                (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
             if scale < 1.0 {
                 report.shortened += 1;
             }
@@ -318,7 +323,7 @@ mod tests {
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
         let after = recover_joints(&rows);
         assert_eq!(r.runs, 2, "{r:?}"); // the left foot's slide and the right foot's stand
-        // The planted toe stays within 1 mm of one point over the run.
+                                        // The planted toe stays within 1 mm of one point over the run.
         for t in 10..30 {
             assert!(planar(after[t][10], after[10][10]) < 1e-3, "frame {t}: {:?} vs {:?}", after[t][10], after[10][10]);
             // Thigh and shin keep their lengths.

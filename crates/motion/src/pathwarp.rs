@@ -109,24 +109,36 @@ fn time_at_length(s: &[f64], target: f64) -> f64 {
 pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp> {
     let n = rows.len();
     if n < 2 || path.len() < 2 {
-        return Err(MotionError::invalid("path warp", format!("needs at least 2 source rows and 2 path frames (got {n} and {})", path.len())));
+        return Err(MotionError::invalid(
+            "path warp",
+            format!("needs at least 2 source rows and 2 path frames (got {n} and {})", path.len()),
+        ));
     }
     if path.len() > 100_000 {
-        return Err(MotionError::invalid("path warp", format!("a path of {} frames is too long (at most 100,000)", path.len())));
+        return Err(MotionError::invalid(
+            "path warp",
+            format!("a path of {} frames is too long (at most 100,000)", path.len()),
+        ));
     }
     if let Some(t) = path.iter().position(|p| !(p[0].is_finite() && p[1].is_finite())) {
         return Err(MotionError::invalid("path warp", format!("path point {t} is not finite")));
     }
     let src_track: Vec<[f64; 2]> = recover_joints(rows).iter().map(|p| [p[0][0] as f64, p[0][2] as f64]).collect();
     let src_len = cumulative_length(&src_track);
-    let src_travel = travel_angles(&src_track)
-        .ok_or_else(|| MotionError::invalid("path warp", "the source motion does not travel: there is no gait to carry along a path"))?;
+    let src_travel = travel_angles(&src_track).ok_or_else(|| {
+        MotionError::invalid("path warp", "the source motion does not travel: there is no gait to carry along a path")
+    })?;
     let theta = headings(rows);
     // Facing angle of the source (planar angle of local +Z in the global frame is −2θ).
-    let src_face: Vec<f64> = unwrap(theta.iter().map(|&h| {
-        let f = yaw_inv_rotate(h, [0.0, 0.0, 1.0]);
-        angle_of([f[0], f[2]])
-    }).collect());
+    let src_face: Vec<f64> = unwrap(
+        theta
+            .iter()
+            .map(|&h| {
+                let f = yaw_inv_rotate(h, [0.0, 0.0, 1.0]);
+                angle_of([f[0], f[2]])
+            })
+            .collect(),
+    );
 
     let p0 = path[0];
     let track: Vec<[f64; 2]> = path.iter().map(|p| [(p[0] - p0[0]) as f64, (p[1] - p0[1]) as f64]).collect();
@@ -151,7 +163,15 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
         let w = (tau - k as f64) as f32;
         let mut r = [0f32; crate::features::FEATURE_DIM];
         for (c, v) in r.iter_mut().enumerate() {
-            *v = if CONTACTS.contains(&c) { if w < 0.5 { rows[k][c] } else { rows[k1][c] } } else { rows[k][c] * (1.0 - w) + rows[k1][c] * w };
+            *v = if CONTACTS.contains(&c) {
+                if w < 0.5 {
+                    rows[k][c]
+                } else {
+                    rows[k1][c]
+                }
+            } else {
+                rows[k][c] * (1.0 - w) + rows[k1][c] * w
+            };
         }
         r
     };
@@ -162,14 +182,16 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
     };
     let mut out: Vec<FeatureRow> = source_time.iter().map(|&tau| at(tau)).collect();
     // Facing: the source's offset between facing and travel, against the path's tangent.
-    let face: Vec<f64> = (0..m).map(|t| tgt_travel[t] + (lerp(&src_face, source_time[t]) - lerp(&src_travel, source_time[t]))).collect();
+    let face: Vec<f64> =
+        (0..m).map(|t| tgt_travel[t] + (lerp(&src_face, source_time[t]) - lerp(&src_travel, source_time[t]))).collect();
     let face = unwrap(face);
     // Back to the representation's half-angle headings θ = −angle / 2. The representation
     // starts every motion facing +Z (θ_0 = 0): where the path sets off in another direction the
     // figure turns into it over the first TURN_IN frames.
     let th: Vec<f64> = face.iter().map(|a| -a / 2.0).collect();
     let base = th[0];
-    let th: Vec<f64> = th.iter().enumerate().map(|(t, h)| h - base * (1.0 - t as f64 / TURN_IN as f64).max(0.0)).collect();
+    let th: Vec<f64> =
+        th.iter().enumerate().map(|(t, h)| h - base * (1.0 - t as f64 / TURN_IN as f64).max(0.0)).collect();
     for t in 0..m {
         if t + 1 < m {
             out[t][0] = (th[t + 1] - th[t]) as f32;
@@ -245,7 +267,12 @@ mod tests {
         let rows = walk(120, 0.06);
         // A quarter circle of radius 3 m, 1.2 m/s (0.06 m per frame), starting along +Z.
         let r = 3.0f32;
-        let path: Vec<[f32; 2]> = (0..120).map(|t| { let s = 0.06 * t as f32; [r - r * (s / r).cos(), r * (s / r).sin()] }).collect();
+        let path: Vec<[f32; 2]> = (0..120)
+            .map(|t| {
+                let s = 0.06 * t as f32;
+                [r - r * (s / r).cos(), r * (s / r).sin()]
+            })
+            .collect();
         let w = warp_onto_path(&rows, &path).unwrap();
         assert_eq!(w.rows.len(), 120);
         assert_eq!(w.glide_frames, 0);

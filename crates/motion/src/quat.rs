@@ -213,7 +213,11 @@ mod tests {
 
     #[test]
     fn between_maps_a_to_b_including_antiparallel() {
-        for (a, b) in [([1.0, 0.0, 0.0], [0.0, 0.3, 0.9]), ([0.0, 1.0, 0.0], [0.0, -1.0, 0.0]), ([0.2, 0.1, -1.0], [-0.2, -0.1, 1.0])] {
+        for (a, b) in [
+            ([1.0, 0.0, 0.0], [0.0, 0.3, 0.9]),
+            ([0.0, 1.0, 0.0], [0.0, -1.0, 0.0]),
+            ([0.2, 0.1, -1.0], [-0.2, -0.1, 1.0]),
+        ] {
             let q = Quat::between(a, b);
             assert!(close(q.rotate(normalize(a)), normalize(b), 1e-5), "{a:?} -> {b:?}");
         }

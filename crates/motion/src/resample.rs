@@ -53,7 +53,10 @@ pub fn retime_poses(poses: &[Pose], speed: f32) -> Result<Vec<Pose>> {
     let n = resampled_len(poses.len(), speed, 1.0).ok_or_else(|| {
         MotionError::invalid(
             "resample",
-            format!("speed {speed} must be finite and at least {} (at most {MAX_UPSAMPLE}× slower)", 1.0 / MAX_UPSAMPLE),
+            format!(
+                "speed {speed} must be finite and at least {} (at most {MAX_UPSAMPLE}× slower)",
+                1.0 / MAX_UPSAMPLE
+            ),
         )
     })?;
     Ok((0..n)

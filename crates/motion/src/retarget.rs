@@ -443,17 +443,97 @@ struct NameInfo {
 }
 
 const PREFIXES: &[&str] = &[
-    "mixamorig", "bip", "biped", "character", "joint", "jnt", "jt", "def", "org", "mch", "sk", "skel",
-    "skeleton", "bone", "bn", "b", "rig", "armature", "cc", "base", "npc", "valvebiped", "smpl",
+    "mixamorig",
+    "bip",
+    "biped",
+    "character",
+    "joint",
+    "jnt",
+    "jt",
+    "def",
+    "org",
+    "mch",
+    "sk",
+    "skel",
+    "skeleton",
+    "bone",
+    "bn",
+    "b",
+    "rig",
+    "armature",
+    "cc",
+    "base",
+    "npc",
+    "valvebiped",
+    "smpl",
 ];
 
 const IGNORE_WORDS: &[&str] = &[
-    "thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "finger", "fingers", "fingerbase",
-    "twist", "roll", "end", "nub", "site", "top", "tip", "eye", "eyes", "jaw", "tongue", "teeth", "prop",
-    "weapon", "sword", "gun", "pole", "target", "ctrl", "control", "helper", "breast", "hair", "ponytail",
-    "cloth", "skirt", "cape", "hat", "helmet", "attach", "socket", "ear", "nose", "lip", "brow", "cheek",
-    "lid", "eyelid", "heel", "tail", "wing", "null", "dummy", "reference", "share", "bend", "hold",
-    "ik", "fk", "ikfk", "handthumb", "handindex", "handmiddle", "handring", "handpinky",
+    "thumb",
+    "index",
+    "middle",
+    "ring",
+    "pinky",
+    "pinkie",
+    "little",
+    "finger",
+    "fingers",
+    "fingerbase",
+    "twist",
+    "roll",
+    "end",
+    "nub",
+    "site",
+    "top",
+    "tip",
+    "eye",
+    "eyes",
+    "jaw",
+    "tongue",
+    "teeth",
+    "prop",
+    "weapon",
+    "sword",
+    "gun",
+    "pole",
+    "target",
+    "ctrl",
+    "control",
+    "helper",
+    "breast",
+    "hair",
+    "ponytail",
+    "cloth",
+    "skirt",
+    "cape",
+    "hat",
+    "helmet",
+    "attach",
+    "socket",
+    "ear",
+    "nose",
+    "lip",
+    "brow",
+    "cheek",
+    "lid",
+    "eyelid",
+    "heel",
+    "tail",
+    "wing",
+    "null",
+    "dummy",
+    "reference",
+    "share",
+    "bend",
+    "hold",
+    "ik",
+    "fk",
+    "ikfk",
+    "handthumb",
+    "handindex",
+    "handmiddle",
+    "handring",
+    "handpinky",
 ];
 
 /// Split a name into lower-case words: separators, camelCase boundaries and letter/digit changes.
@@ -605,7 +685,10 @@ fn classify(name: &str) -> NameInfo {
 /// Whether a name ends in Blender's duplicate suffix ".001" … ".999" (not ".000").
 fn blender_segment(name: &str) -> bool {
     let b = name.as_bytes();
-    b.len() > 4 && b[b.len() - 4] == b'.' && b[b.len() - 3..].iter().all(u8::is_ascii_digit) && &b[b.len() - 3..] != b"000"
+    b.len() > 4
+        && b[b.len() - 4] == b'.'
+        && b[b.len() - 3..].iter().all(u8::is_ascii_digit)
+        && &b[b.len() - 3..] != b"000"
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -682,16 +765,26 @@ fn build_tree<'a>(skel: &'a SourceSkeleton, pos: &'a [Vec3], end_sites: &[bool])
         return Err(MotionError::Mapping(format!("{} joint names but {} parents", n, skel.parents.len())));
     }
     if pos.len() != n {
-        return Err(MotionError::Mapping(format!("skeleton has {} joints but the first frame has {} positions", n, pos.len())));
+        return Err(MotionError::Mapping(format!(
+            "skeleton has {} joints but the first frame has {} positions",
+            n,
+            pos.len()
+        )));
     }
     for (i, p) in skel.parents.iter().enumerate() {
         if let Some(p) = *p {
             if p >= n || p == i {
-                return Err(MotionError::Mapping(format!("joint {} ({}) has invalid parent index {p}", i, skel.names[i])));
+                return Err(MotionError::Mapping(format!(
+                    "joint {} ({}) has invalid parent index {p}",
+                    i, skel.names[i]
+                )));
             }
         }
         if pos[i].iter().any(|v| !v.is_finite()) {
-            return Err(MotionError::Mapping(format!("joint {} ({}) has a non-finite position in the first frame", i, skel.names[i])));
+            return Err(MotionError::Mapping(format!(
+                "joint {} ({}) has a non-finite position in the first frame",
+                i, skel.names[i]
+            )));
         }
     }
     // Depths; reject cycles.
@@ -811,7 +904,8 @@ pub fn map_skeleton_frames(skel: &SourceSkeleton, end_sites: &[bool], frames: &[
             Ok(mut m) => {
                 m.geometry_frame = k;
                 if !passed.is_empty() {
-                    let w = format!("{}; geometry (up axis, facing, left/right) decided from frame {k}", passed.join("; "));
+                    let w =
+                        format!("{}; geometry (up axis, facing, left/right) decided from frame {k}", passed.join("; "));
                     m.warnings.insert(0, w);
                 }
                 return Ok(m);
@@ -820,8 +914,15 @@ pub fn map_skeleton_frames(skel: &SourceSkeleton, end_sites: &[bool], frames: &[
                 // Structural problems (cycles, bad indices, missing names) do not depend on the
                 // frame: only geometric refusals are worth another frame.
                 let msg = e.to_string();
-                let geometric = msg.contains("upright") || msg.contains("does not go down") || msg.contains("coincide") || msg.contains("below the pelvis") || msg.contains("zero length");
-                passed.push(format!("frame {k} is not an upright humanoid pose ({})", msg.trim_start_matches("cannot map skeleton: ")));
+                let geometric = msg.contains("upright")
+                    || msg.contains("does not go down")
+                    || msg.contains("coincide")
+                    || msg.contains("below the pelvis")
+                    || msg.contains("zero length");
+                passed.push(format!(
+                    "frame {k} is not an upright humanoid pose ({})",
+                    msg.trim_start_matches("cannot map skeleton: ")
+                ));
                 if first_err.is_none() {
                     first_err = Some(e);
                 }
@@ -834,7 +935,11 @@ pub fn map_skeleton_frames(skel: &SourceSkeleton, end_sites: &[bool], frames: &[
     let e = first_err.expect("at least one frame was tried");
     if frames.len() > 1 && passed.len() > 1 {
         let tried: Vec<String> = frames.iter().take(passed.len()).map(|f| f.0.to_string()).collect();
-        return Err(MotionError::Mapping(format!("{} (frames tried: {})", e.to_string().trim_start_matches("cannot map skeleton: "), tried.join(", "))));
+        return Err(MotionError::Mapping(format!(
+            "{} (frames tried: {})",
+            e.to_string().trim_start_matches("cannot map skeleton: "),
+            tried.join(", ")
+        )));
     }
     Err(e)
 }
@@ -880,7 +985,8 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
     if heads.is_empty() {
         // Rigify names the whole trunk "spine", "spine.001" … "spine.006": the top of a chain of
         // at least five spine-named joints is the head.
-        let spines: Vec<usize> = (0..t.n).filter(|&i| t.info[i].role == Role::Spine && t.info[i].side.is_none()).collect();
+        let spines: Vec<usize> =
+            (0..t.n).filter(|&i| t.info[i].role == Role::Spine && t.info[i].side.is_none()).collect();
         let chain_len = |top: usize| {
             let mut n = 1;
             let mut j = t.eparent[top];
@@ -893,15 +999,24 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
             }
             n
         };
-        let tops: Vec<usize> = spines.iter().copied().filter(|&i| !t.echildren[i].iter().any(|&c| t.info[c].role == Role::Spine)).collect();
+        let tops: Vec<usize> = spines
+            .iter()
+            .copied()
+            .filter(|&i| !t.echildren[i].iter().any(|&c| t.info[c].role == Role::Spine))
+            .collect();
         if let Some(&top) = tops.iter().filter(|&&i| chain_len(i) >= 5).max_by_key(|&&i| (chain_len(i), t.depth[i])) {
-            warnings.push(format!("no joint is named as the head: the top of the spine-named chain ({}) is taken as the head", t.name(top)));
+            warnings.push(format!(
+                "no joint is named as the head: the top of the spine-named chain ({}) is taken as the head",
+                t.name(top)
+            ));
             heads.push(top);
         }
     }
     let sides = [(Side::Left, "left"), (Side::Right, "right")];
-    let ankles: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Ankle, Role::Foot], Some(s))).collect();
-    let wrists: Vec<Vec<usize>> = sides.iter().map(|&(s, _)| candidates(t, &[Role::Wrist, Role::Hand], Some(s))).collect();
+    let ankles: Vec<Vec<usize>> =
+        sides.iter().map(|&(s, _)| candidates(t, &[Role::Ankle, Role::Foot], Some(s))).collect();
+    let wrists: Vec<Vec<usize>> =
+        sides.iter().map(|&(s, _)| candidates(t, &[Role::Wrist, Role::Hand], Some(s))).collect();
     for (k, &(_, side)) in sides.iter().enumerate() {
         if ankles[k].is_empty() {
             missing.push(format!("{side} ankle/foot"));
@@ -943,7 +1058,8 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
     // → spine): our pelvis is where the two meet.
     let lca = t.lca(leg_l.hip, leg_r.hip).ok_or("the two legs are in separate hierarchies")?;
     let above_head = |i: usize| heads.iter().any(|&h| h != i && t.is_ancestor(i, h));
-    let named_legs: Vec<usize> = (0..t.n).filter(|&i| t.info[i].role == Role::Pelvis && t.is_ancestor(i, lca)).collect();
+    let named_legs: Vec<usize> =
+        (0..t.n).filter(|&i| t.info[i].role == Role::Pelvis && t.is_ancestor(i, lca)).collect();
     let named: Vec<usize> = named_legs.iter().copied().filter(|&i| above_head(i)).collect();
     let legs_pelvis = named_legs.iter().copied().max_by_key(|&i| t.depth[i]);
     let (pelvis, pelvis_rule) = match named.iter().max_by_key(|&&i| t.depth[i]) {
@@ -987,7 +1103,15 @@ fn by_names(t: &Tree, warnings: &mut Vec<String>) -> std::result::Result<Found, 
     if leg_l.hip == leg_r.hip || arm_l.wrist == arm_r.wrist {
         return Err("left and right limbs share joints".into());
     }
-    Ok(Found { pelvis, legs: [leg_l, leg_r], arms: [arm_l, arm_r], head, sided: true, how_trunk: Decided::Name, pelvis_rule })
+    Ok(Found {
+        pelvis,
+        legs: [leg_l, leg_r],
+        arms: [arm_l, arm_r],
+        head,
+        sided: true,
+        how_trunk: Decided::Name,
+        pelvis_rule,
+    })
 }
 
 fn leg_from_ankle(t: &Tree, ankle: usize, side: &str) -> std::result::Result<Leg, String> {
@@ -1018,7 +1142,9 @@ fn arm_from_wrist(t: &Tree, wrist: usize, spine: &[usize], side: &str) -> std::r
     let elbow = t.eparent[wrist].ok_or(format!("the {side} wrist ({}) has no parent", t.name(wrist)))?;
     let shoulder = t.eparent[elbow].ok_or(format!("the {side} elbow ({}) has no parent", t.name(elbow)))?;
     for (j, what) in [(elbow, "elbow"), (shoulder, "upper arm")] {
-        if spine.contains(&j) || matches!(t.info[j].role, Role::Pelvis | Role::Root | Role::Spine | Role::Neck | Role::Head) {
+        if spine.contains(&j)
+            || matches!(t.info[j].role, Role::Pelvis | Role::Root | Role::Spine | Role::Neck | Role::Head)
+        {
             return Err(format!("the {side} {what} would be {}, which is not an arm joint", t.name(j)));
         }
     }
@@ -1075,7 +1201,11 @@ fn by_structure(t: &Tree) -> std::result::Result<Found, String> {
                 break;
             }
             if k.len() != 1 {
-                return Err(format!("the spine above {} forks into {} branches, not neck and two arms", t.name(hub), k.len()));
+                return Err(format!(
+                    "the spine above {} forks into {} branches, not neck and two arms",
+                    t.name(hub),
+                    k.len()
+                ));
             }
             chest = k[0];
         }
@@ -1083,14 +1213,17 @@ fn by_structure(t: &Tree) -> std::result::Result<Found, String> {
         fn reach(t: &Tree, j: usize) -> f32 {
             t.echildren[j].iter().map(|&c| t.dist(j, c) + reach(t, c)).fold(0.0, f32::max)
         }
-        let mut br: Vec<(usize, f32)> = t.echildren[chest].iter().map(|&c| (c, t.dist(chest, c) + reach(t, c))).collect();
+        let mut br: Vec<(usize, f32)> =
+            t.echildren[chest].iter().map(|&c| (c, t.dist(chest, c) + reach(t, c))).collect();
         br.sort_by(|a, b| b.1.total_cmp(&a.1));
         let arm_of = |c: usize| -> std::result::Result<Arm, String> {
             let (ch, _) = chain_from(t, c);
             match ch.len() {
                 0..=2 => Err(format!("the branch {} of {} is too short for an arm", t.name(c), t.name(chest))),
                 3 => Ok(Arm { collar: None, shoulder: ch[0], elbow: ch[1], wrist: ch[2], how: Decided::Geometry }),
-                _ => Ok(Arm { collar: Some(ch[0]), shoulder: ch[1], elbow: ch[2], wrist: ch[3], how: Decided::Geometry }),
+                _ => {
+                    Ok(Arm { collar: Some(ch[0]), shoulder: ch[1], elbow: ch[2], wrist: ch[3], how: Decided::Geometry })
+                }
             }
         };
         if br.len() < 3 {
@@ -1114,7 +1247,15 @@ fn by_structure(t: &Tree) -> std::result::Result<Found, String> {
         let l1 = leg_of(&legs[1]);
         let _ = spine_root;
         let pelvis_rule = "the joint where two unbranched leg chains and the branching spine meet".to_string();
-        return Ok(Found { pelvis: hub, legs: [l0, l1], arms: [a0, a1], head, sided: false, how_trunk: Decided::Geometry, pelvis_rule });
+        return Ok(Found {
+            pelvis: hub,
+            legs: [l0, l1],
+            arms: [a0, a1],
+            head,
+            sided: false,
+            how_trunk: Decided::Geometry,
+            pelvis_rule,
+        });
     }
     Err("no joint where two leg chains (3 or more joints, unbranched) and a branching spine meet".into())
 }
@@ -1163,7 +1304,10 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
     let upu = up.unit();
     let tilt = dot(normalize(up_vec), upu).clamp(-1.0, 1.0).acos().to_degrees();
     if tilt > 30.0 {
-        warnings.push(format!("first frame: feet-to-head direction is {tilt:.0}° from {}; up axis may be wrong", up.name()));
+        warnings.push(format!(
+            "first frame: feet-to-head direction is {tilt:.0}° from {}; up axis may be wrong",
+            up.name()
+        ));
     }
     // --- Upright check: the trunk must point roughly along the feet-to-head direction.
     let trunk = sub(p(f.head), p(f.pelvis));
@@ -1204,11 +1348,7 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             fwd = add(fwd, horiz(sub(p(toe), p(leg.ankle))));
         }
     }
-    let left_dir = if norm(fwd) > 1e-6 {
-        Some(normalize(cross(upu, normalize(fwd))))
-    } else {
-        None
-    };
+    let left_dir = if norm(fwd) > 1e-6 { Some(normalize(cross(upu, normalize(fwd)))) } else { None };
     let lateral = |a: Vec3, b: Vec3| left_dir.map(|l| dot(sub(a, b), l));
     let leg_side = lateral(p(f.legs[0].hip), p(f.legs[1].hip));
     let arm_side = lateral(p(f.arms[0].shoulder), p(f.arms[1].shoulder));
@@ -1230,7 +1370,8 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         }
     }
     // --- Spine path and chest.
-    let up_path = t.path_up(f.head, f.pelvis).ok_or_else(|| MotionError::Mapping("the head is not below the pelvis".into()))?;
+    let up_path =
+        t.path_up(f.head, f.pelvis).ok_or_else(|| MotionError::Mapping("the head is not below the pelvis".into()))?;
     let path: Vec<usize> = up_path.into_iter().rev().collect(); // pelvis ... head
     let on_path = |j: usize| path.iter().position(|&x| x == j);
     let mut chest_idx = 0usize;
@@ -1246,7 +1387,9 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             }
             j = t.eparent[q];
         }
-        let i = idx.ok_or_else(|| MotionError::Mapping(format!("the arm at {} does not hang from the spine", t.name(start))))?;
+        let i = idx.ok_or_else(|| {
+            MotionError::Mapping(format!("the arm at {} does not hang from the spine", t.name(start)))
+        })?;
         attach[k] = i;
         chest_idx = chest_idx.max(i);
     }
@@ -1278,10 +1421,16 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         chest_idx -= 1;
     }
     if chest_idx == 0 {
-        return Err(MotionError::Mapping(format!("the arms hang from the pelvis ({}), not from a spine", t.name(f.pelvis))));
+        return Err(MotionError::Mapping(format!(
+            "the arms hang from the pelvis ({}), not from a spine",
+            t.name(f.pelvis)
+        )));
     }
     if chest_idx >= path.len() - 1 {
-        return Err(MotionError::Mapping(format!("the arms hang from the head ({}), not from a spine", t.name(f.head))));
+        return Err(MotionError::Mapping(format!(
+            "the arms hang from the head ({}), not from a spine",
+            t.name(f.head)
+        )));
     }
     let chest = path[chest_idx];
     // Spine joints strictly between pelvis and chest, dropping those at the pelvis position.
@@ -1324,19 +1473,67 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         rules[k] = rule;
     };
     set(0, f.pelvis, trunk_how, f.pelvis_rule.clone());
-    set(15, f.head, trunk_how, if geo { "end of the third branch at the top of the spine".into() } else { with_name(f.head, "") });
-    set(9, chest, if geo { Decided::Geometry } else { Decided::Hierarchy }, with_name(chest, "spine joint the arms hang from"));
+    set(
+        15,
+        f.head,
+        trunk_how,
+        if geo { "end of the third branch at the top of the spine".into() } else { with_name(f.head, "") },
+    );
+    set(
+        9,
+        chest,
+        if geo { Decided::Geometry } else { Decided::Hierarchy },
+        with_name(chest, "spine joint the arms hang from"),
+    );
     for (k, leg) in f.legs.iter().enumerate() {
         let g = leg.how == Decided::Geometry;
-        set(1 + k, leg.hip, leg.how, if g { "first joint of a leg chain below the pelvis".into() } else { with_name(leg.hip, "parent of the knee") });
-        set(4 + k, leg.knee, leg.how, if g { "second joint of the leg chain".into() } else { with_name(leg.knee, "parent of the ankle") });
-        set(7 + k, leg.ankle, if g { Decided::Geometry } else { Decided::Name }, if g { "third joint of the leg chain".into() } else { with_name(leg.ankle, "") });
+        set(
+            1 + k,
+            leg.hip,
+            leg.how,
+            if g {
+                "first joint of a leg chain below the pelvis".into()
+            } else {
+                with_name(leg.hip, "parent of the knee")
+            },
+        );
+        set(
+            4 + k,
+            leg.knee,
+            leg.how,
+            if g { "second joint of the leg chain".into() } else { with_name(leg.knee, "parent of the ankle") },
+        );
+        set(
+            7 + k,
+            leg.ankle,
+            if g { Decided::Geometry } else { Decided::Name },
+            if g { "third joint of the leg chain".into() } else { with_name(leg.ankle, "") },
+        );
     }
     for (k, arm) in f.arms.iter().enumerate() {
         let g = arm.how == Decided::Geometry;
-        set(16 + k, arm.shoulder, arm.how, if g { "arm chain from the top of the spine".into() } else { with_name(arm.shoulder, "parent of the elbow") });
-        set(18 + k, arm.elbow, arm.how, if g { "arm chain from the top of the spine".into() } else { with_name(arm.elbow, "parent of the wrist") });
-        set(20 + k, arm.wrist, if g { Decided::Geometry } else { Decided::Name }, if g { "arm chain from the top of the spine".into() } else { with_name(arm.wrist, "") });
+        set(
+            16 + k,
+            arm.shoulder,
+            arm.how,
+            if g {
+                "arm chain from the top of the spine".into()
+            } else {
+                with_name(arm.shoulder, "parent of the elbow")
+            },
+        );
+        set(
+            18 + k,
+            arm.elbow,
+            arm.how,
+            if g { "arm chain from the top of the spine".into() } else { with_name(arm.elbow, "parent of the wrist") },
+        );
+        set(
+            20 + k,
+            arm.wrist,
+            if g { Decided::Geometry } else { Decided::Name },
+            if g { "arm chain from the top of the spine".into() } else { with_name(arm.wrist, "") },
+        );
     }
     let (fr1, fr2) = ref_spine_fracs();
     let lerp_src = |a: usize, b: usize, t_: f32| JointSource::Lerp { a, b, t: t_ };
@@ -1370,7 +1567,9 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
                 arc.push(last + t.dist(w[0], w[1]));
             }
             let total = arc.last().copied().unwrap_or(0.0).max(1e-12);
-            let best = (1..n).min_by(|&a, &b| (arc[a] / total - target).abs().total_cmp(&(arc[b] / total - target).abs())).unwrap();
+            let best = (1..n)
+                .min_by(|&a, &b| (arc[a] / total - target).abs().total_cmp(&(arc[b] / total - target).abs()))
+                .unwrap();
             sources[6] = JointSource::Joint(mids[best]);
             decided[6] = how_of(mids[best], trunk_how);
             rules[6] = with_name(mids[best], "spine joint nearest the reference spine2 height");
@@ -1396,7 +1595,11 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
             Some(c) if t.dist(c, ch) >= 0.25 * t.dist(arm.shoulder, ch) => {
                 sources[13 + k] = JointSource::Joint(c);
                 decided[13 + k] = how_of(c, arm.how);
-                rules[13 + k] = if arm.how == Decided::Geometry { "first joint of the arm chain".into() } else { with_name(c, "parent of the upper arm") };
+                rules[13 + k] = if arm.how == Decided::Geometry {
+                    "first joint of the arm chain".into()
+                } else {
+                    with_name(c, "parent of the upper arm")
+                };
             }
             Some(c) => {
                 // Collar joint at the spine (ASF clavicle start): the midpoint of the clavicle.
@@ -1408,7 +1611,10 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
                 sources[13 + k] = lerp_src(ch, arm.shoulder, 0.5);
                 decided[13 + k] = Decided::Interpolated;
                 rules[13 + k] = "no collar joint: midpoint of spine3 → upper arm".into();
-                warnings.push(format!("no {} collar joint: interpolated between spine3 and the upper arm", ["left", "right"][k]));
+                warnings.push(format!(
+                    "no {} collar joint: interpolated between spine3 and the upper arm",
+                    ["left", "right"][k]
+                ));
             }
         }
     }
@@ -1419,7 +1625,11 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         if let Some(toe) = leg.toe {
             sources[10 + k] = JointSource::Joint(toe);
             decided[10 + k] = how_of(toe, leg.how);
-            rules[10 + k] = if leg.how == Decided::Geometry { "last joint of the leg chain".into() } else { with_name(toe, "child of the ankle") };
+            rules[10 + k] = if leg.how == Decided::Geometry {
+                "last joint of the leg chain".into()
+            } else {
+                with_name(toe, "child of the ankle")
+            };
             continue;
         }
         // No toe joint: the ankle's End Site, where it lies where a toe can (ahead of the ankle,
@@ -1473,7 +1683,11 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
     }
     // --- Units from standing height (legs + spine, pose-independent bone lengths).
     let ref_chain = 0.5 * (TARGET_LENGTHS[4] + TARGET_LENGTHS[7] + TARGET_LENGTHS[5] + TARGET_LENGTHS[8])
-        + TARGET_LENGTHS[3] + TARGET_LENGTHS[6] + TARGET_LENGTHS[9] + TARGET_LENGTHS[12] + TARGET_LENGTHS[15];
+        + TARGET_LENGTHS[3]
+        + TARGET_LENGTHS[6]
+        + TARGET_LENGTHS[9]
+        + TARGET_LENGTHS[12]
+        + TARGET_LENGTHS[15];
     if height_ref <= 0.0 || !height_ref.is_finite() {
         return Err(MotionError::Mapping("legs and spine have zero length in the first frame".into()));
     }
@@ -1505,7 +1719,8 @@ fn assemble(t: &Tree, mut f: Found, mut warnings: Vec<String>) -> Result<RigMap>
         spread > 0.9 * reach
     };
     if tpose {
-        warnings.push("frame 0 looks like a T-pose reference frame (arms horizontal): skip_first_frame suggested".into());
+        warnings
+            .push("frame 0 looks like a T-pose reference frame (arms horizontal): skip_first_frame suggested".into());
     }
     // --- Unused joints.
     let used: Vec<usize> = sources

@@ -47,13 +47,7 @@ impl FitResidual {
                 max_m[j] = max_m[j].max(d);
             }
         }
-        let mean_m = std::array::from_fn(|j| {
-            if n > 0 {
-                (mean[j] / n as f64) as f32
-            } else {
-                0.0
-            }
-        });
+        let mean_m = std::array::from_fn(|j| if n > 0 { (mean[j] / n as f64) as f32 } else { 0.0 });
         FitResidual { mean_m, max_m }
     }
 
@@ -71,10 +65,7 @@ impl FitResidual {
 
     /// Mean over joints and frames, and the largest value, metres.
     pub fn overall(&self) -> (f32, f32) {
-        (
-            self.mean_m.iter().sum::<f32>() / NUM_JOINTS as f32,
-            self.max_m.iter().cloned().fold(0.0, f32::max),
-        )
+        (self.mean_m.iter().sum::<f32>() / NUM_JOINTS as f32, self.max_m.iter().cloned().fold(0.0, f32::max))
     }
 }
 
@@ -118,11 +109,7 @@ pub fn bone_length_spread(m: &JointMotion) -> [f32; NUM_JOINTS] {
         if j == 0 || m.poses.is_empty() {
             return 0.0;
         }
-        let l: Vec<f64> = m
-            .poses
-            .iter()
-            .map(|p| norm(sub(p[j], p[PARENTS[j]])) as f64)
-            .collect();
+        let l: Vec<f64> = m.poses.iter().map(|p| norm(sub(p[j], p[PARENTS[j]])) as f64).collect();
         let mean = l.iter().sum::<f64>() / l.len() as f64;
         (l.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / l.len() as f64).sqrt() as f32
     })

@@ -10,25 +10,37 @@ pub const NUM_JOINTS: usize = 22;
 pub type Pose = [Vec3; NUM_JOINTS];
 
 pub const JOINT_NAMES: [&str; NUM_JOINTS] = [
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist",
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
 ];
 
 /// Parent of each joint; the pelvis has none (`usize::MAX`).
-pub const PARENTS: [usize; NUM_JOINTS] = [
-    usize::MAX, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19,
-];
+pub const PARENTS: [usize; NUM_JOINTS] =
+    [usize::MAX, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19];
 
 /// `t2m_kinematic_chain`: right leg, left leg, spine, right arm, left arm.
-pub const KINEMATIC_CHAIN: [&[usize]; 5] = [
-    &[0, 2, 5, 8, 11],
-    &[0, 1, 4, 7, 10],
-    &[0, 3, 6, 9, 12, 15],
-    &[9, 14, 17, 19, 21],
-    &[9, 13, 16, 18, 20],
-];
+pub const KINEMATIC_CHAIN: [&[usize]; 5] =
+    [&[0, 2, 5, 8, 11], &[0, 1, 4, 7, 10], &[0, 3, 6, 9, 12, 15], &[9, 14, 17, 19, 21], &[9, 13, 16, 18, 20]];
 
 /// `t2m_raw_offsets`: unit rest direction of each bone (zero pose of the rotation features).
 pub const RAW_OFFSETS: [Vec3; NUM_JOINTS] = [
@@ -60,9 +72,9 @@ pub const RAW_OFFSETS: [Vec3; NUM_JOINTS] = [
 /// `new_joints/012314.npy`: mean over its 170 frames, whose spread is 2e-6 m, so about 1e-7 m
 /// accurate; DESIGN's table rounds them to 0.1 mm). Index 0 (the root) has no bone.
 pub const TARGET_LENGTHS: [f32; NUM_JOINTS] = [
-    0.0, 0.10307397, 0.10988336, 0.13156822, 0.3936232, 0.39018822, 0.14319022, 0.432433,
-    0.4256434, 0.05736474, 0.14338179, 0.14941905, 0.21936005, 0.13748679, 0.1433828, 0.10303921,
-    0.13161395, 0.12298439, 0.2568399, 0.26309186, 0.26601183, 0.2698763,
+    0.0, 0.10307397, 0.10988336, 0.13156822, 0.3936232, 0.39018822, 0.14319022, 0.432433, 0.4256434, 0.05736474,
+    0.14338179, 0.14941905, 0.21936005, 0.13748679, 0.1433828, 0.10303921, 0.13161395, 0.12298439, 0.2568399,
+    0.26309186, 0.26601183, 0.2698763,
 ];
 
 /// `face_joint_indx` = (r_hip, l_hip, sdr_r, sdr_l).

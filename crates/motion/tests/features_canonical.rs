@@ -124,7 +124,10 @@ fn modes_differ_as_documented() {
     let (h, g) = features::process(&clip, ExtractMode::Hml3d).unwrap();
     let (f, g2) = features::process(&clip, ExtractMode::Fixed).unwrap();
     // Steps 1-4 are the same in both modes (step 1's IK facing only changes rounding).
-    let dg = g.iter().zip(&g2).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| motion::quat::norm(motion::quat::sub(*u, *v))));
+    let dg = g
+        .iter()
+        .zip(&g2)
+        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| motion::quat::norm(motion::quat::sub(*u, *v))));
     assert!(dg.fold(0.0f32, f32::max) < 1e-5);
     assert_eq!(h.len(), f.len());
     assert!(h.iter().all(|r| r.len() == FEATURE_DIM));

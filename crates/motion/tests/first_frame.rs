@@ -5,9 +5,7 @@
 
 use std::path::PathBuf;
 
-use motion::io::bvh::{
-    bvh_to_motion, bvh_to_motion_with, import_bvh_with_report, parse_bvh, FirstFrame,
-};
+use motion::io::bvh::{bvh_to_motion, bvh_to_motion_with, import_bvh_with_report, parse_bvh, FirstFrame};
 use motion::io::bvh_export::export_bvh;
 use motion::quat::{add, dot, norm, normalize, scale, sub, Quat, Vec3};
 use motion::retarget::map_skeleton;
@@ -32,20 +30,14 @@ fn bn(name: &str) -> Option<JointMotion> {
 
 fn max_error(a: &[Pose], b: &[Pose]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v))))
-        .fold(0.0, f32::max)
+    a.iter().zip(b).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v)))).fold(0.0, f32::max)
 }
 
 /// Whether the old importer would have skipped frame 0 of this file: the geometric T-pose test
 /// alone (both arms within 15° of horizontal and spread), which `map_skeleton` still reports.
 fn looks_like_tpose(text: &str) -> bool {
     let b = parse_bvh(text).unwrap();
-    map_skeleton(&b.source_skeleton(), &b.global_positions(0))
-        .unwrap()
-        .report()
-        .skip_first_frame
+    map_skeleton(&b.source_skeleton(), &b.global_positions(0)).unwrap().report().skip_first_frame
 }
 
 /// `m` with both arms raised out to the sides (horizontal) in frame 0, easing back to the clip's
@@ -79,35 +71,21 @@ fn arms_out(m: &JointMotion, ease: usize) -> JointMotion {
 #[test]
 fn an_exported_first_frame_with_the_arms_out_comes_back() {
     let mut seen = 0;
-    for name in [
-        "dataset-1_walk_normal_001.bvh",
-        "dataset-1_kick_normal_001.bvh",
-        "dataset-1_bow_elderly_001.bvh",
-    ] {
+    for name in ["dataset-1_walk_normal_001.bvh", "dataset-1_kick_normal_001.bvh", "dataset-1_bow_elderly_001.bvh"] {
         let Some(m) = bn(name) else { continue };
         seen += 1;
         let m = arms_out(&m, 10);
         let text = export_bvh(&m);
-        assert!(
-            looks_like_tpose(&text),
-            "{name}: frame 0 should look like a T-pose to the geometric test"
-        );
+        assert!(looks_like_tpose(&text), "{name}: frame 0 should look like a T-pose to the geometric test");
         let (back, rep) = import_bvh_with_report(&text).unwrap();
         let err = max_error(&m.poses, &back.poses);
         println!("{name} with the arms out in frame 0: exported {} frames, re-imported {}, max joint error {:.4} mm; first frame: {}", m.len(), back.len(), err * 1000.0, rep.first_frame);
         assert_eq!(back.len(), m.len(), "{name}: a frame was lost");
         assert!(err < 1e-3, "{name}: {err} m");
         assert!(!rep.skip_first_frame);
-        assert!(
-            rep.first_frame.starts_with("kept: looks like a T-pose"),
-            "{}",
-            rep.first_frame
-        );
+        assert!(rep.first_frame.starts_with("kept: looks like a T-pose"), "{}", rep.first_frame);
     }
-    assert!(
-        seen > 0 || std::env::var_os("MOTIONLAB_SHARED").is_none(),
-        "no clips found"
-    );
+    assert!(seen > 0 || std::env::var_os("MOTIONLAB_SHARED").is_none(), "no clips found");
 }
 
 /// Every real clip of the data set whose frame 0 the old rule took for a T-pose reference: the
@@ -134,12 +112,7 @@ fn real_clips_keep_every_frame_through_export_and_reimport() {
         }
         tposed += usize::from(t);
         let (m, rep) = import_bvh_with_report(&text).unwrap();
-        assert!(
-            !rep.skip_first_frame,
-            "{}: {}",
-            f.display(),
-            rep.first_frame
-        );
+        assert!(!rep.skip_first_frame, "{}: {}", f.display(), rep.first_frame);
         let exported = export_bvh(&m);
         let (back, rep2) = import_bvh_with_report(&exported).unwrap();
         assert_eq!(back.len(), m.len(), "{}: {}", f.display(), rep2.first_frame);
@@ -162,28 +135,15 @@ fn a_rest_pose_reference_frame_is_skipped_and_reported() {
     let (head, body) = text.split_once("Frame Time:").unwrap();
     let (ft_line, data) = body.split_once('\n').unwrap();
     let channels = data.lines().next().unwrap().split_whitespace().count();
-    let frames: usize = head
-        .rsplit("Frames:")
-        .next()
-        .unwrap()
-        .trim()
-        .parse()
-        .unwrap();
-    let head = head.replace(
-        &format!("Frames: {frames}"),
-        &format!("Frames: {}", frames + 1),
-    );
+    let frames: usize = head.rsplit("Frames:").next().unwrap().trim().parse().unwrap();
+    let head = head.replace(&format!("Frames: {frames}"), &format!("Frames: {}", frames + 1));
     let zero = vec!["0"; channels].join(" ");
     let with_ref = format!("{head}Frame Time:{ft_line}\n{zero}\n{data}");
     let b = parse_bvh(&with_ref).unwrap();
     let (back, map) = bvh_to_motion(&b).unwrap();
     let rep = map.report();
     println!("first frame: {}", rep.first_frame);
-    assert!(
-        rep.skip_first_frame && rep.first_frame.starts_with("skipped: a reference frame"),
-        "{}",
-        rep.first_frame
-    );
+    assert!(rep.skip_first_frame && rep.first_frame.starts_with("skipped: a reference frame"), "{}", rep.first_frame);
     assert_eq!(back.len(), m.len());
     assert!(max_error(&m.poses, &back.poses) < 1e-3);
     assert!(rep.to_string().contains("first frame: skipped"));
@@ -225,10 +185,7 @@ fn a_rest_pose_that_continues_into_the_motion_is_kept() {
     println!("first frame: {}", rep.first_frame);
     assert_eq!(back.len(), m.len());
     assert!(
-        !rep.skip_first_frame
-            && rep
-                .first_frame
-                .starts_with("kept: every rotation channel is zero"),
+        !rep.skip_first_frame && rep.first_frame.starts_with("kept: every rotation channel is zero"),
         "{}",
         rep.first_frame
     );

@@ -43,7 +43,11 @@ fn parse_err_amc(text: &str, asf: &Asf) -> (usize, String, String) {
 /// Mean forward speed (m/s) after turning frame 0 to face +Z, and the left hip's x there.
 fn canonical_checks(poses: &[Pose], fps: f32) -> (f32, f32) {
     let p0 = &poses[0];
-    let a = normalize([(p0[2][0] - p0[1][0]) + (p0[17][0] - p0[16][0]), 0.0, (p0[2][2] - p0[1][2]) + (p0[17][2] - p0[16][2])]);
+    let a = normalize([
+        (p0[2][0] - p0[1][0]) + (p0[17][0] - p0[16][0]),
+        0.0,
+        (p0[2][2] - p0[1][2]) + (p0[17][2] - p0[16][2]),
+    ]);
     let q = Quat::between(normalize(cross([0.0, 1.0, 0.0], a)), [0.0, 0.0, 1.0]);
     let hip = q.rotate(sub(p0[1], p0[0]));
     let d = q.rotate(sub(poses[poses.len() - 1][0], p0[0]));
@@ -79,7 +83,8 @@ fn walks_and_the_run_are_upright_in_metres_and_travel_forward() {
         if !(desc.contains("walk") || desc == "run") || desc.contains("playground") {
             continue;
         }
-        let m = import_asf_amc(&cmu(&subject, &format!("{subject}.asf")), &cmu(&subject, &format!("{trial}.amc"))).unwrap();
+        let m =
+            import_asf_amc(&cmu(&subject, &format!("{subject}.asf")), &cmu(&subject, &format!("{trial}.amc"))).unwrap();
         let p = &m.poses[0];
         let floor = p.iter().map(|j| j[1]).fold(f32::INFINITY, f32::min);
         let height = p[15][1] - floor;
@@ -90,7 +95,8 @@ fn walks_and_the_run_are_upright_in_metres_and_travel_forward() {
         // Rotation conventions: in a walk the lowest foot joint follows the floor. Some captures
         // have a slightly tilted floor (07_05 rises 13 cm over 4 m), so the height is compared
         // with its straight-line fit over time: every frame within 5 cm of it.
-        let lows: Vec<f32> = m.poses.iter().map(|p| [7, 8, 10, 11].iter().map(|&j| p[j][1]).fold(f32::INFINITY, f32::min)).collect();
+        let lows: Vec<f32> =
+            m.poses.iter().map(|p| [7, 8, 10, 11].iter().map(|&j| p[j][1]).fold(f32::INFINITY, f32::min)).collect();
         if desc.contains("walk") {
             let n = lows.len() as f32;
             let mt = (n - 1.0) / 2.0;
@@ -98,7 +104,8 @@ fn walks_and_the_run_are_upright_in_metres_and_travel_forward() {
             let sxy: f32 = lows.iter().enumerate().map(|(t, y)| (t as f32 - mt) * (y - my)).sum();
             let sxx: f32 = (0..lows.len()).map(|t| (t as f32 - mt).powi(2)).sum();
             let slope = sxy / sxx;
-            let worst = lows.iter().enumerate().map(|(t, y)| (y - my - slope * (t as f32 - mt)).abs()).fold(0.0, f32::max);
+            let worst =
+                lows.iter().enumerate().map(|(t, y)| (y - my - slope * (t as f32 - mt)).abs()).fold(0.0, f32::max);
             assert!(worst < 0.05, "{trial}: lowest foot joint {worst} m off the floor line");
         }
         // Joint map: collars are bone midpoints, so they lie between spine3's neighbourhood and the shoulders.
@@ -127,7 +134,12 @@ fn axis_written_as_minus_180_or_180_is_the_same_rotation() {
     let amc = cmu("05", "05_03.amc");
     let a = import_asf_amc(&text, &amc).unwrap();
     let b = import_asf_amc(&text.replace("axis -180 30 90", "axis 180 30 90"), &amc).unwrap();
-    let max = a.poses.iter().zip(&b.poses).flat_map(|(p, q)| p.iter().zip(q).flat_map(|(u, v)| (0..3).map(move |i| (u[i] - v[i]).abs()))).fold(0.0f32, f32::max);
+    let max = a
+        .poses
+        .iter()
+        .zip(&b.poses)
+        .flat_map(|(p, q)| p.iter().zip(q).flat_map(|(u, v)| (0..3).map(move |i| (u[i] - v[i]).abs())))
+        .fold(0.0f32, f32::max);
     assert!(max < 1e-4, "max difference {max} m");
 }
 
@@ -291,7 +303,10 @@ fn amc_bad_input() {
     assert_eq!(line, 2);
     assert!(expected.contains("frame number"));
     // Header only: no frames, a short motion on import.
-    assert!(matches!(import_asf_amc(ASF_MINI, ":FULLY-SPECIFIED\n:DEGREES\n"), Err(MotionError::TooShort { frames: 0, .. })));
+    assert!(matches!(
+        import_asf_amc(ASF_MINI, ":FULLY-SPECIFIED\n:DEGREES\n"),
+        Err(MotionError::TooShort { frames: 0, .. })
+    ));
     // Our small skeleton lacks the CMU bones: a mapping error naming them.
     match import_asf_amc(ASF_MINI, AMC_MINI) {
         Err(MotionError::Mapping(m)) => assert!(m.contains("lfemur")),

@@ -55,10 +55,12 @@ fn exported_rig_structure() {
     assert_eq!(zero.len(), 22);
     let at = |n: &str| rest[b.joint_index(n).unwrap()];
     for side in ["left", "right"] {
-        let (hip, knee, ankle) = (at(&format!("{side}_hip")), at(&format!("{side}_knee")), at(&format!("{side}_ankle")));
+        let (hip, knee, ankle) =
+            (at(&format!("{side}_hip")), at(&format!("{side}_knee")), at(&format!("{side}_ankle")));
         assert!(hip[1] > knee[1] + 30.0 && knee[1] > ankle[1] + 30.0, "{side} leg");
         assert!((hip[0] - knee[0]).abs() < 1e-3 && (knee[2] - ankle[2]).abs() < 1e-3, "{side} leg straight down");
-        let (sh, el, wr) = (at(&format!("{side}_shoulder")), at(&format!("{side}_elbow")), at(&format!("{side}_wrist")));
+        let (sh, el, wr) =
+            (at(&format!("{side}_shoulder")), at(&format!("{side}_elbow")), at(&format!("{side}_wrist")));
         assert!(sh[1] > el[1] + 20.0 && el[1] > wr[1] + 20.0, "{side} arm hangs");
     }
     assert!(at("left_hip")[0] > 0.0 && at("right_hip")[0] < 0.0);
@@ -76,7 +78,8 @@ fn round_trip_humanml3d_clip_within_a_millimetre() {
 
 #[test]
 fn round_trip_bandai_namco_import_within_a_millimetre() {
-    let text = std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh")).unwrap();
+    let text = std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh"))
+        .unwrap();
     let m = import_bvh(&text).unwrap();
     let back = import_bvh(&export_bvh(&m)).unwrap();
     let err = max_error(&m.poses, &back.poses);
@@ -96,8 +99,9 @@ fn round_trip_cmu_walk_stays_close() {
     .unwrap();
     let back = import_bvh(&export_bvh(&m)).unwrap();
     let err = max_error(&m.poses, &back.poses);
-    let mean: f32 = m.poses.iter().zip(&back.poses).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v)))).sum::<f32>()
-        / (m.len() * 22) as f32;
+    let mean: f32 =
+        m.poses.iter().zip(&back.poses).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v)))).sum::<f32>()
+            / (m.len() * 22) as f32;
     eprintln!("round trip CMU 16_15 ({} frames): max joint error {err:.4} m, mean {mean:.4} m", m.len());
     assert!(err < 0.05 && mean < 0.01, "max {err}, mean {mean}");
 }
@@ -106,7 +110,10 @@ fn round_trip_cmu_walk_stays_close() {
 fn angles_are_continuous_and_the_file_is_stable() {
     let m = hml3d_012314();
     assert_eq!(export_bvh(&m), export_bvh(&m));
-    let bn = |f: &str| import_bvh(&std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data").join(f)).unwrap()).unwrap();
+    let bn = |f: &str| {
+        import_bvh(&std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data").join(f)).unwrap())
+            .unwrap()
+    };
     let cmu = shared().join("data/cmu-asfamc/subjects/05");
     let dance = import_asf_amc(
         &std::fs::read_to_string(cmu.join("05.asf")).unwrap(),

@@ -2,8 +2,8 @@
 //! over two joints, units, facing and walking direction), and typed errors on import.
 
 use motion::io::bvh::{import_bvh, import_bvh_with_report, parse_bvh, snapped_fps};
-use motion::resample::resample_times;
 use motion::quat::{cross, norm, normalize, sub, Quat};
+use motion::resample::resample_times;
 use motion::skeleton::JOINT_NAMES;
 use motion::{MotionError, Pose};
 use std::path::PathBuf;
@@ -59,9 +59,28 @@ fn resample_plan_30_to_20() {
 fn bandai_namco_joint_map_follows_design_table() {
     let (m, report) = import_bvh_with_report(&bn("dataset-1_walk_normal_001.bvh")).unwrap();
     let expect = [
-        "Hips", "UpperLeg_L", "UpperLeg_R", "Spine", "LowerLeg_L", "LowerLeg_R", "", "Foot_L", "Foot_R", "Chest",
-        "Toes_L", "Toes_R", "Neck", "Shoulder_L", "Shoulder_R", "Head", "UpperArm_L", "UpperArm_R", "LowerArm_L",
-        "LowerArm_R", "Hand_L", "Hand_R",
+        "Hips",
+        "UpperLeg_L",
+        "UpperLeg_R",
+        "Spine",
+        "LowerLeg_L",
+        "LowerLeg_R",
+        "",
+        "Foot_L",
+        "Foot_R",
+        "Chest",
+        "Toes_L",
+        "Toes_R",
+        "Neck",
+        "Shoulder_L",
+        "Shoulder_R",
+        "Head",
+        "UpperArm_L",
+        "UpperArm_R",
+        "LowerArm_L",
+        "LowerArm_R",
+        "Hand_L",
+        "Hand_R",
     ];
     for (j, row) in report.joints.iter().enumerate() {
         assert_eq!(row.joint, JOINT_NAMES[j]);

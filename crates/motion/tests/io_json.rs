@@ -72,7 +72,9 @@ fn validation_errors() {
     }
     // Too large for f32: refused as non-finite.
     match import_json(&small_json(&format!("[{}]", frame("[0,1e39,2]")))) {
-        Err(MotionError::Invalid { message, .. }) => assert!(message.contains("frame 0") && message.contains("non-finite")),
+        Err(MotionError::Invalid { message, .. }) => {
+            assert!(message.contains("frame 0") && message.contains("non-finite"))
+        }
         Err(MotionError::Parse { line, .. }) => assert_eq!(line, 5),
         other => panic!("{other:?}"),
     }
@@ -84,9 +86,13 @@ fn validation_errors() {
     }
     // Names and parents must be ours.
     let renamed = small_json("[]").replace("\"pelvis\"", "\"hips\"");
-    assert!(matches!(import_json(&renamed), Err(MotionError::Invalid { message, .. }) if message.contains("joint_names")));
+    assert!(
+        matches!(import_json(&renamed), Err(MotionError::Invalid { message, .. }) if message.contains("joint_names"))
+    );
     let reparented = small_json("[]").replace("[-1,0,0,0,", "[-1,0,0,1,");
-    assert!(matches!(import_json(&reparented), Err(MotionError::Invalid { message, .. }) if message.contains("parents")));
+    assert!(
+        matches!(import_json(&reparented), Err(MotionError::Invalid { message, .. }) if message.contains("parents"))
+    );
     let no_fps = small_json("[]").replace("\"fps\": 20,", "\"fps\": 0,");
     assert!(matches!(import_json(&no_fps), Err(MotionError::Invalid { message, .. }) if message.contains("fps")));
     let missing = small_json("[]").replace("\"fps\": 20,\n", "");

@@ -36,7 +36,14 @@ const XYZ: [usize; 3] = [0, 1, 2];
 const YZX: [usize; 3] = [1, 2, 0];
 
 fn styles() -> Vec<Style> {
-    let s = |label, order, six_everywhere, end_sites, crlf, tabs| Style { label, order, six_everywhere, end_sites, crlf, tabs };
+    let s = |label, order, six_everywhere, end_sites, crlf, tabs| Style {
+        label,
+        order,
+        six_everywhere,
+        end_sites,
+        crlf,
+        tabs,
+    };
     vec![
         s("ZXY, 6+3 ch, End Sites", ZXY, false, true, false, false),
         s("XYZ, 6 ch all, tabs", XYZ, true, true, false, true),
@@ -131,7 +138,10 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
     let mut text = String::from("HIERARCHY");
     text.push_str(nl);
     fn write_joint(
-        i: usize, d: usize, text: &mut String, ctx: &(&Vocab, &[Vec<usize>], &dyn Fn(Vec3) -> Vec3, &[Vec3], &str, &Style, Vec3),
+        i: usize,
+        d: usize,
+        text: &mut String,
+        ctx: &(&Vocab, &[Vec<usize>], &dyn Fn(Vec3) -> Vec3, &[Vec3], &str, &Style, Vec3),
     ) {
         let (voc, children, to_src, off, nl, st, root_pos) = ctx;
         let ind = |d: usize| if st.tabs { "\t".repeat(d) } else { "  ".repeat(d) };
@@ -151,7 +161,14 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
             write_joint(c, d + 1, text, ctx);
         }
         if children[i].is_empty() && st.end_sites {
-            text.push_str(&format!("{}End Site{nl}{}{{{nl}{}OFFSET 0.0 {:.6} 0.0{nl}{}}}{nl}", ind(d + 1), ind(d + 1), ind(d + 2), to_src([0.0, 0.05, 0.0])[1], ind(d + 1)));
+            text.push_str(&format!(
+                "{}End Site{nl}{}{{{nl}{}OFFSET 0.0 {:.6} 0.0{nl}{}}}{nl}",
+                ind(d + 1),
+                ind(d + 1),
+                ind(d + 2),
+                to_src([0.0, 0.05, 0.0])[1],
+                ind(d + 1)
+            ));
         }
         text.push_str(&format!("{}}}{nl}", ind(d)));
     }
@@ -199,7 +216,9 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
         let row_of = |at_: At| voc.joints.iter().position(|j| j.2 == at_ && !j.0.starts_with("ik_"));
         let pose: Pose = std::array::from_fn(|j| match voc.expected[j] {
             At::Lerp(x, y, t) => lerp(p[row_of(At::J(x)).unwrap()], p[row_of(At::J(y)).unwrap()], t),
-            At::Ahead(a) => toe_ahead(p[row_of(At::J(a)).unwrap()], p[row_of(At::J(1)).unwrap()], p[row_of(At::J(2)).unwrap()], a),
+            At::Ahead(a) => {
+                toe_ahead(p[row_of(At::J(a)).unwrap()], p[row_of(At::J(1)).unwrap()], p[row_of(At::J(2)).unwrap()], a)
+            }
             e => p[row_of(e).unwrap_or_else(|| panic!("{}: no source joint at {e:?}", voc.name))],
         });
         expected.push(pose);
@@ -245,14 +264,27 @@ fn bvh_fixtures_of_every_vocabulary_import_within_1mm() {
                     let err = if got.len() == fx.expected.len() { max_err(&got, &fx.expected) } else { f32::INFINITY };
                     println!("{:<46} {:<28} {:<26} {:>6} {:>8.3}mm", voc.name, v.label, st.label, "yes", err * 1000.0);
                     if err > 1e-3 {
-                        failures.push(format!("{} / {} / {}: {} frames, max error {:.3} mm\n{rep}", voc.name, v.label, st.label, got.len(), err * 1000.0));
+                        failures.push(format!(
+                            "{} / {} / {}: {} frames, max error {:.3} mm\n{rep}",
+                            voc.name,
+                            v.label,
+                            st.label,
+                            got.len(),
+                            err * 1000.0
+                        ));
                     }
                     if rep.unit != v.unit || rep.up_axis != v.up {
-                        failures.push(format!("{} / {} / {}: detected {:?} {:?}", voc.name, v.label, st.label, rep.unit, rep.up_axis));
+                        failures.push(format!(
+                            "{} / {} / {}: detected {:?} {:?}",
+                            voc.name, v.label, st.label, rep.unit, rep.up_axis
+                        ));
                     }
                     for &(j, n) in &voc.names {
                         if rep.joints[j].source != n {
-                            failures.push(format!("{} / {}: {} from {}, expected {n}", voc.name, st.label, JOINT_NAMES[j], rep.joints[j].source));
+                            failures.push(format!(
+                                "{} / {}: {} from {}, expected {n}",
+                                voc.name, st.label, JOINT_NAMES[j], rep.joints[j].source
+                            ));
                         }
                     }
                 }
@@ -291,9 +323,28 @@ fn real_bandai_namco_files_map_as_the_design_table_says() {
         "dataset-1_bow_elderly_001.bvh",
     ];
     let table = [
-        "Hips", "UpperLeg_L", "UpperLeg_R", "Spine", "LowerLeg_L", "LowerLeg_R", "interpolated (Spine, Chest, 0.500)", "Foot_L", "Foot_R",
-        "Chest", "Toes_L", "Toes_R", "Neck", "Shoulder_L", "Shoulder_R", "Head", "UpperArm_L", "UpperArm_R", "LowerArm_L", "LowerArm_R",
-        "Hand_L", "Hand_R",
+        "Hips",
+        "UpperLeg_L",
+        "UpperLeg_R",
+        "Spine",
+        "LowerLeg_L",
+        "LowerLeg_R",
+        "interpolated (Spine, Chest, 0.500)",
+        "Foot_L",
+        "Foot_R",
+        "Chest",
+        "Toes_L",
+        "Toes_R",
+        "Neck",
+        "Shoulder_L",
+        "Shoulder_R",
+        "Head",
+        "UpperArm_L",
+        "UpperArm_R",
+        "LowerArm_L",
+        "LowerArm_R",
+        "Hand_L",
+        "Hand_R",
     ];
     let mut seen = 0;
     for f in files {

@@ -37,7 +37,15 @@ fn every_vocabulary_and_variant_maps_within_1mm() {
                 let got: Pose = std::array::from_fn(|j| motion::quat::scale(got[j], scale_fix));
                 err = err.max(max_err(&got, &expected(&voc, &v, &pose)));
             }
-            println!("{:<46} {:<28} {:>9} {:>8.3}mm  {} / {}", voc.name, v.label, "yes", err * 1000.0, rep.unit.name(), rep.up_axis.name());
+            println!(
+                "{:<46} {:<28} {:>9} {:>8.3}mm  {} / {}",
+                voc.name,
+                v.label,
+                "yes",
+                err * 1000.0,
+                rep.unit.name(),
+                rep.up_axis.name()
+            );
             if err > 1e-3 {
                 failures.push(format!("{} / {}: max error {:.2} mm\n{rep}", voc.name, v.label, err * 1000.0));
             }
@@ -45,26 +53,40 @@ fn every_vocabulary_and_variant_maps_within_1mm() {
                 failures.push(format!("{} / {}: detected {:?} {:?}", voc.name, v.label, rep.unit, rep.up_axis));
             }
             if v.unit == Unit::Arbitrary && (scale_fix - 1.0).abs() > 0.02 {
-                failures.push(format!("{} / {}: fitted {} units per metre, built with {}", voc.name, v.label, rep.units_per_metre, v.per_metre));
+                failures.push(format!(
+                    "{} / {}: fitted {} units per metre, built with {}",
+                    voc.name, v.label, rep.units_per_metre, v.per_metre
+                ));
             }
             if rep.skip_first_frame != v.tpose_first {
                 failures.push(format!("{} / {}: skip_first_frame = {}", voc.name, v.label, rep.skip_first_frame));
             }
             let fallback = rep.warnings.iter().any(|w| w.contains("names did not decide"));
             if fallback != voc.name.starts_with("unnamed") {
-                failures.push(format!("{} / {}: names-vs-geometry path unexpected: {:?}", voc.name, v.label, rep.warnings));
+                failures
+                    .push(format!("{} / {}: names-vs-geometry path unexpected: {:?}", voc.name, v.label, rep.warnings));
             }
             for &(j, n) in &voc.names {
                 if rep.joints[j].source != n {
-                    failures.push(format!("{} / {}: {} mapped to {}, expected {n}", voc.name, v.label, JOINT_NAMES[j], rep.joints[j].source));
+                    failures.push(format!(
+                        "{} / {}: {} mapped to {}, expected {n}",
+                        voc.name, v.label, JOINT_NAMES[j], rep.joints[j].source
+                    ));
                 }
             }
-            let interp = (0..NUM_JOINTS).filter(|&j| !matches!(voc.expected[j], At::J(k) if k == j) && !matches!(voc.expected[j], At::Ahead(_))).count();
+            let interp = (0..NUM_JOINTS)
+                .filter(|&j| !matches!(voc.expected[j], At::J(k) if k == j) && !matches!(voc.expected[j], At::Ahead(_)))
+                .count();
             let got_interp = rep.joints.iter().filter(|r| r.decided == Decided::Interpolated).count();
             // Joints placed at another source joint (no toes) are not interpolations.
             let placed = (0..NUM_JOINTS).filter(|&j| matches!(voc.expected[j], At::J(k) if k != j)).count();
             if got_interp != interp - placed {
-                failures.push(format!("{} / {}: {got_interp} interpolated joints, expected {}", voc.name, v.label, interp - placed));
+                failures.push(format!(
+                    "{} / {}: {got_interp} interpolated joints, expected {}",
+                    voc.name,
+                    v.label,
+                    interp - placed
+                ));
             }
         }
     }
@@ -102,21 +124,31 @@ fn expect_mapping_error(skel: &SourceSkeleton, pos: &[Vec3], needles: &[&str]) {
 
 fn skel(rows: &[(&str, Option<usize>, Vec3)]) -> (SourceSkeleton, Vec<Vec3>) {
     (
-        SourceSkeleton { names: rows.iter().map(|r| r.0.to_string()).collect(), parents: rows.iter().map(|r| r.1).collect() },
+        SourceSkeleton {
+            names: rows.iter().map(|r| r.0.to_string()).collect(),
+            parents: rows.iter().map(|r| r.1).collect(),
+        },
         rows.iter().map(|r| r.2).collect(),
     )
 }
 
 #[test]
 fn a_chain_of_joints_is_not_a_humanoid() {
-    let (s, p) = skel(&[("Bone", None, [0.0, 0.0, 0.0]), ("Bone.001", Some(0), [0.0, 1.0, 0.0]), ("Bone.002", Some(1), [0.0, 2.0, 0.0]), ("Bone.003", Some(2), [0.0, 3.0, 0.0])]);
+    let (s, p) = skel(&[
+        ("Bone", None, [0.0, 0.0, 0.0]),
+        ("Bone.001", Some(0), [0.0, 1.0, 0.0]),
+        ("Bone.002", Some(1), [0.0, 2.0, 0.0]),
+        ("Bone.003", Some(2), [0.0, 3.0, 0.0]),
+    ]);
     expect_mapping_error(&s, &p, &["not a humanoid", "left ankle/foot", "head", "leg chains"]);
 }
 
 #[test]
 fn an_upper_body_without_legs_is_refused() {
     let voc = vocabularies().into_iter().find(|v| v.name == "Mixamo/HumanIK").unwrap();
-    let keep: Vec<usize> = (0..voc.joints.len()).filter(|&i| !["Leg", "Foot", "Toe"].iter().any(|k| voc.joints[i].0.contains(k))).collect();
+    let keep: Vec<usize> = (0..voc.joints.len())
+        .filter(|&i| !["Leg", "Foot", "Toe"].iter().any(|k| voc.joints[i].0.contains(k)))
+        .collect();
     let names: Vec<String> = keep.iter().map(|&i| voc.joints[i].0.clone()).collect();
     let full = skeleton_of(&voc);
     let parents = keep.iter().map(|&i| full.parents[i].map(|p| keep.iter().position(|&k| k == p).unwrap())).collect();
@@ -156,7 +188,8 @@ fn a_quadruped_is_refused() {
     ]);
     expect_mapping_error(&s, &p, &["not an upright humanoid", "quadruped"]);
     // The same dog with meaningless names: still refused.
-    let s2 = SourceSkeleton { names: (0..s.names.len()).map(|i| format!("Joint{i}")).collect(), parents: s.parents.clone() };
+    let s2 =
+        SourceSkeleton { names: (0..s.names.len()).map(|i| format!("Joint{i}")).collect(), parents: s.parents.clone() };
     assert!(matches!(map_skeleton(&s2, &p), Err(MotionError::Mapping(_))));
 }
 
@@ -183,7 +216,13 @@ fn mirrored_names_are_kept_but_warned() {
     let voc = vocabularies().into_iter().find(|v| v.name == "SMPL").unwrap();
     let mut skel = skeleton_of(&voc);
     for n in skel.names.iter_mut() {
-        *n = if let Some(r) = n.strip_prefix("L_") { format!("R_{r}") } else if let Some(r) = n.strip_prefix("R_") { format!("L_{r}") } else { n.clone() };
+        *n = if let Some(r) = n.strip_prefix("L_") {
+            format!("R_{r}")
+        } else if let Some(r) = n.strip_prefix("R_") {
+            format!("L_{r}")
+        } else {
+            n.clone()
+        };
     }
     let v = variants()[0];
     let map = map_skeleton(&skel, &frame(&voc, &v, &zero_pose())).unwrap();

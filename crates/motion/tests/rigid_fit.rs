@@ -38,31 +38,15 @@ fn measure(name: &str, m: &JointMotion) -> Row {
     let after = FitResidual::between(&back.poses, &fit.motion.poses).overall();
     // Writing the fitted motion gives the same file's motion back too.
     let back2 = import_bvh(&export_bvh(&fit.motion)).unwrap();
-    let refit = FitResidual::between(&back2.poses, &fit.motion.poses)
-        .overall()
-        .1;
+    let refit = FitResidual::between(&back2.poses, &fit.motion.poses).overall().1;
     let spread_mm = bone_length_spread(m).iter().cloned().fold(0.0, f32::max) * 1000.0;
-    Row {
-        name: name.to_string(),
-        frames: m.len(),
-        spread_mm,
-        before,
-        residual: fit.residual,
-        after,
-        refit,
-    }
+    Row { name: name.to_string(), frames: m.len(), spread_mm, before, residual: fit.residual, after, refit }
 }
 
 fn print(rows: &[Row]) {
     println!(
         "{:<44} {:>6} {:>9} {:>17} {:>17} {:>17} {:>9}",
-        "clip",
-        "frames",
-        "bone sd",
-        "before mean/max",
-        "fit resid mean/max",
-        "after mean/max",
-        "refit max"
+        "clip", "frames", "bone sd", "before mean/max", "fit resid mean/max", "after mean/max", "refit max"
     );
     for r in rows {
         let (rm, rx) = r.residual.overall();
@@ -84,12 +68,7 @@ fn print(rows: &[Row]) {
 
 fn check(rows: &[Row]) {
     for r in rows {
-        assert!(
-            r.after.1 < 1e-3 && r.refit < 1e-3,
-            "{}: the file is {} m from the fit",
-            r.name,
-            r.after.1
-        );
+        assert!(r.after.1 < 1e-3 && r.refit < 1e-3, "{}: the file is {} m from the fit", r.name, r.after.1);
     }
 }
 
@@ -158,11 +137,7 @@ fn cmu_trials_round_trip_before_and_after_the_fit() {
     }
     print(&rows);
     for (g, mean, worst) in &groups {
-        println!(
-            "CMU fit residual, {g}: mean up to {:.2} mm, worst {:.2} mm",
-            mean * 1e3,
-            worst * 1e3
-        );
+        println!("CMU fit residual, {g}: mean up to {:.2} mm, worst {:.2} mm", mean * 1e3, worst * 1e3);
     }
     check(&rows);
 }
@@ -200,18 +175,11 @@ fn a_motion_with_drifting_bone_lengths_round_trips_onto_its_fit() {
                 })
             })
             .collect();
-        rows.push(measure(
-            &format!("HumanML3D 012314 + {:.0} cm drift", amp * 100.0),
-            &JointMotion::new(20.0, drift),
-        ));
+        rows.push(measure(&format!("HumanML3D 012314 + {:.0} cm drift", amp * 100.0), &JointMotion::new(20.0, drift)));
     }
     print(&rows);
     for (g, mean, worst) in rows[2].residual.groups() {
-        println!(
-            "3 cm drift, fit residual, {g}: mean {:.2} mm, worst {:.2} mm",
-            mean * 1e3,
-            worst * 1e3
-        );
+        println!("3 cm drift, fit residual, {g}: mean {:.2} mm, worst {:.2} mm", mean * 1e3, worst * 1e3);
     }
     check(&rows);
 }

@@ -15,9 +15,7 @@
 
 use std::path::PathBuf;
 
-use motion::io::bvh::{
-    bvh_to_motion, bvh_to_motion_with, import_bvh_with_report, parse_bvh, Bvh, FirstFrame,
-};
+use motion::io::bvh::{bvh_to_motion, bvh_to_motion_with, import_bvh_with_report, parse_bvh, Bvh, FirstFrame};
 use motion::quat::{add, norm, scale, sub, Quat, Vec3};
 use motion::retarget::{map_skeleton_frames, Decided};
 use motion::skeleton::{JOINT_NAMES, NUM_JOINTS};
@@ -87,21 +85,9 @@ fn euler_zxy(q: Quat) -> [f64; 3] {
     let n = (w * w + x * x + y * y + z * z).sqrt();
     let (w, x, y, z) = (w / n, x / n, y / n, z / n);
     let m = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
     ];
     let beta = m[2][1].clamp(-1.0, 1.0).asin();
     if beta.cos() < 1e-7 {
@@ -123,9 +109,7 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
         (w[s], add(p[s], w[s].rotate(spec[k].e)))
     };
     // C_k: the constant rotation from the source joint's frame to the new joint's frame.
-    let c: Vec<Quat> = (0..n)
-        .map(|k| src_world(0, k).0.inv().mul(spec[k].bind).normalized())
-        .collect();
+    let c: Vec<Quat> = (0..n).map(|k| src_world(0, k).0.inv().mul(spec[k].bind).normalized()).collect();
     let new_world = |f: usize, k: usize| -> (Quat, Vec3) {
         let (w, p) = src_world(f, k);
         (w.mul(c[k]).normalized(), p)
@@ -143,9 +127,7 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
             }
         })
         .collect();
-    let children: Vec<Vec<usize>> = (0..n)
-        .map(|i| (0..n).filter(|&k| spec[k].parent == Some(i)).collect())
-        .collect();
+    let children: Vec<Vec<usize>> = (0..n).map(|i| (0..n).filter(|&k| spec[k].parent == Some(i)).collect()).collect();
     let mut order = Vec::new();
     let mut text = String::from("HIERARCHY\n");
     #[allow(clippy::too_many_arguments)]
@@ -164,18 +146,11 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
         let kw = if d == 0 { "ROOT" } else { "JOINT" };
         text.push_str(&format!("{ind}{kw} {}\n{ind}{{\n", spec[k].name));
         let o = if d == 0 { [0.0; 3] } else { off(k) };
-        text.push_str(&format!(
-            "{ind}  OFFSET {:.6} {:.6} {:.6}\n",
-            o[0], o[1], o[2]
-        ));
+        text.push_str(&format!("{ind}  OFFSET {:.6} {:.6} {:.6}\n", o[0], o[1], o[2]));
         if six[k] {
-            text.push_str(&format!(
-                "{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
-            ));
+            text.push_str(&format!("{ind}  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"));
         } else {
-            text.push_str(&format!(
-                "{ind}  CHANNELS 3 Zrotation Xrotation Yrotation\n"
-            ));
+            text.push_str(&format!("{ind}  CHANNELS 3 Zrotation Xrotation Yrotation\n"));
         }
         order.push(k);
         for &c in &ch[k] {
@@ -198,25 +173,16 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
     };
     let off0 = |k: usize| local_offset(0, k);
     let root = (0..n).find(|&k| spec[k].parent.is_none()).unwrap();
-    emit(
-        root, 0, spec, &children, &six, &off0, &site, &mut text, &mut order,
-    );
+    emit(root, 0, spec, &children, &six, &off0, &site, &mut text, &mut order);
     let frames = b.frames + usize::from(rest_frame);
-    text.push_str(&format!(
-        "MOTION\nFrames: {frames}\nFrame Time: {:.7}\n",
-        b.frame_time
-    ));
+    text.push_str(&format!("MOTION\nFrames: {frames}\nFrame Time: {:.7}\n", b.frame_time));
     if rest_frame {
         let vals: Vec<String> = order
             .iter()
             .flat_map(|&k| {
                 let mut v = Vec::new();
                 if six[k] {
-                    let o = if spec[k].parent.is_none() {
-                        [0.0; 3]
-                    } else {
-                        off0(k)
-                    };
+                    let o = if spec[k].parent.is_none() { [0.0; 3] } else { off0(k) };
                     v.extend(o.iter().map(|x| format!("{x:.6}")));
                 }
                 v.extend(["0", "0", "0"].map(String::from));
@@ -237,11 +203,7 @@ fn write_rig(b: &Bvh, spec: &[Spec], rest_frame: bool) -> String {
             if six[k] {
                 vals.extend(pos.iter().map(|x| format!("{x:.6}")));
             }
-            vals.extend(
-                euler_zxy(local.normalized())
-                    .iter()
-                    .map(|a| format!("{:.7}", a.to_degrees())),
-            );
+            vals.extend(euler_zxy(local.normalized()).iter().map(|a| format!("{:.7}", a.to_degrees())));
         }
         text.push_str(&vals.join(" "));
         text.push('\n');
@@ -257,43 +219,21 @@ struct Builder<'a> {
 
 impl<'a> Builder<'a> {
     fn idx(&self, bn: &str) -> usize {
-        self.b
-            .joint_index(bn)
-            .unwrap_or_else(|| panic!("no joint {bn} in the clip"))
+        self.b.joint_index(bn).unwrap_or_else(|| panic!("no joint {bn} in the clip"))
     }
     /// The clip's rest offset of `child` (in its parent's frame), times `t`.
     fn part(&self, child: &str, t: f32) -> Vec3 {
         scale(self.b.joints[self.idx(child)].offset, t)
     }
-    fn add(
-        &mut self,
-        name: &str,
-        parent: &str,
-        src: &str,
-        e: Vec3,
-        bind: Quat,
-        site: Option<(&str, Vec3)>,
-    ) {
+    fn add(&mut self, name: &str, parent: &str, src: &str, e: Vec3, bind: Quat, site: Option<(&str, Vec3)>) {
         let parent = if parent.is_empty() {
             None
         } else {
-            Some(
-                self.spec
-                    .iter()
-                    .position(|s| s.name == parent)
-                    .unwrap_or_else(|| panic!("parent {parent}")),
-            )
+            Some(self.spec.iter().position(|s| s.name == parent).unwrap_or_else(|| panic!("parent {parent}")))
         };
         let src = self.idx(src);
         let site = site.map(|(s, e)| (self.idx(s), e));
-        self.spec.push(Spec {
-            name: name.to_string(),
-            parent,
-            src,
-            e,
-            bind,
-            site,
-        });
+        self.spec.push(Spec { name: name.to_string(), parent, src, e, bind, site });
     }
 }
 
@@ -308,242 +248,57 @@ fn rx(deg: f32) -> Quat {
 
 /// Reallusion Character Creator 3/4 naming and structure, bone-local axes.
 fn cc_rig(b: &Bvh) -> Vec<Spec> {
-    let mut r = Builder {
-        b,
-        spec: Vec::new(),
-    };
+    let mut r = Builder { b, spec: Vec::new() };
     let i = Quat::IDENTITY;
     let legs_up = rz(180.0);
     r.add("CC_Base_BoneRoot", "", "joint_Root", Z0, i, None);
-    r.add(
-        "CC_Base_Hip",
-        "CC_Base_BoneRoot",
-        "Hips",
-        Z0,
-        rx(90.0),
-        None,
-    );
+    r.add("CC_Base_Hip", "CC_Base_BoneRoot", "Hips", Z0, rx(90.0), None);
     r.add("CC_Base_Pelvis", "CC_Base_Hip", "Hips", Z0, legs_up, None);
     for (s, bs) in [("L", "L"), ("R", "R")] {
         let n = |x: &str| format!("CC_Base_{s}_{x}");
         let bn = |x: &str| format!("{x}_{bs}");
-        r.add(
-            &n("Thigh"),
-            "CC_Base_Pelvis",
-            &bn("UpperLeg"),
-            Z0,
-            legs_up,
-            None,
-        );
+        r.add(&n("Thigh"), "CC_Base_Pelvis", &bn("UpperLeg"), Z0, legs_up, None);
         let half = r.part(&bn("LowerLeg"), 0.5);
-        r.add(
-            &n("ThighTwist01"),
-            &n("Thigh"),
-            &bn("UpperLeg"),
-            half,
-            legs_up,
-            None,
-        );
+        r.add(&n("ThighTwist01"), &n("Thigh"), &bn("UpperLeg"), half, legs_up, None);
         r.add(&n("Calf"), &n("Thigh"), &bn("LowerLeg"), Z0, legs_up, None);
         let half = r.part(&bn("Foot"), 0.5);
-        r.add(
-            &n("CalfTwist01"),
-            &n("Calf"),
-            &bn("LowerLeg"),
-            half,
-            legs_up,
-            None,
-        );
-        r.add(
-            &n("KneeShareBone"),
-            &n("Calf"),
-            &bn("LowerLeg"),
-            Z0,
-            legs_up,
-            None,
-        );
+        r.add(&n("CalfTwist01"), &n("Calf"), &bn("LowerLeg"), half, legs_up, None);
+        r.add(&n("KneeShareBone"), &n("Calf"), &bn("LowerLeg"), Z0, legs_up, None);
         r.add(&n("Foot"), &n("Calf"), &bn("Foot"), Z0, legs_up, None);
         let toe_tip = r.part(&bn("Toes"), 0.5);
-        r.add(
-            &n("ToeBase"),
-            &n("Foot"),
-            &bn("Toes"),
-            Z0,
-            legs_up,
-            Some((&bn("Toes"), toe_tip)),
-        );
-        r.add(
-            &n("BigToe1"),
-            &n("ToeBase"),
-            &bn("Toes"),
-            [0.0, 0.0, 2.0],
-            legs_up,
-            None,
-        );
+        r.add(&n("ToeBase"), &n("Foot"), &bn("Toes"), Z0, legs_up, Some((&bn("Toes"), toe_tip)));
+        r.add(&n("BigToe1"), &n("ToeBase"), &bn("Toes"), [0.0, 0.0, 2.0], legs_up, None);
     }
     r.add("CC_Base_Waist", "CC_Base_Hip", "Spine", Z0, rx(90.0), None);
     let half = r.part("Chest", 0.5);
-    r.add(
-        "CC_Base_Spine01",
-        "CC_Base_Waist",
-        "Spine",
-        half,
-        rx(90.0),
-        None,
-    );
-    r.add(
-        "CC_Base_Spine02",
-        "CC_Base_Spine01",
-        "Chest",
-        Z0,
-        rx(90.0),
-        None,
-    );
-    r.add(
-        "CC_Base_NeckTwist01",
-        "CC_Base_Spine02",
-        "Neck",
-        Z0,
-        rx(90.0),
-        None,
-    );
+    r.add("CC_Base_Spine01", "CC_Base_Waist", "Spine", half, rx(90.0), None);
+    r.add("CC_Base_Spine02", "CC_Base_Spine01", "Chest", Z0, rx(90.0), None);
+    r.add("CC_Base_NeckTwist01", "CC_Base_Spine02", "Neck", Z0, rx(90.0), None);
     let half = r.part("Head", 0.5);
-    r.add(
-        "CC_Base_NeckTwist02",
-        "CC_Base_NeckTwist01",
-        "Neck",
-        half,
-        rx(90.0),
-        None,
-    );
-    r.add(
-        "CC_Base_Head",
-        "CC_Base_NeckTwist02",
-        "Head",
-        Z0,
-        rx(90.0),
-        Some(("Head", [10.0, 0.0, 0.0])),
-    );
-    r.add(
-        "CC_Base_FacialBone",
-        "CC_Base_Head",
-        "Head",
-        [4.0, 0.0, 6.0],
-        i,
-        None,
-    );
-    r.add(
-        "CC_Base_JawRoot",
-        "CC_Base_FacialBone",
-        "Head",
-        [2.0, 0.0, 7.0],
-        i,
-        None,
-    );
-    r.add(
-        "CC_Base_L_Eye",
-        "CC_Base_FacialBone",
-        "Head",
-        [6.0, 3.0, 8.0],
-        i,
-        None,
-    );
-    r.add(
-        "CC_Base_R_Eye",
-        "CC_Base_FacialBone",
-        "Head",
-        [6.0, -3.0, 8.0],
-        i,
-        None,
-    );
+    r.add("CC_Base_NeckTwist02", "CC_Base_NeckTwist01", "Neck", half, rx(90.0), None);
+    r.add("CC_Base_Head", "CC_Base_NeckTwist02", "Head", Z0, rx(90.0), Some(("Head", [10.0, 0.0, 0.0])));
+    r.add("CC_Base_FacialBone", "CC_Base_Head", "Head", [4.0, 0.0, 6.0], i, None);
+    r.add("CC_Base_JawRoot", "CC_Base_FacialBone", "Head", [2.0, 0.0, 7.0], i, None);
+    r.add("CC_Base_L_Eye", "CC_Base_FacialBone", "Head", [6.0, 3.0, 8.0], i, None);
+    r.add("CC_Base_R_Eye", "CC_Base_FacialBone", "Head", [6.0, -3.0, 8.0], i, None);
     for (s, bs, bind) in [("L", "L", rx(-90.0)), ("R", "R", rx(90.0).mul(rz(180.0)))] {
         let n = |x: &str| format!("CC_Base_{s}_{x}");
         let bn = |x: &str| format!("{x}_{bs}");
-        r.add(
-            &n("RibsTwist"),
-            "CC_Base_Spine02",
-            "Chest",
-            [2.0, if s == "L" { 8.0 } else { -8.0 }, 5.0],
-            bind,
-            None,
-        );
-        r.add(
-            &n("Breast"),
-            "CC_Base_Spine02",
-            "Chest",
-            [3.0, if s == "L" { 9.0 } else { -9.0 }, 10.0],
-            bind,
-            None,
-        );
-        r.add(
-            &n("Clavicle"),
-            "CC_Base_Spine02",
-            &bn("Shoulder"),
-            Z0,
-            bind,
-            None,
-        );
-        r.add(
-            &n("Upperarm"),
-            &n("Clavicle"),
-            &bn("UpperArm"),
-            Z0,
-            bind,
-            None,
-        );
+        r.add(&n("RibsTwist"), "CC_Base_Spine02", "Chest", [2.0, if s == "L" { 8.0 } else { -8.0 }, 5.0], bind, None);
+        r.add(&n("Breast"), "CC_Base_Spine02", "Chest", [3.0, if s == "L" { 9.0 } else { -9.0 }, 10.0], bind, None);
+        r.add(&n("Clavicle"), "CC_Base_Spine02", &bn("Shoulder"), Z0, bind, None);
+        r.add(&n("Upperarm"), &n("Clavicle"), &bn("UpperArm"), Z0, bind, None);
         let half = r.part(&bn("LowerArm"), 0.5);
-        r.add(
-            &n("UpperarmTwist01"),
-            &n("Upperarm"),
-            &bn("UpperArm"),
-            half,
-            bind,
-            None,
-        );
-        r.add(
-            &n("Forearm"),
-            &n("Upperarm"),
-            &bn("LowerArm"),
-            Z0,
-            bind,
-            None,
-        );
+        r.add(&n("UpperarmTwist01"), &n("Upperarm"), &bn("UpperArm"), half, bind, None);
+        r.add(&n("Forearm"), &n("Upperarm"), &bn("LowerArm"), Z0, bind, None);
         let half = r.part(&bn("Hand"), 0.5);
-        r.add(
-            &n("ForearmTwist01"),
-            &n("Forearm"),
-            &bn("LowerArm"),
-            half,
-            bind,
-            None,
-        );
-        r.add(
-            &n("ElbowShareBone"),
-            &n("Forearm"),
-            &bn("LowerArm"),
-            Z0,
-            bind,
-            None,
-        );
+        r.add(&n("ForearmTwist01"), &n("Forearm"), &bn("LowerArm"), half, bind, None);
+        r.add(&n("ElbowShareBone"), &n("Forearm"), &bn("LowerArm"), Z0, bind, None);
         r.add(&n("Hand"), &n("Forearm"), &bn("Hand"), Z0, bind, None);
         let f = r.part(&bn("Hand"), 0.4);
         r.add(&n("Index1"), &n("Hand"), &bn("Hand"), f, bind, None);
-        r.add(
-            &n("Index2"),
-            &n("Index1"),
-            &bn("Hand"),
-            scale(f, 1.4),
-            bind,
-            Some((&bn("Hand"), scale(f, 1.7))),
-        );
-        r.add(
-            &n("Thumb1"),
-            &n("Hand"),
-            &bn("Hand"),
-            [2.0, 0.0, 2.0],
-            bind,
-            None,
-        );
+        r.add(&n("Index2"), &n("Index1"), &bn("Hand"), scale(f, 1.4), bind, Some((&bn("Hand"), scale(f, 1.7))));
+        r.add(&n("Thumb1"), &n("Hand"), &bn("Hand"), [2.0, 0.0, 2.0], bind, None);
     }
     r.spec
 }
@@ -551,74 +306,29 @@ fn cc_rig(b: &Bvh) -> Vec<Spec> {
 /// Daz Genesis 2 style: `hip` root, `pelvis` carrying the thighs, `abdomen`/`abdomen2`/`chest`,
 /// `lShldr` upper arms, `lFoot` ending in an End Site where the toe is.
 fn daz_rig(b: &Bvh) -> Vec<Spec> {
-    let mut r = Builder {
-        b,
-        spec: Vec::new(),
-    };
+    let mut r = Builder { b, spec: Vec::new() };
     let i = Quat::IDENTITY;
     r.add("hip", "", "Hips", Z0, i, None);
     r.add("pelvis", "hip", "Hips", Z0, i, None);
     for (s, bs) in [("l", "L"), ("r", "R")] {
         let bn = |x: &str| format!("{x}_{bs}");
         r.add(&format!("{s}Thigh"), "pelvis", &bn("UpperLeg"), Z0, i, None);
-        r.add(
-            &format!("{s}Shin"),
-            &format!("{s}Thigh"),
-            &bn("LowerLeg"),
-            Z0,
-            i,
-            None,
-        );
-        r.add(
-            &format!("{s}Foot"),
-            &format!("{s}Shin"),
-            &bn("Foot"),
-            Z0,
-            i,
-            Some((&bn("Toes"), Z0)),
-        );
+        r.add(&format!("{s}Shin"), &format!("{s}Thigh"), &bn("LowerLeg"), Z0, i, None);
+        r.add(&format!("{s}Foot"), &format!("{s}Shin"), &bn("Foot"), Z0, i, Some((&bn("Toes"), Z0)));
     }
     r.add("abdomen", "hip", "Spine", Z0, i, None);
     let half = r.part("Chest", 0.5);
     r.add("abdomen2", "abdomen", "Spine", half, i, None);
     r.add("chest", "abdomen2", "Chest", Z0, i, None);
     r.add("neck", "chest", "Neck", Z0, i, None);
-    r.add(
-        "head",
-        "neck",
-        "Head",
-        Z0,
-        i,
-        Some(("Head", [10.0, 0.0, 0.0])),
-    );
+    r.add("head", "neck", "Head", Z0, i, Some(("Head", [10.0, 0.0, 0.0])));
     for (s, bs) in [("l", "L"), ("r", "R")] {
         let bn = |x: &str| format!("{x}_{bs}");
         r.add(&format!("{s}Collar"), "chest", &bn("Shoulder"), Z0, i, None);
-        r.add(
-            &format!("{s}Shldr"),
-            &format!("{s}Collar"),
-            &bn("UpperArm"),
-            Z0,
-            i,
-            None,
-        );
-        r.add(
-            &format!("{s}ForeArm"),
-            &format!("{s}Shldr"),
-            &bn("LowerArm"),
-            Z0,
-            i,
-            None,
-        );
+        r.add(&format!("{s}Shldr"), &format!("{s}Collar"), &bn("UpperArm"), Z0, i, None);
+        r.add(&format!("{s}ForeArm"), &format!("{s}Shldr"), &bn("LowerArm"), Z0, i, None);
         let tip = r.part(&bn("Hand"), 0.8);
-        r.add(
-            &format!("{s}Hand"),
-            &format!("{s}ForeArm"),
-            &bn("Hand"),
-            Z0,
-            i,
-            Some((&bn("Hand"), tip)),
-        );
+        r.add(&format!("{s}Hand"), &format!("{s}ForeArm"), &bn("Hand"), Z0, i, Some((&bn("Hand"), tip)));
     }
     r.spec
 }
@@ -627,28 +337,14 @@ fn daz_rig(b: &Bvh) -> Vec<Spec> {
 /// `LeftShoulder` (upper arm), `LeftElbow`, `LeftWrist`; the ankle ends in an End Site at the toe
 /// (`toe_sites`) or in nothing.
 fn biovision_rig(b: &Bvh, toe_sites: bool) -> Vec<Spec> {
-    let mut r = Builder {
-        b,
-        spec: Vec::new(),
-    };
+    let mut r = Builder { b, spec: Vec::new() };
     let i = Quat::IDENTITY;
     r.add("Hips", "", "Hips", Z0, i, None);
     for (s, bs) in [("Left", "L"), ("Right", "R")] {
         let bn = |x: &str| format!("{x}_{bs}");
         r.add(&format!("{s}Hip"), "Hips", &bn("UpperLeg"), Z0, i, None);
-        r.add(
-            &format!("{s}Knee"),
-            &format!("{s}Hip"),
-            &bn("LowerLeg"),
-            Z0,
-            i,
-            None,
-        );
-        let site = if toe_sites {
-            Some((bn("Toes"), Z0))
-        } else {
-            None
-        };
+        r.add(&format!("{s}Knee"), &format!("{s}Hip"), &bn("LowerLeg"), Z0, i, None);
+        let site = if toe_sites { Some((bn("Toes"), Z0)) } else { None };
         r.add(
             &format!("{s}Ankle"),
             &format!("{s}Knee"),
@@ -660,42 +356,14 @@ fn biovision_rig(b: &Bvh, toe_sites: bool) -> Vec<Spec> {
     }
     r.add("Chest", "Hips", "Chest", Z0, i, None);
     r.add("Neck", "Chest", "Neck", Z0, i, None);
-    r.add(
-        "Head",
-        "Neck",
-        "Head",
-        Z0,
-        i,
-        Some(("Head", [10.0, 0.0, 0.0])),
-    );
+    r.add("Head", "Neck", "Head", Z0, i, Some(("Head", [10.0, 0.0, 0.0])));
     for (s, bs) in [("Left", "L"), ("Right", "R")] {
         let bn = |x: &str| format!("{x}_{bs}");
         r.add(&format!("{s}Collar"), "Chest", &bn("Shoulder"), Z0, i, None);
-        r.add(
-            &format!("{s}Shoulder"),
-            &format!("{s}Collar"),
-            &bn("UpperArm"),
-            Z0,
-            i,
-            None,
-        );
-        r.add(
-            &format!("{s}Elbow"),
-            &format!("{s}Shoulder"),
-            &bn("LowerArm"),
-            Z0,
-            i,
-            None,
-        );
+        r.add(&format!("{s}Shoulder"), &format!("{s}Collar"), &bn("UpperArm"), Z0, i, None);
+        r.add(&format!("{s}Elbow"), &format!("{s}Shoulder"), &bn("LowerArm"), Z0, i, None);
         let tip = r.part(&bn("Hand"), 0.8);
-        r.add(
-            &format!("{s}Wrist"),
-            &format!("{s}Elbow"),
-            &bn("Hand"),
-            Z0,
-            i,
-            Some((&bn("Hand"), tip)),
-        );
+        r.add(&format!("{s}Wrist"), &format!("{s}Elbow"), &bn("Hand"), Z0, i, Some((&bn("Hand"), tip)));
     }
     r.spec
 }
@@ -734,11 +402,8 @@ fn save(name: &str, text: &str) {
     }
 }
 
-const CLIPS: [&str; 3] = [
-    "dataset-1_walk_normal_001.bvh",
-    "dataset-1_kick_normal_001.bvh",
-    "dataset-1_dance-short_normal_001.bvh",
-];
+const CLIPS: [&str; 3] =
+    ["dataset-1_walk_normal_001.bvh", "dataset-1_kick_normal_001.bvh", "dataset-1_dance-short_normal_001.bvh"];
 
 #[test]
 fn character_creator_rigs_map_by_names_and_match_the_clip() {
@@ -751,14 +416,7 @@ fn character_creator_rigs_map_by_names_and_match_the_clip() {
         for rest_frame in [false, true] {
             let fx = write_rig(&b, &spec, rest_frame);
             if name == CLIPS[0] {
-                save(
-                    if rest_frame {
-                        "cc_rest_frame0.bvh"
-                    } else {
-                        "cc.bvh"
-                    },
-                    &fx,
-                );
+                save(if rest_frame { "cc_rest_frame0.bvh" } else { "cc.bvh" }, &fx);
             }
             let parsed = parse_bvh(&fx).unwrap();
             // Bone-local rest axes: in the all-zero pose the legs point up.
@@ -766,20 +424,18 @@ fn character_creator_rigs_map_by_names_and_match_the_clip() {
                 &vec![Quat::IDENTITY; parsed.joints.len()],
                 &parsed.joints.iter().map(|j| j.offset).collect::<Vec<_>>(),
             );
-            let (hip, foot) = (
-                parsed.joint_index("CC_Base_Hip").unwrap(),
-                parsed.joint_index("CC_Base_L_Foot").unwrap(),
-            );
-            assert!(
-                zero[foot][1] > zero[hip][1] + 50.0,
-                "{name}: the fixture's zero pose should have the legs up"
-            );
-            let (m, map) = bvh_to_motion(&parsed)
-                .unwrap_or_else(|e| panic!("{name} (rest frame {rest_frame}): {e}"));
+            let (hip, foot) =
+                (parsed.joint_index("CC_Base_Hip").unwrap(), parsed.joint_index("CC_Base_L_Foot").unwrap());
+            assert!(zero[foot][1] > zero[hip][1] + 50.0, "{name}: the fixture's zero pose should have the legs up");
+            let (m, map) = bvh_to_motion(&parsed).unwrap_or_else(|e| panic!("{name} (rest frame {rest_frame}): {e}"));
             let rep = map.report();
             let err = per_joint_max(&m, &reference);
             let worst = err.iter().cloned().fold(0.0, f32::max);
-            println!("CC from {name}, rest frame 0: {rest_frame}: {} frames, max joint error vs the clip {:.4} mm", m.len(), worst * 1000.0);
+            println!(
+                "CC from {name}, rest frame 0: {rest_frame}: {} frames, max joint error vs the clip {:.4} mm",
+                m.len(),
+                worst * 1000.0
+            );
             assert!(worst < 1e-3, "{name}: {err:?}\n{rep}");
             let expect = [
                 "CC_Base_Hip",
@@ -809,13 +465,7 @@ fn character_creator_rigs_map_by_names_and_match_the_clip() {
                 assert_eq!(row.source, expect[j], "{name}: {}\n{rep}", JOINT_NAMES[j]);
                 assert!(!row.rule.is_empty(), "{}", JOINT_NAMES[j]);
             }
-            assert!(
-                rep.joints[0]
-                    .rule
-                    .contains("CC_Base_Pelvis carries only the legs"),
-                "{}",
-                rep.joints[0].rule
-            );
+            assert!(rep.joints[0].rule.contains("CC_Base_Pelvis carries only the legs"), "{}", rep.joints[0].rule);
             assert_eq!(rep.up_axis, motion::retarget::UpAxis::PosY);
             assert_eq!(rep.unit, motion::retarget::Unit::Centimetre);
             assert!(
@@ -824,17 +474,10 @@ fn character_creator_rigs_map_by_names_and_match_the_clip() {
             );
             assert!(rep.warnings.is_empty(), "{:?}", rep.warnings);
             if rest_frame {
-                assert!(
-                    rep.skip_first_frame
-                        && rep.first_frame.starts_with("skipped: a reference frame"),
-                    "{rep}"
-                );
+                assert!(rep.skip_first_frame && rep.first_frame.starts_with("skipped: a reference frame"), "{rep}");
                 assert_eq!(rep.geometry_frame, 1);
             } else {
-                assert!(
-                    !rep.skip_first_frame && rep.first_frame.starts_with("kept"),
-                    "{rep}"
-                );
+                assert!(!rep.skip_first_frame && rep.first_frame.starts_with("kept"), "{rep}");
                 assert_eq!(rep.geometry_frame, 0);
             }
             if name == CLIPS[0] && rest_frame {
@@ -851,25 +494,18 @@ fn the_zero_pose_of_a_bone_local_rig_does_not_decide_geometry() {
     // Frame 0 kept on purpose: its all-zero pose (legs up) is no upright humanoid, so a real
     // frame decides the geometry, with a warning saying so.
     let (skel, sites) = parsed.source_skeleton_with_end_sites();
-    let (f0, f5) = (
-        parsed.positions_with_end_sites(0),
-        parsed.positions_with_end_sites(5),
-    );
+    let (f0, f5) = (parsed.positions_with_end_sites(0), parsed.positions_with_end_sites(5));
     let map = map_skeleton_frames(&skel, &sites, &[(0, &f0), (5, &f5)]).unwrap();
     let rep = map.report();
     assert_eq!(rep.geometry_frame, 5);
     assert!(
-        rep.warnings[0].contains("frame 0 is not an upright humanoid pose")
-            && rep.warnings[0].contains("from frame 5"),
+        rep.warnings[0].contains("frame 0 is not an upright humanoid pose") && rep.warnings[0].contains("from frame 5"),
         "{:?}",
         rep.warnings
     );
     assert_eq!(rep.up_axis, motion::retarget::UpAxis::PosY);
     // The zero pose alone is refused with a typed error.
-    assert!(matches!(
-        map_skeleton_frames(&skel, &sites, &[(0, &f0)]),
-        Err(motion::MotionError::Mapping(_))
-    ));
+    assert!(matches!(map_skeleton_frames(&skel, &sites, &[(0, &f0)]), Err(motion::MotionError::Mapping(_))));
     // Kept explicitly, frame 0 is imported as it is (the report says so).
     let (m, map) = bvh_to_motion_with(&parsed, FirstFrame::Keep).unwrap();
     assert_eq!(map.report().first_frame, "kept (asked for)");
@@ -888,8 +524,7 @@ fn a_foot_end_site_is_the_toe() {
             if name == CLIPS[0] {
                 save(&format!("{}_foot_end_site.bvh", label.to_lowercase()), &fx);
             }
-            let (m, rep) =
-                import_bvh_with_report(&fx).unwrap_or_else(|e| panic!("{label} from {name}: {e}"));
+            let (m, rep) = import_bvh_with_report(&fx).unwrap_or_else(|e| panic!("{label} from {name}: {e}"));
             // Biovision's Chest hangs on Hips (the clip has Spine between): the 30 → 20 fps
             // resampling slerps local rotations, so frames between two source frames differ
             // slightly (up to ~1 mm); output frame 2k is source frame 3k exactly.
@@ -899,28 +534,23 @@ fn a_foot_end_site_is_the_toe() {
                 per_joint_max(&m, &reference)
             };
             // Biovision has one chest joint: its spine1/spine2 are interpolated, not the clip's.
-            let compared: Vec<usize> = (0..NUM_JOINTS)
-                .filter(|&j| label == "Daz" || !matches!(j, 3 | 6))
-                .collect();
+            let compared: Vec<usize> = (0..NUM_JOINTS).filter(|&j| label == "Daz" || !matches!(j, 3 | 6)).collect();
             let worst = compared.iter().map(|&j| err[j]).fold(0.0, f32::max);
-            println!("{label} from {name}: {} frames, max joint error vs the clip {:.4} mm (toes {:.4} / {:.4} mm)", m.len(), worst * 1000.0, err[10] * 1000.0, err[11] * 1000.0);
+            println!(
+                "{label} from {name}: {} frames, max joint error vs the clip {:.4} mm (toes {:.4} / {:.4} mm)",
+                m.len(),
+                worst * 1000.0,
+                err[10] * 1000.0,
+                err[11] * 1000.0
+            );
             assert!(worst < 1e-3, "{label} / {name}: {err:?}\n{rep}");
             for j in [10, 11] {
                 assert_eq!(rep.joints[j].decided, Decided::EndSite, "{rep}");
-                assert!(
-                    rep.joints[j].rule.starts_with("End Site of"),
-                    "{}",
-                    rep.joints[j].rule
-                );
+                assert!(rep.joints[j].rule.starts_with("End Site of"), "{}", rep.joints[j].rule);
             }
             assert!(rep.warnings.is_empty(), "{label}: {:?}", rep.warnings);
             // The toes are where the clip's toes are, not at the ankles.
-            let gap = reference
-                .poses
-                .iter()
-                .map(|p| norm(sub(p[10], p[7])))
-                .sum::<f32>()
-                / reference.len() as f32;
+            let gap = reference.poses.iter().map(|p| norm(sub(p[10], p[7]))).sum::<f32>() / reference.len() as f32;
             assert!(gap > 0.08, "{gap}");
             if name == CLIPS[0] && label == "Daz" {
                 println!("{rep}");
@@ -931,10 +561,7 @@ fn a_foot_end_site_is_the_toe() {
 
 #[test]
 fn without_toe_joint_or_end_site_the_toe_is_estimated_with_a_warning() {
-    println!(
-        "{:<42} {:>8} {:>12} {:>12} {:>14}",
-        "clip", "frames", "toe mean mm", "toe max mm", "ankle-toe cm"
-    );
+    println!("{:<42} {:>8} {:>12} {:>12} {:>14}", "clip", "frames", "toe mean mm", "toe max mm", "ankle-toe cm");
     for name in CLIPS {
         let Some((text, b)) = clip(name) else {
             continue;
@@ -950,11 +577,7 @@ fn without_toe_joint_or_end_site_the_toe_is_estimated_with_a_warning() {
             assert_eq!(rep.joints[j].decided, Decided::Estimated, "{rep}");
         }
         assert!(
-            rep.warnings
-                .iter()
-                .filter(|w| w.contains("estimated ahead of the ankle"))
-                .count()
-                == 2,
+            rep.warnings.iter().filter(|w| w.contains("estimated ahead of the ankle")).count() == 2,
             "{:?}",
             rep.warnings
         );
@@ -967,13 +590,7 @@ fn without_toe_joint_or_end_site_the_toe_is_estimated_with_a_warning() {
         let mean = errs.iter().sum::<f32>() / errs.len() as f32;
         let max = errs.iter().cloned().fold(0.0, f32::max);
         let dist = m.poses.iter().map(|p| norm(sub(p[10], p[7]))).sum::<f32>() / m.len() as f32;
-        println!(
-            "{name:<42} {:>8} {:>12.1} {:>12.1} {:>14.1}",
-            m.len(),
-            mean * 1000.0,
-            max * 1000.0,
-            dist * 100.0
-        );
+        println!("{name:<42} {:>8} {:>12.1} {:>12.1} {:>14.1}", m.len(), mean * 1000.0, max * 1000.0, dist * 100.0);
         // Ahead of the ankle and lower than it. The clip's "Toes" joint is shorter and steeper
         // (about 42° below the ankle's horizontal, against our skeleton's 22.5°) and the estimate
         // cannot follow the foot's pitch: centimetres off on average, never at the ankle.
@@ -983,12 +600,7 @@ fn without_toe_joint_or_end_site_the_toe_is_estimated_with_a_warning() {
         assert!(dist > 0.1, "{name}: toes {dist} m from the ankles");
         // Everything else is exact.
         let err = per_joint_max_every(&m, &reference, 2);
-        assert!(
-            (0..NUM_JOINTS)
-                .filter(|j| !matches!(j, 3 | 6 | 10 | 11))
-                .all(|j| err[j] < 1e-3),
-            "{err:?}"
-        );
+        assert!((0..NUM_JOINTS).filter(|j| !matches!(j, 3 | 6 | 10 | 11)).all(|j| err[j] < 1e-3), "{err:?}");
     }
 }
 
@@ -1014,34 +626,14 @@ fn hand_written_fixtures_map_where_the_joints_were_placed() {
         (21, [-0.22, 0.93, 0.03]),
         (15, [0.0, 1.62, 0.02]),
     ] {
-        assert!(
-            close(p[j], want),
-            "{}: {:?} vs {want:?}\n{rep}",
-            JOINT_NAMES[j],
-            p[j]
-        );
+        assert!(close(p[j], want), "{}: {:?} vs {want:?}\n{rep}", JOINT_NAMES[j], p[j]);
     }
-    assert!(
-        close(m.poses[2][0], [0.0, 0.95, 0.02]),
-        "the root moves 1 cm a frame"
-    );
+    assert!(close(m.poses[2][0], [0.0, 0.95, 0.02]), "the root moves 1 cm a frame");
     let bv = include_str!("fixtures/biovision_mini.bvh");
     let (m, rep) = import_bvh_with_report(bv).unwrap();
-    assert_eq!(
-        (rep.joints[10].decided, rep.joints[11].decided),
-        (Decided::EndSite, Decided::EndSite),
-        "{rep}"
-    );
-    assert!(
-        close(m.poses[0][10], [0.09, 0.02, 0.12]) && close(m.poses[0][11], [-0.09, 0.02, 0.12]),
-        "{rep}"
-    );
+    assert_eq!((rep.joints[10].decided, rep.joints[11].decided), (Decided::EndSite, Decided::EndSite), "{rep}");
+    assert!(close(m.poses[0][10], [0.09, 0.02, 0.12]) && close(m.poses[0][11], [-0.09, 0.02, 0.12]), "{rep}");
     // Rest-pose frames (every rotation zero) that continue into each other are all kept.
     assert_eq!(m.len(), 3);
-    assert!(
-        rep.first_frame
-            .starts_with("kept: every rotation channel is zero"),
-        "{}",
-        rep.first_frame
-    );
+    assert!(rep.first_frame.starts_with("kept: every rotation channel is zero"), "{}", rep.first_frame);
 }

@@ -6,7 +6,6 @@
 //! Everything here is plain Rust on the candle CPU device: it runs natively in tests and in
 //! wasm32 in the page.
 
-
 use candle_core::{DType, Device, Tensor};
 use data::task::Task;
 use generation::{GenerationError, HintPoint, PathMode, Placement, Request};
@@ -15,8 +14,8 @@ use motion::Pose;
 use serde::{Deserialize, Serialize};
 
 pub use generation::bundle::{
-    parse_instructions, parse_stats, parse_style_centroids, sha256_hex, style_embedding, Manifest,
-    ManifestFile, Model, INSTRUCTIONS_FILE, MINILM_CONFIG, MINILM_TOKENIZER, MINILM_WEIGHTS, STATS_FILE, STYLE_CENTROIDS_FILE,
+    parse_instructions, parse_stats, parse_style_centroids, sha256_hex, style_embedding, Manifest, ManifestFile, Model,
+    INSTRUCTIONS_FILE, MINILM_CONFIG, MINILM_TOKENIZER, MINILM_WEIGHTS, STATS_FILE, STYLE_CENTROIDS_FILE,
     STYLE_ENCODER_CONFIG, STYLE_ENCODER_FILE, TEXT_DIM, WEB_FORMAT as FORMAT, WEB_WEIGHTS as MFT_FILE,
 };
 pub use generation::{Generation, TrackFrame, MAX_FRAMES, MIN_FRAMES};
@@ -81,7 +80,10 @@ pub fn path_joint_index(name: &str) -> Result<usize> {
     if !PATH_JOINTS.contains(&name) {
         return Err(StudioError::UnknownJoint { name: name.to_string() });
     }
-    motion::skeleton::JOINT_NAMES.iter().position(|n| *n == name).ok_or_else(|| StudioError::UnknownJoint { name: name.to_string() })
+    motion::skeleton::JOINT_NAMES
+        .iter()
+        .position(|n| *n == name)
+        .ok_or_else(|| StudioError::UnknownJoint { name: name.to_string() })
 }
 
 /// Longest library clip accepted for keyframes (poses at 20 fps, 60 s).
@@ -100,7 +102,8 @@ pub fn convert_safetensors(bytes: &[u8], dtype: DType) -> Result<Vec<u8>> {
         out.push((k, v.to_dtype(dtype)?));
     }
     out.sort_by(|a, b| a.0.cmp(&b.0));
-    safetensors::tensor::serialize(out, None).map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
+    safetensors::tensor::serialize(out, None)
+        .map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
 }
 
 /// Loads the style encoder of a web model directory (f16 or f32 weights, strictly checked).
@@ -197,7 +200,9 @@ impl Recipe {
     /// Whether the path of this recipe may be warped with the motion of [`PATH_WALK_TEXT`]
     /// (a pelvis path for the trajectory task without text), so that text should be encoded.
     pub fn needs_walk_text(&self) -> bool {
-        self.task == "trajectory" && self.path_mode() != PathMode::Model && matches!(self.path_joint.as_str(), "" | "pelvis")
+        self.task == "trajectory"
+            && self.path_mode() != PathMode::Model
+            && matches!(self.path_joint.as_str(), "" | "pelvis")
     }
 
     /// How the recipe's pelvis path is followed ([`Recipe::path_mode`], `auto` when absent).
@@ -240,9 +245,13 @@ impl Recipe {
         let mut canonical_source: Vec<Pose> = Vec::new();
         let mut frames = self.frames;
         if st.source {
-            let poses = source_poses.ok_or_else(|| bad("source", format!("task {} needs a current motion", task.cli_name())))?;
+            let poses = source_poses
+                .ok_or_else(|| bad("source", format!("task {} needs a current motion", task.cli_name())))?;
             if poses.len() < 5 || poses.len() > MAX_FRAMES + 1 {
-                return Err(bad("source", format!("the current motion has {} frames; 5 to {} allowed", poses.len(), MAX_FRAMES + 1)));
+                return Err(bad(
+                    "source",
+                    format!("the current motion has {} frames; 5 to {} allowed", poses.len(), MAX_FRAMES + 1),
+                ));
             }
             let (rows, canonical) = features::process(poses, ExtractMode::Hml3d)?;
             if path_edit {
@@ -253,7 +262,10 @@ impl Recipe {
                 req.source_range = Some(self.range.ok_or_else(|| bad("range", "regenerating needs a frame range"))?);
             }
             // Edits that keep the current motion's timing generate its length.
-            if matches!(task, Task::MaskedReconstruction | Task::TrajectoryEdit | Task::TextTrajectoryEdit | Task::StyleTransfer) {
+            if matches!(
+                task,
+                Task::MaskedReconstruction | Task::TrajectoryEdit | Task::TextTrajectoryEdit | Task::StyleTransfer
+            ) {
                 frames = rows.len();
             }
             req.source = Some(rows);
@@ -266,11 +278,17 @@ impl Recipe {
             // A library clip is moved into the canonical frame (retargeted, at the origin,
             // facing +Z), where the model's own motions live.
             let src: Vec<Pose> = if self.keyframe_clip.is_empty() {
-                source_poses.ok_or_else(|| bad("keyframes", "in-betweening pins poses of the current motion; there is none"))?.to_vec()
+                source_poses
+                    .ok_or_else(|| bad("keyframes", "in-betweening pins poses of the current motion; there is none"))?
+                    .to_vec()
             } else {
-                let clip = source_poses.ok_or_else(|| StudioError::NoKeyframeClip { name: self.keyframe_clip.clone() })?;
+                let clip =
+                    source_poses.ok_or_else(|| StudioError::NoKeyframeClip { name: self.keyframe_clip.clone() })?;
                 if clip.len() < 2 || clip.len() > MAX_KEYFRAME_CLIP {
-                    return Err(bad("keyframe clip", format!("{:?} has {} frames; 2 to {MAX_KEYFRAME_CLIP} allowed", self.keyframe_clip, clip.len())));
+                    return Err(bad(
+                        "keyframe clip",
+                        format!("{:?} has {} frames; 2 to {MAX_KEYFRAME_CLIP} allowed", self.keyframe_clip, clip.len()),
+                    ));
                 }
                 features::process(clip, ExtractMode::Hml3d)?.1
             };
@@ -279,7 +297,10 @@ impl Recipe {
         } else if st.hint {
             let j = path_joint_index(&self.path_joint)?;
             if self.path.len() < 2 {
-                return Err(bad("path", format!("draw a {} path of at least two points", motion::skeleton::JOINT_NAMES[j])));
+                return Err(bad(
+                    "path",
+                    format!("draw a {} path of at least two points", motion::skeleton::JOINT_NAMES[j]),
+                ));
             }
             let (w0, w1) = self.path_window.unwrap_or((0, frames));
             if w0 >= w1 || w1 > frames {
@@ -291,7 +312,10 @@ impl Recipe {
             let mut drawn = Vec::new();
             for &(f, x, z) in &self.path {
                 if f >= frames || !x.is_finite() || !z.is_finite() || x.abs() > 100.0 || z.abs() > 100.0 {
-                    return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the clip ({frames} frames) or the 100 m floor")));
+                    return Err(bad(
+                        "path",
+                        format!("point ({f}, {x}, {z}) is outside the clip ({frames} frames) or the 100 m floor"),
+                    ));
                 }
                 if !(w0..w1).contains(&f) {
                     return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the path window {w0}..{w1}")));
@@ -302,7 +326,11 @@ impl Recipe {
                     (Some(t), 0) => t.to_canonical(x, z),
                     (Some(t), _) => {
                         drawn.push((points.len(), x, z));
-                        t.joint_to_canonical(x, z, canonical_source.get(f).map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0)))
+                        t.joint_to_canonical(
+                            x,
+                            z,
+                            canonical_source.get(f).map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0)),
+                        )
                     }
                     (None, _) => (x, z),
                 };
@@ -336,7 +364,12 @@ impl StyleLibrary {
     /// Loads the style encoder (`style_encoder.json`, `style_encoder.safetensors`) and, when the
     /// manifest lists them, the centroids; every file is checked against the manifest. A
     /// directory without a style encoder is [`StudioError::NoStyleEncoder`].
-    pub fn from_files(manifest: &Manifest, config_json: &[u8], weights: &[u8], centroids: Option<&[u8]>) -> Result<StyleLibrary> {
+    pub fn from_files(
+        manifest: &Manifest,
+        config_json: &[u8],
+        weights: &[u8],
+        centroids: Option<&[u8]>,
+    ) -> Result<StyleLibrary> {
         if !manifest.has_style_encoder() {
             return Err(StudioError::NoStyleEncoder { model: manifest.name.clone() });
         }
@@ -345,11 +378,19 @@ impl StyleLibrary {
         let encoder = load_style_encoder(config_json, weights)?;
         let dim = encoder.config().embed_dim;
         if dim != manifest.config.style_dim {
-            return Err(StudioError::File { file: STYLE_ENCODER_CONFIG.into(), reason: format!("embeds into {dim} values, the model takes {}", manifest.config.style_dim) });
+            return Err(StudioError::File {
+                file: STYLE_ENCODER_CONFIG.into(),
+                reason: format!("embeds into {dim} values, the model takes {}", manifest.config.style_dim),
+            });
         }
         let labels = match (manifest.file(STYLE_CENTROIDS_FILE), centroids) {
             (None, _) => Vec::new(),
-            (Some(_), None) => return Err(StudioError::File { file: STYLE_CENTROIDS_FILE.into(), reason: "listed in the manifest but not given".into() }),
+            (Some(_), None) => {
+                return Err(StudioError::File {
+                    file: STYLE_CENTROIDS_FILE.into(),
+                    reason: "listed in the manifest but not given".into(),
+                })
+            }
             (Some(_), Some(b)) => {
                 manifest.verify(STYLE_CENTROIDS_FILE, b)?;
                 let c = parse_style_centroids(b, dim)?;
@@ -371,7 +412,13 @@ impl StyleLibrary {
     pub fn label_embedding(&self, label: &str) -> Result<Vec<f32>> {
         self.labels.iter().find(|(n, _)| n == label).map(|(_, v)| v.clone()).ok_or_else(|| {
             let names = self.labels();
-            bad("style", format!("unknown style label {label:?}; this model has {}", if names.is_empty() { "none".into() } else { names.join(", ") }))
+            bad(
+                "style",
+                format!(
+                    "unknown style label {label:?}; this model has {}",
+                    if names.is_empty() { "none".into() } else { names.join(", ") }
+                ),
+            )
         })
     }
 
@@ -392,7 +439,12 @@ impl StyleLibrary {
     /// `recipe.style` when it names a label; else `clip` (the embedding of the clip named
     /// `recipe.style_clip`). `library` is `None` when the model has no style encoder
     /// ([`StudioError::NoStyleEncoder`] for a style task).
-    pub fn resolve(library: Option<&StyleLibrary>, model_name: &str, recipe: &Recipe, clip: Option<&[f32]>) -> Result<Option<Vec<f32>>> {
+    pub fn resolve(
+        library: Option<&StyleLibrary>,
+        model_name: &str,
+        recipe: &Recipe,
+        clip: Option<&[f32]>,
+    ) -> Result<Option<Vec<f32>>> {
         let task = recipe.task()?;
         if !task.streams().style {
             return Ok(None);
@@ -406,7 +458,10 @@ impl StyleLibrary {
         }
         match clip {
             Some(e) => Ok(Some(e.to_vec())),
-            None => Err(bad("style", format!("the style clip {:?} is not loaded (a link cannot carry it): drop it again", recipe.style_clip))),
+            None => Err(bad(
+                "style",
+                format!("the style clip {:?} is not loaded (a link cannot carry it): drop it again", recipe.style_clip),
+            )),
         }
     }
 }

@@ -47,7 +47,8 @@ fn read(path: &Path) -> Result<Vec<u8>> {
 fn save_tensors(map: &HashMap<String, Tensor>) -> Result<Vec<u8>> {
     let mut v: Vec<(&String, &Tensor)> = map.iter().collect();
     v.sort_by(|a, b| a.0.cmp(b.0));
-    safetensors::tensor::serialize(v, None).map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
+    safetensors::tensor::serialize(v, None)
+        .map_err(|e| StudioError::File { file: "safetensors".into(), reason: e.to_string() })
 }
 
 /// Normalisation statistics from BVH clips (HumanML3D extraction; joint statistics over the
@@ -148,15 +149,16 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
         None => encode_instructions(&opts.minilm)?,
     };
     parse_instructions(&instructions)?;
-    let mut files: Vec<(String, Vec<u8>)> = vec![
-        (MFT_FILE.into(), mft16),
-        (STATS_FILE.into(), stats),
-        (INSTRUCTIONS_FILE.into(), instructions),
-    ];
+    let mut files: Vec<(String, Vec<u8>)> =
+        vec![(MFT_FILE.into(), mft16), (STATS_FILE.into(), stats), (INSTRUCTIONS_FILE.into(), instructions)];
     if let Some(dir) = &ckpt {
         files.extend(style_files(dir)?);
     }
-    for (dst, src) in [(MINILM_WEIGHTS, "model.f16.safetensors"), (MINILM_TOKENIZER, "tokenizer.json"), (MINILM_CONFIG, "config.json")] {
+    for (dst, src) in [
+        (MINILM_WEIGHTS, "model.f16.safetensors"),
+        (MINILM_TOKENIZER, "tokenizer.json"),
+        (MINILM_CONFIG, "config.json"),
+    ] {
         files.push((dst.into(), read(&opts.minilm.join(src))?));
     }
     std::fs::create_dir_all(opts.out.join("minilm")).map_err(|e| io(&opts.out, e))?;
@@ -192,7 +194,10 @@ mod tests {
         std::fs::write(dir.join(STYLE_ENCODER_CONFIG), serde_json::to_string(&cfg).unwrap()).unwrap();
         let mut v = vec![0f32; 256];
         v[0] = 1.0;
-        let cents = HashMap::from([("elderly".to_string(), Tensor::from_vec(v.clone(), 256, &Device::Cpu).unwrap()), ("happy".to_string(), Tensor::from_vec(v, 256, &Device::Cpu).unwrap())]);
+        let cents = HashMap::from([
+            ("elderly".to_string(), Tensor::from_vec(v.clone(), 256, &Device::Cpu).unwrap()),
+            ("happy".to_string(), Tensor::from_vec(v, 256, &Device::Cpu).unwrap()),
+        ]);
         std::fs::write(dir.join(STYLE_CENTROIDS_FILE), save_tensors(&cents).unwrap()).unwrap();
         (dir, enc)
     }
@@ -206,7 +211,8 @@ mod tests {
         let f32_bytes = std::fs::metadata(dir.join(STYLE_ENCODER_FILE)).unwrap().len() as f64;
         assert!((files[0].1.len() as f64) < 0.6 * f32_bytes, "weights are not f16");
         let web = load_style_encoder(&files[1].1, &files[0].1).unwrap();
-        let rows: Vec<FeatureRow> = (0..60).map(|t| std::array::from_fn(|k| ((t * 7 + k) % 13) as f32 * 0.1 - 0.6)).collect();
+        let rows: Vec<FeatureRow> =
+            (0..60).map(|t| std::array::from_fn(|k| ((t * 7 + k) % 13) as f32 * 0.1 - 0.6)).collect();
         let a = style_embedding(&web, &rows).unwrap();
         let b = style_embedding(&enc, &rows).unwrap();
         assert_eq!(a.len(), 256);

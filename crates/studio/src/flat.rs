@@ -15,7 +15,10 @@ pub fn to_flat(m: &JointMotion) -> Vec<f32> {
 pub fn from_flat(v: &[f32]) -> Result<Vec<Pose>> {
     let per = NUM_JOINTS * 3;
     if v.is_empty() || v.len() % per != 0 || v.len() / per > MAX_FLAT_FRAMES {
-        return Err(StudioError::Input { what: "motion", message: format!("{} values is not 1 to {MAX_FLAT_FRAMES} frames of 22 × 3", v.len()) });
+        return Err(StudioError::Input {
+            what: "motion",
+            message: format!("{} values is not 1 to {MAX_FLAT_FRAMES} frames of 22 × 3", v.len()),
+        });
     }
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         return Err(StudioError::Input { what: "motion", message: format!("value {i} is not finite") });

@@ -71,13 +71,19 @@ impl GpuEngine {
     /// natively) is refused unless `allow_software`: in headless Chromium an mft-tiny sample
     /// (196 frames, 10 steps, CFG) took 38.1 s on SwiftShader's WebGPU against 1.2 s on the
     /// wasm CPU path (`crates/gpu/tests/web_model.rs`).
-    pub async fn open(config: &MftConfig, mft_f16: &[u8], choice: gpu::BackendChoice, allow_software: bool) -> std::result::Result<GpuEngine, String> {
+    pub async fn open(
+        config: &MftConfig,
+        mft_f16: &[u8],
+        choice: gpu::BackendChoice,
+        allow_software: bool,
+    ) -> std::result::Result<GpuEngine, String> {
         let g = gpu::Gpu::new_async(choice).await.map_err(|e| e.to_string())?;
         let adapter = g.adapter().clone();
         if adapter.device_type == "Cpu" && !allow_software {
             return Err(format!("{} is a software adapter (no GPU): the candle CPU path is faster", adapter.name));
         }
-        let weights = mft::checkpoint::parse_weights_widened(mft_f16, &candle_core::Device::Cpu).map_err(|e| e.to_string())?;
+        let weights =
+            mft::checkpoint::parse_weights_widened(mft_f16, &candle_core::Device::Cpu).map_err(|e| e.to_string())?;
         let model = gpu::GpuMft::from_tensors(g, config, weights).map_err(|e| format!("{}: {e}", adapter.name))?;
         let kind = match adapter.backend.as_str() {
             "BrowserWebGpu" => "webgpu".to_string(),
@@ -99,7 +105,12 @@ impl GpuEngine {
     /// Runs all remaining steps of `generation` on the device (it must not have stepped yet)
     /// and stores the result in it, so [`Generation::finish`] works as after CPU steps.
     /// `on_step(done, total)` is called as steps complete; returning false cancels.
-    pub async fn run(&self, m: &Model, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
+    pub async fn run(
+        &self,
+        m: &Model,
+        generation: &mut Generation,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> std::result::Result<(), GpuRunError> {
         if generation.progress().0 == 0 && generation.projects() {
             return self.run_projected(m, generation, on_step).await;
         }
@@ -127,7 +138,12 @@ impl GpuEngine {
 
     /// The steps one at a time: the stacked passes on the device, the velocities read back,
     /// guidance, hint projection and the Euler step by the generation itself.
-    async fn run_projected(&self, m: &Model, generation: &mut Generation, on_step: &mut dyn FnMut(usize, usize) -> bool) -> std::result::Result<(), GpuRunError> {
+    async fn run_projected(
+        &self,
+        m: &Model,
+        generation: &mut Generation,
+        on_step: &mut dyn FnMut(usize, usize) -> bool,
+    ) -> std::result::Result<(), GpuRunError> {
         let fail = |e: &dyn std::fmt::Display| GpuRunError::Failed(e.to_string());
         loop {
             let s = generation.sampler();
@@ -135,9 +151,13 @@ impl GpuEngine {
             let (nb, frames, cols) = input.target.dims3().map_err(|e| fail(&e))?;
             let np = s.passes().len();
             let v = self.model.forward_async(&input).await.map_err(|e| fail(&e))?;
-            let v = candle_core::Tensor::from_vec(v, (nb, frames, cols), &candle_core::Device::Cpu).map_err(|e| fail(&e))?;
+            let v = candle_core::Tensor::from_vec(v, (nb, frames, cols), &candle_core::Device::Cpu)
+                .map_err(|e| fail(&e))?;
             let b = nb / np;
-            let vs = (0..np).map(|i| v.narrow(0, i * b, b)).collect::<candle_core::Result<Vec<_>>>().map_err(|e| fail(&e))?;
+            let vs = (0..np)
+                .map(|i| v.narrow(0, i * b, b))
+                .collect::<candle_core::Result<Vec<_>>>()
+                .map_err(|e| fail(&e))?;
             let done = generation.advance_with(m, &vs).map_err(|e| fail(&e))?;
             let (i, n) = generation.progress();
             if !on_step(i, n) && !done {
@@ -157,7 +177,7 @@ mod tests {
     use candle_core::{DType, Device};
     use data::task::Task;
     use generation::GenerationError;
-    use motion::features::{FEATURE_DIM, JointStats, Stats};
+    use motion::features::{JointStats, Stats, FEATURE_DIM};
     use motion::NUM_JOINTS;
 
     use super::*;
@@ -170,7 +190,9 @@ mod tests {
         let varmap = candle_nn::VarMap::new();
         mft::Mft::init_seeded(&varmap, &cfg, 5, &Device::Cpu).unwrap();
         let f16 = convert_safetensors(&mft::checkpoint::weights_to_bytes(&varmap).unwrap(), DType::F16).unwrap();
-        let model = mft::checkpoint::inference_model(&cfg, &convert_safetensors(&f16, DType::F32).unwrap(), &Device::Cpu).unwrap();
+        let model =
+            mft::checkpoint::inference_model(&cfg, &convert_safetensors(&f16, DType::F32).unwrap(), &Device::Cpu)
+                .unwrap();
         let mut instructions = HashMap::new();
         for (i, t) in Task::ALL.into_iter().enumerate() {
             instructions.insert(t, (0..TEXT_DIM).map(|j| ((i * 31 + j * 7) % 17) as f32 / 8.0 - 1.0).collect());
@@ -187,14 +209,22 @@ mod tests {
 
     fn text_inputs() -> Inputs {
         let l = 5;
-        Inputs { text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)), source: None, style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()), ..Default::default() }
+        Inputs {
+            text_tokens: Some(((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)),
+            source: None,
+            style: Some((0..256).map(|i| ((i * 7) % 13) as f32 / 40.0 - 0.15).collect()),
+            ..Default::default()
+        }
     }
 
     fn engine(m: &Model, f16: &[u8]) -> Option<GpuEngine> {
         if std::env::var("MOTIONLAB_GPU_TESTS").as_deref() == Ok("skip") {
             return None;
         }
-        Some(pollster::block_on(GpuEngine::open(&m.config, f16, gpu::BackendChoice::Auto, true)).expect("a GPU adapter (lavapipe in CI)"))
+        Some(
+            pollster::block_on(GpuEngine::open(&m.config, f16, gpu::BackendChoice::Auto, true))
+                .expect("a GPU adapter (lavapipe in CI)"),
+        )
     }
 
     #[test]
@@ -223,7 +253,10 @@ mod tests {
             let a = cpu.sample().flatten_all().unwrap().to_vec1::<f32>().unwrap();
             let b = g.sample().flatten_all().unwrap().to_vec1::<f32>().unwrap();
             let d = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
-            eprintln!("studio {task}: GPU [{}] vs stepwise CPU, 4 steps, 43 frames: max abs diff {d:.3e}", e.info().name);
+            eprintln!(
+                "studio {task}: GPU [{}] vs stepwise CPU, 4 steps, 43 frames: max abs diff {d:.3e}",
+                e.info().name
+            );
             assert!(d < 1e-3, "{task}: max abs diff {d}");
             assert_eq!(g.finish(&m).unwrap().poses.len(), cpu.finish(&m).unwrap().poses.len());
             // A generation that already stepped on the CPU cannot be handed to the GPU.
@@ -247,7 +280,12 @@ mod tests {
     #[test]
     fn no_adapter_is_a_reason_for_the_cpu_path() {
         let (m, f16) = web_model();
-        let r = pollster::block_on(GpuEngine::open(&m.config, &f16, gpu::BackendChoice::Only(gpu::wgpu::Backends::empty()), true));
+        let r = pollster::block_on(GpuEngine::open(
+            &m.config,
+            &f16,
+            gpu::BackendChoice::Only(gpu::wgpu::Backends::empty()),
+            true,
+        ));
         let reason = r.err().expect("no backend, no adapter");
         assert!(reason.contains("no GPU adapter"), "{reason}");
         let info = BackendInfo::cpu(reason);
@@ -263,7 +301,8 @@ mod tests {
             } else {
                 assert!(r.is_ok());
             }
-            let r = pollster::block_on(GpuEngine::open(&m.config, &f16[..f16.len() / 2], gpu::BackendChoice::Auto, true));
+            let r =
+                pollster::block_on(GpuEngine::open(&m.config, &f16[..f16.len() / 2], gpu::BackendChoice::Auto, true));
             assert!(r.is_err());
         }
     }

@@ -135,7 +135,10 @@ pub fn encode(motion: &JointMotion, recipe: &str) -> Result<String, ShareError> 
         return Err(ShareError::Unshareable(format!("{t} frames; 1 to {MAX_FRAMES} can be shared")));
     }
     if recipe.len() > MAX_RECIPE_BYTES {
-        return Err(ShareError::Unshareable(format!("the recipe has {} bytes, at most {MAX_RECIPE_BYTES}", recipe.len())));
+        return Err(ShareError::Unshareable(format!(
+            "the recipe has {} bytes, at most {MAX_RECIPE_BYTES}",
+            recipe.len()
+        )));
     }
     // Quantised columns: (T, 66), pelvis absolute, others relative to the quantised pelvis.
     let mut q = vec![[0i64; NUM_JOINTS * 3]; t];
@@ -144,7 +147,9 @@ pub fn encode(motion: &JointMotion, recipe: &str) -> Result<String, ShareError> 
             for a in 0..3 {
                 let v = p[a];
                 if !v.is_finite() || v.abs() > MAX_ABS_METRES {
-                    return Err(ShareError::Unshareable(format!("frame {f} joint {j}: coordinate {v} is not finite within {MAX_ABS_METRES} m")));
+                    return Err(ShareError::Unshareable(format!(
+                        "frame {f} joint {j}: coordinate {v} is not finite within {MAX_ABS_METRES} m"
+                    )));
                 }
                 q[f][3 * j + a] = (v as f64 * 1000.0).round() as i64;
             }
@@ -166,7 +171,10 @@ pub fn encode(motion: &JointMotion, recipe: &str) -> Result<String, ShareError> 
     }
     let frag = format!("{PREFIX_V1}{}", b64_encode(&compress_to_vec(&raw, 10)));
     if frag.len() > MAX_FRAGMENT_CHARS {
-        return Err(ShareError::Unshareable(format!("the link would have {} characters, at most {MAX_FRAGMENT_CHARS}", frag.len())));
+        return Err(ShareError::Unshareable(format!(
+            "the link would have {} characters, at most {MAX_FRAGMENT_CHARS}",
+            frag.len()
+        )));
     }
     Ok(frag)
 }
@@ -190,7 +198,8 @@ pub fn decode(fragment: &str) -> Result<Shared, ShareError> {
         None => {
             // m2., m3., … : a version this page does not know.
             let tag: String = s.chars().take_while(|c| *c != '.').take(8).collect();
-            if s.contains('.') && tag.len() >= 2 && tag.starts_with('m') && tag[1..].chars().all(|c| c.is_ascii_digit()) {
+            if s.contains('.') && tag.len() >= 2 && tag.starts_with('m') && tag[1..].chars().all(|c| c.is_ascii_digit())
+            {
                 return Err(ShareError::FutureVersion { found: tag });
             }
             return Err(ShareError::NotALink);
@@ -256,7 +265,11 @@ mod tests {
                 let t = f as f32 / 20.0;
                 std::array::from_fn(|j| {
                     let j = j as f32;
-                    [0.1 * (j * 0.7 + 3.0 * t).sin() + 0.01 * j, 0.95 - 0.04 * j + 0.02 * (5.0 * t).cos(), 1.2 * t + 0.05 * (j + t).cos()]
+                    [
+                        0.1 * (j * 0.7 + 3.0 * t).sin() + 0.01 * j,
+                        0.95 - 0.04 * j + 0.02 * (5.0 * t).cos(),
+                        1.2 * t + 0.05 * (j + t).cos(),
+                    ]
                 })
             })
             .collect();
@@ -343,7 +356,11 @@ mod tests {
 
     #[test]
     fn ten_second_link_is_compact() {
-        let frag = encode(&walk(200), r#"{"task":"text","text":"a person walks forward","steps":10,"guidance":5.75,"seed":1}"#).unwrap();
+        let frag = encode(
+            &walk(200),
+            r#"{"task":"text","text":"a person walks forward","steps":10,"guidance":5.75,"seed":1}"#,
+        )
+        .unwrap();
         assert!(frag.len() < 20_000, "10 s link has {} characters", frag.len());
     }
 }

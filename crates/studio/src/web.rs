@@ -8,8 +8,8 @@ use std::cell::RefCell;
 use std::rc::Rc;
 
 use crate::engine::{self, Generation, Inputs, Manifest, Model, Recipe, StudioError, StyleLibrary};
-use crate::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
 use crate::flat::{from_flat, to_flat};
+use crate::gpu_backend::{BackendInfo, GpuEngine, GpuRunError};
 use crate::share;
 use motion::JointMotion;
 
@@ -54,10 +54,21 @@ impl Studio {
     /// Parses `manifest.json`.
     #[wasm_bindgen(constructor)]
     pub fn new(manifest_json: &[u8]) -> Result<Studio, JsError> {
-        let gpu = GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
+        let gpu =
+            GpuState { engine: None, info: BackendInfo::cpu("WebGPU not tried yet"), weights: None, finished: None };
         let manifest = Manifest::from_json(manifest_json).map_err(js)?;
         manifest.require_text_encoder().map_err(js)?;
-        Ok(Studio { manifest, model: None, encoder: None, gen: None, gen_id: 0, gpu: Rc::new(RefCell::new(gpu)), style: None, style_clip: None, note: String::new() })
+        Ok(Studio {
+            manifest,
+            model: None,
+            encoder: None,
+            gen: None,
+            gen_id: 0,
+            gpu: Rc::new(RefCell::new(gpu)),
+            style: None,
+            style_clip: None,
+            note: String::new(),
+        })
     }
 
     /// The files to fetch: JSON `[{name, bytes, sha256}]`.
@@ -71,7 +82,15 @@ impl Studio {
     }
 
     /// Loads the model from the fetched files (each checked against the manifest's sha256).
-    pub fn load(&mut self, mft: &[u8], stats: &[u8], instructions: &[u8], minilm: Vec<u8>, tokenizer: &[u8], minilm_config: &[u8]) -> Result<(), JsError> {
+    pub fn load(
+        &mut self,
+        mft: &[u8],
+        stats: &[u8],
+        instructions: &[u8],
+        minilm: Vec<u8>,
+        tokenizer: &[u8],
+        minilm_config: &[u8],
+    ) -> Result<(), JsError> {
         let m = &self.manifest;
         m.verify(engine::MINILM_WEIGHTS, &minilm).map_err(js)?;
         m.verify(engine::MINILM_TOKENIZER, tokenizer).map_err(js)?;
@@ -156,7 +175,8 @@ impl Studio {
     /// reason is in `backend()`), the CPU path is used from now on, and the generation is
     /// ready for `step()`.
     pub fn run_gpu(&mut self, on_step: js_sys::Function) -> Result<js_sys::Promise, JsError> {
-        let engine = self.gpu.borrow().engine.clone().ok_or_else(|| js("the GPU backend is not in use (see backend())"))?;
+        let engine =
+            self.gpu.borrow().engine.clone().ok_or_else(|| js("the GPU backend is not in use (see backend())"))?;
         let model = self.model.clone().ok_or_else(|| js("the model is not loaded"))?;
         let mut gen = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
         let state = self.gpu.clone();
@@ -224,7 +244,13 @@ impl Studio {
     /// `[done, total]` steps of the generation in progress.
     pub fn progress(&mut self) -> Vec<u32> {
         self.reclaim_gpu_generation();
-        self.gen.as_ref().map(|g| { let (a, b) = g.progress(); vec![a as u32, b as u32] }).unwrap_or_default()
+        self.gen
+            .as_ref()
+            .map(|g| {
+                let (a, b) = g.progress();
+                vec![a as u32, b as u32]
+            })
+            .unwrap_or_default()
     }
 
     /// Drops the generation in progress.
@@ -389,6 +415,7 @@ pub fn import_bvh_report(text: &str, file_name: &str) -> Result<ImportedBvh, JsE
         mapping,
         text: t,
     };
-    let report = serde::Serialize::serialize(&report, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
+    let report =
+        serde::Serialize::serialize(&report, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
     Ok(ImportedBvh { motion: to_flat(&m), report })
 }

@@ -70,7 +70,8 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     assert_eq!(g.progress(), (4, 4));
     // The same request through the crate's sampler (one pass, no guidance).
     let dev = Device::Cpu;
-    let instr = Tensor::from_vec(m.instructions[&data::task::Task::Unconditional].clone(), (1, TEXT_DIM), &dev).unwrap();
+    let instr =
+        Tensor::from_vec(m.instructions[&data::task::Task::Unconditional].clone(), (1, TEXT_DIM), &dev).unwrap();
     let req = SampleRequest {
         frames: 40,
         steps: 4,
@@ -87,7 +88,16 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
         stack: StackMode::PerPass,
     };
     let x = sample(&m.model, &req, &mut |_, _| true).unwrap();
-    let diff = (x - g.sample()).unwrap().abs().unwrap().max_all().unwrap().to_dtype(DType::F32).unwrap().to_scalar::<f32>().unwrap();
+    let diff = (x - g.sample())
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_dtype(DType::F32)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(diff < 1e-5, "stepwise and sampler differ by {diff}");
     let motion = g.finish(&m).unwrap();
     assert_eq!(motion.poses.len(), 40);
@@ -99,17 +109,42 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     let l = e.ids.len();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let inputs = Inputs { text_tokens: Some((tok.clone(), l)), source: None, style: None, ..Default::default() };
-    let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
+    let rec = Recipe {
+        task: "text".into(),
+        text: "a person walks forward".into(),
+        frames: 60,
+        steps: 2,
+        seed: 1,
+        ..Default::default()
+    };
     let mut g = start(&m, &rec, &inputs).unwrap();
     while !g.step(&m).unwrap() {}
     let walked = g.finish(&m).unwrap();
-    let edit = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 2, seed: 1, ..Default::default() };
-    let mut g = start(&m, &edit, &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None, ..Default::default() }).unwrap();
+    let edit = Recipe {
+        task: "text-edit".into(),
+        text: "raise the left hand".into(),
+        frames: 60,
+        steps: 2,
+        seed: 1,
+        ..Default::default()
+    };
+    let mut g = start(
+        &m,
+        &edit,
+        &Inputs { text_tokens: Some((tok, l)), source: Some(walked.poses.clone()), style: None, ..Default::default() },
+    )
+    .unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 60);
     // Regenerating a range keeps the length; in-betweening pins poses.
-    let masked = Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
-    let mut g = start(&m, &masked, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() }).unwrap();
+    let masked =
+        Recipe { task: "masked".into(), frames: 0, steps: 2, seed: 1, range: Some((10, 30)), ..Default::default() };
+    let mut g = start(
+        &m,
+        &masked,
+        &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() },
+    )
+    .unwrap();
     while !g.step(&m).unwrap() {}
     assert_eq!(g.finish(&m).unwrap().poses.len(), 59);
     // Bad recipes are typed errors.
@@ -117,13 +152,18 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
     assert!(matches!(start(&m, &bad, &inputs), Err(StudioError::Input { what: "frames", .. })));
     let bad = Recipe { task: "inbetween".into(), frames: 60, steps: 2, keyframes: vec![100], ..Default::default() };
     assert!(matches!(
-        start(&m, &bad, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() }),
+        start(
+            &m,
+            &bad,
+            &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() }
+        ),
         Err(StudioError::Input { what: "keyframes", .. })
     ));
     // A drawn floor path and pinned keyframes are met exactly (hint projection), the path's
     // placeholder height is not forced; without projection the random model ignores them.
     let path: Vec<(usize, f32, f32)> = (0..60).step_by(5).map(|f| (f, 0.03 * f as f32, -0.01 * f as f32)).collect();
-    let traj = Recipe { task: "trajectory".into(), frames: 60, steps: 3, seed: 2, path: path.clone(), ..Default::default() };
+    let traj =
+        Recipe { task: "trajectory".into(), frames: 60, steps: 3, seed: 2, path: path.clone(), ..Default::default() };
     let run = |r: &Recipe, inputs: &Inputs| {
         let mut g = start(&m, r, inputs).unwrap();
         while !g.step(&m).unwrap() {}
@@ -135,9 +175,20 @@ fn export_load_and_stepwise_sampling_match_the_sampler() {
         assert!(off(met.poses[f][0], x, z) < 1e-3, "path point on frame {f}: {:?}", met.poses[f][0]);
     }
     let free = run(&Recipe { no_hint_projection: true, ..traj.clone() }, &Inputs::default());
-    assert!(path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05), "without projection the path is only a condition");
-    let inb = Recipe { task: "inbetween".into(), frames: 59, steps: 3, seed: 2, keyframes: vec![0, 20, 58], ..Default::default() };
-    let pinned = run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() });
+    assert!(
+        path.iter().any(|&(f, x, z)| off(free.poses[f][0], x, z) > 0.05),
+        "without projection the path is only a condition"
+    );
+    let inb = Recipe {
+        task: "inbetween".into(),
+        frames: 59,
+        steps: 3,
+        seed: 2,
+        keyframes: vec![0, 20, 58],
+        ..Default::default()
+    };
+    let pinned =
+        run(&inb, &Inputs { text_tokens: None, source: Some(walked.poses.clone()), style: None, ..Default::default() });
     for &k in &[0usize, 20, 58] {
         for j in 0..22 {
             let (a, b) = (pinned.poses[k][j], walked.poses[k][j]);
@@ -168,7 +219,13 @@ fn walk_poses() -> Vec<motion::Pose> {
 }
 
 fn max_diff(a: &motion::JointMotion, b: &motion::JointMotion) -> f32 {
-    a.poses.iter().flatten().flatten().zip(b.poses.iter().flatten().flatten()).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max)
+    a.poses
+        .iter()
+        .flatten()
+        .flatten()
+        .zip(b.poses.iter().flatten().flatten())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0f32, f32::max)
 }
 
 /// Adds the shipped default model's style encoder and centroids to an exported directory's
@@ -210,7 +267,10 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     let e = StyleLibrary::resolve(None, &man.name, &st("happy", ""), None).unwrap_err();
     assert!(matches!(e, StudioError::NoStyleEncoder { .. }), "{e}");
     // Tasks without a style stream need no library.
-    assert_eq!(StyleLibrary::resolve(None, &man.name, &Recipe { task: "text".into(), ..Default::default() }, None).unwrap(), None);
+    assert_eq!(
+        StyleLibrary::resolve(None, &man.name, &Recipe { task: "text".into(), ..Default::default() }, None).unwrap(),
+        None
+    );
     // A style task with no style input is a typed error of the generation too.
     let no_style = Inputs { source: Some(source.clone()), ..Default::default() };
     assert!(matches!(start(&m, &st("", ""), &no_style), Err(StudioError::Input { what: "style", .. })));
@@ -218,13 +278,25 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     // With the shipped style encoder and centroids in the directory.
     let man = with_default_style(&dir, &man);
     assert!(man.has_style_encoder());
-    let lib = StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &r(STYLE_ENCODER_FILE), Some(&r(STYLE_CENTROIDS_FILE))).unwrap();
+    let lib = StyleLibrary::from_files(
+        &man,
+        &r(STYLE_ENCODER_CONFIG),
+        &r(STYLE_ENCODER_FILE),
+        Some(&r(STYLE_CENTROIDS_FILE)),
+    )
+    .unwrap();
     let labels = lib.labels();
-    assert!(labels.len() >= 10 && labels.contains(&"happy".to_string()) && labels.contains(&"exhausted".to_string()), "{labels:?}");
+    assert!(
+        labels.len() >= 10 && labels.contains(&"happy".to_string()) && labels.contains(&"exhausted".to_string()),
+        "{labels:?}"
+    );
     // A damaged encoder file is refused by its sha256; centroids listed but not given too.
     let mut w = r(STYLE_ENCODER_FILE);
     w[100] ^= 1;
-    assert!(matches!(StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &w, Some(&r(STYLE_CENTROIDS_FILE))), Err(StudioError::File { .. })));
+    assert!(matches!(
+        StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &w, Some(&r(STYLE_CENTROIDS_FILE))),
+        Err(StudioError::File { .. })
+    ));
     assert!(StyleLibrary::from_files(&man, &r(STYLE_ENCODER_CONFIG), &r(STYLE_ENCODER_FILE), None).is_err());
 
     let happy = StyleLibrary::resolve(Some(&lib), &man.name, &st("happy", ""), None).unwrap().unwrap();
@@ -236,18 +308,27 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     assert!(e.to_string().contains("unknown style label") && e.to_string().contains("happy"), "{e}");
     // A clip's style: the embedding of a dropped BVH through the shipped encoder.
     let tired_clip = motion::io::bvh::import_bvh(
-        &std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_tired_001.bvh")).unwrap(),
+        &std::fs::read_to_string(shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_tired_001.bvh"))
+            .unwrap(),
     )
     .unwrap();
     let clip = lib.clip_embedding(&tired_clip.poses).unwrap();
     assert!((norm(&clip) - 1.0).abs() < 1e-3, "clip embedding norm {}", norm(&clip));
     let cos = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f32>();
-    eprintln!("tired walk clip: cosine to the exhausted centroid {:.3}, to the happy one {:.3}", cos(&clip, &tired), cos(&clip, &happy));
-    assert!(cos(&clip, &tired) > cos(&clip, &happy), "the tired walk's style is nearer the exhausted centroid than the happy one");
+    eprintln!(
+        "tired walk clip: cosine to the exhausted centroid {:.3}, to the happy one {:.3}",
+        cos(&clip, &tired),
+        cos(&clip, &happy)
+    );
+    assert!(
+        cos(&clip, &tired) > cos(&clip, &happy),
+        "the tired walk's style is nearer the exhausted centroid than the happy one"
+    );
     assert!(lib.clip_embedding(&tired_clip.poses[..3]).is_err());
     let e = StyleLibrary::resolve(Some(&lib), &man.name, &st("", "walk_tired.bvh"), None).unwrap_err();
     assert!(e.to_string().contains("not loaded"), "{e}");
-    let from_clip = StyleLibrary::resolve(Some(&lib), &man.name, &st("", "walk_tired.bvh"), Some(&clip)).unwrap().unwrap();
+    let from_clip =
+        StyleLibrary::resolve(Some(&lib), &man.name, &st("", "walk_tired.bvh"), Some(&clip)).unwrap().unwrap();
     assert_eq!(from_clip, clip);
 
     // Style transfer of the walk runs to the end with the source's length; the style reaches
@@ -258,12 +339,24 @@ fn style_transfer_and_style_generation_run_with_a_label_or_a_clip() {
     assert!(a.poses.iter().flatten().flatten().all(|v| v.is_finite()));
     let b = run(&m, &st("exhausted", ""), &inputs(tired.clone()));
     let c = run(&m, &st("", "walk_tired.bvh"), &inputs(clip.clone()));
-    assert!(max_diff(&a, &b) > 1e-4 && max_diff(&b, &c) > 1e-4, "the style changes the result: {} {}", max_diff(&a, &b), max_diff(&b, &c));
+    assert!(
+        max_diff(&a, &b) > 1e-4 && max_diff(&b, &c) > 1e-4,
+        "the style changes the result: {} {}",
+        max_diff(&a, &b),
+        max_diff(&b, &c)
+    );
     assert_eq!(max_diff(&a, &run(&m, &st("happy", ""), &inputs(happy.clone()))), 0.0, "seeded");
     // A wrong-sized embedding is a typed error.
-    assert!(matches!(start(&m, &st("happy", ""), &inputs(vec![0.1; 10])), Err(StudioError::Input { what: "style", .. })));
+    assert!(matches!(
+        start(&m, &st("happy", ""), &inputs(vec![0.1; 10])),
+        Err(StudioError::Input { what: "style", .. })
+    ));
     // Style-based generation (style only) takes the recipe's length.
-    let g = run(&m, &Recipe { task: "style".into(), frames: 50, steps: 2, seed: 1, style: "happy".into(), ..Default::default() }, &Inputs { style: Some(happy), ..Default::default() });
+    let g = run(
+        &m,
+        &Recipe { task: "style".into(), frames: 50, steps: 2, seed: 1, style: "happy".into(), ..Default::default() },
+        &Inputs { style: Some(happy), ..Default::default() },
+    );
     assert_eq!(g.poses.len(), 50);
     std::fs::remove_dir_all(&dir).ok();
 }
@@ -274,17 +367,31 @@ fn trajectory_edit_meets_the_edited_pelvis_path() {
     let source = walk_poses();
     let ts = source.len() - 1;
     // The current motion's pelvis path, bent sideways more and more (as a drag would).
-    let path: Vec<(usize, f32, f32)> = (0..ts).step_by(2).map(|f| {
-        let p = source[f][0];
-        (f, p[0] + 0.5 * (f as f32 / ts as f32).powi(2), p[2])
-    }).collect();
-    let edit = Recipe { task: "trajectory-edit".into(), frames: 120, steps: 3, seed: 5, path: path.clone(), ..Default::default() };
+    let path: Vec<(usize, f32, f32)> = (0..ts)
+        .step_by(2)
+        .map(|f| {
+            let p = source[f][0];
+            (f, p[0] + 0.5 * (f as f32 / ts as f32).powi(2), p[2])
+        })
+        .collect();
+    let edit = Recipe {
+        task: "trajectory-edit".into(),
+        frames: 120,
+        steps: 3,
+        seed: 5,
+        path: path.clone(),
+        ..Default::default()
+    };
     let inputs = Inputs { source: Some(source.clone()), ..Default::default() };
     let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
     let out = run(&m, &edit, &inputs);
     assert_eq!(out.poses.len(), ts, "an edit keeps the current motion's length, not `frames`");
     let worst = path.iter().map(|&(f, x, z)| off(out.poses[f][0], x, z)).fold(0f32, f32::max);
-    eprintln!("trajectory edit with projection: worst pelvis error {:.2} mm over {} path points", worst * 1000.0, path.len());
+    eprintln!(
+        "trajectory edit with projection: worst pelvis error {:.2} mm over {} path points",
+        worst * 1000.0,
+        path.len()
+    );
     assert!(worst < 1e-3, "worst path error {worst} m");
     // The end of the edited path is 0.5 m beside the source: the result moved with it.
     let last = path.last().unwrap();
@@ -296,8 +403,17 @@ fn trajectory_edit_meets_the_edited_pelvis_path() {
     let enc = text::TextEncoder::load_f16(&text::weights::default_dir()).unwrap();
     let e = enc.encode("walk to the right").unwrap();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
-    let tinputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: Some(source.clone()), style: None, ..Default::default() };
-    let tr = run(&m, &Recipe { task: "text-trajectory-edit".into(), text: "walk to the right".into(), ..edit.clone() }, &tinputs);
+    let tinputs = Inputs {
+        text_tokens: Some((tok, e.ids.len())),
+        source: Some(source.clone()),
+        style: None,
+        ..Default::default()
+    };
+    let tr = run(
+        &m,
+        &Recipe { task: "text-trajectory-edit".into(), text: "walk to the right".into(), ..edit.clone() },
+        &tinputs,
+    );
     let worst = path.iter().map(|&(f, x, z)| off(tr.poses[f][0], x, z)).fold(0f32, f32::max);
     assert!(tr.poses.len() == ts && worst < 1e-3, "text-trajectory-edit: {} frames, worst {worst} m", tr.poses.len());
     // Bad inputs: no current motion, a path point beyond the current motion, too few points.
@@ -315,7 +431,14 @@ fn new_recipes_round_trip_through_a_share_link() {
     let motion = motion::JointMotion::new(20.0, poses[..80].to_vec());
     let recipes = [
         Recipe { task: "style-transfer".into(), steps: 10, seed: 3, style: "happy".into(), ..Default::default() },
-        Recipe { task: "style-transfer".into(), steps: 10, seed: 3, style_clip: "walk_tired.bvh".into(), guidance: vec![1.5, 2.0], ..Default::default() },
+        Recipe {
+            task: "style-transfer".into(),
+            steps: 10,
+            seed: 3,
+            style_clip: "walk_tired.bvh".into(),
+            guidance: vec![1.5, 2.0],
+            ..Default::default()
+        },
         Recipe { task: "style".into(), frames: 80, steps: 10, style: "old".into(), ..Default::default() },
         Recipe {
             task: "text-trajectory-edit".into(),
@@ -345,7 +468,8 @@ fn a_hand_or_head_path_over_a_frame_window_is_met_and_the_pelvis_stays_free() {
     let (dir, m) = exported("joint-path");
     let off = |a: [f32; 3], x: f32, z: f32| ((a[0] - x).powi(2) + (a[2] - z).powi(2)).sqrt();
     // A left-hand path over frames 20..50 of a 60-frame target, one point every 3 frames.
-    let path: Vec<(usize, f32, f32)> = (20..50).step_by(3).map(|f| (f, 0.4 + 0.02 * (f - 20) as f32, 0.3 - 0.01 * (f - 20) as f32)).collect();
+    let path: Vec<(usize, f32, f32)> =
+        (20..50).step_by(3).map(|f| (f, 0.4 + 0.02 * (f - 20) as f32, 0.3 - 0.01 * (f - 20) as f32)).collect();
     let hand = Recipe {
         task: "trajectory".into(),
         frames: 60,
@@ -453,7 +577,8 @@ fn inbetweening_pins_the_poses_of_a_library_clip() {
     }
     // A pinned frame is a real pose (the wrists apart), the same as the canonical clip's.
     let span = |p: &motion::Pose| {
-        let d = |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
+        let d =
+            |a: [f32; 3], b: [f32; 3]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt();
         d(p[20], p[21])
     };
     assert!((span(&out.poses[25]) - span(&canonical[25])).abs() < 1e-3);
@@ -468,7 +593,10 @@ fn inbetweening_pins_the_poses_of_a_library_clip() {
 #[test]
 fn recipes_without_the_joint_path_fields_still_read() {
     // A recipe written before paths of other joints, windows and library keyframes.
-    let old: Recipe = serde_json::from_str(r#"{"task":"trajectory","frames":80,"steps":10,"seed":1,"path":[[0,0.0,0.0],[79,1.0,0.5]]}"#).unwrap();
+    let old: Recipe = serde_json::from_str(
+        r#"{"task":"trajectory","frames":80,"steps":10,"seed":1,"path":[[0,0.0,0.0],[79,1.0,0.5]]}"#,
+    )
+    .unwrap();
     assert!(old.path_joint.is_empty() && old.path_window.is_none() && old.keyframe_clip.is_empty());
     assert_eq!(path_joint_index(&old.path_joint).unwrap(), 0);
     let json = serde_json::to_string(&old).unwrap();
@@ -480,7 +608,12 @@ fn recipes_without_the_joint_path_fields_still_read() {
     let frag = studio::share::encode(&motion, &serde_json::to_string(&r).unwrap()).unwrap();
     let back: Recipe = serde_json::from_str(&studio::share::decode(&frag).unwrap().recipe).unwrap();
     assert_eq!(back, r);
-    let k = Recipe { task: "inbetween".into(), keyframes: vec![0, 40], keyframe_clip: "dataset-1_bye_normal_001.bvh".into(), ..old };
+    let k = Recipe {
+        task: "inbetween".into(),
+        keyframes: vec![0, 40],
+        keyframe_clip: "dataset-1_bye_normal_001.bvh".into(),
+        ..old
+    };
     let frag = studio::share::encode(&motion, &serde_json::to_string(&k).unwrap()).unwrap();
     let back: Recipe = serde_json::from_str(&studio::share::decode(&frag).unwrap().recipe).unwrap();
     assert_eq!(back, k);
@@ -508,7 +641,14 @@ fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
     let e = enc.encode("a person walks forward").unwrap();
     let tok = e.tokens.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     let inputs = Inputs { text_tokens: Some((tok, e.ids.len())), source: None, style: None, ..Default::default() };
-    let rec = Recipe { task: "text".into(), text: "a person walks forward".into(), frames: 80, steps: 10, seed: 1, ..Default::default() };
+    let rec = Recipe {
+        task: "text".into(),
+        text: "a person walks forward".into(),
+        frames: 80,
+        steps: 10,
+        seed: 1,
+        ..Default::default()
+    };
     let locked = run(&m, &rec, &inputs);
     let raw = run(&m, &Recipe { no_foot_lock: true, ..rec.clone() }, &inputs);
     let (l, r) = (planted_toe_slides(&locked), planted_toe_slides(&raw));
@@ -517,7 +657,12 @@ fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
     let worst = |v: &[f32]| v.iter().copied().fold(0f32, f32::max);
     eprintln!(
         "planted toe slide, mm/frame: raw mean {:.2} worst {:.2} over {} frames; locked mean {:.2} worst {:.2} over {}",
-        1e3 * mean(&r), 1e3 * worst(&r), r.len(), 1e3 * mean(&l), 1e3 * worst(&l), l.len()
+        1e3 * mean(&r),
+        1e3 * worst(&r),
+        r.len(),
+        1e3 * mean(&l),
+        1e3 * worst(&l),
+        l.len()
     );
     // The model slides planted feet by several m/s here, beyond what a leg can undo on every
     // frame (foot lock then scales a run down, see motion::footlock), so the bar is a quarter.

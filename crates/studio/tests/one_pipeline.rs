@@ -46,7 +46,17 @@ fn write_model(dir: &Path) -> Manifest {
         Task::ALL
             .iter()
             .enumerate()
-            .map(|(i, t)| (t.cli_name().to_string(), Tensor::from_vec((0..TEXT_DIM).map(|j| ((i * 31 + j * 7) % 17) as f32 / 8.0 - 1.0).collect::<Vec<f32>>(), TEXT_DIM, &dev).unwrap()))
+            .map(|(i, t)| {
+                (
+                    t.cli_name().to_string(),
+                    Tensor::from_vec(
+                        (0..TEXT_DIM).map(|j| ((i * 31 + j * 7) % 17) as f32 / 8.0 - 1.0).collect::<Vec<f32>>(),
+                        TEXT_DIM,
+                        &dev,
+                    )
+                    .unwrap(),
+                )
+            })
             .collect(),
     );
     let mut files = Vec::new();
@@ -54,7 +64,14 @@ fn write_model(dir: &Path) -> Manifest {
         std::fs::write(dir.join(name), bytes).unwrap();
         files.push(ManifestFile { name: name.into(), bytes: bytes.len() as u64, sha256: sha256_hex(bytes) });
     }
-    let m = Manifest { format: WEB_FORMAT.into(), name: "pipeline".into(), config: cfg, trained: false, origin: "random:mft-tiny:11".into(), files };
+    let m = Manifest {
+        format: WEB_FORMAT.into(),
+        name: "pipeline".into(),
+        config: cfg,
+        trained: false,
+        origin: "random:mft-tiny:11".into(),
+        files,
+    };
     std::fs::write(dir.join(MANIFEST_FILE), serde_json::to_string_pretty(&m).unwrap()).unwrap();
     m
 }
@@ -68,7 +85,9 @@ fn max_dist(a: &[Pose], b: &[Pose]) -> f32 {
     assert_eq!(a.len(), b.len());
     a.iter()
         .zip(b)
-        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| ((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2) + (u[2] - v[2]).powi(2)).sqrt()))
+        .flat_map(|(p, q)| {
+            p.iter().zip(q).map(|(u, v)| ((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2) + (u[2] - v[2]).powi(2)).sqrt())
+        })
         .fold(0f32, f32::max)
 }
 
@@ -87,11 +106,20 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     };
     // `motionlab generate`: hint projection and foot locking on by default.
     let base = Request { frames: 60, steps: 4, seed: 5, hint_projection: true, foot_lock: true, ..Default::default() };
-    let run_cli = |task: Task, req: &Request| -> Vec<Pose> { recover_joints(&cli.generate(task, req, &mut |_, _| true).unwrap()) };
+    let run_cli = |task: Task, req: &Request| -> Vec<Pose> {
+        recover_joints(&cli.generate(task, req, &mut |_, _| true).unwrap())
+    };
     let mut all: Vec<(&str, Vec<Pose>)> = Vec::new();
 
     // Text with CFG (2 passes).
-    let recipe = Recipe { task: "text".into(), text: "a person walks".into(), frames: 60, steps: 4, seed: 5, ..Default::default() };
+    let recipe = Recipe {
+        task: "text".into(),
+        text: "a person walks".into(),
+        frames: 60,
+        steps: 4,
+        seed: 5,
+        ..Default::default()
+    };
     let a = run_cli(Task::Text, &Request { text_tokens: Some(tokens()), ..base.clone() });
     let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), ..Default::default() });
     let d = max_dist(&a, &b);
@@ -103,9 +131,14 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
 
     // A floor path of the pelvis with hint projection (the page's heights are placeholders).
     let path: Vec<(usize, f32, f32)> = (0..60).step_by(6).map(|f| (f, 0.02 * f as f32, 0.01 * f as f32)).collect();
-    let recipe = Recipe { task: "trajectory".into(), frames: 60, steps: 4, seed: 6, path: path.clone(), ..Default::default() };
-    let points: Vec<HintPoint> = path.iter().map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, cli.joint_stats.mean[0][1], z] }).collect();
-    let a = run_cli(Task::Trajectory, &Request { hint_points: Some(points), floor_hint: true, seed: 6, ..base.clone() });
+    let recipe =
+        Recipe { task: "trajectory".into(), frames: 60, steps: 4, seed: 6, path: path.clone(), ..Default::default() };
+    let points: Vec<HintPoint> = path
+        .iter()
+        .map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, cli.joint_stats.mean[0][1], z] })
+        .collect();
+    let a =
+        run_cli(Task::Trajectory, &Request { hint_points: Some(points), floor_hint: true, seed: 6, ..base.clone() });
     let b = studio(&recipe, &Inputs::default());
     let d = max_dist(&a, &b);
     eprintln!("trajectory (hint projection): max joint distance {d:.2e} m");
@@ -118,11 +151,25 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
 
     // In-betweening of the text motion's poses (hint projection onto whole poses).
     let keys = vec![0, 20, 50];
-    let recipe = Recipe { task: "inbetween".into(), frames: 59, steps: 4, seed: 7, keyframes: keys.clone(), ..Default::default() };
+    let recipe = Recipe {
+        task: "inbetween".into(),
+        frames: 59,
+        steps: 4,
+        seed: 7,
+        keyframes: keys.clone(),
+        ..Default::default()
+    };
     // The poses pinned are the motion's own, as the page pins the current motion's (the CLI
     // would recover them from a --source file, canonicalising a motion that is not).
     let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
-    let req = Request { keyframes: Some(keys), keyframe_poses: Some(walked.clone()), source: Some(rows), frames: 59, seed: 7, ..base.clone() };
+    let req = Request {
+        keyframes: Some(keys),
+        keyframe_poses: Some(walked.clone()),
+        source: Some(rows),
+        frames: 59,
+        seed: 7,
+        ..base.clone()
+    };
     let a = run_cli(Task::Inbetween, &req);
     let b = studio(&recipe, &Inputs { source: Some(walked.clone()), ..Default::default() });
     let d = max_dist(&a, &b);
@@ -132,10 +179,21 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     all.push(("studio:inbetween", b));
 
     // A text edit of that motion: editing CFG, 3 passes.
-    let recipe = Recipe { task: "text-edit".into(), text: "raise the left hand".into(), frames: 60, steps: 4, seed: 8, ..Default::default() };
+    let recipe = Recipe {
+        task: "text-edit".into(),
+        text: "raise the left hand".into(),
+        frames: 60,
+        steps: 4,
+        seed: 8,
+        ..Default::default()
+    };
     let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
-    let a = run_cli(Task::TextEdit, &Request { text_tokens: Some(tokens()), source: Some(rows), seed: 8, ..base.clone() });
-    let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None, ..Default::default() });
+    let a =
+        run_cli(Task::TextEdit, &Request { text_tokens: Some(tokens()), source: Some(rows), seed: 8, ..base.clone() });
+    let b = studio(
+        &recipe,
+        &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None, ..Default::default() },
+    );
     let d = max_dist(&a, &b);
     eprintln!("text-edit (3-pass CFG): max joint distance {d:.2e} m");
     assert!(d < 1e-4, "text-edit: {d} m");

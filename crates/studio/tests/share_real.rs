@@ -25,7 +25,11 @@ fn ten_second_clip_round_trips_within_a_millimetre() {
             worst = worst.max(((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt());
         }
     }
-    println!("10 s clip (200 frames): link fragment {} characters, worst joint error {:.3} mm", frag.len() + 1, worst * 1000.0);
+    println!(
+        "10 s clip (200 frames): link fragment {} characters, worst joint error {:.3} mm",
+        frag.len() + 1,
+        worst * 1000.0
+    );
     assert!(worst <= 0.001, "worst joint error {worst} m");
     assert_eq!(back.recipe, recipe);
 }

@@ -97,7 +97,14 @@ impl EmbeddingCache {
             offsets.push(tokens.len() / HIDDEN);
             sentences.extend_from_slice(&sentence);
         }
-        let cache = Self { strings: unique, index, offsets, sentences, tokens, encoder: encoder.fingerprint().map(str::to_string) };
+        let cache = Self {
+            strings: unique,
+            index,
+            offsets,
+            sentences,
+            tokens,
+            encoder: encoder.fingerprint().map(str::to_string),
+        };
         cache.save(path)?;
         Ok(cache)
     }
@@ -106,7 +113,12 @@ impl EmbeddingCache {
     /// incomplete) built with the encoder installed in `encoder_dir` and written to `path`.
     /// `log` hears what is done.
     #[cfg(not(target_arch = "wasm32"))]
-    pub fn load_or_build<S: AsRef<str>>(path: &Path, strings: &[S], encoder_dir: &Path, log: &mut dyn FnMut(String)) -> Result<Self> {
+    pub fn load_or_build<S: AsRef<str>>(
+        path: &Path,
+        strings: &[S],
+        encoder_dir: &Path,
+        log: &mut dyn FnMut(String),
+    ) -> Result<Self> {
         if path.exists() {
             let cache = Self::load(path)?;
             let missing = strings.iter().filter(|t| !cache.contains(t.as_ref())).count();
@@ -168,15 +180,17 @@ impl EmbeddingCache {
     /// Parses the bytes of a cache file; `path` names it in errors.
     pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let err = |message: String| TextError::Cache { path: path.to_path_buf(), message };
-        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
+        let (_, meta) =
+            SafeTensors::read_metadata(bytes).map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
         let st = SafeTensors::deserialize(bytes).map_err(|e| err(format!("not a valid safetensors file: {e}")))?;
         let md = meta.metadata().clone().unwrap_or_default();
         match md.get("format") {
             Some(f) if f == FORMAT => {}
             other => return Err(err(format!("metadata format is {other:?}, expected {FORMAT:?}"))),
         }
-        let strings: Vec<String> = serde_json::from_str(md.get("strings").ok_or_else(|| err("no `strings` metadata".into()))?)
-            .map_err(|e| err(format!("`strings` metadata is not a JSON list of strings: {e}")))?;
+        let strings: Vec<String> =
+            serde_json::from_str(md.get("strings").ok_or_else(|| err("no `strings` metadata".into()))?)
+                .map_err(|e| err(format!("`strings` metadata is not a JSON list of strings: {e}")))?;
         let n = strings.len();
         let mut index = HashMap::with_capacity(n);
         for (i, s) in strings.iter().enumerate() {
@@ -218,11 +232,7 @@ impl EmbeddingCache {
         if offsets[n] != t {
             return Err(err(format!("lengths add up to {} token rows but tensor tokens has {t}", offsets[n])));
         }
-        let sentences = sentence
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
+        let sentences = sentence.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
         let tokens = tokens.data().chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]])).collect();
         let encoder = md.get("encoder").filter(|e| !e.is_empty()).cloned();
         Ok(Self { strings, index, offsets, sentences, tokens, encoder })
@@ -307,10 +317,8 @@ impl EmbeddingCache {
     /// Token states of `text` (`L * 384`, row-major, converted from f16) and its sentence embedding.
     pub fn get(&self, text: &str) -> Option<(Vec<f32>, [f32; HIDDEN])> {
         let &i = self.index.get(text)?;
-        let states = self.tokens[self.offsets[i] * HIDDEN..self.offsets[i + 1] * HIDDEN]
-            .iter()
-            .map(|v| v.to_f32())
-            .collect();
+        let states =
+            self.tokens[self.offsets[i] * HIDDEN..self.offsets[i + 1] * HIDDEN].iter().map(|v| v.to_f32()).collect();
         Some((states, self.sentence(text)?))
     }
 

@@ -64,9 +64,7 @@ impl TextEncoder {
         let weights_bytes = read(weights_file)?;
         let tokenizer_json = read(TOKENIZER)?;
         let config_json = read(CONFIG)?;
-        let fingerprint = weights::read_manifest(dir)
-            .ok()
-            .and_then(|m| m.sha256_of(weights_file).map(str::to_string));
+        let fingerprint = weights::read_manifest(dir).ok().and_then(|m| m.sha256_of(weights_file).map(str::to_string));
         let what = dir.join(weights_file).display().to_string();
         let mut enc = Self::build(weights_bytes, &tokenizer_json, &config_json, &what)?;
         enc.fingerprint = fingerprint;
@@ -190,8 +188,8 @@ fn finish(ids: Vec<u32>, tokens: Tensor, truncated: bool) -> candle_core::Result
 /// Parses the safetensors header and checks the float tensors are F32 or F16, so a truncated
 /// or foreign file fails here with a clear message rather than inside the model.
 fn check_weights(bytes: &[u8], what: &str) -> Result<()> {
-    let st = SafeTensors::deserialize(bytes)
-        .map_err(|source| TextError::Safetensors { what: what.to_string(), source })?;
+    let st =
+        SafeTensors::deserialize(bytes).map_err(|source| TextError::Safetensors { what: what.to_string(), source })?;
     for (name, view) in st.tensors() {
         match view.dtype() {
             Dtype::F32 | Dtype::F16 | Dtype::BF16 => {}
@@ -210,8 +208,8 @@ fn check_weights(bytes: &[u8], what: &str) -> Result<()> {
 
 /// The config must describe the model this crate's constants assume.
 fn check_config(config_json: &[u8]) -> Result<()> {
-    let v: serde_json::Value = serde_json::from_slice(config_json)
-        .map_err(|source| TextError::Json { what: CONFIG.to_string(), source })?;
+    let v: serde_json::Value =
+        serde_json::from_slice(config_json).map_err(|source| TextError::Json { what: CONFIG.to_string(), source })?;
     let get = |k: &str| v.get(k).and_then(|x| x.as_u64());
     if get("hidden_size") != Some(HIDDEN as u64) {
         return Err(TextError::Config {

@@ -207,10 +207,7 @@ fn install_from_archive_bytes(
         };
         // Read at most one byte more than pinned, whatever size the archive declares.
         let mut data = Vec::with_capacity(m.bytes as usize);
-        entry
-            .take(m.bytes + 1)
-            .read_to_end(&mut data)
-            .map_err(|e| TextError::io(PathBuf::from(&what), e))?;
+        entry.take(m.bytes + 1).read_to_end(&mut data).map_err(|e| TextError::io(PathBuf::from(&what), e))?;
         if data.len() as u64 != m.bytes {
             return Err(TextError::Size { what, expected: m.bytes, size: data.len() as u64 });
         }
@@ -263,7 +260,11 @@ pub fn verify_installed(dir: &Path) -> Result<Manifest> {
         }
         let data = read_limited(&path, f.bytes)?;
         if data.len() as u64 != f.bytes {
-            return Err(TextError::Size { what: path.display().to_string(), expected: f.bytes, size: data.len() as u64 });
+            return Err(TextError::Size {
+                what: path.display().to_string(),
+                expected: f.bytes,
+                size: data.len() as u64,
+            });
         }
         let found = sha256_hex(&data);
         if found != f.sha256 {

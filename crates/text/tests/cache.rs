@@ -66,7 +66,10 @@ fn damaged_files_are_refused() {
     std::fs::write(&cut, &bytes[..bytes.len() - 100]).unwrap();
     let err = EmbeddingCache::load(&cut).unwrap_err();
     assert!(matches!(err, TextError::Cache { .. }), "{err}");
-    assert!(err.to_string().contains("cut.safetensors") && err.to_string().contains("not a valid safetensors"), "{err}");
+    assert!(
+        err.to_string().contains("cut.safetensors") && err.to_string().contains("not a valid safetensors"),
+        "{err}"
+    );
 
     // A safetensors file of another kind.
     let other = path.with_extension("other.safetensors");

@@ -24,12 +24,7 @@ fn sentence_embeddings_and_norms_match_reference() {
         assert_eq!(e.ids, r.ids);
         assert_eq!(e.tokens.dims(), &[r.ids.len(), HIDDEN]);
         assert_eq!(e.sentence.len(), HIDDEN);
-        let worst = e
-            .sentence
-            .iter()
-            .zip(&r.embedding)
-            .map(|(a, b)| (*a as f64 - b).abs())
-            .fold(0.0, f64::max);
+        let worst = e.sentence.iter().zip(&r.embedding).map(|(a, b)| (*a as f64 - b).abs()).fold(0.0, f64::max);
         eprintln!("{:?}: max |diff| {worst:e}, norm {} (reference {})", r.text, e.pooled_norm, r.norm);
         assert!(worst < 1e-5, "{:?}: max |diff| {worst:e} against the reference", r.text);
         assert!((e.pooled_norm as f64 - r.norm).abs() < 1e-5, "{:?}: norm {} vs {}", r.text, e.pooled_norm, r.norm);

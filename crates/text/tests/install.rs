@@ -12,9 +12,8 @@ use text::{weights, TextEncoder, TextError};
 fn write_zip(path: &Path, members: &[(&str, &[u8])]) {
     let file = std::fs::File::create(path).unwrap();
     let mut z = zip::ZipWriter::new(file);
-    let opts = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Stored)
-        .large_file(true);
+    let opts =
+        zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Stored).large_file(true);
     for (name, data) in members {
         z.start_file(*name, opts).unwrap();
         z.write_all(data).unwrap();
@@ -193,9 +192,8 @@ fn weights_missing_a_tensor_name_it() {
     let kept: Vec<(String, safetensors::tensor::TensorView)> =
         st.tensors().into_iter().filter(|(n, _)| n != gone).collect();
     let bytes = safetensors::serialize(kept, None).unwrap();
-    let err = TextEncoder::from_bytes(bytes, &read(&src, weights::TOKENIZER), &read(&src, weights::CONFIG))
-        .err()
-        .unwrap();
+    let err =
+        TextEncoder::from_bytes(bytes, &read(&src, weights::TOKENIZER), &read(&src, weights::CONFIG)).err().unwrap();
     assert!(format!("{err:#} {:?}", err).contains(gone), "{err}");
 }
 

@@ -24,36 +24,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let texts = text::cache::EmbeddingCache::load(&data.join("text_cache.safetensors"))?;
     let loaded = mft::checkpoint::load(ckpt, &dev)?;
     let batcher = Batcher::with_selection(&p.set, &texts, &dev, &p.val)?;
-    for task in [
-        Task::Trajectory,
-        Task::Inbetween,
-        Task::MaskedReconstruction,
-        Task::Text,
-    ] {
+    for task in [Task::Trajectory, Task::Inbetween, Task::MaskedReconstruction, Task::Text] {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let b = 32;
         let batch = batcher.batch(task, b, &mut rng)?;
         let (bb, t, c) = batch.x0.dims3()?;
-        let sig: f32 = std::env::var("SIGMA")
-            .ok()
-            .and_then(|s| s.parse().ok())
-            .unwrap_or(0.9);
+        let sig: f32 = std::env::var("SIGMA").ok().and_then(|s| s.parse().ok()).unwrap_or(0.9);
         let sigma = Tensor::from_vec(vec![sig; bb], bb, &dev)?;
         let eps = Tensor::randn(0f32, 1f32, (bb, t, c), &dev)?;
         let w = LossWeight::SigmaFloor(0.2);
-        let l_true =
-            flow_loss_with_weighted(&loaded.model, &batch, &sigma, &eps, w)?.to_scalar::<f32>()?;
+        let l_true = flow_loss_with_weighted(&loaded.model, &batch, &sigma, &eps, w)?.to_scalar::<f32>()?;
         let mut line = format!("{task:>24}: true {l_true:.4}");
         if let Some((h, m)) = &batch.hint {
             let rolled = Tensor::cat(&[&h.narrow(0, 1, bb - 1)?, &h.narrow(0, 0, 1)?], 0)?;
             let mut b2 = batch.clone();
             b2.hint = Some((rolled, m.clone()));
-            let l_roll =
-                flow_loss_with_weighted(&loaded.model, &b2, &sigma, &eps, w)?.to_scalar::<f32>()?;
+            let l_roll = flow_loss_with_weighted(&loaded.model, &b2, &sigma, &eps, w)?.to_scalar::<f32>()?;
             let mut b3 = batch.clone();
             b3.hint = None;
-            let l_none =
-                flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
+            let l_none = flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
             let hv = h.abs()?.sum_all()?.to_scalar::<f32>()?;
             let mv = m.sum_all()?.to_scalar::<f32>()?;
             line += &format!(" | rolled hint {l_roll:.4} | no hint {l_none:.4} | sum|h| {hv:.1} valid frames {mv}");
@@ -61,8 +50,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if let Some((s, m)) = &batch.source {
             let mut b3 = batch.clone();
             b3.source = None;
-            let l_none =
-                flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
+            let l_none = flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
             line += &format!(
                 " | no source {l_none:.4} (src frames {})",
                 m.sum_all()?.to_scalar::<f32>()? / s.dim(0)? as f32
@@ -71,8 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if batch.text.is_some() {
             let mut b3 = batch.clone();
             b3.text = None;
-            let l_none =
-                flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
+            let l_none = flow_loss_with_weighted(&loaded.model, &b3, &sigma, &eps, w)?.to_scalar::<f32>()?;
             line += &format!(" | no text {l_none:.4}");
         }
         println!("{line}");

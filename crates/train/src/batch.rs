@@ -95,12 +95,21 @@ pub struct BalancedPool {
 
 impl BalancedPool {
     /// Groups `items` by `labels(item) = (content, style)` with balance exponent `alpha` in [0, 1].
-    pub fn new(items: Vec<usize>, alpha: f64, labels: impl Fn(usize) -> (Option<usize>, Option<usize>)) -> Result<Self> {
+    pub fn new(
+        items: Vec<usize>,
+        alpha: f64,
+        labels: impl Fn(usize) -> (Option<usize>, Option<usize>),
+    ) -> Result<Self> {
         if !(0.0..=1.0).contains(&alpha) {
-            return Err(TrainError::invalid("balance", format!("{alpha} (0 = every content equally likely, 1 = every clip; 0 to 1 allowed)")));
+            return Err(TrainError::invalid(
+                "balance",
+                format!("{alpha} (0 = every content equally likely, 1 = every clip; 0 to 1 allowed)"),
+            ));
         }
-        let mut by_content: std::collections::BTreeMap<Option<usize>, std::collections::BTreeMap<Option<usize>, Vec<usize>>> =
-            Default::default();
+        let mut by_content: std::collections::BTreeMap<
+            Option<usize>,
+            std::collections::BTreeMap<Option<usize>, Vec<usize>>,
+        > = Default::default();
         for (k, &item) in items.iter().enumerate() {
             let (c, s) = labels(item);
             by_content.entry(c).or_default().entry(s).or_default().push(k);
@@ -110,7 +119,13 @@ impl BalancedPool {
         let weighted = |w: Vec<f64>| if w.is_empty() { None } else { WeightedIndex::new(w).ok() };
         if alpha == 1.0 {
             // The plain uniform draw (one random number per draw, as before balancing existed).
-            return Ok(BalancedPool { groups: Vec::new(), content_draw: None, style_draw: Vec::new(), items, uniform: true });
+            return Ok(BalancedPool {
+                groups: Vec::new(),
+                content_draw: None,
+                style_draw: Vec::new(),
+                items,
+                uniform: true,
+            });
         }
         let content_draw = weighted(groups.iter().map(|g| tempered(g.iter().map(Vec::len).sum())).collect());
         let style_draw = groups.iter().map(|g| weighted(g.iter().map(|s| tempered(s.len())).collect())).collect();
@@ -176,13 +191,24 @@ impl<'a> Batcher<'a> {
     }
 
     /// A batcher over some single clips and some pairs of `set`, drawing every clip equally often.
-    pub fn with_selection(set: &'a TrainSet, texts: &'a dyn TextTable, device: &Device, sel: &Selection) -> Result<Self> {
+    pub fn with_selection(
+        set: &'a TrainSet,
+        texts: &'a dyn TextTable,
+        device: &Device,
+        sel: &Selection,
+    ) -> Result<Self> {
         Self::balanced(set, texts, device, sel, 1.0)
     }
 
     /// [`Batcher::with_selection`] with label balance `alpha` (see [`BalancedPool`]): clips, edit
     /// pairs, style triplets and style targets are drawn by the labels of their target clip.
-    pub fn balanced(set: &'a TrainSet, texts: &'a dyn TextTable, device: &Device, sel: &Selection, alpha: f64) -> Result<Self> {
+    pub fn balanced(
+        set: &'a TrainSet,
+        texts: &'a dyn TextTable,
+        device: &Device,
+        sel: &Selection,
+        alpha: f64,
+    ) -> Result<Self> {
         set.validate()?;
         let crop = CropConfig::default();
         if let Some(&i) = sel.clips.iter().find(|&&i| i >= set.clips.len()) {
@@ -204,7 +230,11 @@ impl<'a> Batcher<'a> {
             .collect();
         let has_style = set.style_embeddings.is_some();
         let transfer_pairs: Vec<usize> = if has_style {
-            sel.pairs.iter().copied().filter(|&i| set.pairs[i].kind == PairKind::TS && set.pairs[i].style_ref.is_some()).collect()
+            sel.pairs
+                .iter()
+                .copied()
+                .filter(|&i| set.pairs[i].kind == PairKind::TS && set.pairs[i].style_ref.is_some())
+                .collect()
         } else {
             Vec::new()
         };
@@ -275,7 +305,15 @@ impl<'a> Batcher<'a> {
         self.set.clips[clip].features[start..start + len].to_vec()
     }
 
-    fn hint_for<R: Rng + ?Sized>(&self, kind: HintKind, prompt: &str, clip: usize, start: usize, len: usize, rng: &mut R) -> Result<(Vec<[f32; HINT_DIM]>, Vec<bool>)> {
+    fn hint_for<R: Rng + ?Sized>(
+        &self,
+        kind: HintKind,
+        prompt: &str,
+        clip: usize,
+        start: usize,
+        len: usize,
+        rng: &mut R,
+    ) -> Result<(Vec<[f32; HINT_DIM]>, Vec<bool>)> {
         let joints = self.set.window_joints(clip, start, len);
         let mask = masks::hint_mask(kind, prompt, len, rng)?;
         Ok(masks::build_hint(&joints, &mask, &self.set.joint_stats.mean, &self.set.joint_stats.std)?)
@@ -300,12 +338,17 @@ impl<'a> Batcher<'a> {
                 let clip = pool.draw(rng).expect("non-empty pool");
                 let (start, len) = single_crop(set.clips[clip].frames(), cfg, rng);
                 let target = self.rows(clip, start, len);
-                let text = if streams.text { Some(set.clips[clip].captions.choose(rng).expect("captioned").clone()) } else { None };
+                let text = if streams.text {
+                    Some(set.clips[clip].captions.choose(rng).expect("captioned").clone())
+                } else {
+                    None
+                };
                 let source = match task {
                     Task::Reconstruction => Some((target.clone(), vec![true; len])),
                     Task::MaskedReconstruction => {
                         let vis = masks::masked_frames(len, rng)?;
-                        let rows = target.iter().zip(&vis).map(|(r, &v)| if v { *r } else { [0.0; FEATURE_DIM] }).collect();
+                        let rows =
+                            target.iter().zip(&vis).map(|(r, &v)| if v { *r } else { [0.0; FEATURE_DIM] }).collect();
                         Some((rows, vis))
                     }
                     _ => None,
@@ -339,7 +382,8 @@ impl<'a> Batcher<'a> {
             }
             TrainingData::StyleTriplets => {
                 let p = &set.pairs[self.transfer_pairs.draw(rng).expect("non-empty")];
-                let ((s0, sl), (t0, tl)) = proportional_crop(set.clips[p.source].frames(), set.clips[p.target].frames(), cfg, rng);
+                let ((s0, sl), (t0, tl)) =
+                    proportional_crop(set.clips[p.source].frames(), set.clips[p.target].frames(), cfg, rng);
                 Ok(Sample {
                     target: self.rows(p.target, t0, tl),
                     source: Some((self.rows(p.source, s0, sl), vec![true; sl])),
@@ -352,7 +396,13 @@ impl<'a> Batcher<'a> {
                 let (target, refs) = &self.style_gen[self.style_gen_pool.draw(rng).expect("non-empty")];
                 let style_ref = *refs.choose(rng).expect("non-empty refs");
                 let (start, len) = single_crop(set.clips[*target].frames(), cfg, rng);
-                Ok(Sample { target: self.rows(*target, start, len), source: None, text: None, hint: None, style: Some(self.style_of(style_ref)?) })
+                Ok(Sample {
+                    target: self.rows(*target, start, len),
+                    source: None,
+                    text: None,
+                    hint: None,
+                    style: Some(self.style_of(style_ref)?),
+                })
             }
         }
     }
@@ -394,7 +444,11 @@ pub fn collate(task: Task, samples: &[Sample], texts: &dyn TextTable, device: &D
     }
     let streams = task.streams();
     for (i, s) in samples.iter().enumerate() {
-        if s.source.is_some() != streams.source || s.text.is_some() != streams.text || s.hint.is_some() != streams.hint || s.style.is_some() != streams.style {
+        if s.source.is_some() != streams.source
+            || s.text.is_some() != streams.text
+            || s.hint.is_some() != streams.hint
+            || s.style.is_some() != streams.style
+        {
             return Err(TrainError::invalid("batch", format!("sample {i} does not carry the streams of task {task}")));
         }
         if s.target.is_empty() {
@@ -454,7 +508,10 @@ pub fn collate(task: Task, samples: &[Sample], texts: &dyn TextTable, device: &D
         for s in samples {
             let (rows, valid) = s.hint.as_ref().expect("checked");
             if rows.len() != s.target.len() || valid.len() != s.target.len() {
-                return Err(TrainError::invalid("batch", format!("hint has {} rows for {} target frames", rows.len(), s.target.len())));
+                return Err(TrainError::invalid(
+                    "batch",
+                    format!("hint has {} rows for {} target frames", rows.len(), s.target.len()),
+                ));
             }
             for r in rows {
                 data.extend_from_slice(r);
@@ -472,7 +529,10 @@ pub fn collate(task: Task, samples: &[Sample], texts: &dyn TextTable, device: &D
         for s in samples {
             let e = s.style.as_ref().expect("checked");
             if e.len() != STYLE_DIM {
-                return Err(TrainError::invalid("batch", format!("style embedding has {} values, expected {STYLE_DIM}", e.len())));
+                return Err(TrainError::invalid(
+                    "batch",
+                    format!("style embedding has {} values, expected {STYLE_DIM}", e.len()),
+                ));
             }
             data.extend_from_slice(e);
         }

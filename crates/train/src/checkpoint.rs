@@ -164,7 +164,10 @@ pub fn read_state(dir: &Path) -> Result<TrainState> {
         serde_json::from_str(&s).map_err(|e| TrainError::checkpoint(&path, format!("not JSON: {e}")))?;
     let format = v.get("format").and_then(|f| f.as_str()).unwrap_or("<none>");
     if format != FORMAT {
-        return Err(TrainError::checkpoint(&path, format!("format {format:?}, expected {FORMAT:?} (a checkpoint of another format)")));
+        return Err(TrainError::checkpoint(
+            &path,
+            format!("format {format:?}, expected {FORMAT:?} (a checkpoint of another format)"),
+        ));
     }
     serde_json::from_value(v).map_err(|e| TrainError::checkpoint(&path, format!("malformed state: {e}")))
 }

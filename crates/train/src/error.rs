@@ -30,7 +30,11 @@ pub enum TrainError {
     #[error("{what}: {message}")]
     Invalid { what: &'static str, message: String },
     #[error("{path}: {source}")]
-    Io { path: PathBuf, #[source] source: std::io::Error },
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
     #[error("plot {path}: {reason}")]
     Plot { path: PathBuf, reason: String },
 }

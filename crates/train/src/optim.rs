@@ -49,7 +49,10 @@ impl AdamW {
         let mut slots = Vec::with_capacity(sorted.len());
         for (name, var) in sorted {
             if var.dtype() != DType::F32 {
-                return Err(TrainError::invalid("optimizer", format!("variable {name} is {:?}, only f32 is trained", var.dtype())));
+                return Err(TrainError::invalid(
+                    "optimizer",
+                    format!("variable {name} is {:?}, only f32 is trained", var.dtype()),
+                ));
             }
             let m = Var::zeros(var.shape(), var.dtype(), var.device())?;
             let v = Var::zeros(var.shape(), var.dtype(), var.device())?;
@@ -117,7 +120,13 @@ impl AdamW {
             for (key, slot) in [(format!("m.{}", s.name), &s.m), (format!("v.{}", s.name), &s.v)] {
                 let t = tensors.remove(&key).ok_or_else(|| bad(format!("tensor `{key}` is missing")))?;
                 if t.dims() != slot.dims() || t.dtype() != slot.dtype() {
-                    return Err(bad(format!("tensor `{key}` is {:?} {:?}, expected {:?} {:?}", t.dtype(), t.dims(), slot.dtype(), slot.dims())));
+                    return Err(bad(format!(
+                        "tensor `{key}` is {:?} {:?}, expected {:?} {:?}",
+                        t.dtype(),
+                        t.dims(),
+                        slot.dtype(),
+                        slot.dims()
+                    )));
                 }
                 // Read on the CPU; the slots live where the model does.
                 let t = if t.device().same_device(slot.device()) { t } else { t.to_device(slot.device())? };
@@ -144,7 +153,9 @@ mod tests {
         let init = Tensor::new(&[[0.5f32, -1.0, 2.0], [0.1, 0.2, -0.3]], &dev).unwrap();
         let a = Var::from_tensor(&init).unwrap();
         let b = Var::from_tensor(&init).unwrap();
-        let mut ours = AdamW::new(&HashMap::from([("w".to_string(), a.clone())]), AdamWParams { lr: 0.05, ..Default::default() }).unwrap();
+        let mut ours =
+            AdamW::new(&HashMap::from([("w".to_string(), a.clone())]), AdamWParams { lr: 0.05, ..Default::default() })
+                .unwrap();
         let mut theirs = candle_nn::AdamW::new(
             vec![b.clone()],
             candle_nn::ParamsAdamW { lr: 0.05, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.01 },
@@ -177,7 +188,8 @@ mod tests {
                 if Some(i) == resume_at {
                     let state: HashMap<String, Tensor> = opt.state_tensors().unwrap().into_iter().collect();
                     let w2 = Var::from_tensor(w.as_tensor()).unwrap();
-                    let mut opt2 = AdamW::new(&HashMap::from([("w".to_string(), w2.clone())]), opt.params.clone()).unwrap();
+                    let mut opt2 =
+                        AdamW::new(&HashMap::from([("w".to_string(), w2.clone())]), opt.params.clone()).unwrap();
                     opt2.load_state(state).unwrap();
                     assert_eq!(opt2.step_count(), i);
                     // Continue with the restored optimiser on the restored variable.
@@ -200,7 +212,8 @@ mod tests {
         let dev = Device::Cpu;
         let w = Var::zeros(3, DType::F32, &dev).unwrap();
         let mut opt = AdamW::new(&HashMap::from([("w".to_string(), w)]), AdamWParams::default()).unwrap();
-        let mut st: HashMap<String, Tensor> = opt.state_tensors().unwrap().into_iter().map(|(k, v)| (k, v.copy().unwrap())).collect();
+        let mut st: HashMap<String, Tensor> =
+            opt.state_tensors().unwrap().into_iter().map(|(k, v)| (k, v.copy().unwrap())).collect();
         st.remove("v.w");
         let e = opt.load_state(st.clone()).unwrap_err().to_string();
         assert!(e.contains("v.w"), "{e}");

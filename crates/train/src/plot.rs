@@ -28,7 +28,8 @@ fn draw_panel(
     series: &BTreeMap<Task, Vec<(f64, f64)>>,
 ) -> std::result::Result<(), String> {
     let Some((x0, x1, y0, y1)) = series_range(series) else {
-        area.draw(&Text::new(format!("{title}: no data yet"), (20, 20), ("sans-serif", 18).into_font())).map_err(|e| e.to_string())?;
+        area.draw(&Text::new(format!("{title}: no data yet"), (20, 20), ("sans-serif", 18).into_font()))
+            .map_err(|e| e.to_string())?;
         return Ok(());
     };
     let mut chart = ChartBuilder::on(area)

@@ -78,7 +78,11 @@ impl TrainSet {
             return bad("no clips".into());
         }
         if self.stats.mean.len() != FEATURE_DIM || self.stats.std.len() != FEATURE_DIM {
-            return bad(format!("Mean/Std have {}/{} values, expected {FEATURE_DIM}", self.stats.mean.len(), self.stats.std.len()));
+            return bad(format!(
+                "Mean/Std have {}/{} values, expected {FEATURE_DIM}",
+                self.stats.mean.len(),
+                self.stats.std.len()
+            ));
         }
         if let Some((i, s)) = self.stats.std.iter().enumerate().find(|(_, s)| !(s.is_finite() && **s > 0.0)) {
             return bad(format!("Std[{i}] = {s}, must be positive"));
@@ -96,7 +100,11 @@ impl TrainSet {
             }
             if let Some((a, b)) = p.source_range {
                 if a + 4 > b || b > self.clips[p.source].frames() {
-                    return bad(format!("pair {i} ({}): source range {a}..{b} outside the source's {} frames", p.kind, self.clips[p.source].frames()));
+                    return bad(format!(
+                        "pair {i} ({}): source range {a}..{b} outside the source's {} frames",
+                        p.kind,
+                        self.clips[p.source].frames()
+                    ));
                 }
             }
         }
@@ -186,7 +194,8 @@ impl TrainSet {
                 content: c.meta.labels.content_id,
             });
         }
-        let idx = |id: &str| p.index_of(id).ok_or_else(|| TrainError::Data(format!("pair refers to unknown clip {id}")));
+        let idx =
+            |id: &str| p.index_of(id).ok_or_else(|| TrainError::Data(format!("pair refers to unknown clip {id}")));
         let mut pairs = Vec::new();
         let mut pair_split = Vec::new();
         for q in p.pairs() {

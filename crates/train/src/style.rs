@@ -264,13 +264,21 @@ pub fn smoothed_cross_entropy(logits: &Tensor, labels: &[usize], smoothing: f64)
 /// Embeddings of clips of `set` (indices), each whole (its central `max_frames` window when
 /// longer), in batches of similar lengths. The set's normalised features are converted to the
 /// encoder's own normalisation when the two differ.
-pub fn embed_clips(enc: &StyleEncoder, set: &TrainSet, clips: &[usize], on_batch: &mut dyn FnMut(usize, usize)) -> Result<Vec<Vec<f32>>> {
+pub fn embed_clips(
+    enc: &StyleEncoder,
+    set: &TrainSet,
+    clips: &[usize],
+    on_batch: &mut dyn FnMut(usize, usize),
+) -> Result<Vec<Vec<f32>>> {
     if let Some(&i) = clips.iter().find(|&&i| i >= set.clips.len()) {
         return Err(TrainError::Data(format!("clip index {i} out of {}", set.clips.len())));
     }
     let (em, es) = enc.stats()?;
     if em.len() != FEATURE_DIM {
-        return Err(TrainError::invalid("style encoder", format!("feature_dim {} but the set has {FEATURE_DIM}", em.len())));
+        return Err(TrainError::invalid(
+            "style encoder",
+            format!("feature_dim {} but the set has {FEATURE_DIM}", em.len()),
+        ));
     }
     let same = em.iter().zip(&set.stats.mean).all(|(a, b)| a.to_bits() == b.to_bits())
         && es.iter().zip(&set.stats.std).all(|(a, b)| a.to_bits() == b.to_bits());
@@ -311,7 +319,10 @@ pub fn embed_clips(enc: &StyleEncoder, set: &TrainSet, clips: &[usize], on_batch
 /// Style embeddings of every clip of `set` (for [`TrainSet::style_embeddings`]).
 pub fn embed_set(enc: &StyleEncoder, set: &TrainSet, on_batch: &mut dyn FnMut(usize, usize)) -> Result<Vec<Vec<f32>>> {
     if enc.config().embed_dim != STYLE_DIM {
-        return Err(TrainError::invalid("style encoder", format!("embeds to {} values; the style stream takes {STYLE_DIM}", enc.config().embed_dim)));
+        return Err(TrainError::invalid(
+            "style encoder",
+            format!("embeds to {} values; the style stream takes {STYLE_DIM}", enc.config().embed_dim),
+        ));
     }
     let all: Vec<usize> = (0..set.clips.len()).collect();
     embed_clips(enc, set, &all, on_batch)
@@ -367,7 +378,11 @@ fn score(
         hit_n += (nn == Some(l)) as usize;
     }
     let n = emb.len().max(1) as f64;
-    let balanced = if per.is_empty() { 0.0 } else { per.values().map(|(c, h)| *h as f64 / *c as f64).sum::<f64>() / per.len() as f64 };
+    let balanced = if per.is_empty() {
+        0.0
+    } else {
+        per.values().map(|(c, h)| *h as f64 / *c as f64).sum::<f64>() / per.len() as f64
+    };
     SplitAccuracy {
         clips: emb.len(),
         nearest_centroid: hit_c as f64 / n,
@@ -375,7 +390,9 @@ fn score(
         nearest_neighbour: hit_n as f64 / n,
         per_label: per
             .into_iter()
-            .map(|(l, (c, h))| (names.get(l).cloned().unwrap_or_else(|| format!("style-{l}")), (c, h as f64 / c as f64)))
+            .map(|(l, (c, h))| {
+                (names.get(l).cloned().unwrap_or_else(|| format!("style-{l}")), (c, h as f64 / c as f64))
+            })
             .collect(),
     }
 }
@@ -405,7 +422,13 @@ pub fn encoder_files(dir: &Path) -> Result<(PathBuf, PathBuf)> {
     let c = dir.join(STYLE_CONFIG_FILE);
     for p in [&w, &c] {
         if !p.is_file() {
-            return Err(TrainError::checkpoint(dir, format!("no {} here: not a style encoder directory (write one with `motionlab train-style`)", p.file_name().unwrap_or_default().to_string_lossy())));
+            return Err(TrainError::checkpoint(
+                dir,
+                format!(
+                    "no {} here: not a style encoder directory (write one with `motionlab train-style`)",
+                    p.file_name().unwrap_or_default().to_string_lossy()
+                ),
+            ));
         }
     }
     Ok((w, c))
@@ -431,12 +454,16 @@ pub fn load_centroids(path: &Path, dim: usize) -> Result<Vec<(String, Vec<f32>)>
     if !path.is_file() {
         return Err(TrainError::checkpoint(path, "file is missing"));
     }
-    let t = candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| TrainError::checkpoint(path, e.to_string()))?;
+    let t =
+        candle_core::safetensors::load(path, &Device::Cpu).map_err(|e| TrainError::checkpoint(path, e.to_string()))?;
     let mut out = Vec::with_capacity(t.len());
     for (name, v) in t {
         let v = v.to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
         if v.len() != dim {
-            return Err(TrainError::checkpoint(path, format!("centroid `{name}` has {} values, expected {dim}", v.len())));
+            return Err(TrainError::checkpoint(
+                path,
+                format!("centroid `{name}` has {} values, expected {dim}", v.len()),
+            ));
         }
         out.push((name, v));
     }
@@ -460,12 +487,22 @@ fn validate_options(o: &StyleTrainOptions) -> Result<()> {
         return bad(format!("steps {} (1 to 10^7)", o.steps));
     }
     if o.styles_per_batch < 2 || o.per_style < 2 || o.styles_per_batch * o.per_style > 4096 {
-        return bad(format!("{} styles × {} clips per batch: at least 2 × 2, at most 4096 items", o.styles_per_batch, o.per_style));
+        return bad(format!(
+            "{} styles × {} clips per batch: at least 2 × 2, at most 4096 items",
+            o.styles_per_batch, o.per_style
+        ));
     }
     if o.crop_min < 4 || o.crop_min > o.crop_max || o.crop_max > o.config.max_frames {
-        return bad(format!("crops {}..={} frames: need 4 ≤ min ≤ max ≤ max_frames {}", o.crop_min, o.crop_max, o.config.max_frames));
+        return bad(format!(
+            "crops {}..={} frames: need 4 ≤ min ≤ max ≤ max_frames {}",
+            o.crop_min, o.crop_max, o.config.max_frames
+        ));
     }
-    if !(o.lr > 0.0 && o.lr < 1.0) || !(o.temperature > 0.0) || !(0.0..1.0).contains(&o.label_smoothing) || o.ce_weight < 0.0 {
+    if !(o.lr > 0.0 && o.lr < 1.0)
+        || !(o.temperature > 0.0)
+        || !(0.0..1.0).contains(&o.label_smoothing)
+        || o.ce_weight < 0.0
+    {
         return bad("lr in (0, 1), temperature > 0, label smoothing in [0, 1), ce_weight ≥ 0".into());
     }
     Ok(())
@@ -493,7 +530,10 @@ pub fn train_style(
     let n_styles = tr.items.iter().map(|x| x.1).max().map(|m| m + 1).unwrap_or(0).max(names.len());
     let sampler = BalancedSampler::new(&tr);
     if sampler.by_style.len() < 2 {
-        return Err(TrainError::Data(format!("{} style label(s) among the training clips; at least 2 needed", sampler.by_style.len())));
+        return Err(TrainError::Data(format!(
+            "{} style label(s) among the training clips; at least 2 needed",
+            sampler.by_style.len()
+        )));
     }
     std::fs::create_dir_all(out_dir).map_err(|e| TrainError::io(out_dir, e))?;
 
@@ -512,11 +552,14 @@ pub fn train_style(
     let hb: Vec<f32> = (0..n_styles).map(|_| rng.random_range(-bound..bound)).collect();
     let head_w = Var::from_tensor(&Tensor::from_vec(hw, (n_styles, cfg.embed_dim), &device)?)?;
     let head_b = Var::from_tensor(&Tensor::from_vec(hb, n_styles, &device)?)?;
-    let mut vars: HashMap<String, Var> = vars_of(&varmap).into_iter().filter(|(k, _)| !k.starts_with("stats.")).collect();
+    let mut vars: HashMap<String, Var> =
+        vars_of(&varmap).into_iter().filter(|(k, _)| !k.starts_with("stats.")).collect();
     vars.insert("head.weight".into(), head_w.clone());
     vars.insert("head.bias".into(), head_b.clone());
-    let mut opt = AdamW::new(&vars, AdamWParams { lr: opts.lr, weight_decay: opts.weight_decay, ..Default::default() })?;
-    let head = |z: &Tensor| -> Result<Tensor> { Ok(z.matmul(&head_w.as_tensor().t()?)?.broadcast_add(head_b.as_tensor())?) };
+    let mut opt =
+        AdamW::new(&vars, AdamWParams { lr: opts.lr, weight_decay: opts.weight_decay, ..Default::default() })?;
+    let head =
+        |z: &Tensor| -> Result<Tensor> { Ok(z.matmul(&head_w.as_tensor().t()?)?.broadcast_add(head_b.as_tensor())?) };
 
     let va = LabelledClips::of(set, val);
     let lpath = out_dir.join(LOSSES_FILE);
@@ -565,14 +608,16 @@ pub fn train_style(
             recent.remove(0);
         }
         let el = start.elapsed().as_secs_f64();
-        writeln!(lfile, "{step},{el:.3},{vc:.6},{ve:.6},{:.3e}", opt.params.lr).map_err(|e| TrainError::io(&lpath, e))?;
+        writeln!(lfile, "{step},{el:.3},{vc:.6},{ve:.6},{:.3e}", opt.params.lr)
+            .map_err(|e| TrainError::io(&lpath, e))?;
         if opts.eval_every > 0 && (step % opts.eval_every == 0 || step == opts.steps) && !va.items.is_empty() {
             let idx: Vec<usize> = va.items.iter().map(|x| x.0).collect();
             let emb = embed_clips(&enc, set, &idx, &mut |_, _| {})?;
             let flat: Vec<f32> = emb.iter().flatten().copied().collect();
             let logits = head(&Tensor::from_vec(flat, (emb.len(), cfg.embed_dim), &device)?)?;
             let pred = logits.argmax(D::Minus1)?.to_vec1::<u32>()?;
-            let acc = pred.iter().zip(&va.items).filter(|(p, x)| **p as usize == x.1).count() as f64 / va.items.len() as f64;
+            let acc =
+                pred.iter().zip(&va.items).filter(|(p, x)| **p as usize == x.1).count() as f64 / va.items.len() as f64;
             head_val.push((step, acc));
             let line = format!("step {step}: head val accuracy {:.1} %", 100.0 * acc);
             match &bar {
@@ -628,7 +673,8 @@ pub fn train_style(
         cents.into_iter().map(|(l, v)| (names.get(l).cloned().unwrap_or_else(|| format!("style-{l}")), v)).collect();
     save_centroids(&out_dir.join(CENTROIDS_FILE), &named)?;
     let rpath = out_dir.join(REPORT_FILE);
-    std::fs::write(&rpath, serde_json::to_string_pretty(&report).expect("report serialises")).map_err(|e| TrainError::io(&rpath, e))?;
+    std::fs::write(&rpath, serde_json::to_string_pretty(&report).expect("report serialises"))
+        .map_err(|e| TrainError::io(&rpath, e))?;
     Ok(report)
 }
 
@@ -638,7 +684,8 @@ fn progress_bar(opts: &StyleTrainOptions) -> Option<indicatif::ProgressBar> {
         return None;
     }
     let bar = ProgressBar::with_draw_target(Some(opts.steps), ProgressDrawTarget::stderr());
-    let style = ProgressStyle::with_template("[{elapsed_precise}] {bar:30} {pos}/{len} steps (eta {eta}) {msg}").expect("valid template");
+    let style = ProgressStyle::with_template("[{elapsed_precise}] {bar:30} {pos}/{len} steps (eta {eta}) {msg}")
+        .expect("valid template");
     bar.set_style(style);
     Some(bar)
 }

@@ -220,7 +220,13 @@ fn read_val_rows(path: &Path, upto_step: u64) -> Vec<ValRow> {
             if f.len() != 5 {
                 return None;
             }
-            Some(ValRow { step: f[0].parse().ok()?, samples: f[1].parse().ok()?, task: f[2].parse().ok()?, metric: f[3].parse().ok()?, weight: f[4].parse().ok()? })
+            Some(ValRow {
+                step: f[0].parse().ok()?,
+                samples: f[1].parse().ok()?,
+                task: f[2].parse().ok()?,
+                metric: f[3].parse().ok()?,
+                weight: f[4].parse().ok()?,
+            })
         })
         .filter(|r| r.step <= upto_step)
         .collect()
@@ -320,7 +326,10 @@ pub fn train(
         if state.manifest_hash != set.manifest_hash && !related {
             return Err(TrainError::checkpoint(
                 dir,
-                format!("trained on data with manifest hash {}, but this data has {}", state.manifest_hash, set.manifest_hash),
+                format!(
+                    "trained on data with manifest hash {}, but this data has {}",
+                    state.manifest_hash, set.manifest_hash
+                ),
             ));
         }
         let found = mft::checkpoint::read_config(dir)?;
@@ -337,7 +346,10 @@ pub fn train(
         (loaded.varmap, loaded.model, opt, state)
     } else {
         if dir.join(checkpoint::STATE_FILE).exists() {
-            return Err(TrainError::checkpoint(dir, "already holds a checkpoint: pass --resume to continue it, or choose another directory"));
+            return Err(TrainError::checkpoint(
+                dir,
+                "already holds a checkpoint: pass --resume to continue it, or choose another directory",
+            ));
         }
         config.validate()?;
         opts.loss_weight.validate()?;
@@ -463,7 +475,10 @@ pub fn train(
         opt.step(&grads)?;
         let loss_v = loss.to_scalar::<f32>()? as f64;
         if !loss_v.is_finite() {
-            return Err(TrainError::invalid("loss", format!("non-finite training loss {loss_v} at step {} (task {task})", state.step + 1)));
+            return Err(TrainError::invalid(
+                "loss",
+                format!("non-finite training loss {loss_v} at step {} (task {task})", state.step + 1),
+            ));
         }
         let before = state.samples_seen;
         state.step += 1;
@@ -472,7 +487,14 @@ pub fn train(
         let e = sums.entry(task).or_insert((0.0, 0));
         e.0 += loss_v;
         e.1 += 1;
-        let row = LossRow { step: state.step, samples: state.samples_seen, elapsed_s: state.elapsed_s, phase: phase_key(&state.curriculum, before), task, loss: loss_v };
+        let row = LossRow {
+            step: state.step,
+            samples: state.samples_seen,
+            elapsed_s: state.elapsed_s,
+            phase: phase_key(&state.curriculum, before),
+            task,
+            loss: loss_v,
+        };
         loss_file.write_all(loss_line(&row).as_bytes()).map_err(|e| TrainError::io(dir.join(LOSSES_CSV), e))?;
         loss_rows.push(row);
 
@@ -480,7 +502,8 @@ pub fn train(
             let tasks = state.curriculum.tasks_to_validate(state.samples_seen);
             let mut metrics = Vec::new();
             for item in validation.iter().filter(|i| tasks.contains(&i.task)) {
-                let m = flow_loss_with_weighted(&model, &item.batch, &item.sigma, &item.eps, state.loss_weight)?.to_scalar::<f32>()? as f64;
+                let m = flow_loss_with_weighted(&model, &item.batch, &item.sigma, &item.eps, state.loss_weight)?
+                    .to_scalar::<f32>()? as f64;
                 state.curriculum.replay.record(item.task, m);
                 metrics.push((item.task, m));
             }
@@ -558,8 +581,10 @@ fn progress_bar(opts: &TrainOptions) -> Option<indicatif::ProgressBar> {
         _ => return None,
     };
     let bar = ProgressBar::with_draw_target(Some(len), ProgressDrawTarget::stderr());
-    let style = ProgressStyle::with_template(&format!("[{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} {unit} (eta {{eta}}) {{msg}}"))
-        .expect("valid template");
+    let style = ProgressStyle::with_template(&format!(
+        "[{{elapsed_precise}}] {{bar:30}} {{pos}}/{{len}} {unit} (eta {{eta}}) {{msg}}"
+    ))
+    .expect("valid template");
     bar.set_style(style);
     Some(bar)
 }

@@ -101,7 +101,13 @@ fn collate_pads_texts_and_frames() {
     let set = common::tiny_set();
     let texts = common::text_table(&set.all_texts());
     let row = |v: f32| [v; 263];
-    let s = |n: usize, text: &str| Sample { target: vec![row(1.0); n], source: None, text: Some(text.into()), hint: None, style: None };
+    let s = |n: usize, text: &str| Sample {
+        target: vec![row(1.0); n],
+        source: None,
+        text: Some(text.into()),
+        hint: None,
+        style: None,
+    };
     let a = "a person walks forward"; // 22 chars: 3 + 2 = 5 tokens
     let c = "do it faster"; // 12 chars: 3 + 2 = 5 tokens
     let d = "someone walks ahead"; // 19 chars: 3 + 4 = 7 tokens
@@ -123,7 +129,10 @@ fn collate_pads_texts_and_frames() {
     assert_eq!(&instr[1][..], &common::fake_tokens(Task::Text.instruction()).1[..]);
     // A sample lacking the task's stream, or an unknown text, is an error.
     assert!(collate(Task::TextEdit, &[s(8, a)], &texts, &Device::Cpu).is_err());
-    assert!(collate(Task::Text, &[s(8, "never encoded")], &texts, &Device::Cpu).unwrap_err().to_string().contains("never encoded"));
+    assert!(collate(Task::Text, &[s(8, "never encoded")], &texts, &Device::Cpu)
+        .unwrap_err()
+        .to_string()
+        .contains("never encoded"));
 }
 
 #[test]

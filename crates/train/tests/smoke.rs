@@ -6,11 +6,11 @@ use std::sync::atomic::AtomicBool;
 
 use data::curriculum::CurriculumConfig;
 use data::task::Task;
+use generation::{parse_hint_json, Generation, Model, Request};
 use mft::MftConfig;
 use motion::features::recover_joints;
 use motion::io::{bvh, bvh_export, json};
 use motion::JointMotion;
-use generation::{parse_hint_json, Generation, Model, Request};
 use train::set::Selection;
 use train::trainer::{train, StopReason, TrainOptions};
 
@@ -42,7 +42,17 @@ fn train_resume_generate() {
     let s1 = train(&set, &texts, &all, &all, &cfg, &opts, &stop).unwrap();
     assert_eq!((s1.start_step, s1.end_step, s1.stopped_by), (0, 3, StopReason::Steps));
     assert_eq!(s1.samples_seen, 12);
-    for f in ["config.json", "model.safetensors", "optimizer.safetensors", "stats.safetensors", "instructions.safetensors", "train_state.json", "losses.csv", "validation.csv", "losses.png"] {
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "optimizer.safetensors",
+        "stats.safetensors",
+        "instructions.safetensors",
+        "train_state.json",
+        "losses.csv",
+        "validation.csv",
+        "losses.png",
+    ] {
         assert!(dir.join(f).exists(), "{f} written");
     }
     let state = train::checkpoint::read_state(&dir).unwrap();
@@ -59,7 +69,12 @@ fn train_resume_generate() {
     assert_eq!((s2.start_step, s2.end_step), (3, 5));
     assert_eq!(train::checkpoint::read_state(&dir).unwrap().step, 5);
     assert_eq!(count_rows(&dir.join("losses.csv")), 5);
-    let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv")).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
     assert_eq!(steps, vec![1, 2, 3, 4, 5]);
     // A resumed run keeps its learning rate unless given one, which the state then records.
     assert_eq!(train::checkpoint::read_state(&dir).unwrap().adamw.lr, opts.adamw.lr);
@@ -70,7 +85,12 @@ fn train_resume_generate() {
     opts.resume_lr = None;
     train(&set, &texts, &all, &all, &cfg, &opts, &stop).unwrap();
     assert_eq!(train::checkpoint::read_state(&dir).unwrap().adamw.lr, 3e-5);
-    let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv")).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect();
+    let steps: Vec<u64> = std::fs::read_to_string(dir.join("losses.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
     assert_eq!(steps, vec![1, 2, 3, 4, 5, 6, 7]);
     // Resuming on other data is refused.
     let mut other = set.clone();
@@ -81,7 +101,13 @@ fn train_resume_generate() {
     let g = Model::load(&dir).unwrap();
     let text = "a person walks forward";
     let (tok, _) = common::fake_tokens(text);
-    let req = Request { text_tokens: Some((tok.clone(), tok.len() / 384)), frames: 40, steps: 4, seed: 7, ..Default::default() };
+    let req = Request {
+        text_tokens: Some((tok.clone(), tok.len() / 384)),
+        frames: 40,
+        steps: 4,
+        seed: 7,
+        ..Default::default()
+    };
     let a = g.generate(Task::Text, &req, &mut |_, _| true).unwrap();
     let b = g.generate(Task::Text, &req, &mut |_, _| true).unwrap();
     assert_eq!(a.len(), 40);

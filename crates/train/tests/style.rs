@@ -10,13 +10,13 @@ use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use data::curriculum::CurriculumConfig;
 use data::task::Task;
+use generation::{Generation, Model, Request};
 use mft::style::{STATS_MEAN, STATS_STD};
 use mft::{MftConfig, StyleEncoder, StyleEncoderConfig};
 use motion::features::{FeatureRow, JointStats, Stats, FEATURE_DIM};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use train::batch::Batcher;
-use generation::{Generation, Model, Request};
 use train::set::{Clip, Selection, TrainSet, STYLE_DIM};
 use train::style::{self, StyleTrainOptions};
 use train::trainer::{train, TrainOptions};
@@ -33,8 +33,10 @@ fn tmpdir(name: &str) -> std::path::PathBuf {
 /// phase offsets, plus noise.
 fn synthetic_set(per_combo: usize, seed: u64) -> TrainSet {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let patterns: Vec<Vec<f32>> = (0..2).map(|_| (0..FEATURE_DIM).map(|_| rng.random_range(0.5f32..1.5)).collect()).collect();
-    let offsets: Vec<Vec<f32>> = (0..2).map(|_| (0..FEATURE_DIM).map(|_| rng.random_range(0.0..std::f32::consts::TAU)).collect()).collect();
+    let patterns: Vec<Vec<f32>> =
+        (0..2).map(|_| (0..FEATURE_DIM).map(|_| rng.random_range(0.5f32..1.5)).collect()).collect();
+    let offsets: Vec<Vec<f32>> =
+        (0..2).map(|_| (0..FEATURE_DIM).map(|_| rng.random_range(0.0..std::f32::consts::TAU)).collect()).collect();
     let mut clips = Vec::new();
     for style in 0..2 {
         for content in 0..2 {
@@ -51,7 +53,13 @@ fn synthetic_set(per_combo: usize, seed: u64) -> TrainSet {
                         })
                     })
                     .collect();
-                clips.push(Clip { id: format!("s{style}c{content}k{k}"), features, captions: vec![], style: Some(style), content: Some(content) });
+                clips.push(Clip {
+                    id: format!("s{style}c{content}k{k}"),
+                    features,
+                    captions: vec![],
+                    style: Some(style),
+                    content: Some(content),
+                });
             }
         }
     }
@@ -136,7 +144,11 @@ fn a_tiny_encoder_learns_to_separate_two_styles() {
     let first: f64 = sup[..10].iter().sum::<f64>() / 10.0;
     // Its minimum, every positive at cosine 1 and every negative far: ln(positives) = ln 7.
     let floor = 7f64.ln();
-    assert!(r.final_contrastive - floor < 0.1 * (first - floor), "contrastive loss {first} -> {} (floor {floor})", r.final_contrastive);
+    assert!(
+        r.final_contrastive - floor < 0.1 * (first - floor),
+        "contrastive loss {first} -> {} (floor {floor})",
+        r.final_contrastive
+    );
 
     // The written encoder is the trained one, and its styles are far apart.
     let enc = style::load_encoder(&dir, &Device::Cpu).unwrap();
@@ -150,7 +162,8 @@ fn a_tiny_encoder_learns_to_separate_two_styles() {
         let other = &cents.iter().find(|c| c.0 != names[l]).unwrap().1;
         assert!(dot(e, own) > dot(e, other));
     }
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join(style::REPORT_FILE)).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join(style::REPORT_FILE)).unwrap()).unwrap();
     assert_eq!(report["steps_done"], 200);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -183,14 +196,29 @@ fn encoder_files_round_trip_bit_identical_and_renormalise() {
     }
     // Batched embedding equals one clip at a time from raw rows.
     let st = &set.stats;
-    let raw: Vec<f32> = set.clips[1].features.iter().flat_map(|r| (0..FEATURE_DIM).map(move |k| r[k] * st.std[k] + st.mean[k])).collect();
+    let raw: Vec<f32> = set.clips[1]
+        .features
+        .iter()
+        .flat_map(|r| (0..FEATURE_DIM).map(move |k| r[k] * st.std[k] + st.mean[k]))
+        .collect();
     let one = loaded.embed_rows(&raw).unwrap();
     assert!(one.iter().zip(&a[1]).all(|(p, q)| (p - q).abs() < 1e-4));
     // A set normalised with other statistics gives the same embeddings (the encoder keeps its own).
     let mut other = set.clone();
-    other.stats = Stats { mean: set.stats.mean.iter().map(|m| m + 0.3).collect(), std: set.stats.std.iter().map(|s| s * 1.7).collect() };
+    other.stats = Stats {
+        mean: set.stats.mean.iter().map(|m| m + 0.3).collect(),
+        std: set.stats.std.iter().map(|s| s * 1.7).collect(),
+    };
     for (c, o) in set.clips.iter().zip(other.clips.iter_mut()) {
-        o.features = c.features.iter().map(|r| std::array::from_fn(|k| (r[k] * set.stats.std[k] + set.stats.mean[k] - other.stats.mean[k]) / other.stats.std[k])).collect();
+        o.features = c
+            .features
+            .iter()
+            .map(|r| {
+                std::array::from_fn(|k| {
+                    (r[k] * set.stats.std[k] + set.stats.mean[k] - other.stats.mean[k]) / other.stats.std[k]
+                })
+            })
+            .collect();
     }
     let c = style::embed_set(&loaded, &other, &mut |_, _| {}).unwrap();
     for (x, y) in a.iter().zip(&c) {
@@ -265,16 +293,25 @@ fn checkpoint_with_encoder_does_style_transfer_and_one_without_refuses() {
     assert!(g.style_encoder.is_some());
     assert!(!g.excluded_tasks.contains(&Task::StyleTransfer));
     let raw = |c: usize| -> Vec<FeatureRow> {
-        set.clips[c].features.iter().map(|r| std::array::from_fn(|k| r[k] * set.stats.std[k] + set.stats.mean[k])).collect()
+        set.clips[c]
+            .features
+            .iter()
+            .map(|r| std::array::from_fn(|k| r[k] * set.stats.std[k] + set.stats.mean[k]))
+            .collect()
     };
     let e = g.style_embedding(&raw(3)).unwrap();
     let flat: Vec<f32> = raw(3).iter().flatten().copied().collect();
     assert_eq!(e, enc.embed_rows(&flat).unwrap(), "the checkpoint's encoder is the one it was given");
-    let req = Request { source: Some(raw(0)), style: Some(e.clone()), frames: 40, steps: 2, seed: 1, ..Default::default() };
+    let req =
+        Request { source: Some(raw(0)), style: Some(e.clone()), frames: 40, steps: 2, seed: 1, ..Default::default() };
     let out = g.generate(Task::StyleTransfer, &req, &mut |_, _| true).unwrap();
     assert_eq!(out.len(), 40);
     assert_eq!(g.generate(Task::Style, &Request { source: None, ..req.clone() }, &mut |_, _| true).unwrap().len(), 40);
-    assert!(Generation::new(&g, Task::StyleTransfer, &Request { style: None, ..req.clone() }).err().unwrap().to_string().contains("needs a style"));
+    assert!(Generation::new(&g, Task::StyleTransfer, &Request { style: None, ..req.clone() })
+        .err()
+        .unwrap()
+        .to_string()
+        .contains("needs a style"));
 
     // A run without style embeddings: no encoder, style tasks not trained.
     let mut plain = set.clone();

@@ -10,10 +10,10 @@ use std::sync::atomic::AtomicBool;
 use candle_core::{DType, Device, Tensor};
 use data::curriculum::CurriculumConfig;
 use data::task::Task;
-use mft::MftConfig;
-use sha2::{Digest, Sha256};
 use generation::bundle::{MANIFEST_FILE as WEB_MANIFEST, WEB_FORMAT, WEB_WEIGHTS};
 use generation::{Model, Request};
+use mft::MftConfig;
+use sha2::{Digest, Sha256};
 use train::set::Selection;
 use train::trainer::{train, TrainOptions};
 
@@ -68,11 +68,18 @@ fn a_web_model_directory_samples_like_its_checkpoint() {
     let half = Model::load(&web).unwrap();
     assert_eq!(half.config, cfg);
     let (tok, _) = common::fake_tokens("a person walks forward");
-    let req = Request { text_tokens: Some((tok.clone(), tok.len() / 384)), frames: 40, steps: 4, seed: 3, ..Default::default() };
+    let req = Request {
+        text_tokens: Some((tok.clone(), tok.len() / 384)),
+        frames: 40,
+        steps: 4,
+        seed: 3,
+        ..Default::default()
+    };
     let a = full.generate(Task::Text, &req, &mut |_, _| true).unwrap();
     let b = half.generate(Task::Text, &req, &mut |_, _| true).unwrap();
     assert_eq!(a.len(), b.len());
-    let diff = a.iter().zip(&b).flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs())).fold(0f32, f32::max);
+    let diff =
+        a.iter().zip(&b).flat_map(|(x, y)| x.iter().zip(y.iter()).map(|(p, q)| (p - q).abs())).fold(0f32, f32::max);
     let scale = a.iter().flat_map(|x| x.iter().map(|v| v.abs())).fold(0f32, f32::max);
     println!("f16 web model vs f32 checkpoint: max |diff| {diff:.3e} (max |value| {scale:.3})");
     assert!(diff.is_finite() && diff < 0.02 * scale.max(1.0), "f16 weights drift: {diff} vs scale {scale}");

@@ -45,7 +45,12 @@ pub async fn matmul_matches_cpu_on_odd_sizes_and_activations(g: &Gpu) {
             let d = g.matmul(&args).unwrap();
             g.run_async(&[&d]).await.unwrap();
             let got = g.read_async(&tc).await.unwrap();
-            assert_close(&format!("matmul {m}x{n}x{k} {act:?}"), &got, &matmul_ref(&a, &w, Some(&b), m, n, k, act), 2e-4);
+            assert_close(
+                &format!("matmul {m}x{n}x{k} {act:?}"),
+                &got,
+                &matmul_ref(&a, &w, Some(&b), m, n, k, act),
+                2e-4,
+            );
         }
     }
 }
@@ -112,7 +117,8 @@ pub async fn layer_norm_modulate_matches_cpu(g: &Gpu) {
         let stride = 6 * cols + 5;
         let modu = randn(&mut r, batches * stride, 1.0);
         let (shift_off, scale_off) = (cols, 4 * cols);
-        let (tx, tm, ty) = (g.upload(&x, "x").unwrap(), g.upload(&modu, "m").unwrap(), g.zeros(rows * cols, "y").unwrap());
+        let (tx, tm, ty) =
+            (g.upload(&x, "x").unwrap(), g.upload(&modu, "m").unwrap(), g.zeros(rows * cols, "y").unwrap());
         let d = g.layer_norm_mod(&tx, &tm, &ty, rows, cols, tokens, stride, shift_off, scale_off, 1e-6).unwrap();
         g.run_async(&[&d]).await.unwrap();
         let mut want = vec![0f32; rows * cols];
@@ -123,7 +129,8 @@ pub async fn layer_norm_modulate_matches_cpu(g: &Gpu) {
             let b = i / tokens;
             for j in 0..cols {
                 let nrm = (row[j] as f64 - mean) / (var + 1e-6).sqrt();
-                want[i * cols + j] = (nrm * (1.0 + modu[b * stride + scale_off + j] as f64) + modu[b * stride + shift_off + j] as f64) as f32;
+                want[i * cols + j] = (nrm * (1.0 + modu[b * stride + scale_off + j] as f64)
+                    + modu[b * stride + shift_off + j] as f64) as f32;
             }
         }
         // The input's own f32 rounding at 1000 (6e-5) bounds the achievable accuracy.
@@ -239,19 +246,34 @@ pub async fn pos_add_adds_the_token_row_to_every_head(g: &Gpu) {
     }
     assert_close("pos_add", &g.read_async(&tq).await.unwrap(), &want, 1e-6);
     let small = g.upload(&table[..10 * 64], "small").unwrap();
-    assert!(g.pos_add(&tq, &small, batch, n, t_total, t_off, heads).is_err(), "table shorter than the stream must be refused");
+    assert!(
+        g.pos_add(&tq, &small, batch, n, t_total, t_off, heads).is_err(),
+        "table shorter than the stream must be refused"
+    );
 }
 
 #[allow(clippy::too_many_arguments)]
-fn attention_ref(q: &[f32], k: &[f32], v: &[f32], valid: &[f32], batch: usize, t: usize, heads: usize, scale: f64) -> Vec<f32> {
+fn attention_ref(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    valid: &[f32],
+    batch: usize,
+    t: usize,
+    heads: usize,
+    scale: f64,
+) -> Vec<f32> {
     let mut o = vec![0f32; batch * t * heads * 64];
     let at = |b: usize, i: usize, h: usize| ((b * t + i) * heads + h) * 64;
     for b in 0..batch {
         for h in 0..heads {
             for i in 0..t {
-                let allowed: Vec<bool> = (0..t).map(|j| (valid[b * t + i] > 0.5 && valid[b * t + j] > 0.5) || i == j).collect();
+                let allowed: Vec<bool> =
+                    (0..t).map(|j| (valid[b * t + i] > 0.5 && valid[b * t + j] > 0.5) || i == j).collect();
                 let s: Vec<f64> = (0..t)
-                    .map(|j| (0..64).map(|c| q[at(b, i, h) + c] as f64 * k[at(b, j, h) + c] as f64).sum::<f64>() * scale)
+                    .map(|j| {
+                        (0..64).map(|c| q[at(b, i, h) + c] as f64 * k[at(b, j, h) + c] as f64).sum::<f64>() * scale
+                    })
                     .collect();
                 let mx = (0..t).filter(|&j| allowed[j]).map(|j| s[j]).fold(f64::NEG_INFINITY, f64::max);
                 let e: Vec<f64> = (0..t).map(|j| if allowed[j] { (s[j] - mx).exp() } else { 0.0 }).collect();
@@ -271,14 +293,20 @@ pub async fn attention_masked_keys_and_odd_lengths(g: &Gpu) {
         let len = batch * t * heads * 64;
         let (q, k, v) = (randn(&mut r, len, 1.0), randn(&mut r, len, 1.0), randn(&mut r, len, 1.0));
         // Roughly a third of the tokens padded; batch item 0 keeps token 0 valid.
-        let valid: Vec<f32> = (0..batch * t).map(|i| if i % t == 0 || (i * 7919) % 3 != 0 { 1.0 } else { 0.0 }).collect();
+        let valid: Vec<f32> =
+            (0..batch * t).map(|i| if i % t == 0 || (i * 7919) % 3 != 0 { 1.0 } else { 0.0 }).collect();
         let ts = [&q, &k, &v].map(|x| g.upload(x, "qkv").unwrap());
         let tv = g.upload(&valid, "valid").unwrap();
         let to = g.zeros(len, "o").unwrap();
         let d = g.attention(&ts[0], &ts[1], &ts[2], &tv, &to, batch, t, heads, 0, t, 0.125).unwrap();
         g.run_async(&[&d]).await.unwrap();
         let got = g.read_async(&to).await.unwrap();
-        assert_close(&format!("attention {batch}x{t}x{heads}"), &got, &attention_ref(&q, &k, &v, &valid, batch, t, heads, 0.125), 2e-5);
+        assert_close(
+            &format!("attention {batch}x{t}x{heads}"),
+            &got,
+            &attention_ref(&q, &k, &v, &valid, batch, t, heads, 0.125),
+            2e-5,
+        );
         // A padded query sees only itself: its output is its own value row.
         for b in 0..batch {
             for i in 0..t {
@@ -309,7 +337,8 @@ pub async fn attention_is_stable_for_huge_logits_and_honours_the_query_range(g: 
     g.run_async(&[&d]).await.unwrap();
     let got = g.read_async(&to).await.unwrap();
     let want = attention_ref(&q, &k, &v, &valid, batch, t, heads, 1.0);
-    let max_logit = (0..t).map(|j| (0..64).map(|c| q[c] * k[j * heads * 64 + c]).sum::<f32>().abs()).fold(0f32, f32::max);
+    let max_logit =
+        (0..t).map(|j| (0..64).map(|c| q[c] * k[j * heads * 64 + c]).sum::<f32>().abs()).fold(0f32, f32::max);
     assert!(max_logit > 2000.0, "test needs huge logits, got {max_logit}");
     for b in 0..batch {
         for i in 0..t {
@@ -353,7 +382,8 @@ pub async fn gelu_and_silu_match_cpu_and_stay_finite(g: &Gpu) {
         let ty = g.zeros(x.len(), "y").unwrap();
         let d = if silu { g.silu(&tx, &ty, x.len()) } else { g.gelu(&tx, &ty, x.len()) }.unwrap();
         g.run_async(&[&d]).await.unwrap();
-        let want: Vec<f32> = x.iter().map(|&v| if silu { silu_ref(v as f64) } else { gelu_ref(v as f64) } as f32).collect();
+        let want: Vec<f32> =
+            x.iter().map(|&v| if silu { silu_ref(v as f64) } else { gelu_ref(v as f64) } as f32).collect();
         let got = g.read_async(&ty).await.unwrap();
         for (i, (a, b)) in got.iter().zip(&want).enumerate() {
             assert!(a.is_finite(), "non-finite at {}", x[i]);
@@ -394,7 +424,8 @@ pub async fn cfg_combine_and_euler_step_for_one_two_three_passes(g: &Gpu) {
     for passes in 1..=3usize {
         let v = randn(&mut r, passes * len, 1.0);
         let x = randn(&mut r, len, 1.0);
-        let (tv, tx, tin) = (g.upload(&v, "v").unwrap(), g.upload(&x, "x").unwrap(), g.upload(&vec![9.0; passes * len], "in").unwrap());
+        let (tv, tx, tin) =
+            (g.upload(&v, "v").unwrap(), g.upload(&x, "x").unwrap(), g.upload(&vec![9.0; passes * len], "in").unwrap());
         let d = g.cfg_euler(&tv, &tm, &tx, &tin, len, cols, passes, ls, lc, dt).unwrap();
         g.run_async(&[&d]).await.unwrap();
         let want: Vec<f32> = (0..len)

@@ -50,9 +50,18 @@ pub fn full_input(cfg: &MftConfig, b: usize, frames: usize, seed: u64) -> MftInp
         target_mask: mask(|i| i % frames < frames - 3 || i / frames == 0, &[b, frames]),
         sigma: t((0..b).map(|i| 0.9 - 0.3 * i as f32).collect(), &[b]),
         instruction: t(randn(&mut r, b * cfg.instruction_dim, 1.0), &[b, cfg.instruction_dim]),
-        source: Some((t(randn(&mut r, b * ts * cfg.feature_dim, 1.0), &[b, ts, cfg.feature_dim]), mask(|i| i % ts < ts - 2 * (i / ts), &[b, ts]))),
-        text: Some((t(randn(&mut r, b * l * cfg.text_dim, 1.0), &[b, l, cfg.text_dim]), mask(|i| i % l < 5 + (i / l) % 3, &[b, l]))),
-        hint: Some((t(randn(&mut r, b * frames * cfg.hint_dim, 1.0), &[b, frames, cfg.hint_dim]), mask(|i| i % 3 == 0, &[b, frames]))),
+        source: Some((
+            t(randn(&mut r, b * ts * cfg.feature_dim, 1.0), &[b, ts, cfg.feature_dim]),
+            mask(|i| i % ts < ts - 2 * (i / ts), &[b, ts]),
+        )),
+        text: Some((
+            t(randn(&mut r, b * l * cfg.text_dim, 1.0), &[b, l, cfg.text_dim]),
+            mask(|i| i % l < 5 + (i / l) % 3, &[b, l]),
+        )),
+        hint: Some((
+            t(randn(&mut r, b * frames * cfg.hint_dim, 1.0), &[b, frames, cfg.hint_dim]),
+            mask(|i| i % 3 == 0, &[b, frames]),
+        )),
         style: Some((t(randn(&mut r, b * cfg.style_dim, 1.0), &[b, cfg.style_dim]), mask(|i| i == 0, &[b]))),
     }
 }
@@ -115,7 +124,9 @@ pub fn request(cfg: &MftConfig, frames: usize, steps: usize, guidance: Guidance,
         uncond_instruction: Some(t(randn(&mut r, cfg.instruction_dim, 1.0), &[1, cfg.instruction_dim])),
         source_instruction: Some(t(randn(&mut r, cfg.instruction_dim, 1.0), &[1, cfg.instruction_dim])),
         source: match guidance {
-            Guidance::Editing { .. } => Some((t(randn(&mut r, ts * cfg.feature_dim, 1.0), &[1, ts, cfg.feature_dim]), mask(|_| true, &[1, ts]))),
+            Guidance::Editing { .. } => {
+                Some((t(randn(&mut r, ts * cfg.feature_dim, 1.0), &[1, ts, cfg.feature_dim]), mask(|_| true, &[1, ts])))
+            }
             _ => None,
         },
         text: Some((t(randn(&mut r, l * cfg.text_dim, 1.0), &[1, l, cfg.text_dim]), mask(|i| i < 6, &[1, l]))),

@@ -44,7 +44,8 @@ pub fn full_input(cfg: &MftConfig, b: usize, t: usize, ts: usize, l: usize, seed
     MftInput {
         target: randn(seed, &[b, t, cfg.feature_dim]),
         target_mask: ones(&[b, t]),
-        sigma: Tensor::from_vec((0..b).map(|i| 0.2 + 0.6 * i as f32 / b.max(1) as f32).collect(), b, &Device::Cpu).unwrap(),
+        sigma: Tensor::from_vec((0..b).map(|i| 0.2 + 0.6 * i as f32 / b.max(1) as f32).collect(), b, &Device::Cpu)
+            .unwrap(),
         instruction: randn(seed + 1, &[b, cfg.instruction_dim]),
         source: Some((randn(seed + 2, &[b, ts, cfg.feature_dim]), ones(&[b, ts]))),
         text: Some((randn(seed + 3, &[b, l, cfg.text_dim]), ones(&[b, l]))),

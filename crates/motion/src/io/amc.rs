@@ -124,7 +124,11 @@ fn number(format: &'static str, tok: Option<&str>, line: usize, what: &str) -> R
 }
 
 fn vec3<'a>(format: &'static str, toks: &mut impl Iterator<Item = &'a str>, line: usize, what: &str) -> Result<Vec3> {
-    Ok([number(format, toks.next(), line, what)?, number(format, toks.next(), line, what)?, number(format, toks.next(), line, what)?])
+    Ok([
+        number(format, toks.next(), line, what)?,
+        number(format, toks.next(), line, what)?,
+        number(format, toks.next(), line, what)?,
+    ])
 }
 
 fn axis_order(tok: Option<&str>, line: usize) -> Result<[usize; 3]> {
@@ -227,7 +231,12 @@ pub fn parse_asf(text: &str) -> Result<Asf> {
             continue;
         }
         if !seen_any {
-            return Err(MotionError::parse(ASF, line, "an ASF section such as ':version' (not an ASF file?)", shown(first)));
+            return Err(MotionError::parse(
+                ASF,
+                line,
+                "an ASF section such as ':version' (not an ASF file?)",
+                shown(first),
+            ));
         }
         let key = first.to_ascii_lowercase();
         match section {
@@ -244,7 +253,12 @@ pub fn parse_asf(text: &str) -> Result<Asf> {
                     Some(t) if t.starts_with("deg") => asf.angle_degrees = true,
                     Some(t) if t.starts_with("rad") => asf.angle_degrees = false,
                     other => {
-                        return Err(MotionError::parse(ASF, line, "'deg' or 'rad'", other.unwrap_or_else(|| "end of line".into())))
+                        return Err(MotionError::parse(
+                            ASF,
+                            line,
+                            "'deg' or 'rad'",
+                            other.unwrap_or_else(|| "end of line".into()),
+                        ))
                     }
                 },
                 _ => {}
@@ -272,9 +286,21 @@ pub fn parse_asf(text: &str) -> Result<Asf> {
                         return Err(MotionError::parse(ASF, line, "'end' of the bone block", "begin"));
                     }
                     if asf.bones.len() >= MAX_BONES {
-                        return Err(MotionError::parse(ASF, line, format!("at most {MAX_BONES} bones"), "another bone"));
+                        return Err(MotionError::parse(
+                            ASF,
+                            line,
+                            format!("at most {MAX_BONES} bones"),
+                            "another bone",
+                        ));
                     }
-                    draft = Some(BoneDraft { line, name: None, direction: None, length: None, axis: None, dof: Vec::new() });
+                    draft = Some(BoneDraft {
+                        line,
+                        name: None,
+                        direction: None,
+                        length: None,
+                        axis: None,
+                        dof: Vec::new(),
+                    });
                     continue;
                 }
                 let Some(d) = draft.as_mut() else {
@@ -307,14 +333,26 @@ pub fn parse_asf(text: &str) -> Result<Asf> {
                         for t in toks {
                             match Dof::parse(t) {
                                 Some(x) if x.is_rotation() && !d.dof.contains(&x) => d.dof.push(x),
-                                _ => return Err(MotionError::parse(ASF, line, "bone DOFs rx, ry, rz (each once)", shown(t))),
+                                _ => {
+                                    return Err(MotionError::parse(
+                                        ASF,
+                                        line,
+                                        "bone DOFs rx, ry, rz (each once)",
+                                        shown(t),
+                                    ))
+                                }
                             }
                         }
                     }
                     "end" => {
                         let d = draft.take().expect("draft present");
                         let missing = |what: &str| {
-                            MotionError::parse(ASF, line, format!("'{what}' in the bone block opened on line {}", d.line), "end")
+                            MotionError::parse(
+                                ASF,
+                                line,
+                                format!("'{what}' in the bone block opened on line {}", d.line),
+                                "end",
+                            )
                         };
                         let name = d.name.clone().ok_or_else(|| missing("name"))?;
                         let direction = d.direction.ok_or_else(|| missing("direction"))?;
@@ -365,9 +403,12 @@ pub fn parse_asf(text: &str) -> Result<Asf> {
         let p = if parent.eq_ignore_ascii_case("root") {
             None
         } else {
-            Some(asf.bones.iter().position(|b| &b.name == parent).ok_or_else(|| {
-                MotionError::parse(ASF, *line, "a bone named in :bonedata", shown(parent))
-            })?)
+            Some(
+                asf.bones
+                    .iter()
+                    .position(|b| &b.name == parent)
+                    .ok_or_else(|| MotionError::parse(ASF, *line, "a bone named in :bonedata", shown(parent)))?,
+            )
         };
         for c in children {
             let ci = asf
@@ -548,9 +589,7 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
             if toks.next().is_some() {
                 return Err(MotionError::parse(AMC, line, "a frame number alone on its line", shown(raw.trim())));
             }
-            let n: usize = first
-                .parse()
-                .map_err(|_| MotionError::parse(AMC, line, "a frame number", shown(first)))?;
+            let n: usize = first.parse().map_err(|_| MotionError::parse(AMC, line, "a frame number", shown(first)))?;
             if in_frame {
                 check_complete(&seen, amc.first_frame_number + amc.frames - 1, frame_line, "the next frame")?;
                 let expected = amc.first_frame_number + amc.frames;
@@ -582,7 +621,12 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
             }
         };
         if seen[slot] {
-            return Err(MotionError::parse(AMC, line, format!("bone '{}' once per frame", shown(first)), "a second line"));
+            return Err(MotionError::parse(
+                AMC,
+                line,
+                format!("bone '{}' once per frame", shown(first)),
+                "a second line",
+            ));
         }
         seen[slot] = true;
         let base = (amc.frames - 1) * stride + start;
@@ -594,7 +638,12 @@ pub fn parse_amc(text: &str, asf: &Asf) -> Result<Amc> {
             got += 1;
         }
         if got != count {
-            return Err(MotionError::parse(AMC, line, format!("{count} values for '{}'", shown(first)), format!("{got} values")));
+            return Err(MotionError::parse(
+                AMC,
+                line,
+                format!("{count} values for '{}'", shown(first)),
+                format!("{got} values"),
+            ));
         }
     }
     if !saw_anything {
@@ -616,9 +665,28 @@ impl Amc {
 
 /// Names of the CMU bones the joint map uses.
 const CMU_BONES: [&str; 22] = [
-    "lfemur", "ltibia", "lfoot", "ltoes", "rfemur", "rtibia", "rfoot", "rtoes", "lowerback", "upperback", "thorax",
-    "lowerneck", "upperneck", "lclavicle", "lhumerus", "lradius", "lwrist", "rclavicle", "rhumerus", "rradius",
-    "rwrist", "root",
+    "lfemur",
+    "ltibia",
+    "lfoot",
+    "ltoes",
+    "rfemur",
+    "rtibia",
+    "rfoot",
+    "rtoes",
+    "lowerback",
+    "upperback",
+    "thorax",
+    "lowerneck",
+    "upperneck",
+    "lclavicle",
+    "lhumerus",
+    "lradius",
+    "lwrist",
+    "rclavicle",
+    "rhumerus",
+    "rradius",
+    "rwrist",
+    "root",
 ];
 
 /// Where each of our joints sits on the CMU skeleton (DESIGN "From our sources to 22 joints").
@@ -640,28 +708,28 @@ fn cmu_map(asf: &Asf) -> Result<[At; NUM_JOINTS]> {
     }
     let b = |n: &str| asf.bone_index(n).expect("checked above");
     Ok([
-        At::Root,                     // 0 pelvis
-        At::Start(b("lfemur")),       // 1 left_hip
-        At::Start(b("rfemur")),       // 2 right_hip
-        At::End(b("lowerback")),      // 3 spine1
-        At::Start(b("ltibia")),       // 4 left_knee
-        At::Start(b("rtibia")),       // 5 right_knee
-        At::End(b("upperback")),      // 6 spine2
-        At::Start(b("lfoot")),        // 7 left_ankle
-        At::Start(b("rfoot")),        // 8 right_ankle
-        At::End(b("thorax")),         // 9 spine3
-        At::Start(b("ltoes")),        // 10 left_foot
-        At::Start(b("rtoes")),        // 11 right_foot
-        At::End(b("lowerneck")),      // 12 neck
-        At::Mid(b("lclavicle")),      // 13 left_collar
-        At::Mid(b("rclavicle")),      // 14 right_collar
-        At::End(b("upperneck")),      // 15 head
-        At::Start(b("lhumerus")),     // 16 left_shoulder
-        At::Start(b("rhumerus")),     // 17 right_shoulder
-        At::Start(b("lradius")),      // 18 left_elbow
-        At::Start(b("rradius")),      // 19 right_elbow
-        At::Start(b("lwrist")),       // 20 left_wrist
-        At::Start(b("rwrist")),       // 21 right_wrist
+        At::Root,                 // 0 pelvis
+        At::Start(b("lfemur")),   // 1 left_hip
+        At::Start(b("rfemur")),   // 2 right_hip
+        At::End(b("lowerback")),  // 3 spine1
+        At::Start(b("ltibia")),   // 4 left_knee
+        At::Start(b("rtibia")),   // 5 right_knee
+        At::End(b("upperback")),  // 6 spine2
+        At::Start(b("lfoot")),    // 7 left_ankle
+        At::Start(b("rfoot")),    // 8 right_ankle
+        At::End(b("thorax")),     // 9 spine3
+        At::Start(b("ltoes")),    // 10 left_foot
+        At::Start(b("rtoes")),    // 11 right_foot
+        At::End(b("lowerneck")),  // 12 neck
+        At::Mid(b("lclavicle")),  // 13 left_collar
+        At::Mid(b("rclavicle")),  // 14 right_collar
+        At::End(b("upperneck")),  // 15 head
+        At::Start(b("lhumerus")), // 16 left_shoulder
+        At::Start(b("rhumerus")), // 17 right_shoulder
+        At::Start(b("lradius")),  // 18 left_elbow
+        At::Start(b("rradius")),  // 19 right_elbow
+        At::Start(b("lwrist")),   // 20 left_wrist
+        At::Start(b("rwrist")),   // 21 right_wrist
     ])
 }
 
@@ -699,7 +767,10 @@ pub fn import_asf_amc(asf_text: &str, amc_text: &str) -> Result<JointMotion> {
     for f in (0..amc.frames).step_by(step) {
         let pose = pose_from_map(&asf, &amc, f, &map);
         if pose.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(MotionError::invalid(AMC, format!("joint positions overflow at frame {}", amc.first_frame_number + f)));
+            return Err(MotionError::invalid(
+                AMC,
+                format!("joint positions overflow at frame {}", amc.first_frame_number + f),
+            ));
         }
         poses.push(pose);
     }

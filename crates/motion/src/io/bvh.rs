@@ -711,7 +711,8 @@ pub fn bvh_to_motion_with(bvh: &Bvh, first: FirstFrame) -> Result<(JointMotion, 
     let start = usize::from(skip);
     let (skel, end_sites) = bvh.source_skeleton_with_end_sites();
     let n = bvh.frames;
-    let mut cand: Vec<usize> = vec![start, start + (n - start) / 4, start + (n - start) / 2, start + 3 * (n - start) / 4];
+    let mut cand: Vec<usize> =
+        vec![start, start + (n - start) / 4, start + (n - start) / 2, start + 3 * (n - start) / 4];
     cand.dedup();
     cand.retain(|&f| f < n);
     let frames: Vec<Vec<Vec3>> = cand.iter().map(|&f| bvh.positions_with_end_sites(f)).collect();

@@ -183,7 +183,11 @@ fn build_rig(poses: &[Pose]) -> Rig {
 
 /// Global joint rotations of one frame (BVH sense: joint `j`'s rotation turns its children's
 /// offsets), aiming each bone from the reconstructed parent position at the observed child.
-fn solve_frame(rig: &Rig, p: &Pose, prev: Option<&([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])>) -> ([Quat; NUM_JOINTS], Pose) {
+fn solve_frame(
+    rig: &Rig,
+    p: &Pose,
+    prev: Option<&([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])>,
+) -> ([Quat; NUM_JOINTS], Pose) {
     let mut g = [Quat::IDENTITY; NUM_JOINTS];
     let mut r: Pose = [[0.0; 3]; NUM_JOINTS]; // reconstructed positions
     r[0] = p[0];
@@ -361,7 +365,8 @@ pub fn export_bvh(m: &JointMotion) -> String {
     let solved = solve_motion(&m.poses);
     let rig = solved.rig;
     // Local rotations per frame (f64 matrices), root included.
-    let locals: Vec<[[[f64; 3]; 3]; NUM_JOINTS]> = solved.locals.iter().map(|l| std::array::from_fn(|j| mat64(l[j]))).collect();
+    let locals: Vec<[[[f64; 3]; 3]; NUM_JOINTS]> =
+        solved.locals.iter().map(|l| std::array::from_fn(|j| mat64(l[j]))).collect();
     // Channel order per joint: ZXY unless it comes within 30° of gimbal lock.
     let orders: [[usize; 3]; NUM_JOINTS] = std::array::from_fn(|j| {
         let worst = |o: [usize; 3]| locals.iter().map(|l| middle_sin(&l[j], o).abs()).fold(0.0f64, f64::max);
@@ -505,7 +510,8 @@ mod tests {
 
     #[test]
     fn unwrapping_avoids_jumps() {
-        let e = continuous_degrees([179f64.to_radians() - 2.0 * std::f64::consts::PI, 0.1, 0.0], Some([178.0, 0.1, 0.0]));
+        let e =
+            continuous_degrees([179f64.to_radians() - 2.0 * std::f64::consts::PI, 0.1, 0.0], Some([178.0, 0.1, 0.0]));
         assert!((e[0] - 179.0).abs() < 1e-9);
     }
 }

@@ -64,15 +64,24 @@ pub fn import_json(text: &str) -> Result<JointMotion> {
         ));
     }
     if v.parents[..] != our_parents()[..] {
-        return Err(MotionError::invalid(FORMAT, format!("parents must be {:?}, found {:?}", our_parents(), v.parents)));
+        return Err(MotionError::invalid(
+            FORMAT,
+            format!("parents must be {:?}, found {:?}", our_parents(), v.parents),
+        ));
     }
     let mut poses = Vec::with_capacity(v.frames.len());
     for (t, f) in v.frames.iter().enumerate() {
         if f.len() != NUM_JOINTS {
-            return Err(MotionError::invalid(FORMAT, format!("frame {t} has {} joints, expected {NUM_JOINTS}", f.len())));
+            return Err(MotionError::invalid(
+                FORMAT,
+                format!("frame {t} has {} joints, expected {NUM_JOINTS}", f.len()),
+            ));
         }
         if let Some(j) = f.iter().position(|p| p.iter().any(|x| !x.is_finite())) {
-            return Err(MotionError::invalid(FORMAT, format!("frame {t}, joint {}: non-finite position", JOINT_NAMES[j])));
+            return Err(MotionError::invalid(
+                FORMAT,
+                format!("frame {t}, joint {}: non-finite position", JOINT_NAMES[j]),
+            ));
         }
         poses.push(std::array::from_fn(|j| f[j]));
     }

@@ -82,9 +82,10 @@ impl NpyArray {
 }
 
 fn element_count(shape: &[usize]) -> Result<usize> {
-    shape.iter().try_fold(1usize, |acc, &d| acc.checked_mul(d)).ok_or_else(|| {
-        MotionError::invalid(FORMAT, format!("shape {shape:?}: element count overflows"))
-    })
+    shape
+        .iter()
+        .try_fold(1usize, |acc, &d| acc.checked_mul(d))
+        .ok_or_else(|| MotionError::invalid(FORMAT, format!("shape {shape:?}: element count overflows")))
 }
 
 fn header_err(expected: impl Into<String>, found: impl Into<String>) -> MotionError {
@@ -110,7 +111,10 @@ impl Dtype {
 /// Parses an `.npy` file held in memory.
 pub fn read_npy(bytes: &[u8]) -> Result<NpyArray> {
     if bytes.len() < 8 {
-        return Err(header_err("the 8-byte npy preamble (magic \\x93NUMPY + version)", format!("{} bytes", bytes.len())));
+        return Err(header_err(
+            "the 8-byte npy preamble (magic \\x93NUMPY + version)",
+            format!("{} bytes", bytes.len()),
+        ));
     }
     if &bytes[..6] != MAGIC {
         return Err(header_err("magic string \\x93NUMPY", format!("{:?}", String::from_utf8_lossy(&bytes[..6]))));
@@ -153,9 +157,9 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray> {
     let header = parse_header(text)?;
     let count = element_count(&header.shape)?;
     let size = header.dtype.size();
-    let nbytes = count.checked_mul(size).ok_or_else(|| {
-        MotionError::invalid(FORMAT, format!("shape {:?}: byte count overflows", header.shape))
-    })?;
+    let nbytes = count
+        .checked_mul(size)
+        .ok_or_else(|| MotionError::invalid(FORMAT, format!("shape {:?}: byte count overflows", header.shape)))?;
     let data = &bytes[data_start..];
     if data.len() != nbytes {
         return Err(MotionError::invalid(
@@ -174,7 +178,11 @@ pub fn read_npy(bytes: &[u8]) -> Result<NpyArray> {
             .chunks_exact(4)
             .map(|c| {
                 let b = [c[0], c[1], c[2], c[3]];
-                if big { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+                if big {
+                    f32::from_be_bytes(b)
+                } else {
+                    f32::from_le_bytes(b)
+                }
             })
             .collect(),
         Dtype::F64 { big } => data
@@ -468,9 +476,12 @@ mod tests {
     #[test]
     fn reads_v2_v3_big_endian_and_f64() {
         let v = [1.5f32, -2.0, 3.25];
-        let a = read_npy(&with_header(2, "{'descr': '<f4', 'fortran_order': False, 'shape': (3,), }", &f32s(&v))).unwrap();
+        let a =
+            read_npy(&with_header(2, "{'descr': '<f4', 'fortran_order': False, 'shape': (3,), }", &f32s(&v))).unwrap();
         assert_eq!(a.data, v);
-        let a = read_npy(&with_header(3, "{\"descr\": \"<f4\", \"fortran_order\": False, \"shape\": (1, 3)}", &f32s(&v))).unwrap();
+        let a =
+            read_npy(&with_header(3, "{\"descr\": \"<f4\", \"fortran_order\": False, \"shape\": (1, 3)}", &f32s(&v)))
+                .unwrap();
         assert_eq!(a.shape, vec![1, 3]);
         let be: Vec<u8> = v.iter().flat_map(|x| x.to_be_bytes()).collect();
         let a = read_npy(&with_header(1, "{'descr': '>f4', 'fortran_order': False, 'shape': (3,), }", &be)).unwrap();
@@ -515,7 +526,8 @@ mod tests {
     #[test]
     fn unsupported_dtypes_and_order() {
         for descr in ["<i4", "<f2", "|u1", "<c8", "O"] {
-            let b = with_header(1, &format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': (1,), }}"), &[0; 4]);
+            let b =
+                with_header(1, &format!("{{'descr': '{descr}', 'fortran_order': False, 'shape': (1,), }}"), &[0; 4]);
             assert!(is_invalid(read_npy(&b)), "{descr}");
         }
         let b = with_header(1, "{'descr': '<f4', 'fortran_order': True, 'shape': (1,), }", &f32s(&[1.0]));

@@ -29,7 +29,11 @@ pub fn capsule_mesh(segments: usize, rings: usize) -> (Vec<[f32; 4]>, Vec<u16>) 
     let mut v = Vec::new();
     for end in 0..2 {
         for k in 0..=rings {
-            let phi = if end == 0 { -std::f32::consts::FRAC_PI_2 + k as f32 * std::f32::consts::FRAC_PI_2 / rings as f32 } else { k as f32 * std::f32::consts::FRAC_PI_2 / rings as f32 };
+            let phi = if end == 0 {
+                -std::f32::consts::FRAC_PI_2 + k as f32 * std::f32::consts::FRAC_PI_2 / rings as f32
+            } else {
+                k as f32 * std::f32::consts::FRAC_PI_2 / rings as f32
+            };
             for s in 0..segments {
                 let a = s as f32 * std::f32::consts::TAU / segments as f32;
                 v.push([phi.cos() * a.cos(), phi.cos() * a.sin(), phi.sin(), end as f32]);
@@ -77,17 +81,28 @@ pub struct Renderer {
 impl Renderer {
     /// `sample_count` 4 or 1 (see [`pick_sample_count`]).
     pub fn new(device: wgpu::Device, queue: wgpu::Queue, format: wgpu::TextureFormat, sample_count: u32) -> Renderer {
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("viewport.wgsl"), source: wgpu::ShaderSource::Wgsl(SHADER.into()) });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("viewport.wgsl"),
+            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
+        });
         let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("viewport globals"),
             entries: &[wgpu::BindGroupLayoutEntry {
                 binding: 0,
                 visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
                 count: None,
             }],
         });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor { label: Some("viewport"), bind_group_layouts: &[Some(&bgl)], immediate_size: 0 });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("viewport"),
+            bind_group_layouts: &[Some(&bgl)],
+            immediate_size: 0,
+        });
         let globals = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("viewport globals"),
             size: std::mem::size_of::<Globals>() as u64,
@@ -100,8 +115,16 @@ impl Renderer {
             entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
         });
         let (verts, idx) = capsule_mesh(16, 6);
-        let mesh = device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("capsule mesh"), contents: bytemuck::cast_slice(&verts), usage: wgpu::BufferUsages::VERTEX });
-        let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("capsule indices"), contents: bytemuck::cast_slice(&idx), usage: wgpu::BufferUsages::INDEX });
+        let mesh = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("capsule mesh"),
+            contents: bytemuck::cast_slice(&verts),
+            usage: wgpu::BufferUsages::VERTEX,
+        });
+        let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("capsule indices"),
+            contents: bytemuck::cast_slice(&idx),
+            usage: wgpu::BufferUsages::INDEX,
+        });
         let instances = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("capsules"),
             size: (MAX_CAPSULES * std::mem::size_of::<Capsule>()) as u64,
@@ -109,36 +132,87 @@ impl Renderer {
             mapped_at_creation: false,
         });
         let multisample = wgpu::MultisampleState { count: sample_count, mask: !0, alpha_to_coverage_enabled: false };
-        let depth = |write: bool| Some(wgpu::DepthStencilState { format: DEPTH, depth_write_enabled: Some(write), depth_compare: Some(wgpu::CompareFunction::Less), stencil: Default::default(), bias: Default::default() });
+        let depth = |write: bool| {
+            Some(wgpu::DepthStencilState {
+                format: DEPTH,
+                depth_write_enabled: Some(write),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            })
+        };
         let floor = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
             label: Some("floor"),
             layout: Some(&layout),
-            vertex: wgpu::VertexState { module: &module, entry_point: Some("vs_floor"), compilation_options: Default::default(), buffers: &[] },
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("vs_floor"),
+                compilation_options: Default::default(),
+                buffers: &[],
+            },
             primitive: wgpu::PrimitiveState::default(),
             depth_stencil: depth(true),
             multisample,
-            fragment: Some(wgpu::FragmentState { module: &module, entry_point: Some("fs_floor"), compilation_options: Default::default(), targets: &[Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL })] }),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("fs_floor"),
+                compilation_options: Default::default(),
+                targets: &[Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL })],
+            }),
             multiview_mask: None,
             cache: None,
         });
-        let mesh_layout = wgpu::VertexBufferLayout { array_stride: 16, step_mode: wgpu::VertexStepMode::Vertex, attributes: &wgpu::vertex_attr_array![0 => Float32x4] };
-        let inst_layout = wgpu::VertexBufferLayout { array_stride: 48, step_mode: wgpu::VertexStepMode::Instance, attributes: &wgpu::vertex_attr_array![1 => Float32x4, 2 => Float32x4, 3 => Float32x4] };
+        let mesh_layout = wgpu::VertexBufferLayout {
+            array_stride: 16,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &wgpu::vertex_attr_array![0 => Float32x4],
+        };
+        let inst_layout = wgpu::VertexBufferLayout {
+            array_stride: 48,
+            step_mode: wgpu::VertexStepMode::Instance,
+            attributes: &wgpu::vertex_attr_array![1 => Float32x4, 2 => Float32x4, 3 => Float32x4],
+        };
         let capsule = |label, blend: Option<wgpu::BlendState>, write| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(label),
                 layout: Some(&layout),
-                vertex: wgpu::VertexState { module: &module, entry_point: Some("vs_capsule"), compilation_options: Default::default(), buffers: &[Some(mesh_layout.clone()), Some(inst_layout.clone())] },
+                vertex: wgpu::VertexState {
+                    module: &module,
+                    entry_point: Some("vs_capsule"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(mesh_layout.clone()), Some(inst_layout.clone())],
+                },
                 primitive: wgpu::PrimitiveState { cull_mode: Some(wgpu::Face::Back), ..Default::default() },
                 depth_stencil: depth(write),
                 multisample,
-                fragment: Some(wgpu::FragmentState { module: &module, entry_point: Some("fs_capsule"), compilation_options: Default::default(), targets: &[Some(wgpu::ColorTargetState { format, blend, write_mask: wgpu::ColorWrites::ALL })] }),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some("fs_capsule"),
+                    compilation_options: Default::default(),
+                    targets: &[Some(wgpu::ColorTargetState { format, blend, write_mask: wgpu::ColorWrites::ALL })],
+                }),
                 multiview_mask: None,
                 cache: None,
             })
         };
         let opaque = capsule("capsules", None, true);
         let blended = capsule("translucent capsules", Some(wgpu::BlendState::ALPHA_BLENDING), false);
-        Renderer { device, queue, format, sample_count, floor, opaque, blended, globals, bind_group, mesh, indices, index_count: idx.len() as u32, instances, targets: None }
+        Renderer {
+            device,
+            queue,
+            format,
+            sample_count,
+            floor,
+            opaque,
+            blended,
+            globals,
+            bind_group,
+            mesh,
+            indices,
+            index_count: idx.len() as u32,
+            instances,
+            targets: None,
+        }
     }
 
     pub fn format(&self) -> wgpu::TextureFormat {
@@ -188,7 +262,14 @@ impl Renderer {
         self.queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&globals));
         // Translucent capsules back to front (farthest midpoint first).
         let eye = camera.eye();
-        let dist = |c: &Capsule| (0..3).map(|k| { let m = 0.5 * (c.a[k] + c.b[k]) - eye[k]; m * m }).sum::<f32>();
+        let dist = |c: &Capsule| {
+            (0..3)
+                .map(|k| {
+                    let m = 0.5 * (c.a[k] + c.b[k]) - eye[k];
+                    m * m
+                })
+                .sum::<f32>()
+        };
         let mut translucent = content.translucent.clone();
         translucent.sort_by(|a, b| dist(b).total_cmp(&dist(a)));
         let n_opaque = content.opaque.len().min(MAX_CAPSULES);
@@ -202,8 +283,12 @@ impl Renderer {
         }
         self.ensure_targets(width, height);
         let targets = self.targets.as_ref().expect("ensured above");
-        let (attach, resolve) = match &targets.msaa { Some(m) => (m, Some(view)), None => (view, None) };
-        let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("viewport frame") });
+        let (attach, resolve) = match &targets.msaa {
+            Some(m) => (m, Some(view)),
+            None => (view, None),
+        };
+        let mut enc =
+            self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("viewport frame") });
         {
             let mut pass = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
                 label: Some("viewport"),
@@ -211,7 +296,10 @@ impl Renderer {
                     view: attach,
                     depth_slice: None,
                     resolve_target: resolve,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(srgb_clear(self.format)), store: wgpu::StoreOp::Store },
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(srgb_clear(self.format)),
+                        store: wgpu::StoreOp::Store,
+                    },
                 })],
                 depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                     view: &targets.depth,
@@ -235,7 +323,11 @@ impl Renderer {
             if n_blend > 0 {
                 // Instances from offset 0 of their own slice: WebGL2 has no first-instance draws.
                 pass.set_pipeline(&self.blended);
-                pass.set_vertex_buffer(1, self.instances.slice(blend_offset..blend_offset + (n_blend * std::mem::size_of::<Capsule>()) as u64));
+                pass.set_vertex_buffer(
+                    1,
+                    self.instances
+                        .slice(blend_offset..blend_offset + (n_blend * std::mem::size_of::<Capsule>()) as u64),
+                );
                 pass.draw_indexed(0..self.index_count, 0, 0..n_blend as u32);
             }
         }
@@ -271,7 +363,13 @@ pub fn limits(adapter: &wgpu::Adapter) -> wgpu::Limits {
 /// Renders `scene` at `frame` offscreen (native only: Vulkan, then GL) and returns
 /// `width × height` RGBA8 pixels, row by row, and the adapter's name.
 #[cfg(not(target_arch = "wasm32"))]
-pub fn render_offscreen(scene: &Scene, camera: &Camera, frame: usize, width: u32, height: u32) -> Result<(Vec<u8>, String), ViewportError> {
+pub fn render_offscreen(
+    scene: &Scene,
+    camera: &Camera,
+    frame: usize,
+    width: u32,
+    height: u32,
+) -> Result<(Vec<u8>, String), ViewportError> {
     pollster::block_on(async {
         let mut tried = Vec::new();
         let mut found = None;
@@ -288,7 +386,11 @@ pub fn render_offscreen(scene: &Scene, camera: &Camera, frame: usize, width: u32
         let adapter = found.ok_or_else(|| ViewportError::NoAdapter { tried: tried.join(", ") })?;
         let name = adapter.get_info().name;
         let (device, queue) = adapter
-            .request_device(&wgpu::DeviceDescriptor { label: Some("viewport"), required_limits: limits(&adapter), ..Default::default() })
+            .request_device(&wgpu::DeviceDescriptor {
+                label: Some("viewport"),
+                required_limits: limits(&adapter),
+                ..Default::default()
+            })
             .await
             .map_err(|e| ViewportError::Device(e.to_string()))?;
         let format = wgpu::TextureFormat::Rgba8Unorm;
@@ -306,11 +408,23 @@ pub fn render_offscreen(scene: &Scene, camera: &Camera, frame: usize, width: u32
         });
         r.draw(&tex.create_view(&Default::default()), width, height, camera, &scene.frame(frame));
         let row = (width * 4).div_ceil(256) * 256;
-        let buf = r.device.create_buffer(&wgpu::BufferDescriptor { label: Some("read-back"), size: (row * height) as u64, usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ, mapped_at_creation: false });
+        let buf = r.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read-back"),
+            size: (row * height) as u64,
+            usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+            mapped_at_creation: false,
+        });
         let mut enc = r.device.create_command_encoder(&Default::default());
         enc.copy_texture_to_buffer(
             tex.as_image_copy(),
-            wgpu::TexelCopyBufferInfo { buffer: &buf, layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(row), rows_per_image: Some(height) } },
+            wgpu::TexelCopyBufferInfo {
+                buffer: &buf,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(row),
+                    rows_per_image: Some(height),
+                },
+            },
             wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
         );
         r.queue.submit([enc.finish()]);
@@ -364,7 +478,12 @@ mod tests {
         let text = std::fs::read_to_string(&file).unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         let poses = motion::io::bvh::import_bvh(&text).expect("the shared walk imports").poses;
         let pelvis = poses[0][0];
-        let scene = Scene { target: poses.clone(), source: vec![], path: vec![[pelvis[0], pelvis[2]], [pelvis[0] + 1.0, pelvis[2] + 1.0]], keyframes: vec![] };
+        let scene = Scene {
+            target: poses.clone(),
+            source: vec![],
+            path: vec![[pelvis[0], pelvis[2]], [pelvis[0] + 1.0, pelvis[2] + 1.0]],
+            keyframes: vec![],
+        };
         let cam = Camera { target: [pelvis[0], 0.9, pelvis[2]], ..Camera::default() };
         let (w, h) = (320u32, 200u32);
         let (px, adapter) = render_offscreen(&scene, &cam, 0, w, h).expect("an offscreen adapter");
@@ -375,13 +494,24 @@ mod tests {
             ppm.extend(px.chunks_exact(4).flat_map(|c| [c[0], c[1], c[2]]));
             std::fs::write(p, ppm).expect("writing the dump");
         }
-        let at = |x: u32, y: u32| { let o = ((y * w + x) * 4) as usize; [px[o] as f32, px[o + 1] as f32, px[o + 2] as f32] };
-        let red = (0..w * h).filter(|i| { let c = at(i % w, i / w); c[0] > 90.0 && c[0] > 1.6 * c[1] && c[0] > 1.6 * c[2] }).count();
+        let at = |x: u32, y: u32| {
+            let o = ((y * w + x) * 4) as usize;
+            [px[o] as f32, px[o + 1] as f32, px[o + 2] as f32]
+        };
+        let red = (0..w * h)
+            .filter(|i| {
+                let c = at(i % w, i / w);
+                c[0] > 90.0 && c[0] > 1.6 * c[1] && c[0] > 1.6 * c[2]
+            })
+            .count();
         assert!(red > 300, "{red} red pixels ({adapter})");
         // The pelvis projects to the centre column; its floor point (the shadow) below it.
         let floor_px = cam.to_pixels([pelvis[0], 0.0, pelvis[2]], w, h).unwrap();
         let far_px = cam.to_pixels([pelvis[0] + 1.5, 0.0, pelvis[2] - 1.5], w, h).unwrap();
-        let lum = |p: [f32; 2]| { let c = at(p[0] as u32, (p[1] as u32).min(h - 1)); 0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2] };
+        let lum = |p: [f32; 2]| {
+            let c = at(p[0] as u32, (p[1] as u32).min(h - 1));
+            0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2]
+        };
         // The foot may cover the exact floor point; sample a little beside the feet.
         let shadow = lum([floor_px[0] - 12.0, floor_px[1] + 2.0]).min(lum([floor_px[0] + 12.0, floor_px[1] + 2.0]));
         let open = lum(far_px);
@@ -390,7 +520,12 @@ mod tests {
         let top = at(w / 2, 0);
         assert!((top[0] - 223.0).abs() < 6.0 && (top[2] - 230.0).abs() < 6.0, "background {top:?}");
         // The path marker is orange somewhere.
-        let orange = (0..w * h).filter(|i| { let c = at(i % w, i / w); c[0] > 180.0 && c[1] > 70.0 && c[1] < 160.0 && c[2] < 60.0 }).count();
+        let orange = (0..w * h)
+            .filter(|i| {
+                let c = at(i % w, i / w);
+                c[0] > 180.0 && c[1] > 70.0 && c[1] < 160.0 && c[2] < 60.0
+            })
+            .count();
         assert!(orange > 20, "{orange} orange pixels");
     }
 }

@@ -7,7 +7,8 @@ use motion::{Pose, NUM_JOINTS};
 
 /// The bones drawn as capsules: joint chains of the 22-joint skeleton (pelvis → legs, spine →
 /// head, upper spine → arms).
-pub const CHAINS: [&[usize]; 5] = [&[0, 2, 5, 8, 11], &[0, 1, 4, 7, 10], &[0, 3, 6, 9, 12, 15], &[9, 14, 17, 19, 21], &[9, 13, 16, 18, 20]];
+pub const CHAINS: [&[usize]; 5] =
+    [&[0, 2, 5, 8, 11], &[0, 1, 4, 7, 10], &[0, 3, 6, 9, 12, 15], &[9, 14, 17, 19, 21], &[9, 13, 16, 18, 20]];
 
 /// Vertical field of view (radians), the same as the Canvas-2D fallback's projection in `web/app.js`.
 pub const FOV_Y: f32 = 0.9;
@@ -151,7 +152,12 @@ impl Camera {
         let (near, far) = (0.05f32, 200.0f32);
         let f = 1.0 / (FOV_Y / 2.0).tan();
         let a = aspect.max(1e-3);
-        [[f / a, 0.0, 0.0, 0.0], [0.0, f, 0.0, 0.0], [0.0, 0.0, far / (near - far), -1.0], [0.0, 0.0, near * far / (near - far), 0.0]]
+        [
+            [f / a, 0.0, 0.0, 0.0],
+            [0.0, f, 0.0, 0.0],
+            [0.0, 0.0, far / (near - far), -1.0],
+            [0.0, 0.0, near * far / (near - far), 0.0],
+        ]
     }
 
     pub fn view_proj(&self, aspect: f32) -> Mat4 {
@@ -191,14 +197,14 @@ pub struct FrameContent {
 
 fn radius_of(j0: usize, j1: usize) -> f32 {
     match (j0, j1) {
-        (0, 1) | (0, 2) => 0.06,               // pelvis to hips
-        (0, 3) | (3, 6) | (6, 9) => 0.085,     // spine
-        (9, 12) | (9, 13) | (9, 14) => 0.06,   // upper chest to neck and collars
-        (12, 15) => 0.045,                     // neck
-        (1, 4) | (2, 5) => 0.06,               // thighs
-        (4, 7) | (5, 8) => 0.05,               // shins
-        (16, 18) | (17, 19) => 0.045,          // upper arms
-        _ => 0.038,                            // forearms, feet, collars to shoulders
+        (0, 1) | (0, 2) => 0.06,             // pelvis to hips
+        (0, 3) | (3, 6) | (6, 9) => 0.085,   // spine
+        (9, 12) | (9, 13) | (9, 14) => 0.06, // upper chest to neck and collars
+        (12, 15) => 0.045,                   // neck
+        (1, 4) | (2, 5) => 0.06,             // thighs
+        (4, 7) | (5, 8) => 0.05,             // shins
+        (16, 18) | (17, 19) => 0.045,        // upper arms
+        _ => 0.038,                          // forearms, feet, collars to shoulders
     }
 }
 
@@ -256,15 +262,31 @@ impl Scene {
             figure(&self.target[f], TARGET_COLOR, TARGET_LEFT_COLOR, &mut c.opaque);
             shadow_of(&self.target[f], 0.55, &mut c.shadow);
             // The target's pelvis trail on the floor (every 4th frame).
-            let trail: Vec<[f32; 3]> = self.target.iter().step_by(4).chain(std::iter::once(&self.target[n - 1])).map(|p| [p[0][0], 0.006, p[0][2]]).collect();
+            let trail: Vec<[f32; 3]> = self
+                .target
+                .iter()
+                .step_by(4)
+                .chain(std::iter::once(&self.target[n - 1]))
+                .map(|p| [p[0][0], 0.006, p[0][2]])
+                .collect();
             for w in trail.windows(2) {
                 c.translucent.push(Capsule::new(w[0], w[1], 0.01, TRAIL_COLOR));
             }
             // Keyframe conditions: a floor marker under each pinned pelvis, a ghost of the pose.
             for (k, &kf) in self.keyframes.iter().filter(|&&k| k < n).enumerate() {
                 let p = self.target[kf][0];
-                c.opaque.push(Capsule::new([p[0] - 0.09, 0.014, p[2]], [p[0] + 0.09, 0.014, p[2]], 0.03, KEYFRAME_MARK_COLOR));
-                c.opaque.push(Capsule::new([p[0], 0.014, p[2] - 0.09], [p[0], 0.014, p[2] + 0.09], 0.03, KEYFRAME_MARK_COLOR));
+                c.opaque.push(Capsule::new(
+                    [p[0] - 0.09, 0.014, p[2]],
+                    [p[0] + 0.09, 0.014, p[2]],
+                    0.03,
+                    KEYFRAME_MARK_COLOR,
+                ));
+                c.opaque.push(Capsule::new(
+                    [p[0], 0.014, p[2] - 0.09],
+                    [p[0], 0.014, p[2] + 0.09],
+                    0.03,
+                    KEYFRAME_MARK_COLOR,
+                ));
                 if k < MAX_GHOSTS && kf != f {
                     figure(&self.target[kf], GHOST_COLOR, GHOST_COLOR, &mut c.translucent);
                 }
@@ -290,8 +312,14 @@ impl Scene {
         let t = camera.target;
         Globals {
             view_proj: camera.view_proj(width as f32 / height.max(1) as f32),
-            eye: { let e = camera.eye(); [e[0], e[1], e[2], 1.0] },
-            light: { let l = normalize([0.35, 1.0, 0.45]); [l[0], l[1], l[2], 0.0] },
+            eye: {
+                let e = camera.eye();
+                [e[0], e[1], e[2], 1.0]
+            },
+            light: {
+                let l = normalize([0.35, 1.0, 0.45]);
+                [l[0], l[1], l[2], 0.0]
+            },
             floor: [t[0], 12.0, t[2], content.shadow.len().min(MAX_SHADOW_SEGMENTS) as f32],
             misc: [if srgb_target { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0],
             shadow,
@@ -304,7 +332,9 @@ impl Scene {
 pub fn poses_from_flat(v: &[f32]) -> Vec<Pose> {
     let per = NUM_JOINTS * 3;
     v.chunks_exact(per)
-        .map(|f| std::array::from_fn(|j| std::array::from_fn(|k| if f[3 * j + k].is_finite() { f[3 * j + k] } else { 0.0 })))
+        .map(|f| {
+            std::array::from_fn(|j| std::array::from_fn(|k| if f[3 * j + k].is_finite() { f[3 * j + k] } else { 0.0 }))
+        })
         .collect()
 }
 
@@ -314,9 +344,18 @@ mod tests {
 
     fn standing() -> Pose {
         let mut p = [[0.0f32; 3]; NUM_JOINTS];
-        let ys = [0.95, 0.9, 0.9, 1.05, 0.5, 0.5, 1.2, 0.1, 0.1, 1.35, 0.03, 0.03, 1.5, 1.42, 1.42, 1.62, 1.4, 1.4, 1.15, 1.15, 0.9, 0.9];
+        let ys = [
+            0.95, 0.9, 0.9, 1.05, 0.5, 0.5, 1.2, 0.1, 0.1, 1.35, 0.03, 0.03, 1.5, 1.42, 1.42, 1.62, 1.4, 1.4, 1.15,
+            1.15, 0.9, 0.9,
+        ];
         for (j, y) in ys.iter().enumerate() {
-            let x = if LEFT.contains(&j) { 0.15 } else if [2, 5, 8, 11, 14, 17, 19, 21].contains(&j) { -0.15 } else { 0.0 };
+            let x = if LEFT.contains(&j) {
+                0.15
+            } else if [2, 5, 8, 11, 14, 17, 19, 21].contains(&j) {
+                -0.15
+            } else {
+                0.0
+            };
             p[j] = [x, *y, 0.0];
         }
         p
@@ -353,8 +392,21 @@ mod tests {
 
     #[test]
     fn frame_has_figure_ghosts_markers_and_shadow() {
-        let poses: Vec<Pose> = (0..30).map(|f| { let mut p = standing(); for q in p.iter_mut() { q[2] += f as f32 * 0.05; } p }).collect();
-        let scene = Scene { target: poses.clone(), source: poses[..10].to_vec(), path: vec![[0.0, 0.0], [0.5, 0.5], [1.0, 0.5]], keyframes: vec![0, 29, 400] };
+        let poses: Vec<Pose> = (0..30)
+            .map(|f| {
+                let mut p = standing();
+                for q in p.iter_mut() {
+                    q[2] += f as f32 * 0.05;
+                }
+                p
+            })
+            .collect();
+        let scene = Scene {
+            target: poses.clone(),
+            source: poses[..10].to_vec(),
+            path: vec![[0.0, 0.0], [0.5, 0.5], [1.0, 0.5]],
+            keyframes: vec![0, 29, 400],
+        };
         let c = scene.frame(12);
         // 21 bones + head + 2 hands on the target; 2 path segments + 3 dots; 2 crosses × 2 bars.
         assert_eq!(c.opaque.len(), 24 + 5 + 4);

@@ -49,19 +49,35 @@ impl Future for Mapped {
 /// Draws one frame to the canvas, then reads a buffer back: some browsers (headless Chromium
 /// on a software adapter) lose the WebGPU device as soon as a canvas is drawn to, and that
 /// only shows up here, not as an error at configuration.
-async fn probe(renderer: &mut Renderer, surface: &wgpu::Surface<'static>, config: &wgpu::SurfaceConfiguration) -> Result<(), ViewportError> {
-    if let wgpu::CurrentSurfaceTexture::Success(t) | wgpu::CurrentSurfaceTexture::Suboptimal(t) = surface.get_current_texture() {
+async fn probe(
+    renderer: &mut Renderer,
+    surface: &wgpu::Surface<'static>,
+    config: &wgpu::SurfaceConfiguration,
+) -> Result<(), ViewportError> {
+    if let wgpu::CurrentSurfaceTexture::Success(t) | wgpu::CurrentSurfaceTexture::Suboptimal(t) =
+        surface.get_current_texture()
+    {
         let view = t.texture.create_view(&Default::default());
         renderer.draw(&view, config.width, config.height, &Camera::default(), &Default::default());
         renderer.queue().present(t);
     }
     let dev = renderer.device();
-    let src = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor { label: Some("probe"), contents: &[7, 1, 2, 3], usage: wgpu::BufferUsages::COPY_SRC });
-    let dst = dev.create_buffer(&wgpu::BufferDescriptor { label: Some("probe read-back"), size: 4, usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ, mapped_at_creation: false });
+    let src = dev.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("probe"),
+        contents: &[7, 1, 2, 3],
+        usage: wgpu::BufferUsages::COPY_SRC,
+    });
+    let dst = dev.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("probe read-back"),
+        size: 4,
+        usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
+        mapped_at_creation: false,
+    });
     let mut enc = dev.create_command_encoder(&Default::default());
     enc.copy_buffer_to_buffer(&src, 0, &dst, 0, 4);
     renderer.queue().submit([enc.finish()]);
-    let state: Rc<RefCell<(Option<Result<(), wgpu::BufferAsyncError>>, Option<Waker>)>> = Rc::new(RefCell::new((None, None)));
+    let state: Rc<RefCell<(Option<Result<(), wgpu::BufferAsyncError>>, Option<Waker>)>> =
+        Rc::new(RefCell::new((None, None)));
     let s2 = state.clone();
     dst.slice(..).map_async(wgpu::MapMode::Read, move |r| {
         let mut s = s2.borrow_mut();
@@ -71,7 +87,9 @@ async fn probe(renderer: &mut Renderer, surface: &wgpu::Surface<'static>, config
         }
     });
     let _ = dev.poll(wgpu::PollType::Poll);
-    Mapped(state).await.map_err(|e| ViewportError::Device(format!("the device was lost after drawing to the canvas ({e})")))?;
+    Mapped(state)
+        .await
+        .map_err(|e| ViewportError::Device(format!("the device was lost after drawing to the canvas ({e})")))?;
     let ok = dst.slice(..).get_mapped_range().map(|b| b[..] == [7, 1, 2, 3]).unwrap_or(false);
     if !ok {
         return Err(ViewportError::Device("a read-back after drawing to the canvas gave wrong bytes".into()));
@@ -95,10 +113,14 @@ async fn open(canvas: &web_sys::HtmlCanvasElement, webgpu: bool) -> Result<Viewp
             .request_adapter(&wgpu::RequestAdapterOptions::default())
             .await
             .map_err(|e| ViewportError::NoAdapter { tried: format!("{name}: {e}") })?;
-        let surface = instance.create_surface(wgpu::SurfaceTarget::Canvas(canvas.clone())).map_err(|e| ViewportError::Surface(e.to_string()))?;
+        let surface = instance
+            .create_surface(wgpu::SurfaceTarget::Canvas(canvas.clone()))
+            .map_err(|e| ViewportError::Surface(e.to_string()))?;
         (surface, adapter)
     } else {
-        let surface = instance.create_surface(wgpu::SurfaceTarget::Canvas(canvas.clone())).map_err(|e| ViewportError::Surface(format!("{name}: {e}")))?;
+        let surface = instance
+            .create_surface(wgpu::SurfaceTarget::Canvas(canvas.clone()))
+            .map_err(|e| ViewportError::Surface(format!("{name}: {e}")))?;
         let adapter = instance
             .request_adapter(&wgpu::RequestAdapterOptions { compatible_surface: Some(&surface), ..Default::default() })
             .await
@@ -107,13 +129,25 @@ async fn open(canvas: &web_sys::HtmlCanvasElement, webgpu: bool) -> Result<Viewp
     };
     let info = adapter.get_info();
     let (device, queue) = adapter
-        .request_device(&wgpu::DeviceDescriptor { label: Some("viewport"), required_limits: limits(&adapter), ..Default::default() })
+        .request_device(&wgpu::DeviceDescriptor {
+            label: Some("viewport"),
+            required_limits: limits(&adapter),
+            ..Default::default()
+        })
         .await
         .map_err(|e| ViewportError::Device(e.to_string()))?;
     let (w, h) = (canvas.width().max(1), canvas.height().max(1));
     let caps = surface.get_capabilities(&adapter);
-    let format = caps.formats.iter().copied().find(|f| !f.is_srgb()).or(caps.formats.first().copied()).ok_or_else(|| ViewportError::Surface(format!("{name}: no surface format")))?;
-    let mut config = surface.get_default_config(&adapter, w, h).ok_or_else(|| ViewportError::Surface(format!("{name}: the adapter cannot present to this canvas")))?;
+    let format = caps
+        .formats
+        .iter()
+        .copied()
+        .find(|f| !f.is_srgb())
+        .or(caps.formats.first().copied())
+        .ok_or_else(|| ViewportError::Surface(format!("{name}: no surface format")))?;
+    let mut config = surface
+        .get_default_config(&adapter, w, h)
+        .ok_or_else(|| ViewportError::Surface(format!("{name}: the adapter cannot present to this canvas")))?;
     config.format = format;
     if caps.alpha_modes.contains(&wgpu::CompositeAlphaMode::Opaque) {
         config.alpha_mode = wgpu::CompositeAlphaMode::Opaque;
@@ -131,7 +165,16 @@ async fn open(canvas: &web_sys::HtmlCanvasElement, webgpu: bool) -> Result<Viewp
         return Err(ViewportError::Device(format!("{name}: the device was lost")));
     }
     let adapter_name = if info.name.is_empty() { format!("{:?}", info.device_type) } else { info.name.clone() };
-    Ok(Viewport { surface, config, renderer, scene: Scene::default(), camera: Camera::default(), backend: name.into(), adapter: adapter_name, lost })
+    Ok(Viewport {
+        surface,
+        config,
+        renderer,
+        scene: Scene::default(),
+        camera: Camera::default(),
+        backend: name.into(),
+        adapter: adapter_name,
+        lost,
+    })
 }
 
 /// Opens the viewport on `canvas`. `wanted`: "webgpu", "webgl2" or "auto" (WebGPU, else
@@ -189,7 +232,12 @@ impl Viewport {
 
     /// The sketched pelvis path: flat `(x, z)` pairs on the floor.
     pub fn set_path(&mut self, xz: &[f32]) {
-        self.scene.path = xz.chunks_exact(2).filter(|p| p[0].is_finite() && p[1].is_finite()).take(4096).map(|p| [p[0], p[1]]).collect();
+        self.scene.path = xz
+            .chunks_exact(2)
+            .filter(|p| p[0].is_finite() && p[1].is_finite())
+            .take(4096)
+            .map(|p| [p[0], p[1]])
+            .collect();
     }
 
     /// Frames of the target pinned as keyframe conditions.

@@ -44,13 +44,36 @@ pub fn tiny_set() -> TrainSet {
         clip("c3", 60, 160, &["a person raises both hands"], 1, 1),
     ];
     let pairs = vec![
-        Pair { kind: PairKind::ES, source: 0, source_range: None, target: 2, style_ref: None, texts: vec!["do it in an elderly way".into()] },
-        Pair { kind: PairKind::ER, source: 1, source_range: Some((10, 110)), target: 3, style_ref: None, texts: vec!["do it faster".into(), "walk faster".into()] },
+        Pair {
+            kind: PairKind::ES,
+            source: 0,
+            source_range: None,
+            target: 2,
+            style_ref: None,
+            texts: vec!["do it in an elderly way".into()],
+        },
+        Pair {
+            kind: PairKind::ER,
+            source: 1,
+            source_range: Some((10, 110)),
+            target: 3,
+            style_ref: None,
+            texts: vec!["do it faster".into(), "walk faster".into()],
+        },
         Pair { kind: PairKind::TS, source: 0, source_range: None, target: 2, style_ref: Some(3), texts: vec![] },
     ];
     let mut rng = ChaCha8Rng::seed_from_u64(99);
-    let style_embeddings = Some((0..clips.len()).map(|_| (0..STYLE_DIM).map(|_| rng.random_range(-1.0f32..1.0)).collect()).collect());
-    TrainSet { clips, pairs, stats, joint_stats, style_embeddings, manifest_hash: "fixture-0001".into(), shard_of: None }
+    let style_embeddings =
+        Some((0..clips.len()).map(|_| (0..STYLE_DIM).map(|_| rng.random_range(-1.0f32..1.0)).collect()).collect());
+    TrainSet {
+        clips,
+        pairs,
+        stats,
+        joint_stats,
+        style_embeddings,
+        manifest_hash: "fixture-0001".into(),
+        shard_of: None,
+    }
 }
 
 /// Deterministic vectors per string: 3 + (length mod 5) tokens, unit sentence vector.
