@@ -67,7 +67,7 @@ fn resolve(spec: &str) -> Result<StyleEncoderConfig> {
         bail!("--config {spec:?}: neither a named config ({}) nor a JSON file", StyleEncoderConfig::NAMES.join(", "));
     }
     let s = std::fs::read_to_string(p).with_context(|| format!("cannot read {}", p.display()))?;
-    Ok(StyleEncoderConfig::from_json(&s).with_context(|| p.display().to_string())?)
+    StyleEncoderConfig::from_json(&s).with_context(|| p.display().to_string())
 }
 
 pub fn run(a: TrainStyleArgs) -> Result<()> {

@@ -12,7 +12,8 @@ fn expect_device_error(args: &[&str]) {
     let (ok, err) = motionlab(args);
     if ok {
         // A CUDA build on a machine with a GPU: the verb ran.
-        assert!(cfg!(feature = "cuda"), "{args:?} succeeded without the cuda feature");
+        let cuda_build = cfg!(feature = "cuda");
+        assert!(cuda_build, "{args:?} succeeded without the cuda feature");
         return;
     }
     if cfg!(feature = "cuda") {

@@ -1,6 +1,6 @@
 //! End-to-end tests of the motion verbs through the real `motionlab` binary.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn shared() -> PathBuf {
@@ -17,7 +17,7 @@ fn tmp(name: &str) -> PathBuf {
     d.join(name)
 }
 
-fn read_npy(p: &PathBuf) -> motion::io::npy::NpyArray {
+fn read_npy(p: &Path) -> motion::io::npy::NpyArray {
     motion::io::npy::read_npy_file(p).unwrap()
 }
 

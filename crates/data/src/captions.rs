@@ -626,10 +626,10 @@ mod tests {
 
     #[test]
     fn mirror_swaps_lateral_contents_and_is_an_involution() {
-        for i in 0..CONTENTS.len() {
+        for (i, content) in CONTENTS.iter().enumerate() {
             assert_eq!(mirrored_content(mirrored_content(i)), i);
-            let lateral = CONTENTS[i].lateral != Lateral::None;
-            assert_eq!(mirrored_content(i) != i, lateral, "{}", CONTENTS[i].name);
+            let lateral = content.lateral != Lateral::None;
+            assert_eq!(mirrored_content(i) != i, lateral, "{}", content.name);
         }
         assert_eq!(CONTENTS[mirrored_content(content_index("wave-left-hand").unwrap())].name, "wave-right-hand");
         assert_eq!(CONTENTS[mirrored_content(content_index("walk-turn-right").unwrap())].name, "walk-turn-left");

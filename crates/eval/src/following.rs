@@ -280,13 +280,13 @@ pub const STYLE_PARAPHRASES: [[&str; 4]; 16] = [
 /// Every prompt these sections encode (templates and paraphrases), for the text table.
 pub fn prompts() -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
-    for c in 0..CONTENTS.len() {
+    for (c, paraphrases) in CONTENT_PARAPHRASES.iter().enumerate().take(CONTENTS.len()) {
         out.extend(compose_captions(c, 0));
-        out.extend(CONTENT_PARAPHRASES[c].iter().map(|s| s.to_string()));
+        out.extend(paraphrases.iter().map(|s| s.to_string()));
     }
-    for s in 0..STYLES.len() {
+    for (s, paraphrases) in STYLE_PARAPHRASES.iter().enumerate().take(STYLES.len()) {
         out.extend(compose_captions(0, s));
-        out.extend(STYLE_PARAPHRASES[s].iter().map(|p| p.to_string()));
+        out.extend(paraphrases.iter().map(|p| p.to_string()));
     }
     out.extend(PATH_TEXTS.iter().map(|s| s.to_string()));
     out.sort();
@@ -466,6 +466,11 @@ impl LabelRun {
     }
 }
 
+/// A classifier of motions: one label index per motion.
+type Classifier<'a> = dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>> + 'a;
+/// Per label, whether each of its generations (or clips) was recognised.
+type Hits = Vec<Vec<bool>>;
+
 /// Generates `per_label` motions per label and prompt set and scores them with `classify`.
 fn label_hits(
     f: &Following,
@@ -473,8 +478,8 @@ fn label_hits(
     prompts: &dyn Fn(usize, bool) -> Vec<String>,
     labels: usize,
     salt: u64,
-    classify: &dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>>,
-) -> Result<(Vec<Vec<bool>>, Vec<Vec<bool>>)> {
+    classify: &Classifier<'_>,
+) -> Result<(Hits, Hits)> {
     let mut sets = Vec::with_capacity(2);
     for paraphrase in [false, true] {
         let mut hits = Vec::new();
@@ -510,8 +515,8 @@ fn real_hits(
     set: &crate::EvalSet,
     labels: usize,
     label_of: impl Fn(&crate::EvalClip) -> Option<usize>,
-    classify: &dyn Fn(&[&[FeatureRow]]) -> Result<Vec<usize>>,
-) -> Result<Vec<Vec<bool>>> {
+    classify: &Classifier<'_>,
+) -> Result<Hits> {
     let test: Vec<(&crate::EvalClip, usize)> = set
         .test
         .iter()

@@ -189,7 +189,7 @@ impl Gpu {
         limits.max_bind_groups = al.max_bind_groups.min(4);
         limits.max_uniform_buffers_per_shader_stage = al.max_uniform_buffers_per_shader_stage.min(12);
         limits = limits.using_resolution(al.clone());
-        let max_binding = limits.max_storage_buffer_binding_size as u64;
+        let max_binding = limits.max_storage_buffer_binding_size;
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("motionlab-gpu"),
@@ -289,7 +289,7 @@ impl Gpu {
     /// Creates a small uniform buffer from 32-bit words (padded to 16 bytes).
     pub(crate) fn uniform(&self, words: &[u32]) -> wgpu::Buffer {
         let mut w = words.to_vec();
-        while w.len() % 4 != 0 || w.is_empty() {
+        while !w.len().is_multiple_of(4) || w.is_empty() {
             w.push(0);
         }
         let buf = self.device.create_buffer(&wgpu::BufferDescriptor {

@@ -516,7 +516,7 @@ impl Gpu {
             3 => 2,
             p => return Err(shape(OP, format!("{p} CFG passes (1, 2 or 3 supported)"))),
         };
-        if cols == 0 || len % cols != 0 {
+        if cols == 0 || !len.is_multiple_of(cols) {
             return Err(shape(OP, format!("len {len} is not a multiple of cols {cols}")));
         }
         need(OP, "v", v, passes * len)?;
@@ -544,7 +544,7 @@ impl Gpu {
         s_min: f32,
     ) -> Result<Dispatch> {
         const OP: &str = "data_velocity";
-        if x_len == 0 || item == 0 || len % x_len != 0 || len % item != 0 {
+        if x_len == 0 || item == 0 || !len.is_multiple_of(x_len) || !len.is_multiple_of(item) {
             return Err(shape(OP, format!("len {len} must be a multiple of x_len {x_len} and item {item}")));
         }
         need(OP, "x", x, x_len)?;

@@ -129,10 +129,10 @@ impl StyleEncoderConfig {
         if !(1..=8).contains(&self.frames_per_token) {
             return bad(format!("frames_per_token {} (1 to 8)", self.frames_per_token));
         }
-        if self.d_model == 0 || self.d_model > 2048 || self.n_heads == 0 || self.d_model % self.n_heads != 0 {
+        if self.d_model == 0 || self.d_model > 2048 || self.n_heads == 0 || !self.d_model.is_multiple_of(self.n_heads) {
             return bad(format!("d_model {} must be 1..=2048 and divisible by n_heads {}", self.d_model, self.n_heads));
         }
-        if self.d_model % 2 != 0 {
+        if !self.d_model.is_multiple_of(2) {
             return bad(format!("d_model {} must be even (sinusoidal positions)", self.d_model));
         }
         if self.n_layers > 32 || self.ff_dim == 0 || self.ff_dim > 16384 {
@@ -409,7 +409,7 @@ impl StyleEncoder {
     /// `frames × feature_dim` values, row-major.
     pub fn normalise(&self, rows: &[f32]) -> Result<Vec<f32>> {
         let f = self.cfg.feature_dim;
-        if rows.is_empty() || rows.len() % f != 0 {
+        if rows.is_empty() || !rows.len().is_multiple_of(f) {
             return Err(MftError::Input {
                 what: "style rows",
                 message: format!("{} values is not a whole number of {f}-value rows", rows.len()),

@@ -15,7 +15,7 @@ fn clip(frames: usize, dim: usize) -> Tensor {
     for t in 0..frames {
         for c in 0..dim {
             let f = 0.05 + 0.01 * (c % 13) as f32;
-            v.push((f * t as f32 * 6.28 + c as f32).sin());
+            v.push((f * t as f32 * std::f32::consts::TAU + c as f32).sin());
         }
     }
     Tensor::from_vec(v, (1, frames, dim), &Device::Cpu).unwrap()

@@ -214,9 +214,9 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                     shift[t] = Some(([delta[0] * scale, delta[1] * scale], w));
                 }
             }
-            for t in s..=e {
+            for row in &mut rows[s..=e] {
                 for &c in &leg.contacts {
-                    rows[t][CONTACTS.start + c] = 1.0;
+                    row[CONTACTS.start + c] = 1.0;
                 }
             }
         }

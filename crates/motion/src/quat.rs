@@ -86,7 +86,9 @@ impl Quat {
         }
     }
 
-    /// Hamilton product `self ⊗ o` (apply `o` first, then `self`).
+    /// Hamilton product `self ⊗ o` (apply `o` first, then `self`). A method rather than `*`: the
+    /// rig code reads as chains `parent.mul(local).mul(offset)`.
+    #[allow(clippy::should_implement_trait)]
     pub fn mul(self, o: Quat) -> Quat {
         Quat {
             w: self.w * o.w - self.x * o.x - self.y * o.y - self.z * o.z,

@@ -103,6 +103,10 @@ struct Fixture {
 
 /// Write `voc` as a BVH file. Frame 0 is the rest (zero) pose; later frames apply random local
 /// rotations (up to ±`amp` rad per axis) and a moving root.
+/// What writing one joint of the hierarchy needs: the vocabulary, the children lists, the map into
+/// the source axes, the rest offsets, the newline, the style and the root's rest position.
+type JointCtx<'a> = (&'a Vocab, &'a [Vec<usize>], &'a dyn Fn(Vec3) -> Vec3, &'a [Vec3], &'a str, &'a Style, Vec3);
+
 fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: u64) -> Fixture {
     let n = voc.joints.len();
     let skel = skeleton_of(voc);
@@ -137,12 +141,7 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
     let rot_ch = format!("{} {} {}", rot_names[st.order[0]], rot_names[st.order[1]], rot_names[st.order[2]]);
     let mut text = String::from("HIERARCHY");
     text.push_str(nl);
-    fn write_joint(
-        i: usize,
-        d: usize,
-        text: &mut String,
-        ctx: &(&Vocab, &[Vec<usize>], &dyn Fn(Vec3) -> Vec3, &[Vec3], &str, &Style, Vec3),
-    ) {
+    fn write_joint(i: usize, d: usize, text: &mut String, ctx: &JointCtx) {
         let (voc, children, to_src, off, nl, st, root_pos) = ctx;
         let ind = |d: usize| if st.tabs { "\t".repeat(d) } else { "  ".repeat(d) };
         let o = if d == 0 { to_src(*root_pos) } else { to_src(off[i]) };
@@ -174,8 +173,7 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
     }
     let _ = (&ind, &rot_ch);
     let root_rest = world(v, rest_pos[root]);
-    let ctx: (&Vocab, &[Vec<usize>], &dyn Fn(Vec3) -> Vec3, &[Vec3], &str, &Style, Vec3) =
-        (voc, &children, &to_src, &off, nl, st, root_rest);
+    let ctx: JointCtx = (voc, &children, &to_src, &off, nl, st, root_rest);
     write_joint(root, 0, &mut text, &ctx);
     text.push_str(&format!("MOTION{nl}Frames: {frames}{nl}Frame Time: 0.05{nl}"));
 

@@ -15,7 +15,7 @@ use vocab::*;
 #[test]
 fn every_vocabulary_and_variant_maps_within_1mm() {
     let mut failures = Vec::new();
-    println!("{:<46} {:<28} {:>9} {:>10}  {}", "vocabulary", "variant", "mapped", "max err", "unit / up");
+    println!("{:<46} {:<28} {:>9} {:>10}  unit / up", "vocabulary", "variant", "mapped", "max err");
     for voc in vocabularies() {
         let skel = skeleton_of(&voc);
         for v in variants() {

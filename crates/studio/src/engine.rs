@@ -180,7 +180,7 @@ pub struct Recipe {
 pub use generation::PATH_WALK_TEXT;
 
 /// The inputs of one generation besides the recipe.
-#[derive(Default)]
+#[derive(Clone, Default)]
 pub struct Inputs {
     /// Text token states (L × 384, row-major) and L.
     pub text_tokens: Option<(Vec<f32>, usize)>,

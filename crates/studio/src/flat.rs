@@ -14,7 +14,7 @@ pub fn to_flat(m: &JointMotion) -> Vec<f32> {
 /// Poses from a flat array; its length must be a positive multiple of 66.
 pub fn from_flat(v: &[f32]) -> Result<Vec<Pose>> {
     let per = NUM_JOINTS * 3;
-    if v.is_empty() || v.len() % per != 0 || v.len() / per > MAX_FLAT_FRAMES {
+    if v.is_empty() || !v.len().is_multiple_of(per) || v.len() / per > MAX_FLAT_FRAMES {
         return Err(StudioError::Input {
             what: "motion",
             message: format!("{} values is not 1 to {MAX_FLAT_FRAMES} frames of 22 × 3", v.len()),

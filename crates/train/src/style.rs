@@ -498,11 +498,13 @@ fn validate_options(o: &StyleTrainOptions) -> Result<()> {
             o.crop_min, o.crop_max, o.config.max_frames
         ));
     }
-    if !(o.lr > 0.0 && o.lr < 1.0)
-        || !(o.temperature > 0.0)
-        || !(0.0..1.0).contains(&o.label_smoothing)
-        || o.ce_weight < 0.0
-    {
+    // Written as what holds, so a NaN fails every comparison and is refused.
+    let valid = o.lr > 0.0
+        && o.lr < 1.0
+        && o.temperature > 0.0
+        && (0.0..1.0).contains(&o.label_smoothing)
+        && o.ce_weight >= 0.0;
+    if !valid {
         return bad("lr in (0, 1), temperature > 0, label smoothing in [0, 1), ce_weight ≥ 0".into());
     }
     Ok(())
@@ -610,7 +612,7 @@ pub fn train_style(
         let el = start.elapsed().as_secs_f64();
         writeln!(lfile, "{step},{el:.3},{vc:.6},{ve:.6},{:.3e}", opt.params.lr)
             .map_err(|e| TrainError::io(&lpath, e))?;
-        if opts.eval_every > 0 && (step % opts.eval_every == 0 || step == opts.steps) && !va.items.is_empty() {
+        if opts.eval_every > 0 && (step.is_multiple_of(opts.eval_every) || step == opts.steps) && !va.items.is_empty() {
             let idx: Vec<usize> = va.items.iter().map(|x| x.0).collect();
             let emb = embed_clips(&enc, set, &idx, &mut |_, _| {})?;
             let flat: Vec<f32> = emb.iter().flatten().copied().collect();
@@ -632,7 +634,7 @@ pub fn train_style(
                 b.set_message(msg);
             }
             None => {
-                if step % 25 == 0 {
+                if step.is_multiple_of(25) {
                     eprintln!("step {step}/{} | {msg} | {el:.0} s", opts.steps);
                 }
             }

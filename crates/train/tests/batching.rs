@@ -36,8 +36,8 @@ fn every_task_gets_exactly_its_streams_with_consistent_masks() {
                 let n = tm[i].iter().filter(|&&m| m == 1.0).count();
                 assert!(n % 4 == 0 && n >= 4, "{task}: crop of {n} frames");
                 assert!(tm[i][..n].iter().all(|&m| m == 1.0), "valid frames first");
-                for f in n..t {
-                    assert!(x[i][f].iter().all(|&v| v == 0.0), "{task}: padded frame {f} is zero");
+                for (f, frame) in x[i].iter().enumerate().take(t).skip(n) {
+                    assert!(frame.iter().all(|&v| v == 0.0), "{task}: padded frame {f} is zero");
                 }
             }
             if let Some((h, hm)) = &batch.hint {
@@ -45,7 +45,7 @@ fn every_task_gets_exactly_its_streams_with_consistent_masks() {
                 let hm = v2(hm);
                 let hv = h.to_vec3::<f32>().unwrap();
                 for i in 0..4 {
-                    assert!(hm[i].iter().any(|&m| m == 1.0), "{task}: some hint frame");
+                    assert!(hm[i].contains(&1.0), "{task}: some hint frame");
                     for f in 0..t {
                         if hm[i][f] == 1.0 {
                             assert_eq!(tm[i][f], 1.0, "{task}: hint only on valid frames");
@@ -58,7 +58,7 @@ fn every_task_gets_exactly_its_streams_with_consistent_masks() {
                     for i in 0..4 {
                         let n = tm[i].iter().filter(|&&m| m == 1.0).count();
                         let k = hm[i].iter().filter(|&&m| m == 1.0).count();
-                        assert!(k >= 1 && k <= n.div_ceil(2) - 1, "{task}: {k} keyframes of {n}");
+                        assert!(k >= 1 && k < n.div_ceil(2), "{task}: {k} keyframes of {n}");
                     }
                 }
             }
