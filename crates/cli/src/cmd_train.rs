@@ -101,6 +101,11 @@ pub struct TrainArgs {
     /// statistics must match the run's.
     #[arg(long, conflicts_with = "resume")]
     pub init: Option<PathBuf>,
+    /// A new run's zero-started condition paths (mft-s-cond's `align.hint`, `pool.text`) learn at
+    /// this many times --lr while the rest of the model keeps --lr (recorded in the state, so a
+    /// resumed run keeps it).
+    #[arg(long, conflicts_with = "resume")]
+    pub zero_started_lr_scale: Option<f64>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -277,6 +282,16 @@ pub fn run(a: TrainArgs) -> Result<()> {
     opts.balance = a.balance.unwrap_or(0.0);
     opts.resume_balance = if a.resume { a.balance } else { None };
     opts.init_from = a.init.clone();
+    if let Some(k) = a.zero_started_lr_scale {
+        if !(k.is_finite() && k > 0.0 && k <= 1e3) {
+            bail!("--zero-started-lr-scale {k}: must be in (0, 1000]");
+        }
+        let names = config.zero_started_parameters();
+        if names.is_empty() {
+            bail!("--zero-started-lr-scale: this config has no zero-started condition paths (try mft-s-cond)");
+        }
+        opts.adamw.lr_scale = names.into_iter().map(|n| (n.to_string(), k)).collect();
+    }
     opts.device = device;
     opts.fresh_optimizer = a.fresh_optimizer;
     opts.curriculum =

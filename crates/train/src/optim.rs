@@ -19,17 +19,24 @@ pub struct AdamWParams {
     pub beta2: f64,
     pub eps: f64,
     pub weight_decay: f64,
+    /// Learning-rate multipliers of single variables (checkpoint names; the rest take `lr`):
+    /// zero-started condition paths learn faster than the pretrained body (`train
+    /// --zero-started-lr-scale`).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub lr_scale: BTreeMap<String, f64>,
 }
 
 impl Default for AdamWParams {
     /// The official optimiser: lr 1e-4, torch defaults.
     fn default() -> Self {
-        AdamWParams { lr: 1e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.01 }
+        AdamWParams { lr: 1e-4, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.01, lr_scale: BTreeMap::new() }
     }
 }
 
 struct Slot {
     name: String,
+    /// This variable's multiplier of `lr` (1 unless [`AdamWParams::lr_scale`] names it).
+    lr_scale: f64,
     var: Var,
     m: Var,
     v: Var,
@@ -56,7 +63,14 @@ impl AdamW {
             }
             let m = Var::zeros(var.shape(), var.dtype(), var.device())?;
             let v = Var::zeros(var.shape(), var.dtype(), var.device())?;
-            slots.push(Slot { name: name.clone(), var: var.clone(), m, v });
+            let lr_scale = params.lr_scale.get(name.as_str()).copied().unwrap_or(1.0);
+            slots.push(Slot { name: name.clone(), lr_scale, var: var.clone(), m, v });
+        }
+        if let Some(name) = params.lr_scale.keys().find(|n| !vars.contains_key(n.as_str())) {
+            return Err(TrainError::invalid("optimizer", format!("lr_scale names {name}, which this model has not")));
+        }
+        if let Some((name, k)) = params.lr_scale.iter().find(|(_, k)| !(k.is_finite() && **k > 0.0)) {
+            return Err(TrainError::invalid("optimizer", format!("lr_scale of {name} is {k}, not a positive number")));
         }
         Ok(AdamW { slots, step_t: 0, params })
     }
@@ -84,9 +98,10 @@ impl AdamW {
             let v = ((s.v.as_tensor() * p.beta2)? + (g.sqr()? * (1.0 - p.beta2))?)?;
             let m_hat = (&m * scale_m)?;
             let v_hat = (&v * scale_v)?;
-            let decayed = (s.var.as_tensor() * (1.0 - p.lr * p.weight_decay))?;
+            let lr = p.lr * s.lr_scale;
+            let decayed = (s.var.as_tensor() * (1.0 - lr * p.weight_decay))?;
             let update = (m_hat / (v_hat.sqrt()? + p.eps)?)?;
-            let next = (decayed - (update * p.lr)?)?;
+            let next = (decayed - (update * lr)?)?;
             s.m.set(&m)?;
             s.v.set(&v)?;
             s.var.set(&next)?;
@@ -205,6 +220,39 @@ mod tests {
             w.as_tensor().to_vec1::<f32>().unwrap()
         };
         assert_eq!(run(None), run(Some(4)));
+    }
+
+    #[test]
+    fn lr_scale_speeds_up_the_named_variable_only() {
+        let dev = Device::Cpu;
+        let start = Tensor::new(&[1.0f32, -2.0], &dev).unwrap();
+        let (a, b) = (Var::from_tensor(&start).unwrap(), Var::from_tensor(&start).unwrap());
+        let vars = HashMap::from([("a".to_string(), a.clone()), ("b".to_string(), b.clone())]);
+        let params = AdamWParams {
+            lr: 0.01,
+            weight_decay: 0.0,
+            lr_scale: BTreeMap::from([("b".to_string(), 10.0)]),
+            ..Default::default()
+        };
+        let mut opt = AdamW::new(&vars, params.clone()).unwrap();
+        let l = (a.as_tensor().sqr().unwrap().sum_all().unwrap() + b.as_tensor().sqr().unwrap().sum_all().unwrap())
+            .unwrap();
+        opt.step(&l.backward().unwrap()).unwrap();
+        // Adam's first step moves every coordinate by lr against its gradient's sign.
+        let moved = |v: &Var| -> Vec<f32> {
+            let now = v.as_tensor().to_vec1::<f32>().unwrap();
+            now.iter().zip([1.0f32, -2.0]).map(|(n, s)| (n - s).abs()).collect()
+        };
+        for (da, db) in moved(&a).into_iter().zip(moved(&b)) {
+            assert!((da - 0.01).abs() < 1e-5, "{da}");
+            assert!((db - 0.1).abs() < 1e-4, "{db}");
+        }
+        let mut unknown = params.clone();
+        unknown.lr_scale.insert("c".into(), 2.0);
+        assert!(AdamW::new(&vars, unknown).err().unwrap().to_string().contains("c"));
+        let mut negative = params;
+        negative.lr_scale.insert("a".into(), -1.0);
+        assert!(AdamW::new(&vars, negative).err().unwrap().to_string().contains("positive"));
     }
 
     #[test]
