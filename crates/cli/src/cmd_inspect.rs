@@ -9,6 +9,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use motion::io::bvh::{bvh_to_motion_with, parse_bvh, FirstFrame};
+use motion::io::report::ImportReport;
 
 /// What to do with the file's frame 0.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -43,42 +44,11 @@ pub fn run(a: InspectArgs) -> Result<()> {
         FirstFrameArg::Skip => FirstFrame::Skip,
     };
     let (motion, map) = bvh_to_motion_with(&bvh, first).with_context(|| format!("{}", a.file.display()))?;
-    let report = map.report();
-    let duration = bvh.frames as f64 * bvh.frame_time as f64;
-    let fit = motion::rigid::fit_rigid(&motion);
-    let groups = fit.residual.groups();
-    let spread_mm = motion::rigid::bone_length_spread(&motion).iter().cloned().fold(0.0f32, f32::max) * 1000.0;
+    let report = ImportReport::new(&a.file.display().to_string(), &bvh, &motion, map.report());
     if a.json {
-        let v = serde_json::json!({
-            "file": a.file.display().to_string(),
-            "joints": bvh.joints.len(),
-            "channels_per_frame": bvh.num_channels(),
-            "frames": bvh.frames,
-            "frame_time_s": bvh.frame_time,
-            "fps": bvh.fps(),
-            "duration_s": duration,
-            "output_frames_20fps": motion.len(),
-            "mapping": report,
-            "bone_length_sd_max_mm": spread_mm,
-            "rigid_fit_residual_mm": groups.iter().map(|(g, mean, worst)| serde_json::json!({
-                "group": g, "mean": mean * 1000.0, "worst": worst * 1000.0,
-            })).collect::<Vec<_>>(),
-        });
-        println!("{}", serde_json::to_string_pretty(&v)?);
-        return Ok(());
-    }
-    println!("file: {}", a.file.display());
-    println!("source joints: {} ({} channels per frame)", bvh.joints.len(), bvh.num_channels());
-    println!("frame time: {} s ({:.3} fps)", bvh.frame_time, bvh.fps());
-    println!("frames: {}", bvh.frames);
-    println!("duration: {duration:.3} s");
-    println!("output: {} frames at {} fps ({:.3} s)", motion.len(), motion.fps, motion.duration_s());
-    println!();
-    print!("{report}");
-    println!("bone lengths: largest standard deviation over frames {spread_mm:.2} mm");
-    println!("rigid fit residual (what an exported BVH holds against these positions):");
-    for (g, mean, worst) in groups {
-        println!("  {g:<22} mean {:>7.2} mm, worst {:>7.2} mm", mean * 1000.0, worst * 1000.0);
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
     }
     Ok(())
 }

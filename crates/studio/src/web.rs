@@ -347,22 +347,6 @@ pub fn share_decode(fragment: &str) -> Result<SharedMotion, JsError> {
     Ok(SharedMotion { motion: to_flat(&s.motion), recipe: s.recipe })
 }
 
-/// What the importer made of a BVH file: the same facts `motionlab inspect FILE` prints.
-#[derive(serde::Serialize)]
-struct BvhReport {
-    file: String,
-    joints: usize,
-    channels_per_frame: usize,
-    frames: usize,
-    frame_time_s: f32,
-    fps: f32,
-    duration_s: f64,
-    output_frames_20fps: usize,
-    mapping: motion::retarget::MappingReport,
-    /// The report as `motionlab inspect` prints it.
-    text: String,
-}
-
 /// An imported BVH: the motion (flat, 20 fps) and its mapping report.
 #[wasm_bindgen]
 pub struct ImportedBvh {
@@ -388,34 +372,12 @@ impl ImportedBvh {
 /// humanoid fails with the motion core's error naming what could not be found.
 #[wasm_bindgen]
 pub fn import_bvh_report(text: &str, file_name: &str) -> Result<ImportedBvh, JsError> {
-    use std::fmt::Write;
     let bvh = motion::io::bvh::parse_bvh(text).map_err(js)?;
     let (m, map) = motion::io::bvh::bvh_to_motion(&bvh).map_err(js)?;
-    let mapping = map.report();
-    let duration = bvh.frames as f64 * bvh.frame_time as f64;
-    let file: String = file_name.chars().take(200).collect();
-    let mut t = String::new();
-    let _ = writeln!(t, "file: {file}");
-    let _ = writeln!(t, "source joints: {} ({} channels per frame)", bvh.joints.len(), bvh.num_channels());
-    let _ = writeln!(t, "frame time: {} s ({:.3} fps)", bvh.frame_time, bvh.fps());
-    let _ = writeln!(t, "frames: {}", bvh.frames);
-    let _ = writeln!(t, "duration: {duration:.3} s");
-    let _ = writeln!(t, "output: {} frames at {} fps ({:.3} s)", m.len(), m.fps, m.duration_s());
-    let _ = writeln!(t);
-    let _ = write!(t, "{mapping}");
-    let report = BvhReport {
-        file,
-        joints: bvh.joints.len(),
-        channels_per_frame: bvh.num_channels(),
-        frames: bvh.frames,
-        frame_time_s: bvh.frame_time,
-        fps: bvh.fps(),
-        duration_s: duration,
-        output_frames_20fps: m.len(),
-        mapping,
-        text: t,
-    };
-    let report =
-        serde::Serialize::serialize(&report, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
+    let report = motion::io::report::ImportReport::new(file_name, &bvh, &m, map.report());
+    // The page reads the fields and shows `text`, the table `motionlab inspect` prints.
+    let mut value = serde_json::to_value(&report).map_err(js)?;
+    value["text"] = serde_json::Value::String(report.to_string());
+    let report = serde::Serialize::serialize(&value, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
     Ok(ImportedBvh { motion: to_flat(&m), report })
 }
