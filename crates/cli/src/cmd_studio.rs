@@ -152,20 +152,39 @@ pub fn build_wasm(root: &Path) -> Result<()> {
     )?;
     let target = std::env::var_os("CARGO_TARGET_DIR").map(PathBuf::from).unwrap_or_else(|| root.join("target"));
     let wasm = target.join("wasm32-unknown-unknown/release/studio.wasm");
+    // web/pkg/ is rebuilt only when cargo's module changed: the stamp holds the sha256 of the module
+    // web/pkg/ was made from (and whether wasm-opt ran), so a later start skips wasm-bindgen and
+    // the minutes of wasm-opt.
+    let out = root.join("web/pkg/studio_bg.wasm");
+    let stamp = root.join("web/pkg/.built-from");
+    let input =
+        studio::engine::sha256_hex(&std::fs::read(&wasm).with_context(|| format!("reading {}", wasm.display()))?);
+    let opt_off = std::env::var("MOTIONLAB_WASM_OPT").is_ok_and(|v| v == "off");
+    let want = format!("{input} {}\n", if opt_off { "unoptimised" } else { "wasm-opt" });
+    if out.is_file() && std::fs::read_to_string(&stamp).is_ok_and(|s| s == want) {
+        eprintln!("web/pkg/ is up to date with the studio module ({:.0} s)", t0.elapsed().as_secs_f64());
+        return Ok(());
+    }
+    let _ = std::fs::remove_file(&stamp);
     run(
         Command::new("wasm-bindgen").args(["--target", "web", "--out-dir"]).arg(root.join("web/pkg")).arg(&wasm),
         "wasm-bindgen",
     )?;
-    let out = root.join("web/pkg/studio_bg.wasm");
     let size = std::fs::metadata(&out).map(|m| m.len()).unwrap_or(0);
     eprintln!("web/pkg/studio_bg.wasm: {size} bytes ({:.0} s)", t0.elapsed().as_secs_f64());
-    optimise_wasm(root, &out)
+    if opt_off {
+        eprintln!("skipping wasm-opt (MOTIONLAB_WASM_OPT=off): the module is served as wasm-bindgen wrote it");
+    } else if !optimise_wasm(root, &out)? {
+        // No wasm-opt here: no stamp, so a start after installing one optimises.
+        return Ok(());
+    }
+    std::fs::write(&stamp, want).with_context(|| format!("writing {}", stamp.display()))
 }
 
 /// The oldest binaryen whose output of wasm-bindgen 0.2.130 modules loads (108 breaks them).
 const WASM_OPT_MIN_VERSION: u32 = 116;
 
-/// A usable `wasm-opt`: $MOTIONLAB_WASM_OPT, npm's binaryen under tests/browser or the root, then PATH.
+/// A usable `wasm-opt`: $MOTIONLAB_WASM_OPT (a path; `off` skips the step), npm's binaryen under tests/browser or the root, then PATH.
 fn find_wasm_opt(root: &Path) -> std::result::Result<(PathBuf, u32), String> {
     let mut candidates: Vec<PathBuf> = std::env::var_os("MOTIONLAB_WASM_OPT").map(PathBuf::from).into_iter().collect();
     candidates.push(root.join("tests/browser/node_modules/.bin/wasm-opt"));
@@ -188,13 +207,13 @@ fn find_wasm_opt(root: &Path) -> std::result::Result<(PathBuf, u32), String> {
 
 /// Shrinks the wasm with binaryen's `wasm-opt -Oz` when a recent one is installed
 /// (`npm install` in tests/browser brings binaryen 132); otherwise says how to get one and
-/// leaves the module as wasm-bindgen wrote it.
-fn optimise_wasm(root: &Path, wasm: &Path) -> Result<()> {
+/// leaves the module as wasm-bindgen wrote it. Returns whether it ran.
+fn optimise_wasm(root: &Path, wasm: &Path) -> Result<bool> {
     let (tool, version) = match find_wasm_opt(root) {
         Ok(t) => t,
         Err(why) => {
             eprintln!("skipping wasm-opt ({why}); for a smaller download: (cd tests/browser && npm ci), or set MOTIONLAB_WASM_OPT");
-            return Ok(());
+            return Ok(false);
         }
     };
     let before = std::fs::metadata(wasm).map(|m| m.len()).unwrap_or(0);
@@ -220,7 +239,7 @@ fn optimise_wasm(root: &Path, wasm: &Path) -> Result<()> {
     std::fs::rename(&tmp, wasm).with_context(|| format!("replacing {}", wasm.display()))?;
     let after = std::fs::metadata(wasm).map(|m| m.len()).unwrap_or(0);
     eprintln!("web/pkg/studio_bg.wasm: {before} -> {after} bytes after wasm-opt ({:.0} s)", t0.elapsed().as_secs_f64());
-    Ok(())
+    Ok(true)
 }
 
 pub fn studio(a: StudioArgs) -> Result<()> {
