@@ -40,6 +40,12 @@
 //!
 //! This module knows nothing of file formats: the BVH and ASF/AMC readers build a
 //! [`SourceSkeleton`] and global positions and call [`map_skeleton`].
+//!
+//! Where the steps live: this file has the public types and the entry points (step 6 in
+//! [`map_skeleton_frames`]); `names` classifies names (step 1); `tree` is the hierarchy with the
+//! ignored joints contracted out; `find` finds the pelvis, legs, arms and head (steps 2, 3 and 5,
+//! and a foot's toe joint); `assemble` decides the up axis, sides, spine, collars, toes (step 7)
+//! and unit (step 4) and builds the [`RigMap`] with its report; `tests` tests the names.
 
 use std::fmt;
 

@@ -5,6 +5,8 @@ use super::SourceSkeleton;
 use crate::error::{MotionError, Result};
 use crate::quat::{norm, sub, Vec3};
 
+/// The source skeleton with its names classified and its ignored joints contracted out, and
+/// the positions of the frame that decides the geometry.
 pub(super) struct Tree<'a> {
     pub(super) n: usize,
     pub(super) info: Vec<NameInfo>,
