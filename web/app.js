@@ -2,11 +2,12 @@
 // sampling, BVH/JSON, mapping reports and share links are in the wasm module (crates/studio);
 // a Canvas-2D drawing remains for browsers where neither WebGPU nor WebGL2 starts. Nothing read
 // from a link or a file is inserted as HTML (textContent only).
-import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
+import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_json, share_encode, share_decode, page_tables } from './pkg/studio.js';
 
 const $ = (id) => document.getElementById(id);
-const J = 22, FPS = 20;
-const CHAIN = [[0, 2, 5, 8, 11], [0, 1, 4, 7, 10], [0, 3, 6, 9, 12, 15], [9, 14, 17, 19, 21], [9, 13, 16, 18, 20]];
+// The skeleton, the tasks, the path joints and the camera come from the wasm module (`engine::PageTables`),
+// read once `init()` has run; the defaults below only serve the page before that (or when it fails).
+let J = 22, FPS = 20, CHAIN = [];
 const state = { ready: false, frame: 0, frames: 0, playing: true, lastGenMs: null, generations: 0, drawn: 0, error: null, firstMotionMs: null,
   viewport: null, viewportWhy: '', rendered: 0, cacheHits: 0, cacheStored: 0, report: null, importError: null,
   styleLabels: [], styleWhy: '', styleClip: '' };
@@ -18,13 +19,24 @@ let current = null;      // Float32Array frames*66
 let source = null;       // translucent source motion
 let path = [];           // sketched path of the chosen joint [[x, z], ...]
 // Tasks that work on the current motion (it is their source, or their keyframes' poses).
-const SOURCE_TASKS = ['text-edit', 'inbetween', 'masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
+let SOURCE_TASKS = [];
 // Edits that keep the current motion's length (one frame less: its feature frames).
-const KEEP_LENGTH = ['masked', 'trajectory-edit', 'text-trajectory-edit', 'style-transfer'];
-const STYLE_TASKS = ['style', 'style-transfer'];
-const PATH_EDIT_TASKS = ['trajectory-edit', 'text-trajectory-edit'];
+let KEEP_LENGTH = [];
+let STYLE_TASKS = [];
+let PATH_EDIT_TASKS = [];
 // Joints a path may control (names of the 22-joint skeleton) and their indices.
-const PATH_JOINTS = { pelvis: 0, head: 15, left_wrist: 20, right_wrist: 21, left_foot: 10, right_foot: 11 };
+let PATH_JOINTS = { pelvis: 0 };
+let FOV_Y = 0.9, CAM_HEIGHT = 0.9;
+function readTables() {
+  const t = JSON.parse(page_tables());
+  const names = (f) => t.tasks.filter(f).map((k) => k.name);
+  J = t.joints; FPS = t.fps; CHAIN = t.chains; PATH_JOINTS = t.path_joints; FOV_Y = t.fov_y; CAM_HEIGHT = t.camera.target[1];
+  SOURCE_TASKS = names((k) => k.needs_current);
+  KEEP_LENGTH = names((k) => k.keeps_length);
+  STYLE_TASKS = names((k) => k.style);
+  PATH_EDIT_TASKS = names((k) => k.path_edit);
+  Object.assign(cam, { yaw: t.camera.yaw, pitch: t.camera.pitch, dist: t.camera.dist, target: t.camera.target.slice() });
+}
 // The keyframe library (web/library/index.json) and the clips loaded from it (name -> poses).
 const library = { clips: [], loaded: new Map(), why: '' };
 const history = [];      // {motion, recipe, label}
@@ -485,7 +497,8 @@ function download(name, text) {
 
 // ---------- viewport ----------
 // The camera is the page's (orbit with the mouse, zoom with the wheel, follows the pelvis); the
-// 3D viewport and the 2D fallback project with the same eye and vertical field of view (0.9 rad).
+// 3D viewport and the 2D fallback project with the same eye and vertical field of view (FOV_Y, from
+// the module's tables like the camera's defaults).
 const cam = { yaw: 0.6, pitch: 0.35, dist: 5, target: [0, 0.9, 0] };
 let canvas = $('viewport');
 let ctx = null;                 // Canvas 2D context (fallback only)
@@ -558,7 +571,7 @@ function project(p, B) {
   if (z < 0.05) return null;
   const x = d[0] * B.r[0] + d[1] * B.r[1] + d[2] * B.r[2];
   const y = d[0] * B.u[0] + d[1] * B.u[1] + d[2] * B.u[2];
-  const fpx = canvas.height / (2 * Math.tan(0.45));
+  const fpx = canvas.height / (2 * Math.tan(FOV_Y / 2));
   return [canvas.width / 2 + fpx * x / z, canvas.height / 2 - fpx * y / z, z, fpx];
 }
 function joint(m, f, j) { const o = (f * J + j) * 3; return [m[o], m[o + 1], m[o + 2]]; }
@@ -605,7 +618,7 @@ function drawGpu() {
 }
 
 function draw() {
-  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], 0.9, p[2]]; }
+  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], CAM_HEIGHT, p[2]]; }
   $('framecounter').textContent = `${state.frames ? state.frame + 1 : 0} / ${state.frames}`;
   if (view.gpu) { drawGpu(); return; }
   if (recovering) return;
@@ -657,7 +670,7 @@ function tick(now) {
 function floorPoint(ev) {
   const rect = canvas.getBoundingClientRect();
   const sx = (ev.clientX - rect.left) * canvas.width / rect.width, sy = (ev.clientY - rect.top) * canvas.height / rect.height;
-  const B = basis(); const fpx = canvas.height / (2 * Math.tan(0.45));
+  const B = basis(); const fpx = canvas.height / (2 * Math.tan(FOV_Y / 2));
   const x = (sx - canvas.width / 2) / fpx, y = -(sy - canvas.height / 2) / fpx;
   const d = [B.f[0] + x * B.r[0] + y * B.u[0], B.f[1] + x * B.r[1] + y * B.u[1], B.f[2] + x * B.r[2] + y * B.u[2]];
   if (d[1] >= -1e-6) return null;
@@ -729,6 +742,8 @@ async function main() {
   $('play').textContent = 'Pause';
   try {
     await init();
+    readTables();
+    updateTaskControls();
   } catch (e) {
     state.error = String(e.message || e);
     showMessage(`Could not start: ${state.error}`);

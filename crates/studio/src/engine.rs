@@ -179,6 +179,82 @@ pub struct Recipe {
 /// The caption whose motion walks a pelvis path drawn without a text.
 pub use generation::PATH_WALK_TEXT;
 
+/// Whether an edit keeps the current motion's timing, so it generates the current motion's length.
+pub fn keeps_source_length(task: Task) -> bool {
+    matches!(task, Task::MaskedReconstruction | Task::TrajectoryEdit | Task::TextTrajectoryEdit | Task::StyleTransfer)
+}
+
+/// What the page needs to know of one task to show its controls.
+#[derive(Clone, Debug, Serialize)]
+pub struct TaskTable {
+    /// The task's CLI name, the recipe's `task`.
+    pub name: &'static str,
+    /// It works on the current motion: it edits it, regenerates part of it, or (in-betweening)
+    /// pins its poses unless a library clip gives them.
+    pub needs_current: bool,
+    /// It generates the current motion's length ([`keeps_source_length`]).
+    pub keeps_length: bool,
+    pub text: bool,
+    pub style: bool,
+    /// It takes a drawn path (of [`PATH_JOINTS`]).
+    pub path: bool,
+    /// The path is the current motion's, bent or redrawn.
+    pub path_edit: bool,
+    /// It pins poses on frames (in-betweening).
+    pub keyframes: bool,
+}
+
+/// The tables the page's JavaScript reads from the wasm module instead of keeping copies: the
+/// skeleton (joint count, names, the limb chains it draws), the frame rate, the tasks, the path
+/// joints and the viewport camera's defaults.
+#[derive(Clone, Debug, Serialize)]
+pub struct PageTables {
+    pub joints: usize,
+    pub joint_names: Vec<&'static str>,
+    pub fps: f32,
+    /// Joint index chains drawn as limbs (`viewport::scene::CHAINS`).
+    pub chains: Vec<Vec<usize>>,
+    pub tasks: Vec<TaskTable>,
+    /// Path joint name → joint index.
+    pub path_joints: std::collections::BTreeMap<&'static str, usize>,
+    /// The orbit camera's defaults (`viewport::scene::Camera::default`) and its vertical field of view.
+    pub camera: crate::viewport::scene::Camera,
+    pub fov_y: f32,
+}
+
+/// The page's tables (see [`PageTables`]).
+pub fn page_tables() -> PageTables {
+    use crate::viewport::scene::{Camera, CHAINS, FOV_Y};
+    let tasks = Task::ALL
+        .into_iter()
+        .filter(|&t| t != Task::Reconstruction)
+        .map(|t| {
+            let st = t.streams();
+            let keyframes = matches!(t, Task::Inbetween | Task::TextInbetween);
+            TaskTable {
+                name: t.cli_name(),
+                needs_current: st.source || keyframes,
+                keeps_length: keeps_source_length(t),
+                text: st.text,
+                style: st.style,
+                path: st.hint && !keyframes,
+                path_edit: matches!(t, Task::TrajectoryEdit | Task::TextTrajectoryEdit),
+                keyframes,
+            }
+        })
+        .collect();
+    PageTables {
+        joints: motion::NUM_JOINTS,
+        joint_names: motion::skeleton::JOINT_NAMES.to_vec(),
+        fps: motion::FPS,
+        chains: CHAINS.iter().map(|c| c.to_vec()).collect(),
+        tasks,
+        path_joints: PATH_JOINTS.iter().map(|&n| (n, path_joint_index(n).expect("offered joints resolve"))).collect(),
+        camera: Camera::default(),
+        fov_y: FOV_Y,
+    }
+}
+
 /// The inputs of one generation besides the recipe.
 #[derive(Clone, Default)]
 pub struct Inputs {
@@ -262,10 +338,7 @@ impl Recipe {
                 req.source_range = Some(self.range.ok_or_else(|| bad("range", "regenerating needs a frame range"))?);
             }
             // Edits that keep the current motion's timing generate its length.
-            if matches!(
-                task,
-                Task::MaskedReconstruction | Task::TrajectoryEdit | Task::TextTrajectoryEdit | Task::StyleTransfer
-            ) {
+            if keeps_source_length(task) {
                 frames = rows.len();
             }
             req.source = Some(rows);
@@ -463,5 +536,32 @@ impl StyleLibrary {
                 format!("the style clip {:?} is not loaded (a link cannot carry it): drop it again", recipe.style_clip),
             )),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn page_tables_describe_the_tasks_the_skeleton_and_the_camera() {
+        let t = page_tables();
+        assert_eq!((t.joints, t.joint_names.len(), t.fps), (22, 22, 20.0));
+        let mut drawn: Vec<usize> = t.chains.iter().flatten().copied().collect();
+        drawn.sort();
+        drawn.dedup();
+        assert_eq!(drawn, (0..22).collect::<Vec<_>>(), "the chains draw every joint");
+        assert_eq!(t.path_joints["pelvis"], 0);
+        assert_eq!(t.path_joints["right_wrist"], 21);
+        let task = |n: &str| t.tasks.iter().find(|k| k.name == n).unwrap_or_else(|| panic!("{n}"));
+        assert!(t.tasks.iter().all(|k| k.name != "reconstruction"), "not offered by the studio");
+        assert!(task("inbetween").needs_current && task("inbetween").keyframes && !task("inbetween").path);
+        assert!(task("masked").needs_current && task("masked").keeps_length);
+        assert!(task("trajectory").path && !task("trajectory").needs_current && !task("trajectory").path_edit);
+        assert!(task("text-trajectory-edit").path_edit && task("text-trajectory-edit").text);
+        assert!(task("style").style && !task("style").needs_current);
+        assert!(task("style-transfer").style && task("style-transfer").keeps_length);
+        let json = serde_json::to_value(&t).unwrap();
+        assert_eq!(json["camera"]["dist"], 5.0);
     }
 }

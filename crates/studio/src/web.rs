@@ -340,6 +340,13 @@ impl SharedMotion {
     }
 }
 
+/// The tables the page reads instead of keeping copies (`engine::PageTables` as JSON): joints,
+/// limb chains, frame rate, tasks, path joints, camera defaults.
+#[wasm_bindgen]
+pub fn page_tables() -> String {
+    serde_json::to_string(&engine::page_tables()).expect("the tables serialise")
+}
+
 /// URL fragment → motion and recipe, or an error saying what is wrong with the link.
 #[wasm_bindgen]
 pub fn share_decode(fragment: &str) -> Result<SharedMotion, JsError> {

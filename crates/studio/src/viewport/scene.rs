@@ -69,7 +69,7 @@ pub struct Globals {
 
 /// The orbit camera: it looks at `target` from `dist` metres, `yaw` around +Y (0 looks along
 /// −Z), `pitch` above the floor.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Camera {
     pub yaw: f32,
     pub pitch: f32,
