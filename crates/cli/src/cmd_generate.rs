@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use data::task::Task;
-use generation::{parse_guidance, parse_hint_json, parse_keyframes, Model, PathMode, Request, MAX_FRAMES};
+use generation::{parse_guidance, parse_hint_json, parse_keyframes, parse_range, Model, PathMode, Request, MAX_FRAMES};
 use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
@@ -50,6 +50,10 @@ pub struct GenerateArgs {
     /// Keyframes for in-betweening: comma-separated 0-based frames, e.g. 0,40,80,119.
     #[arg(long)]
     pub keyframes: Option<String>,
+    /// Masked reconstruction (`--task masked`): the source frames START-END (20 fps, END
+    /// exclusive) to regenerate; the rest of the source stays as it is.
+    #[arg(long)]
+    pub range: Option<String>,
     /// Motion whose style to use (style, style-transfer).
     #[arg(long)]
     pub style: Option<PathBuf>,
@@ -166,6 +170,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
         source: source_rows,
         hint_points,
         keyframes,
+        source_range: a.range.as_deref().map(parse_range).transpose()?,
         style,
         frames,
         steps: a.steps,

@@ -22,6 +22,6 @@ pub use frame::TrackFrame;
 pub use generation::Finished;
 pub use generation::Generation;
 pub use request::{
-    parse_guidance, parse_hint_json, parse_keyframes, HintPoint, PathMode, Placement, Request, MAX_FRAMES, MIN_FRAMES,
-    PATH_WALK_TEXT,
+    parse_guidance, parse_hint_json, parse_keyframes, parse_range, HintPoint, PathMode, Placement, Request, MAX_FRAMES,
+    MIN_FRAMES, PATH_WALK_TEXT,
 };

@@ -268,6 +268,18 @@ pub fn parse_keyframes(s: &str) -> Result<Vec<usize>> {
     Ok(out)
 }
 
+/// Parses `--range START-END`: the source frames `[START, END)` to regenerate (masked
+/// reconstruction), END > START. Whether they lie inside the source is checked with the request.
+pub fn parse_range(s: &str) -> Result<(usize, usize)> {
+    let bad = || GenerationError::input("range", format!("{s:?}: expected START-END, e.g. 20-60 (frames at 20 fps)"));
+    let (a, b) = s.split_once('-').ok_or_else(bad)?;
+    let (a, b) = (a.trim().parse::<usize>().map_err(|_| bad())?, b.trim().parse::<usize>().map_err(|_| bad())?);
+    if b <= a {
+        return Err(GenerationError::input("range", format!("{s:?}: the end must come after the start")));
+    }
+    Ok((a, b))
+}
+
 /// Parses `--guidance S[,S]`.
 pub fn parse_guidance(s: &str) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
@@ -280,4 +292,19 @@ pub fn parse_guidance(s: &str) -> Result<Vec<f64>> {
         return Err(GenerationError::input("guidance", format!("{s:?}: give one or two finite scales")));
     }
     Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_parse_and_refuse_what_is_not_one() {
+        assert_eq!(parse_range("20-60").unwrap(), (20, 60));
+        assert_eq!(parse_range(" 0 - 5 ").unwrap(), (0, 5));
+        for bad in ["", "20", "60-20", "5-5", "a-9", "-3", "3-"] {
+            let e = parse_range(bad).unwrap_err().to_string();
+            assert!(e.contains("range"), "{bad:?}: {e}");
+        }
+    }
 }

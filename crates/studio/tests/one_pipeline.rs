@@ -2,7 +2,9 @@
 //! (`generation::Model::load` of a web model directory, a `generation::Request` built as
 //! `motionlab generate` builds it) and the studio engine (the page's bytes, a [`Recipe`]), within
 //! 1e-4 m, for text with CFG, a floor path with hint projection, in-betweening with hint
-//! projection and a text edit with 3-pass CFG, on a random mft-tiny. No shared data or text
+//! projection, a text edit with 3-pass CFG, and every other task the page offers (unconditional,
+//! a regenerated range, text + keyframes, text + a warped path, a path edit, style, style transfer),
+//! on a random mft-tiny. No shared data or text
 //! encoder needed: statistics, instructions and token states are synthetic.
 //!
 //! With `MOTIONLAB_PIPELINE_JOINTS=FILE` the joints of every case are also written to FILE as
@@ -199,6 +201,139 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     assert!(d < 1e-4, "text-edit: {d} m");
     all.push(("cli:text-edit", a));
     all.push(("studio:text-edit", b));
+
+    // The other tasks, each as `motionlab generate` builds its request and as the page's recipe.
+    let style: Vec<f32> = {
+        let v: Vec<f32> = (0..cli.config.style_dim).map(|i| ((i * 5) % 11) as f32 - 5.0).collect();
+        let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        v.into_iter().map(|x| x / n).collect()
+    };
+    let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
+    let source_inputs = Inputs { source: Some(walked.clone()), ..Default::default() };
+    let floor_points = |heights: &dyn Fn(usize) -> f32| -> Vec<HintPoint> {
+        path.iter().map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, heights(f), z] }).collect()
+    };
+    let mean_height = cli.joint_stats.mean[0][1];
+    let cases: Vec<(&str, Task, Request, Recipe, Inputs)> = vec![
+        (
+            "unconditional",
+            Task::Unconditional,
+            Request { seed: 9, ..base.clone() },
+            Recipe { task: "unconditional".into(), frames: 60, steps: 4, seed: 9, ..Default::default() },
+            Inputs::default(),
+        ),
+        (
+            "masked (frames 10-30 regenerated)",
+            Task::MaskedReconstruction,
+            Request {
+                source: Some(rows.clone()),
+                source_range: Some((10, 30)),
+                frames: rows.len(),
+                seed: 10,
+                ..base.clone()
+            },
+            Recipe {
+                task: "masked".into(),
+                range: Some((10, 30)),
+                frames: 60,
+                steps: 4,
+                seed: 10,
+                ..Default::default()
+            },
+            Inputs { source: Some(walked.clone()), ..Default::default() },
+        ),
+        (
+            "text-inbetween",
+            Task::TextInbetween,
+            Request {
+                text_tokens: Some(tokens()),
+                keyframes: Some(vec![0, 30]),
+                keyframe_poses: Some(walked.clone()),
+                source: Some(rows.clone()),
+                seed: 11,
+                ..base.clone()
+            },
+            Recipe {
+                task: "text-inbetween".into(),
+                keyframes: vec![0, 30],
+                frames: 60,
+                steps: 4,
+                seed: 11,
+                ..Default::default()
+            },
+            Inputs { text_tokens: Some(tokens()), ..source_inputs.clone() },
+        ),
+        (
+            "text-trajectory (path walked by warping)",
+            Task::TextTrajectory,
+            Request {
+                text_tokens: Some(tokens()),
+                hint_points: Some(floor_points(&|_| mean_height)),
+                floor_hint: true,
+                path_mode: generation::PathMode::Auto,
+                seed: 12,
+                ..base.clone()
+            },
+            Recipe {
+                task: "text-trajectory".into(),
+                path: path.clone(),
+                frames: 60,
+                steps: 4,
+                seed: 12,
+                ..Default::default()
+            },
+            Inputs { text_tokens: Some(tokens()), ..Default::default() },
+        ),
+        (
+            "trajectory-edit",
+            Task::TrajectoryEdit,
+            Request {
+                source: Some(rows.clone()),
+                hint_points: Some(floor_points(&|f| walked[f][0][1])),
+                floor_hint: true,
+                frames: rows.len(),
+                seed: 13,
+                ..base.clone()
+            },
+            Recipe {
+                task: "trajectory-edit".into(),
+                path: path.clone(),
+                frames: 60,
+                steps: 4,
+                seed: 13,
+                ..Default::default()
+            },
+            source_inputs.clone(),
+        ),
+        (
+            "style",
+            Task::Style,
+            Request { style: Some(style.clone()), seed: 14, ..base.clone() },
+            Recipe { task: "style".into(), frames: 60, steps: 4, seed: 14, ..Default::default() },
+            Inputs { style: Some(style.clone()), ..Default::default() },
+        ),
+        (
+            "style-transfer",
+            Task::StyleTransfer,
+            Request {
+                source: Some(rows.clone()),
+                style: Some(style.clone()),
+                frames: rows.len(),
+                seed: 15,
+                ..base.clone()
+            },
+            Recipe { task: "style-transfer".into(), frames: 60, steps: 4, seed: 15, ..Default::default() },
+            Inputs { style: Some(style.clone()), ..source_inputs.clone() },
+        ),
+    ];
+    for (name, task, req, recipe, inputs) in cases {
+        let a = run_cli(task, &req);
+        let b = studio(&recipe, &inputs);
+        let d = max_dist(&a, &b);
+        eprintln!("{name}: CLI path vs studio engine, max joint distance {d:.2e} m");
+        assert!(d < 1e-4, "{name}: {d} m");
+        all.push((task.cli_name(), a));
+    }
 
     for (name, poses) in &all {
         assert!(poses.iter().flatten().flatten().all(|v| v.is_finite()), "{name}: finite");
