@@ -46,9 +46,9 @@ impl GpuMft {
         // Streams in Stream::ALL order: (kind, tokens, offset in the joint sequence).
         let mut layout = vec![(Stream::Target, p.ntok, 0usize)];
         let mut off = p.ntok;
-        for (kind, n, ..) in &p.streams {
-            layout.push((*kind, *n, off));
-            off += n;
+        for s in &p.streams {
+            layout.push((s.kind, s.tokens, off));
+            off += s.tokens;
         }
         let t_total = off;
         // Token validity of the joint sequence (nb, t_total).
@@ -58,9 +58,9 @@ impl GpuMft {
                 let any = (0..fpt).any(|f| p.frame_mask[(b * p.ntok + tk) * fpt + f] != 0.0);
                 valid[b * t_total + tk] = any as u8 as f32;
             }
-            for (si, (_, n, _, _, v)) in p.streams.iter().enumerate() {
-                let o = layout[si + 1].2;
-                valid[b * t_total + o..b * t_total + o + n].copy_from_slice(&v[b * n..(b + 1) * n]);
+            for (si, s) in p.streams.iter().enumerate() {
+                let (o, n) = (layout[si + 1].2, s.tokens);
+                valid[b * t_total + o..b * t_total + o + n].copy_from_slice(&s.valid[b * n..(b + 1) * n]);
             }
         }
         let valid = g.upload(&valid, "valid")?;
@@ -115,7 +115,7 @@ impl GpuMft {
             let src = if si == 0 {
                 &x_in
             } else {
-                inputs.push(g.upload(&p.streams[si - 1].3, "stream input")?);
+                inputs.push(g.upload(&p.streams[si - 1].values, "stream input")?);
                 inputs.last().unwrap()
             };
             ds.push(g.matmul(&lin_args(&self.embed[kind as usize], src, &x, nb * n))?);

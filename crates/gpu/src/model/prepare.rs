@@ -21,8 +21,8 @@ pub(super) struct Prepared {
     pub(super) target_raw: Vec<f32>,
     /// (nb, ntok·fpt): 1 for valid target frames.
     pub(super) frame_mask: Vec<f32>,
-    /// Per stream in `Stream::ALL` order: kind, tokens per row, input width, data, token validity.
-    pub(super) streams: Vec<(Stream, usize, usize, Vec<f32>, Vec<f32>)>,
+    /// The condition streams present, in `Stream::ALL` order.
+    pub(super) streams: Vec<StreamInput>,
     pub(super) instruction: Vec<f32>,
     /// Masked mean of the text tokens per batch row (nb, text_dim), when the model pools text
     /// and the text stream is present (zero rows where a pass drops the text).
@@ -31,94 +31,20 @@ pub(super) struct Prepared {
     pub(super) sigma: Vec<f32>,
 }
 
-impl GpuMft {
-    /// Converts a forward input to the GPU layout, with the same checks as the candle model.
-    pub(super) fn prepare_input(&self, inp: &MftInput) -> Result<Prepared> {
-        let cfg = &self.cfg;
-        let (nb, t, c) = inp.target.dims3().map_err(from_candle)?;
-        if c != cfg.feature_dim || nb == 0 || t == 0 {
-            return Err(GpuError::Shape {
-                op: "forward",
-                message: format!("target {:?}, expected (B ≥ 1, T ≥ 1, {})", inp.target.dims(), cfg.feature_dim),
-            });
-        }
-        let dims = |what: &str, t: &Tensor, want: &[usize]| -> Result<()> {
-            if t.dims() != want {
-                return Err(GpuError::Shape {
-                    op: "forward",
-                    message: format!("{what} is {:?}, expected {want:?}", t.dims()),
-                });
-            }
-            Ok(())
-        };
-        dims("target_mask", &inp.target_mask, &[nb, t])?;
-        dims("sigma", &inp.sigma, &[nb])?;
-        dims("instruction", &inp.instruction, &[nb, cfg.instruction_dim])?;
-        let target = tensor_vec(&inp.target)?;
-        let tmask = mask_vec(&inp.target_mask)?;
-        let mut streams = Vec::new();
-        let mut pooled_text = None;
-        if let Some((s, m)) = &inp.source {
-            let ts = s.dim(1).map_err(from_candle)?;
-            dims("source", s, &[nb, ts, cfg.feature_dim])?;
-            dims("source mask", m, &[nb, ts])?;
-            streams.push(self.grouped(Stream::Source, nb, ts, cfg.feature_dim, &tensor_vec(s)?, &mask_vec(m)?));
-        }
-        if let Some((s, m)) = &inp.text {
-            let l = s.dim(1).map_err(from_candle)?;
-            dims("text", s, &[nb, l, cfg.text_dim])?;
-            dims("text mask", m, &[nb, l])?;
-            if l == 0 || l > cfg.max_text_tokens {
-                return Err(GpuError::Shape {
-                    op: "forward",
-                    message: format!("{l} text tokens; 1 to {} allowed", cfg.max_text_tokens),
-                });
-            }
-            let text = plain(Stream::Text, l, cfg.text_dim, &tensor_vec(s)?, &mask_vec(m)?);
-            if cfg.pooled_text {
-                pooled_text = Some(masked_mean(&text.3, &text.4, nb, l, cfg.text_dim));
-            }
-            streams.push(text);
-        }
-        if let Some((s, m)) = &inp.hint {
-            dims("hint", s, &[nb, t, cfg.hint_dim])?;
-            dims("hint mask", m, &[nb, t])?;
-            streams.push(self.grouped(Stream::Hint, nb, t, cfg.hint_dim, &tensor_vec(s)?, &mask_vec(m)?));
-        }
-        if let Some((s, m)) = &inp.style {
-            dims("style", s, &[nb, cfg.style_dim])?;
-            dims("style mask", m, &[nb])?;
-            streams.push(plain(Stream::Style, 1, cfg.style_dim, &tensor_vec(s)?, &mask_vec(m)?));
-        }
-        let (_, _, _, tx, _) = self.grouped(Stream::Target, nb, t, c, &target, &tmask);
-        let ntok = t.div_ceil(cfg.frames_per_token);
-        let target_raw = pad_frames(&target, nb, t, ntok * cfg.frames_per_token, c);
-        let frame_mask = expand_frame_mask(&tmask, nb, t, ntok * cfg.frames_per_token);
-        Ok(Prepared {
-            nb,
-            frames: t,
-            ntok,
-            target: tx,
-            target_raw,
-            frame_mask,
-            streams,
-            instruction: tensor_vec(&inp.instruction)?,
-            pooled_text,
-            sigma: tensor_vec(&inp.sigma)?,
-        })
-    }
+/// One stream's input to its embedding Linear.
+pub(super) struct StreamInput {
+    pub(super) kind: Stream,
+    /// Tokens per batch row.
+    pub(super) tokens: usize,
+    /// (nb, tokens, width) with the embedding's input width, zero at invalid frames.
+    pub(super) values: Vec<f32>,
+    /// (nb, tokens): 1 for valid tokens.
+    pub(super) valid: Vec<f32>,
+}
 
+impl StreamInput {
     /// Masks and groups `fpt` frames per token: (nb, t, c) → (nb, ⌈t/fpt⌉, fpt·c).
-    fn grouped(
-        &self,
-        kind: Stream,
-        nb: usize,
-        t: usize,
-        c: usize,
-        x: &[f32],
-        mask: &[f32],
-    ) -> (Stream, usize, usize, Vec<f32>, Vec<f32>) {
-        let fpt = self.cfg.frames_per_token;
+    fn grouped(kind: Stream, fpt: usize, nb: usize, t: usize, c: usize, x: &[f32], mask: &[f32]) -> StreamInput {
         let n = t.div_ceil(fpt);
         let mut data = vec![0f32; nb * n * fpt * c];
         let mut valid = vec![0f32; nb * n];
@@ -135,8 +61,100 @@ impl GpuMft {
                 }
             }
         }
-        (kind, n, fpt * c, data, valid)
+        StreamInput { kind, tokens: n, values: data, valid }
     }
+
+    /// Masks a non-grouped stream (text, style): (nb, n, c) · mask.
+    fn plain(kind: Stream, n: usize, c: usize, x: &[f32], mask: &[f32]) -> StreamInput {
+        let values = x.iter().enumerate().map(|(i, v)| v * mask[i / c]).collect();
+        let valid = mask.iter().map(|&m| (m != 0.0) as u8 as f32).collect();
+        StreamInput { kind, tokens: n, values, valid }
+    }
+}
+
+impl GpuMft {
+    /// Converts a forward input to the GPU layout, with the same checks as the candle model.
+    pub(super) fn prepare_input(&self, inp: &MftInput) -> Result<Prepared> {
+        let cfg = &self.cfg;
+        let fpt = cfg.frames_per_token;
+        let (nb, t, c) = inp.target.dims3().map_err(from_candle)?;
+        if c != cfg.feature_dim || nb == 0 || t == 0 {
+            return Err(GpuError::Shape {
+                op: "forward",
+                message: format!("target {:?}, expected (B ≥ 1, T ≥ 1, {})", inp.target.dims(), cfg.feature_dim),
+            });
+        }
+        check_dims("target_mask", &inp.target_mask, &[nb, t])?;
+        check_dims("sigma", &inp.sigma, &[nb])?;
+        check_dims("instruction", &inp.instruction, &[nb, cfg.instruction_dim])?;
+        let target = tensor_vec(&inp.target)?;
+        let tmask = mask_vec(&inp.target_mask)?;
+        let streams = self.condition_streams(inp, nb, t)?;
+        let pooled_text = match streams.iter().find(|s| s.kind == Stream::Text) {
+            Some(s) if cfg.pooled_text => Some(masked_mean(&s.values, &s.valid, nb, s.tokens, cfg.text_dim)),
+            _ => None,
+        };
+        let ntok = t.div_ceil(fpt);
+        Ok(Prepared {
+            nb,
+            frames: t,
+            ntok,
+            target: StreamInput::grouped(Stream::Target, fpt, nb, t, c, &target, &tmask).values,
+            target_raw: pad_frames(&target, nb, t, ntok * fpt, c),
+            frame_mask: expand_frame_mask(&tmask, nb, t, ntok * fpt),
+            streams,
+            instruction: tensor_vec(&inp.instruction)?,
+            pooled_text,
+            sigma: tensor_vec(&inp.sigma)?,
+        })
+    }
+
+    /// The condition streams of `inp` present, checked against the target's `nb` rows and `t`
+    /// frames, in `Stream::ALL` order.
+    fn condition_streams(&self, inp: &MftInput, nb: usize, t: usize) -> Result<Vec<StreamInput>> {
+        let cfg = &self.cfg;
+        let fpt = cfg.frames_per_token;
+        let mut streams = Vec::new();
+        if let Some((s, m)) = &inp.source {
+            let ts = s.dim(1).map_err(from_candle)?;
+            check_dims("source", s, &[nb, ts, cfg.feature_dim])?;
+            check_dims("source mask", m, &[nb, ts])?;
+            let (x, m) = (tensor_vec(s)?, mask_vec(m)?);
+            streams.push(StreamInput::grouped(Stream::Source, fpt, nb, ts, cfg.feature_dim, &x, &m));
+        }
+        if let Some((s, m)) = &inp.text {
+            let l = s.dim(1).map_err(from_candle)?;
+            check_dims("text", s, &[nb, l, cfg.text_dim])?;
+            check_dims("text mask", m, &[nb, l])?;
+            if l == 0 || l > cfg.max_text_tokens {
+                return Err(GpuError::Shape {
+                    op: "forward",
+                    message: format!("{l} text tokens; 1 to {} allowed", cfg.max_text_tokens),
+                });
+            }
+            streams.push(StreamInput::plain(Stream::Text, l, cfg.text_dim, &tensor_vec(s)?, &mask_vec(m)?));
+        }
+        if let Some((s, m)) = &inp.hint {
+            check_dims("hint", s, &[nb, t, cfg.hint_dim])?;
+            check_dims("hint mask", m, &[nb, t])?;
+            let (x, m) = (tensor_vec(s)?, mask_vec(m)?);
+            streams.push(StreamInput::grouped(Stream::Hint, fpt, nb, t, cfg.hint_dim, &x, &m));
+        }
+        if let Some((s, m)) = &inp.style {
+            check_dims("style", s, &[nb, cfg.style_dim])?;
+            check_dims("style mask", m, &[nb])?;
+            streams.push(StreamInput::plain(Stream::Style, 1, cfg.style_dim, &tensor_vec(s)?, &mask_vec(m)?));
+        }
+        Ok(streams)
+    }
+}
+
+/// A forward input's shape error unless `t` is `want`.
+fn check_dims(what: &str, t: &Tensor, want: &[usize]) -> Result<()> {
+    if t.dims() != want {
+        return Err(GpuError::Shape { op: "forward", message: format!("{what} is {:?}, expected {want:?}", t.dims()) });
+    }
+    Ok(())
 }
 
 /// Mean over the valid tokens of (nb, n, c) already-masked rows; zero where none is valid.
@@ -154,13 +172,7 @@ fn masked_mean(x: &[f32], valid: &[f32], nb: usize, n: usize, c: usize) -> Vec<f
     out
 }
 
-/// Masks a non-grouped stream (text, style): (nb, n, c) · mask.
-fn plain(kind: Stream, n: usize, c: usize, x: &[f32], mask: &[f32]) -> (Stream, usize, usize, Vec<f32>, Vec<f32>) {
-    let data = x.iter().enumerate().map(|(i, v)| v * mask[i / c]).collect();
-    let valid = mask.iter().map(|&m| (m != 0.0) as u8 as f32).collect();
-    (kind, n, c, data, valid)
-}
-
+/// A mask tensor as 0/1 values.
 fn mask_vec(m: &Tensor) -> Result<Vec<f32>> {
     let v: Vec<f32> = tensor_vec(m)?;
     Ok(v.into_iter().map(|x| (x != 0.0) as u8 as f32).collect())
