@@ -18,7 +18,10 @@ pub(super) struct Lin {
     pub(super) out: usize,
 }
 
-pub(super) struct Path_ {
+/// One stream's path through a block: its modulation, q/k/v with their per-head RMS norms and,
+/// except for a context stream in the last block (pre-only: no queries, no output), the
+/// attention output and the MLP (out, ff1, ff2).
+pub(super) struct StreamPath {
     pub(super) modulation: Lin,
     pub(super) q: Option<Lin>,
     pub(super) k: Lin,
@@ -28,8 +31,10 @@ pub(super) struct Path_ {
     pub(super) post: Option<(Lin, Lin, Lin)>,
 }
 
+/// One transformer block: a path per stream in `Stream::ALL` order and the learned query/key
+/// position tables of the text and style streams (no query tables in the last block).
 pub(super) struct Block {
-    pub(super) paths: Vec<Path_>,
+    pub(super) paths: Vec<StreamPath>,
     pub(super) text_q: Option<GpuTensor>,
     pub(super) text_k: GpuTensor,
     pub(super) style_q: Option<GpuTensor>,
@@ -43,6 +48,7 @@ struct Loader<'a> {
 }
 
 impl Loader<'_> {
+    /// Uploads tensor `name`, which must be F32 with shape `dims`.
     fn take(&mut self, name: &str, dims: &[usize]) -> Result<GpuTensor> {
         let t = self.tensors.remove(name).ok_or_else(|| {
             model_err(format!("checkpoint tensor `{name}` is missing (does the checkpoint's config match?)"))
@@ -57,12 +63,62 @@ impl Loader<'_> {
         let v: Vec<f32> = t.flatten_all().and_then(|t| t.to_vec1()).map_err(from_candle)?;
         self.gpu.upload(&v, name)
     }
+    /// Uploads the Linear `name` (`name.weight` (out, inp), `name.bias` (out)).
     fn lin(&mut self, name: &str, inp: usize, out: usize) -> Result<Lin> {
         Ok(Lin {
             w: self.take(&format!("{name}.weight"), &[out, inp])?,
             b: self.take(&format!("{name}.bias"), &[out])?,
             inp,
             out,
+        })
+    }
+
+    /// Block `i`: the stream paths in `Stream::ALL` order, then the position tables.
+    fn block(&mut self, cfg: &MftConfig, i: usize) -> Result<Block> {
+        let last = i + 1 == cfg.n_layers;
+        let mut paths = Vec::new();
+        for s in Stream::ALL {
+            paths.push(self.path(cfg, &format!("blocks.{i}.{}", s.name()), last && s != Stream::Target)?);
+        }
+        let pp = format!("blocks.{i}.pos");
+        let rows = cfg.max_text_tokens;
+        Ok(Block {
+            paths,
+            text_q: if last { None } else { Some(self.take(&format!("{pp}.text.q"), &[rows, HEAD_DIM])?) },
+            text_k: self.take(&format!("{pp}.text.k"), &[rows, HEAD_DIM])?,
+            style_q: if last { None } else { Some(self.take(&format!("{pp}.style.q"), &[1, HEAD_DIM])?) },
+            style_k: self.take(&format!("{pp}.style.k"), &[1, HEAD_DIM])?,
+        })
+    }
+
+    /// The path named `p` (`blocks.{i}.{stream}`), full or pre-only.
+    fn path(&mut self, cfg: &MftConfig, p: &str, pre_only: bool) -> Result<StreamPath> {
+        let d = cfg.d_model;
+        let ff = cfg.ff_mult * d;
+        Ok(if pre_only {
+            StreamPath {
+                modulation: self.lin(&format!("{p}.mod"), d, 2 * d)?,
+                q: None,
+                k: self.lin(&format!("{p}.k"), d, d)?,
+                v: self.lin(&format!("{p}.v"), d, d)?,
+                norm_q: None,
+                norm_k: self.take(&format!("{p}.norm_k"), &[HEAD_DIM])?,
+                post: None,
+            }
+        } else {
+            StreamPath {
+                modulation: self.lin(&format!("{p}.mod"), d, 6 * d)?,
+                q: Some(self.lin(&format!("{p}.q"), d, d)?),
+                k: self.lin(&format!("{p}.k"), d, d)?,
+                v: self.lin(&format!("{p}.v"), d, d)?,
+                norm_q: Some(self.take(&format!("{p}.norm_q"), &[HEAD_DIM])?),
+                norm_k: self.take(&format!("{p}.norm_k"), &[HEAD_DIM])?,
+                post: Some((
+                    self.lin(&format!("{p}.out"), d, d)?,
+                    self.lin(&format!("{p}.ff1"), d, ff)?,
+                    self.lin(&format!("{p}.ff2"), ff, d)?,
+                )),
+            }
         })
     }
 }
@@ -79,7 +135,6 @@ pub(super) fn upload(gpu: Gpu, cfg: &MftConfig, tensors: HashMap<String, Tensor>
     let before = gpu.allocated_bytes();
     let d = cfg.d_model;
     let fpt = cfg.frames_per_token;
-    let ff = cfg.ff_mult * d;
     let mut l = Loader { gpu: &gpu, tensors };
     let time_l1 = l.lin("time.l1", TIMESTEP_DIM, d)?;
     let time_l2 = l.lin("time.l2", d, d)?;
@@ -91,46 +146,7 @@ pub(super) fn upload(gpu: Gpu, cfg: &MftConfig, tensors: HashMap<String, Tensor>
     }
     let mut blocks = Vec::new();
     for i in 0..cfg.n_layers {
-        let last = i + 1 == cfg.n_layers;
-        let mut paths = Vec::new();
-        for s in Stream::ALL {
-            let p = format!("blocks.{i}.{}", s.name());
-            let pre_only = last && s != Stream::Target;
-            paths.push(if pre_only {
-                Path_ {
-                    modulation: l.lin(&format!("{p}.mod"), d, 2 * d)?,
-                    q: None,
-                    k: l.lin(&format!("{p}.k"), d, d)?,
-                    v: l.lin(&format!("{p}.v"), d, d)?,
-                    norm_q: None,
-                    norm_k: l.take(&format!("{p}.norm_k"), &[HEAD_DIM])?,
-                    post: None,
-                }
-            } else {
-                Path_ {
-                    modulation: l.lin(&format!("{p}.mod"), d, 6 * d)?,
-                    q: Some(l.lin(&format!("{p}.q"), d, d)?),
-                    k: l.lin(&format!("{p}.k"), d, d)?,
-                    v: l.lin(&format!("{p}.v"), d, d)?,
-                    norm_q: Some(l.take(&format!("{p}.norm_q"), &[HEAD_DIM])?),
-                    norm_k: l.take(&format!("{p}.norm_k"), &[HEAD_DIM])?,
-                    post: Some((
-                        l.lin(&format!("{p}.out"), d, d)?,
-                        l.lin(&format!("{p}.ff1"), d, ff)?,
-                        l.lin(&format!("{p}.ff2"), ff, d)?,
-                    )),
-                }
-            });
-        }
-        let pp = format!("blocks.{i}.pos");
-        let rows = cfg.max_text_tokens;
-        blocks.push(Block {
-            paths,
-            text_q: if last { None } else { Some(l.take(&format!("{pp}.text.q"), &[rows, HEAD_DIM])?) },
-            text_k: l.take(&format!("{pp}.text.k"), &[rows, HEAD_DIM])?,
-            style_q: if last { None } else { Some(l.take(&format!("{pp}.style.q"), &[1, HEAD_DIM])?) },
-            style_k: l.take(&format!("{pp}.style.k"), &[1, HEAD_DIM])?,
-        });
+        blocks.push(l.block(cfg, i)?);
     }
     let head_mod = l.lin("head.mod", d, 2 * d)?;
     let head_out = l.lin("head.out", d, cfg.feature_dim * fpt)?;
@@ -159,6 +175,7 @@ pub(super) fn upload(gpu: Gpu, cfg: &MftConfig, tensors: HashMap<String, Tensor>
     })
 }
 
+/// The input width of stream `s`'s embedding.
 fn in_dim(cfg: &MftConfig, s: Stream) -> usize {
     let fpt = cfg.frames_per_token;
     match s {
