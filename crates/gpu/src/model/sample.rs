@@ -5,10 +5,11 @@
 use candle_core::{DType, Device, Tensor};
 use mft::{Guidance, MftInput, SampleRequest, TIMESTEP_DIM};
 
+use super::plan::Plan;
 use super::prepare::{pad_frames, strip_padding, Prepared};
 use super::{from_candle, from_mft, model_err, tensor_vec, GpuMft};
 use crate::kernels::{Dispatch, Op};
-use crate::{GpuError, GpuTensor, Result};
+use crate::{Gpu, GpuError, GpuTensor, Result};
 
 /// Per-step buffers a sampling plan reads: the state x_σ and the current σ.
 pub(super) struct StepState<'a> {
@@ -44,20 +45,7 @@ impl GpuMft {
         let item = p.ntok * fpt * cols;
         let len = b * item;
         let passes = req.guidance.passes();
-        // State x (b, ntok·fpt, C): the initial noise of mft::sampler::initial_noise.
-        let noise = match initial {
-            Some(x) => {
-                if x.dims() != [b, req.frames, cols] {
-                    return Err(GpuError::Shape {
-                        op: "sample",
-                        message: format!("initial noise {:?}, expected [{b}, {}, {cols}]", x.dims(), req.frames),
-                    });
-                }
-                x.clone()
-            }
-            None => mft::sampler::initial_noise(req.seed, b, req.frames, cols, &Device::Cpu).map_err(from_mft)?,
-        };
-        let noise = pad_frames(&tensor_vec(&noise)?, b, req.frames, p.ntok * fpt, cols);
+        let noise = initial_noise(req, initial, b, p.ntok * fpt, cols)?;
         let x = g.upload(&noise, "x_state")?;
         let sigma_cur = g.zeros(1, "sigma")?;
         let plan = self.plan(&p, Some(&StepState { x: &x, sigma: &sigma_cur }))?;
@@ -70,38 +58,12 @@ impl GpuMft {
         let steps = req.steps;
         let dt = (1.0 / steps as f64) as f32;
         let euler = g.cfg_euler(&plan.v, &fmask, &x, &plan.x_in, len, cols, passes, lambdas.0, lambdas.1, dt)?;
-        // φ(1000σ_i) for every step, computed exactly as the candle model does.
-        let sig: Vec<f32> = (0..steps).map(|i| (1.0 - i as f64 / steps as f64) as f32).collect();
-        let sig_t = Tensor::from_vec(sig, steps, &Device::Cpu).map_err(from_candle)?;
-        let tau = (&sig_t * 1000.0).map_err(from_candle)?;
-        let phi_all = tensor_vec(&mft::ops::timestep_features(&tau, TIMESTEP_DIM).map_err(from_mft)?)?;
-        let phi_table = g.upload(&phi_all, "phi_table")?;
-        let sigma_table = g.upload(&tensor_vec(&sig_t)?, "sigma_table")?;
+        let tables = StepTables::new(g, steps)?;
         let setup_s = t0.elapsed().as_secs_f64();
         let t1 = web_time::Instant::now();
         let mut subs = Vec::with_capacity(steps);
         for i in 0..steps {
-            let mut enc =
-                g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("euler step") });
-            enc.copy_buffer_to_buffer(
-                &phi_table.buffer,
-                (i * TIMESTEP_DIM * 4) as u64,
-                &plan.phi.buffer,
-                0,
-                (TIMESTEP_DIM * 4) as u64,
-            );
-            enc.copy_buffer_to_buffer(&sigma_table.buffer, (i * 4) as u64, &sigma_cur.buffer, 0, 4);
-            {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some("mft step"),
-                    timestamp_writes: None,
-                });
-                for d in &plan.dispatches {
-                    d.encode(g, &mut pass);
-                }
-                euler.encode(g, &mut pass);
-            }
-            subs.push(g.submit_tracked(enc.finish()));
+            subs.push(g.submit_tracked(tables.encode(g, i, &plan, &sigma_cur, &euler)));
         }
         for (i, s) in subs.into_iter().enumerate() {
             g.wait(s, &format!("Euler step {}", i + 1)).await?;
@@ -114,7 +76,7 @@ impl GpuMft {
         let out = strip_padding(&out, b, p.ntok * fpt, req.frames, cols);
         let t = Tensor::from_vec(out, (b, req.frames, cols), &Device::Cpu).map_err(from_candle)?;
         let activation_bytes =
-            plan.bytes + (phi_table.len() + sigma_table.len() + x.len() + fmask.len() + 1) as u64 * 4;
+            plan.bytes + (tables.phi.len() + tables.sigma.len() + x.len() + fmask.len() + 1) as u64 * 4;
         Ok((t, SampleStats { setup_s, run_s, activation_bytes }))
     }
 
@@ -208,5 +170,66 @@ impl GpuMft {
             style: stack(&req.style, cond)?,
         };
         Ok((self.prepare_input(&input)?, b, lambdas))
+    }
+}
+
+/// The initial state x_1 (b, frames, C) padded to `padded` frames: `initial` (checked) or the
+/// noise of `mft::sampler::initial_noise` for `req.seed`.
+fn initial_noise(
+    req: &SampleRequest,
+    initial: Option<&Tensor>,
+    b: usize,
+    padded: usize,
+    cols: usize,
+) -> Result<Vec<f32>> {
+    let noise = match initial {
+        Some(x) => {
+            if x.dims() != [b, req.frames, cols] {
+                return Err(GpuError::Shape {
+                    op: "sample",
+                    message: format!("initial noise {:?}, expected [{b}, {}, {cols}]", x.dims(), req.frames),
+                });
+            }
+            x.clone()
+        }
+        None => mft::sampler::initial_noise(req.seed, b, req.frames, cols, &Device::Cpu).map_err(from_mft)?,
+    };
+    Ok(pad_frames(&tensor_vec(&noise)?, b, req.frames, padded, cols))
+}
+
+/// φ(1000σ_i) (steps, 256) and σ_i (steps) of every step on the device, computed exactly as
+/// the candle model does.
+struct StepTables {
+    phi: GpuTensor,
+    sigma: GpuTensor,
+}
+
+impl StepTables {
+    fn new(g: &Gpu, steps: usize) -> Result<StepTables> {
+        let sig: Vec<f32> = (0..steps).map(|i| (1.0 - i as f64 / steps as f64) as f32).collect();
+        let sig_t = Tensor::from_vec(sig, steps, &Device::Cpu).map_err(from_candle)?;
+        let tau = (&sig_t * 1000.0).map_err(from_candle)?;
+        let phi_all = tensor_vec(&mft::ops::timestep_features(&tau, TIMESTEP_DIM).map_err(from_mft)?)?;
+        let phi = g.upload(&phi_all, "phi_table")?;
+        let sigma = g.upload(&tensor_vec(&sig_t)?, "sigma_table")?;
+        Ok(StepTables { phi, sigma })
+    }
+
+    /// Step `i` as one command buffer: its φ row and σ copied into the plan's inputs, then the
+    /// recorded forward and the fused CFG + Euler kernel.
+    fn encode(&self, g: &Gpu, i: usize, plan: &Plan, sigma_cur: &GpuTensor, euler: &Dispatch) -> wgpu::CommandBuffer {
+        let mut enc = g.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("euler step") });
+        let row = (TIMESTEP_DIM * 4) as u64;
+        enc.copy_buffer_to_buffer(&self.phi.buffer, i as u64 * row, &plan.phi.buffer, 0, row);
+        enc.copy_buffer_to_buffer(&self.sigma.buffer, (i * 4) as u64, &sigma_cur.buffer, 0, 4);
+        {
+            let mut pass = enc
+                .begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some("mft step"), timestamp_writes: None });
+            for d in &plan.dispatches {
+                d.encode(g, &mut pass);
+            }
+            euler.encode(g, &mut pass);
+        }
+        enc.finish()
     }
 }
