@@ -1,5 +1,5 @@
-//! The state of one run ([`Ctx`]: the data, the evaluator, the generator, the sampling times)
-//! and the helpers the sections share.
+//! The state of one run ([`Ctx`]: the data, the evaluator, the generator, the sampling times),
+//! the sections' seed streams ([`SectionSeed`]) and the helpers the sections share.
 
 use std::collections::{BTreeMap, HashSet};
 use std::time::Instant;
@@ -9,15 +9,64 @@ use generation::{Model, Request, MAX_FRAMES, MIN_FRAMES};
 use motion::features::{recover_joints, FeatureRow};
 use motion::{Pose, NUM_JOINTS};
 use rand::seq::SliceRandom;
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use text::table::TextTable;
 use text::HIDDEN;
 
-use super::BenchOptions;
+use super::{planned_samples, BenchInputs, BenchOptions};
 use crate::evaluator::Evaluator;
 use crate::metrics::{self, ControlSample};
 use crate::set::{EvalClip, EvalSet};
 use crate::{EvalError, Result};
+
+/// The seed streams of the sections ([`Ctx::seed`]). The numbers are part of the protocol:
+/// every figure of a section depends on its stream's number.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum SectionSeed {
+    /// Text generation: the picks and one sample per caption.
+    Text,
+    /// Text generation's MultiModality samples.
+    MultiModality,
+    TrajectoryPelvis,
+    TrajectoryAllJoints,
+    Inbetween1,
+    Inbetween5,
+    Inbetween20,
+    TextEdit,
+    Style,
+    TrajectoryEdit,
+}
+
+impl SectionSeed {
+    /// The stream's number.
+    pub(super) fn seed(self) -> u64 {
+        match self {
+            SectionSeed::Text => 1,
+            SectionSeed::MultiModality => 2,
+            SectionSeed::TrajectoryPelvis => 3,
+            SectionSeed::TrajectoryAllJoints => 4,
+            SectionSeed::Inbetween1 => 5,
+            SectionSeed::Inbetween5 => 6,
+            SectionSeed::Inbetween20 => 7,
+            SectionSeed::TextEdit => 8,
+            SectionSeed::Style => 9,
+            SectionSeed::TrajectoryEdit => 10,
+        }
+    }
+}
+
+/// The test clips a text-conditioned section samples ([`Ctx::captioned`]).
+pub(super) struct Captioned {
+    /// Indices into the test split.
+    pub(super) picked: Vec<usize>,
+    /// One caption of each picked clip.
+    pub(super) captions: Vec<String>,
+    /// The picked clips' retrieval keys.
+    pub(super) keys: Vec<String>,
+    /// The evaluator's embeddings of the captions.
+    pub(super) text_emb: Vec<Vec<f32>>,
+}
 
 /// The state of one run.
 pub(super) struct Ctx<'a> {
@@ -44,7 +93,36 @@ pub(super) fn clamp_frames(n: usize) -> usize {
     n.clamp(MIN_FRAMES, MAX_FRAMES)
 }
 
-impl Ctx<'_> {
+impl<'a> Ctx<'a> {
+    /// The state of a run on `inp`: the FID reference of the single test clips and the train
+    /// captions' sentence vectors (the retrieval baseline), then the progress bar.
+    pub(super) fn new(inp: &BenchInputs<'a>, opts: &'a BenchOptions) -> Result<Self> {
+        let set = inp.set;
+        let singles: Vec<&[FeatureRow]> = set.test.iter().filter(|c| c.single).map(|c| c.features.as_slice()).collect();
+        let real = metrics::FidReference::new(&inp.evaluator.embed_motions(&singles)?).ok();
+        let mut train_captions = Vec::new();
+        for (i, c) in set.train.iter().enumerate() {
+            for s in &c.captions {
+                let v = inp.texts.sentence(s).ok_or_else(|| EvalError::MissingText(s.clone()))?;
+                train_captions.push((v, i));
+            }
+        }
+        if train_captions.is_empty() {
+            return Err(EvalError::Data("no training captions for the retrieval baseline".into()));
+        }
+        Ok(Ctx {
+            set,
+            texts: inp.texts,
+            ev: inp.evaluator,
+            gen: inp.generator,
+            opts,
+            real,
+            train_captions,
+            sampling: BTreeMap::new(),
+            pb: progress_bar(opts),
+        })
+    }
+
     pub(super) fn sentence(&self, s: &str) -> Result<[f32; HIDDEN]> {
         self.texts.sentence(s).ok_or_else(|| EvalError::MissingText(s.to_string()))
     }
@@ -87,8 +165,10 @@ impl Ctx<'_> {
         self.ev.embed_motions(motions)
     }
 
-    pub(super) fn seed(&self, section: u64, i: usize) -> u64 {
-        self.opts.seed.wrapping_mul(1_000_003).wrapping_add(section * 100_000 + i as u64)
+    /// Seed `i` of a section's stream under the run's seed (`i` 0: the section's own draws;
+    /// then one per sample).
+    pub(super) fn seed(&self, section: SectionSeed, i: usize) -> u64 {
+        self.opts.seed.wrapping_mul(1_000_003).wrapping_add(section.seed() * 100_000 + i as u64)
     }
 
     /// Test singles with captions, ordered so that consecutive groups of 32 have distinct keys
@@ -109,6 +189,23 @@ impl Ctx<'_> {
         }
         out.truncate(n);
         out
+    }
+
+    /// `n` captioned test clips ([`Ctx::pick_captioned`]), one caption of each drawn from `rng`,
+    /// their keys and the captions' text embeddings.
+    pub(super) fn captioned(&self, n: usize, rng: &mut ChaCha8Rng) -> Result<Captioned> {
+        let picked = self.pick_captioned(n, rng);
+        let captions: Vec<String> = picked
+            .iter()
+            .map(|&i| {
+                let cs = &self.set.test[i].captions;
+                cs[rng.random_range(0..cs.len())].clone()
+            })
+            .collect();
+        let keys: Vec<String> = picked.iter().map(|&i| self.set.test[i].key.clone()).collect();
+        let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| self.sentence(s)).collect::<Result<_>>()?;
+        let text_emb = self.ev.embed_sentences(&sents)?;
+        Ok(Captioned { picked, captions, keys, text_emb })
     }
 
     pub(super) fn fid_real(&self, emb: &[Vec<f32>]) -> f64 {
@@ -138,6 +235,21 @@ impl Ctx<'_> {
             insert(m, "Diversity", d);
         }
     }
+}
+
+/// The run's progress bar over [`planned_samples`]; hidden without `opts.progress`.
+fn progress_bar(opts: &BenchOptions) -> indicatif::ProgressBar {
+    if !opts.progress {
+        return indicatif::ProgressBar::hidden();
+    }
+    let pb = indicatif::ProgressBar::new(planned_samples(opts) as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    pb.set_prefix("eval");
+    pb
 }
 
 pub(super) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {

@@ -12,9 +12,9 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::ctx::{clamp_frames, control_metrics, insert, joints_of, Ctx};
+use super::ctx::{clamp_frames, control_metrics, insert, joints_of, Ctx, SectionSeed};
 use super::hinted::PROJECTION_NOTE;
-use super::report::{row, Section};
+use super::report::{row, Row, Section};
 use crate::metrics;
 use crate::{EvalError, Result};
 
@@ -46,7 +46,10 @@ pub(super) fn source_rows(c: &Ctx, k: usize) -> Vec<FeatureRow> {
     }
 }
 
-pub(super) fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Section> {
+/// Text editing (`Task::TextEdit`) or trajectory editing (`Task::TrajectoryEdit`).
+pub(super) fn edit_section(c: &mut Ctx, task: Task) -> Result<Section> {
+    let trajectory = task == Task::TrajectoryEdit;
+    let section = if trajectory { SectionSeed::TrajectoryEdit } else { SectionSeed::TextEdit };
     let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
     let picked = pick_edits(c, c.opts.edit, &mut rng);
     if picked.len() < 2 {
@@ -64,7 +67,6 @@ pub(super) fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Sect
     let t_ref = metrics::FidReference::new(&t_emb).ok();
     let s_refs: Vec<&[FeatureRow]> = sources.iter().map(|s| s.as_slice()).collect();
     let s_emb = c.embed(&s_refs)?;
-    let trajectory = task == Task::TrajectoryEdit;
     // Trajectory edits: the target's pelvis on every frame.
     let masks: Vec<Vec<[bool; NUM_JOINTS]>> = targets.iter().map(|t| data::masks::pelvis(t.len())).collect();
     let hints: Vec<&[Pose]> =
@@ -128,8 +130,14 @@ pub(super) fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Sect
             Some(PROJECTION_NOTE.into()),
         ));
     }
+    Ok(edit_table(c, task, &picked, rows))
+}
+
+/// The section of the edit rows: the columns and the protocol (the pairs' kinds).
+fn edit_table(c: &Ctx, task: Task, picked: &[usize], rows: Vec<Row>) -> Section {
+    let trajectory = task == Task::TrajectoryEdit;
     let mut kinds: BTreeMap<String, usize> = BTreeMap::new();
-    for &k in &picked {
+    for &k in picked {
         *kinds.entry(c.set.test_pairs[k].kind.to_string()).or_default() += 1;
     }
     let mut columns: Vec<String> =
@@ -139,7 +147,7 @@ pub(super) fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Sect
     if trajectory {
         columns.push("error".into());
     }
-    Ok(Section {
+    Section {
         name: if trajectory { "Trajectory editing" } else { "Text editing" }.into(),
         task: task.cli_name().into(),
         protocol: format!(
@@ -149,5 +157,5 @@ pub(super) fn edit_section(c: &mut Ctx, section: u64, task: Task) -> Result<Sect
         ),
         columns,
         rows,
-    })
+    }
 }

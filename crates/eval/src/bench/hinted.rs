@@ -6,12 +6,12 @@ use std::collections::BTreeMap;
 use data::task::Task;
 use generation::{HintPoint, Request};
 use motion::features::FeatureRow;
+use motion::skeleton::CONTROL_JOINTS;
 use motion::{Pose, FPS, NUM_JOINTS};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use text::HIDDEN;
 
-use super::ctx::{clamp_frames, control_metrics, insert, joints_of, mean, Ctx};
+use super::ctx::{clamp_frames, control_metrics, insert, joints_of, mean, Captioned, Ctx, SectionSeed};
 use super::report::{row, Section};
 use crate::metrics;
 use crate::set::EvalClip;
@@ -23,39 +23,121 @@ pub(super) const PROJECTION_NOTE: &str = "same seeds; every Euler step's estimat
 /// The note of the rows cleaned up by foot locking.
 pub(super) const FOOT_LOCK_NOTE: &str = "the projected samples after foot locking (motion::footlock: a toe below 5 cm is held at its run's mean ground position, the knee re-solved by IK; legs with a hinted knee, ankle or toe near the run are left alone)";
 
-/// The hint mask of sample `k` of `frames` frames.
-type MaskFn<'a> = dyn Fn(usize, usize, &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]> + 'a;
+/// Which of the test clip's joints a hinted section's hint carries, on which frames.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(super) enum Hint {
+    /// The pelvis on every frame (100 % density).
+    Pelvis,
+    /// One joint of [`CONTROL_JOINTS`] per sample, in turn, on every frame.
+    EachControlJoint,
+    /// All joints on this many random frames (in-betweening).
+    Keyframes(usize),
+}
+
+impl Hint {
+    /// The hint mask of sample `k` of `frames` frames (keyframes are drawn from `rng`).
+    fn mask(self, k: usize, frames: usize, rng: &mut ChaCha8Rng) -> Vec<[bool; NUM_JOINTS]> {
+        match self {
+            Hint::Pelvis => data::masks::pelvis(frames),
+            Hint::EachControlJoint => {
+                let mut row = [false; NUM_JOINTS];
+                row[CONTROL_JOINTS[k % CONTROL_JOINTS.len()]] = true;
+                vec![row; frames]
+            }
+            Hint::Keyframes(n) => {
+                let keys = rand::seq::index::sample(rng, frames, n.min(frames)).into_vec();
+                data::masks::keyframes_at(frames, &keys)
+            }
+        }
+    }
+
+    /// The prefix of the control error's figure: the error on every hinted joint and frame
+    /// (with the failure rates), or on the keyframes.
+    fn error_prefix(self) -> &'static str {
+        match self {
+            Hint::Pelvis | Hint::EachControlJoint => "",
+            Hint::Keyframes(_) => "keyframe ",
+        }
+    }
+
+    /// The control columns of the table ([`control_metrics`] with [`Hint::error_prefix`]).
+    fn error_columns(self) -> Vec<String> {
+        match self {
+            Hint::Pelvis | Hint::EachControlJoint => {
+                ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
+            }
+            Hint::Keyframes(_) => vec!["keyframe error".to_string()],
+        }
+    }
+}
+
+/// One hinted section: trajectory generation with text or in-betweening with text.
+#[derive(Clone, Debug, PartialEq)]
+pub(super) struct HintedSection {
+    /// The table's title.
+    pub(super) name: String,
+    /// The table's protocol line.
+    pub(super) protocol: String,
+    pub(super) task: Task,
+    pub(super) hint: Hint,
+    /// Test clips sampled.
+    pub(super) samples: usize,
+    pub(super) seed: SectionSeed,
+}
+
+/// The keyframe counts of the in-betweening sections and their seed streams.
+pub(super) const INBETWEEN: [(usize, SectionSeed); 3] =
+    [(1, SectionSeed::Inbetween1), (5, SectionSeed::Inbetween5), (20, SectionSeed::Inbetween20)];
+
+impl HintedSection {
+    /// Trajectory generation with the pelvis on every frame.
+    pub(super) fn trajectory_pelvis(samples: usize) -> Self {
+        HintedSection {
+            name: "Trajectory generation (pelvis)".into(),
+            protocol: "text + the test clip's pelvis on 100 % of frames".into(),
+            task: Task::TextTrajectory,
+            hint: Hint::Pelvis,
+            samples,
+            seed: SectionSeed::TrajectoryPelvis,
+        }
+    }
+
+    /// Trajectory generation with each control joint in turn on every frame.
+    pub(super) fn trajectory_all_joints(samples: usize) -> Self {
+        HintedSection {
+            name: "Trajectory generation (all joints)".into(),
+            protocol: format!("text + one control joint of {CONTROL_JOINTS:?} per sample in turn (100 % of frames); figures averaged over the joints"),
+            task: Task::TextTrajectory,
+            hint: Hint::EachControlJoint,
+            samples,
+            seed: SectionSeed::TrajectoryAllJoints,
+        }
+    }
+
+    /// In-betweening with all joints on `keyframes` random frames.
+    pub(super) fn inbetween(samples: usize, keyframes: usize, seed: SectionSeed) -> Self {
+        HintedSection {
+            name: format!("In-betweening ({keyframes} keyframe{})", if keyframes == 1 { "" } else { "s" }),
+            protocol: format!("text + all 22 joints of the test clip on {keyframes} random frames"),
+            task: Task::TextInbetween,
+            hint: Hint::Keyframes(keyframes),
+            samples,
+            seed,
+        }
+    }
+}
 
 /// Trajectory generation (with text) or in-betweening (with text): hint from the test clip's
-/// joints on `mask_of(i, frames)`.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn hinted_section(
-    c: &mut Ctx,
-    section: u64,
-    n: usize,
-    task: Task,
-    name: String,
-    protocol: String,
-    error_name: &str,
-    mask_of: &MaskFn<'_>,
-) -> Result<Section> {
-    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(section, 0));
-    let picked = c.pick_captioned(n, &mut rng);
-    let captions: Vec<String> = picked
-        .iter()
-        .map(|&i| {
-            let cs = &c.set.test[i].captions;
-            cs[rng.random_range(0..cs.len())].clone()
-        })
-        .collect();
-    let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
-    let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
-    let text_emb = c.ev.embed_sentences(&sents)?;
+/// joints as `s.hint` says.
+pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> {
+    let set = c.set;
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(s.seed, 0));
+    let Captioned { picked, captions, keys, text_emb } = c.captioned(s.samples, &mut rng)?;
     let frames: Vec<usize> =
-        picked.iter().map(|&i| clamp_frames(c.set.test[i].features.len()).min(c.set.test[i].features.len())).collect();
+        picked.iter().map(|&i| clamp_frames(set.test[i].features.len()).min(set.test[i].features.len())).collect();
     let masks: Vec<Vec<[bool; NUM_JOINTS]>> =
-        picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| mask_of(k, f, &mut rng)).collect();
-    let hints: Vec<&[Pose]> = picked.iter().map(|&i| c.set.test[i].joints.as_slice()).collect();
+        picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| s.hint.mask(k, f, &mut rng)).collect();
+    let hints: Vec<&[Pose]> = picked.iter().map(|&i| set.test[i].joints.as_slice()).collect();
     let score = |c: &Ctx, rows: &[&[FeatureRow]], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
         let emb = c.embed(rows)?;
         let mut m = BTreeMap::new();
@@ -68,11 +150,11 @@ pub(super) fn hinted_section(
         }
         let joints: Vec<Vec<Pose>> = rows.iter().map(|r| joints_of(r)).collect();
         insert(&mut m, "foot skating", mean(joints.iter().map(|j| metrics::foot_skating_ratio(j, FPS))));
-        control_metrics(&mut m, &joints, &hints, &masks, if error_name == "error" { "" } else { "keyframe " })?;
+        control_metrics(&mut m, &joints, &hints, &masks, s.hint.error_prefix())?;
         Ok(m)
     };
     let mut rows = Vec::new();
-    let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| c.set.test[i].features.as_slice()).collect();
+    let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| set.test[i].features.as_slice()).collect();
     rows.push(row("ground truth", gt.len(), score(c, &gt, &mut rng)?, None));
     let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
     let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
@@ -86,34 +168,17 @@ pub(super) fn hinted_section(
     let mut projected = Vec::new();
     let mut locked = Vec::new();
     for k in 0..picked.len() {
-        let i = picked[k];
-        let joints = &c.set.test[i].joints;
-        let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
         let mut req = Request {
             text_tokens: Some(c.tokens(&captions[k])?),
             frames: frames[k],
             steps: c.opts.steps,
-            seed: c.seed(section, k),
+            seed: c.seed(s.seed, k),
             ..Default::default()
         };
-        if keyframe_task {
-            req.keyframes = Some((0..frames[k]).filter(|&t| masks[k][t].iter().any(|&b| b)).collect());
-            req.keyframe_poses = Some(joints[..frames[k]].to_vec());
-            req.source = Some(c.set.test[i].features[..frames[k]].to_vec());
-        } else {
-            let mut pts = Vec::new();
-            for t in 0..frames[k] {
-                for j in 0..NUM_JOINTS {
-                    if masks[k][t][j] {
-                        pts.push(HintPoint { frame: t, joint: j, position: joints[t][j] });
-                    }
-                }
-            }
-            req.hint_points = Some(pts);
-        }
-        gen.push(c.generate(task, &req)?);
+        add_hint(&mut req, s.task, &set.test[picked[k]], &masks[k]);
+        gen.push(c.generate(s.task, &req)?);
         req.hint_projection = true;
-        let p = c.generate(task, &req)?;
+        let p = c.generate(s.task, &req)?;
         // Foot locking is a clean-up of the finished motion: the same projected sample, locked.
         let mut l = p.clone();
         c.gen.lock_feet(&mut l, &req)?;
@@ -131,12 +196,29 @@ pub(super) fn hinted_section(
         score(c, &l_rows, &mut rng)?,
         Some(FOOT_LOCK_NOTE.into()),
     ));
-    let err_cols: Vec<String> = if error_name == "error" {
-        ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
-    } else {
-        vec!["keyframe error".to_string()]
-    };
     let mut columns: Vec<String> = ["FID", "R@3", "Diversity", "foot skating"].map(String::from).to_vec();
-    columns.extend(err_cols);
-    Ok(Section { name, task: task.cli_name().into(), protocol, columns, rows })
+    columns.extend(s.hint.error_columns());
+    Ok(Section { name: s.name.clone(), task: s.task.cli_name().into(), protocol: s.protocol.clone(), columns, rows })
+}
+
+/// Puts the hint of `clip` on `mask` over the request's first `req.frames` frames into `req`:
+/// keyframes, their poses and the clip's rows as the source for the in-betweening tasks, hint
+/// points otherwise.
+fn add_hint(req: &mut Request, task: Task, clip: &EvalClip, mask: &[[bool; NUM_JOINTS]]) {
+    let (frames, joints) = (req.frames, &clip.joints);
+    if matches!(task, Task::Inbetween | Task::TextInbetween) {
+        req.keyframes = Some((0..frames).filter(|&t| mask[t].iter().any(|&b| b)).collect());
+        req.keyframe_poses = Some(joints[..frames].to_vec());
+        req.source = Some(clip.features[..frames].to_vec());
+    } else {
+        let mut pts = Vec::new();
+        for t in 0..frames {
+            for j in 0..NUM_JOINTS {
+                if mask[t][j] {
+                    pts.push(HintPoint { frame: t, joint: j, position: joints[t][j] });
+                }
+            }
+        }
+        req.hint_points = Some(pts);
+    }
 }

@@ -7,25 +7,21 @@
 //! "all"; 100 % density), in-betweening with text (1, 5, 20 keyframes), text editing and
 //! trajectory editing (generated → target and → source retrieval, FID to targets, control
 //! error), style transfer (SRA, CRA, TSI, FID), and the sampling time per sample.
-
 //!
-//! The submodules: [`report`] (the tables, the floor checks, the Markdown), `ctx` (the state of
-//! one run and the helpers the sections share) and one per section kind: `text_gen` (text generation; not `text`, the text crate's name), `hinted`
+//! The submodules: `report` (the tables, the floor checks, the Markdown), `ctx` (the state
+//! of one run, the sections' seed streams, the helpers the sections share) and one per kind of
+//! section: `text_gen` (text generation; not `text`, which names the text crate), `hinted`
 //! (trajectory generation and in-betweening), `edit` (text and trajectory editing) and `style`.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
 use data::task::Task;
 use generation::{Model, Request};
 use motion::features::FeatureRow;
-use motion::skeleton::CONTROL_JOINTS;
-use motion::NUM_JOINTS;
 use text::table::TextTable;
 
 use crate::evaluator::Evaluator;
-use crate::metrics;
 use crate::set::EvalSet;
 use crate::{EvalError, Result};
 
@@ -38,7 +34,7 @@ mod text_gen;
 
 use ctx::Ctx;
 use edit::edit_section;
-use hinted::hinted_section;
+use hinted::{hinted_section, HintedSection, INBETWEEN};
 pub use report::{file_sha256, floor_checks, markdown, utc_date, FloorCheck, Report, Row, Section};
 use style::style_section;
 use text_gen::text_generation;
@@ -171,129 +167,30 @@ pub fn planned_samples(o: &BenchOptions) -> usize {
 pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     let t0 = Instant::now();
     let set = inp.set;
-    let singles: Vec<&[FeatureRow]> = set.test.iter().filter(|c| c.single).map(|c| c.features.as_slice()).collect();
-    let real = metrics::FidReference::new(&inp.evaluator.embed_motions(&singles)?).ok();
-    let mut train_captions = Vec::new();
-    for (i, c) in set.train.iter().enumerate() {
-        for s in &c.captions {
-            let v = inp.texts.sentence(s).ok_or_else(|| EvalError::MissingText(s.clone()))?;
-            train_captions.push((v, i));
-        }
-    }
-    if train_captions.is_empty() {
-        return Err(EvalError::Data("no training captions for the retrieval baseline".into()));
-    }
-    let pb = if opts.progress {
-        let pb = indicatif::ProgressBar::new(planned_samples(opts) as u64);
-        pb.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{prefix:>10} [{bar:30}] {pos}/{len} samples ({elapsed}, eta {eta})",
-            )
-            .expect("template")
-            .progress_chars("=> "),
-        );
-        pb.set_prefix("eval");
-        pb
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    let mut c = Ctx {
-        set,
-        texts: inp.texts,
-        ev: inp.evaluator,
-        gen: inp.generator,
-        opts,
-        real,
-        train_captions,
-        sampling: BTreeMap::new(),
-        pb,
-    };
+    let mut c = Ctx::new(inp, opts)?;
     opts.check_sections()?;
     let mut sections = Vec::new();
     if opts.runs("text") {
         sections.push(text_generation(&mut c)?);
     }
-    let cj = CONTROL_JOINTS;
     if opts.runs("trajectory") {
-        sections.push(hinted_section(
-            &mut c,
-            3,
-            opts.trajectory,
-            Task::TextTrajectory,
-            "Trajectory generation (pelvis)".into(),
-            "text + the test clip's pelvis on 100 % of frames".into(),
-            "error",
-            &|_, f, _| data::masks::pelvis(f),
-        )?);
-        sections.push(hinted_section(
-            &mut c,
-            4,
-            opts.trajectory,
-            Task::TextTrajectory,
-            "Trajectory generation (all joints)".into(),
-            format!("text + one control joint of {cj:?} per sample in turn (100 % of frames); figures averaged over the joints"),
-            "error",
-            &|k, f, _| {
-                let mut row = [false; NUM_JOINTS];
-                row[cj[k % cj.len()]] = true;
-                vec![row; f]
-            },
-        )?);
+        sections.push(hinted_section(&mut c, &HintedSection::trajectory_pelvis(opts.trajectory))?);
+        sections.push(hinted_section(&mut c, &HintedSection::trajectory_all_joints(opts.trajectory))?);
     }
-    for (s, k) in [(5u64, 1usize), (6, 5), (7, 20)].into_iter().filter(|_| opts.runs("inbetween")) {
-        sections.push(hinted_section(
-            &mut c,
-            s,
-            opts.inbetween,
-            Task::TextInbetween,
-            format!("In-betweening ({k} keyframe{})", if k == 1 { "" } else { "s" }),
-            format!("text + all 22 joints of the test clip on {k} random frames"),
-            "keyframe error",
-            &|_, f, rng| {
-                let keys = rand::seq::index::sample(rng, f, k.min(f)).into_vec();
-                data::masks::keyframes_at(f, &keys)
-            },
-        )?);
+    for (keyframes, seed) in INBETWEEN.into_iter().filter(|_| opts.runs("inbetween")) {
+        sections.push(hinted_section(&mut c, &HintedSection::inbetween(opts.inbetween, keyframes, seed))?);
     }
     if opts.runs("text-edit") {
-        sections.push(edit_section(&mut c, 8, Task::TextEdit)?);
+        sections.push(edit_section(&mut c, Task::TextEdit)?);
     }
     if opts.runs("trajectory-edit") {
-        sections.push(edit_section(&mut c, 10, Task::TrajectoryEdit)?);
+        sections.push(edit_section(&mut c, Task::TrajectoryEdit)?);
     }
     if opts.runs("style") {
         let has_style = inp.generator.style_encoder.is_some();
         sections.push(style_section(&mut c, has_style)?);
     }
-    let named = |k: &str| opts.sections.iter().any(|s| s == k);
-    if inp.prompts.is_none() && (named("following") || named("paths")) {
-        return Err(EvalError::Data(
-            "the following and paths sections need their prompts encoded (BenchInputs::prompts)".into(),
-        ));
-    }
-    if let Some(texts) = inp.prompts.filter(|_| opts.runs("following") || opts.runs("paths")) {
-        let f = crate::following::Following {
-            texts,
-            per_label: opts.following,
-            path_seeds: opts.path_seeds,
-            frames: 120,
-            steps: opts.steps,
-            seed: opts.seed,
-        };
-        let ev = inp.evaluator;
-        let generator = inp.generator;
-        let mut gen = |task: Task, req: &Request| c.generate(task, req);
-        if opts.runs("following") {
-            sections.extend(crate::following::content_sections(&f, set, ev, &mut gen)?);
-            sections.extend(crate::following::style_sections(&f, set, ev, &mut gen)?);
-        }
-        if opts.runs("paths") {
-            let lock = |rows: &mut Vec<FeatureRow>, req: &Request| -> Result<()> {
-                generator.lock_feet(rows, req).map(|_| ()).map_err(EvalError::from)
-            };
-            sections.push(crate::following::path_section(&f, set, generator.joint_stats.mean[0][1], &mut gen, &lock)?);
-        }
-    }
+    sections.extend(prompted_sections(&mut c, inp)?);
     c.pb.finish_and_clear();
     let aits = c.sampling.iter().map(|(k, (s, n))| (k.clone(), s / *n as f64)).collect();
     let floor = floor_checks(&sections);
@@ -321,4 +218,48 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
         seconds: t0.elapsed().as_secs_f64(),
         threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
     })
+}
+
+/// The sections on the prompts of [`BenchInputs::prompts`]: text following and sketched paths
+/// ([`crate::following`]), sampled through the run's generator; none without prompts, unless
+/// the options name them (an error).
+fn prompted_sections(c: &mut Ctx, inp: &BenchInputs) -> Result<Vec<Section>> {
+    let opts = c.opts;
+    let named = |k: &str| opts.sections.iter().any(|s| s == k);
+    if inp.prompts.is_none() && (named("following") || named("paths")) {
+        return Err(EvalError::Data(
+            "the following and paths sections need their prompts encoded (BenchInputs::prompts)".into(),
+        ));
+    }
+    let mut sections = Vec::new();
+    if let Some(texts) = inp.prompts.filter(|_| opts.runs("following") || opts.runs("paths")) {
+        let f = crate::following::Following {
+            texts,
+            per_label: opts.following,
+            path_seeds: opts.path_seeds,
+            frames: 120,
+            steps: opts.steps,
+            seed: opts.seed,
+        };
+        let ev = inp.evaluator;
+        let generator = inp.generator;
+        let mut gen = |task: Task, req: &Request| c.generate(task, req);
+        if opts.runs("following") {
+            sections.extend(crate::following::content_sections(&f, inp.set, ev, &mut gen)?);
+            sections.extend(crate::following::style_sections(&f, inp.set, ev, &mut gen)?);
+        }
+        if opts.runs("paths") {
+            let lock = |rows: &mut Vec<FeatureRow>, req: &Request| -> Result<()> {
+                generator.lock_feet(rows, req).map(|_| ()).map_err(EvalError::from)
+            };
+            sections.push(crate::following::path_section(
+                &f,
+                inp.set,
+                generator.joint_stats.mean[0][1],
+                &mut gen,
+                &lock,
+            )?);
+        }
+    }
+    Ok(sections)
 }

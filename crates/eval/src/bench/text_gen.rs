@@ -6,11 +6,10 @@ use std::collections::BTreeMap;
 use data::task::Task;
 use generation::Request;
 use motion::features::FeatureRow;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use text::HIDDEN;
 
-use super::ctx::{clamp_frames, insert, Ctx};
+use super::ctx::{clamp_frames, insert, Captioned, Ctx, SectionSeed};
 use super::report::{row, Section};
 use crate::metrics;
 use crate::set::EvalClip;
@@ -18,18 +17,8 @@ use crate::Result;
 
 /// Text generation.
 pub(super) fn text_generation(c: &mut Ctx) -> Result<Section> {
-    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(1, 0));
-    let picked = c.pick_captioned(c.opts.text, &mut rng);
-    let captions: Vec<String> = picked
-        .iter()
-        .map(|&i| {
-            let cs = &c.set.test[i].captions;
-            cs[rng.random_range(0..cs.len())].clone()
-        })
-        .collect();
-    let keys: Vec<String> = picked.iter().map(|&i| c.set.test[i].key.clone()).collect();
-    let sents: Vec<[f32; HIDDEN]> = captions.iter().map(|s| c.sentence(s)).collect::<Result<_>>()?;
-    let text_emb = c.ev.embed_sentences(&sents)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(c.seed(SectionSeed::Text, 0));
+    let Captioned { picked, captions, keys, text_emb } = c.captioned(c.opts.text, &mut rng)?;
     let mut rows = Vec::new();
     // Ground truth.
     let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| c.set.test[i].features.as_slice()).collect();
@@ -57,7 +46,7 @@ pub(super) fn text_generation(c: &mut Ctx) -> Result<Section> {
             text_tokens: Some(c.tokens(cap)?),
             frames: clamp_frames(c.set.test[i].features.len()),
             steps: c.opts.steps,
-            seed: c.seed(1, k),
+            seed: c.seed(SectionSeed::Text, k),
             ..Default::default()
         };
         gen.push(c.generate(Task::Text, &req)?);
@@ -76,7 +65,7 @@ pub(super) fn text_generation(c: &mut Ctx) -> Result<Section> {
                 text_tokens: Some(c.tokens(cap)?),
                 frames,
                 steps: c.opts.steps,
-                seed: c.seed(2, t * 1000 + s),
+                seed: c.seed(SectionSeed::MultiModality, t * 1000 + s),
                 ..Default::default()
             };
             g.push(c.generate(Task::Text, &req)?);
