@@ -15,6 +15,9 @@ pub enum MotionError {
     /// A motion with too few frames for the requested operation.
     #[error("motion too short: {frames} frames, at least {min} needed")]
     TooShort { frames: usize, min: usize },
+    /// A motion with more frames than a format or an operation allows.
+    #[error("motion too long: {frames} frames, at most {max} allowed")]
+    TooLong { frames: usize, max: usize },
     #[error("{path}: {source}")]
     Io {
         path: String,
