@@ -10,7 +10,7 @@ use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
 
-use crate::cmd_motion::{load_motion, save_motion};
+use crate::cmd_motion::{glb_fps, load_motion, save_motion, OUTPUT_FORMATS};
 
 /// Generate or edit a motion with the default model or a checkpoint written by `motionlab train`.
 ///
@@ -89,17 +89,22 @@ pub struct GenerateArgs {
     /// Installed MiniLM directory (default: .cache/minilm of the workspace).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
-    /// Output file: .bvh, .json or .npy (joint positions).
+    /// Output file: .bvh, .glb (glTF 2.0: skin, animation and a mannequin mesh), .json or .npy
+    /// (joint positions).
     #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
+    /// Frame rate of a .glb output: 20 (the motion's own), or 30 or 60 (resampled).
+    #[arg(long, value_parser = ["20", "30", "60"])]
+    pub fps: Option<String>,
 }
 
 pub fn run(a: GenerateArgs) -> Result<()> {
     let task: Task = a.task.parse()?;
     let ext = a.out.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    if !matches!(ext.as_str(), "bvh" | "json" | "npy") {
-        bail!("-o {}: the output must end in .bvh, .json or .npy", a.out.display());
+    if !matches!(ext.as_str(), "bvh" | "glb" | "json" | "npy") {
+        bail!("-o {}: the output must end in {OUTPUT_FORMATS}", a.out.display());
     }
+    let fps = glb_fps(a.fps.as_deref(), &a.out)?;
     let checkpoint =
         a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
     let g = Model::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
@@ -185,7 +190,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     }
     let rows = done.rows;
     let m = JointMotion::new(FPS, recover_joints(&rows));
-    save_motion(&m, &a.out)?;
+    save_motion(&m, &a.out, fps)?;
     let how = if done.warped { ", path walked by warping (--path-mode model: by the model)" } else { "" };
     println!(
         "{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}",

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use motion::features::{self, ExtractMode, FEATURE_DIM};
-use motion::io::{amc, bvh, bvh_export, json, npy};
+use motion::io::{amc, bvh, bvh_export, gltf, json, npy};
 use motion::{JointMotion, Pose, FPS, NUM_JOINTS};
 
 #[derive(Args)]
@@ -33,12 +33,16 @@ pub struct RecoverArgs {
 pub struct ConvertArgs {
     /// Input motion: .bvh, .amc (with --asf), .json, or .npy (joint positions T x 22 x 3, or features T x 263).
     pub input: PathBuf,
-    /// Output: .bvh, .json or .npy (joint positions T x 22 x 3).
+    /// Output: .bvh, .glb (glTF 2.0: skin, animation and a mannequin mesh), .json or .npy (joint
+    /// positions T x 22 x 3).
     #[arg(short, long)]
     pub output: PathBuf,
     /// The ASF skeleton of an .amc input.
     #[arg(long)]
     pub asf: Option<PathBuf>,
+    /// Frame rate of a .glb output: 20 (the motion's own), or 30 or 60 (resampled).
+    #[arg(long, value_parser = ["20", "30", "60"])]
+    pub fps: Option<String>,
 }
 
 #[derive(Args)]
@@ -107,13 +111,30 @@ pub fn load_motion(path: &Path, asf: Option<&Path>) -> Result<JointMotion> {
     }
 }
 
-/// Writes a motion as .bvh, .json or .npy (joint positions), chosen by the extension.
-pub fn save_motion(m: &JointMotion, path: &Path) -> Result<()> {
+/// The output extensions [`save_motion`] writes.
+pub const OUTPUT_FORMATS: &str = ".bvh, .glb, .json or .npy";
+
+/// `--fps` of a .glb output (20, 30 or 60); refused for the other formats, whose frame rate is
+/// the motion's.
+pub fn glb_fps(fps: Option<&str>, path: &Path) -> Result<Option<u32>> {
+    let Some(f) = fps else { return Ok(None) };
+    if extension(path) != "glb" {
+        bail!("--fps {f}: only a .glb output is resampled; {} is written at the motion's 20 fps", path.display());
+    }
+    Ok(Some(f.parse().with_context(|| format!("--fps {f}"))?))
+}
+
+/// Writes a motion as .bvh, .glb, .json or .npy (joint positions), chosen by the extension; a
+/// .glb at `glb_fps` (see [`glb_fps`]; `None`: the motion's own rate).
+pub fn save_motion(m: &JointMotion, path: &Path, glb_fps: Option<u32>) -> Result<()> {
     let bytes = match extension(path).as_str() {
         "bvh" => bvh_export::export_bvh(m).into_bytes(),
+        "glb" => {
+            gltf::export_glb(m, &gltf::GlbOptions { fps: glb_fps }).with_context(|| format!("{}", path.display()))?
+        }
         "json" => json::export_json(m).into_bytes(),
         "npy" => npy::write_npy(&[m.len(), NUM_JOINTS, 3], &flatten(&m.poses)),
-        other => bail!("{}: unsupported output format '.{other}' (expected .bvh, .json or .npy)", path.display()),
+        other => bail!("{}: unsupported output format '.{other}' (expected {OUTPUT_FORMATS})", path.display()),
     };
     std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
@@ -143,9 +164,11 @@ pub fn recover(a: RecoverArgs) -> Result<()> {
 }
 
 pub fn convert(a: ConvertArgs) -> Result<()> {
+    let fps = glb_fps(a.fps.as_deref(), &a.output)?;
     let m = load_motion(&a.input, a.asf.as_deref())?;
-    save_motion(&m, &a.output)?;
-    eprintln!("{} frames at {} fps ({:.2} s) -> {}", m.len(), m.fps, m.duration_s(), a.output.display());
+    save_motion(&m, &a.output, fps)?;
+    let rate = fps.map_or(String::new(), |f| format!(", written at {f} fps"));
+    eprintln!("{} frames at {} fps ({:.2} s){rate} -> {}", m.len(), m.fps, m.duration_s(), a.output.display());
     Ok(())
 }
 

@@ -89,6 +89,43 @@ fn amc_converts_to_bvh_that_reimports() {
     assert!(m.len() >= 20, "141 frames at 120 fps give about 24 at 20 fps, got {}", m.len());
 }
 
+/// The JSON chunk of a GLB, parsed.
+fn glb_json(bytes: &[u8]) -> serde_json::Value {
+    assert_eq!(&bytes[0..4], b"glTF");
+    let len = u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+    assert_eq!(&bytes[16..20], b"JSON");
+    serde_json::from_slice(&bytes[20..20 + len]).unwrap()
+}
+
+#[test]
+fn convert_writes_glb_at_the_asked_rate() {
+    let dir = shared().join("data/cmu-asfamc/subjects/09");
+    let (amc, asf) = (dir.join("09_06.amc"), dir.join("09.asf"));
+    let (glb20, glb60, json) = (tmp("run20.glb"), tmp("run60.glb"), tmp("run.json"));
+    let s = |p: &PathBuf| p.to_str().unwrap().to_string();
+    let convert = |out: &PathBuf, extra: &[&str]| {
+        let mut args = vec!["convert".to_string(), s(&amc), "--asf".into(), s(&asf), "-o".into(), s(out)];
+        args.extend(extra.iter().map(|a| a.to_string()));
+        motionlab(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    for (out, extra) in [(&json, &[][..]), (&glb20, &[][..]), (&glb60, &["--fps", "60"][..])] {
+        let o = convert(out, extra);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let frames = motion::io::json::import_json(&std::fs::read_to_string(&json).unwrap()).unwrap().len();
+    for (path, keys) in [(&glb20, frames), (&glb60, (frames - 1) * 3 + 1)] {
+        let j = glb_json(&std::fs::read(path).unwrap());
+        assert_eq!(j["skins"][0]["joints"].as_array().unwrap().len(), 22);
+        let times = &j["accessors"][j["animations"][0]["samplers"][0]["input"].as_u64().unwrap() as usize];
+        assert_eq!(times["count"].as_u64().unwrap() as usize, keys, "{}", path.display());
+    }
+    // --fps is for .glb only, and one of 20, 30, 60.
+    let o = convert(&tmp("run.bvh"), &["--fps", "30"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("only a .glb"));
+    let o = convert(&glb20, &["--fps", "25"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("25"));
+}
+
 #[test]
 fn inspect_reports_the_mapping_unit_and_axis() {
     let bvh = shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_happy_001.bvh");
