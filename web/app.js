@@ -1,8 +1,8 @@
 // Page glue: DOM, controls, camera input. The 3D viewport (wgpu: WebGPU, else WebGL2), model,
-// sampling, BVH/JSON, mapping reports and share links are in the wasm module (crates/studio);
+// sampling, BVH/GLB/JSON export, mapping reports and share links are in the wasm module (crates/studio);
 // a Canvas-2D drawing remains for browsers where neither WebGPU nor WebGL2 starts. Nothing read
 // from a link or a file is inserted as HTML (textContent only).
-import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_json, share_encode, share_decode } from './pkg/studio.js';
+import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_glb, export_json, share_encode, share_decode } from './pkg/studio.js';
 
 const $ = (id) => document.getElementById(id);
 const J = 22, FPS = 20;
@@ -477,9 +477,9 @@ async function importFile(file, asStyle = false) {
     showMessage(msg);
   }
 }
-function download(name, text) {
+function download(name, data, type = 'text/plain') {
   const a = document.createElement('a');
-  a.href = URL.createObjectURL(new Blob([text], { type: 'text/plain' }));
+  a.href = URL.createObjectURL(new Blob([data], { type }));
   a.download = name; a.click(); setTimeout(() => URL.revokeObjectURL(a.href), 1000);
 }
 
@@ -713,6 +713,9 @@ function wire() {
   $('undo').onclick = undo;
   $('share').onclick = share;
   $('exportbvh').onclick = () => { try { if (current) download('motion.bvh', export_bvh(current)); } catch (e) { showMessage(String(e.message || e)); } };
+  $('exportglb').onclick = () => {
+    try { if (current) download('motion.glb', export_glb(current, parseInt($('glbfps').value, 10)), 'model/gltf-binary'); } catch (e) { showMessage(String(e.message || e)); }
+  };
   $('exportjson').onclick = () => { try { if (current) download('motion.json', export_json(current)); } catch (e) { showMessage(String(e.message || e)); } };
   $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? 'Pause' : 'Play'; };
   $('scrub').addEventListener('input', (e) => { state.frame = parseInt(e.target.value, 10) || 0; });
@@ -748,7 +751,7 @@ async function main() {
   }
 }
 // Test hooks (read-only state plus the two actions a test drives).
-window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current), current: () => current,
+window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current), exportGlb: (fps) => export_glb(current, fps), current: () => current,
   path: () => path.map((q) => q.slice()),
   recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
   setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); sceneVersion += 1; } };

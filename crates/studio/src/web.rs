@@ -311,6 +311,14 @@ pub fn export_bvh(flat: &[f32]) -> Result<String, JsError> {
     Ok(motion::io::bvh_export::export_bvh(&JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?)))
 }
 
+/// Flat positions → binary glTF 2.0 (.glb): the 22 joints as a skin, the motion's fitted
+/// rotations and pelvis track as an animation at `fps` (20, 30 or 60), a skinned mannequin.
+#[wasm_bindgen]
+pub fn export_glb(flat: &[f32], fps: u32) -> Result<Vec<u8>, JsError> {
+    let m = JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?);
+    motion::io::gltf::export_glb(&m, &motion::io::gltf::GlbOptions { fps: Some(fps) }).map_err(js)
+}
+
 /// Flat positions → motion JSON.
 #[wasm_bindgen]
 pub fn export_json(flat: &[f32]) -> Result<String, JsError> {
