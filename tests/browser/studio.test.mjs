@@ -2,13 +2,17 @@
 // model directory web/models/$STUDIO_MODEL (default test-tiny, e.g. `motionlab export-web
 // --random mft-tiny -o web/models/test-tiny`), and the shared data ($MOTIONLAB_SHARED, default
 // ../shared beside the repository) for a real BVH. Serves the repository root with python3's
-// http.server. Screenshots go to $STUDIO_SCREENSHOTS (default tests/browser/screenshots).
+// http.server. Screenshots go to $STUDIO_SCREENSHOTS (default tests/browser/screenshots). The
+// exported GLB is checked by the Khronos validator where it is installed ($GLTF_VALIDATOR_DIR,
+// see gltf-validate.mjs) and shown by three.js (gltf-view.html; its screenshot goes to
+// $GLTF_THREE_SCREENSHOT, default 4b-glb-three.png among the others).
 import { chromium } from 'playwright-core';
 import { spawn, execFileSync } from 'node:child_process';
 import { existsSync, mkdirSync, readFileSync } from 'node:fs';
 import { inflateSync } from 'node:zlib';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
+import { loadValidator, validateGlb, summary } from './gltf-validate.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 const root = path.resolve(here, '../..');
@@ -206,6 +210,35 @@ try {
   await page.waitForFunction(() => document.querySelectorAll('#history li').length === 6, null, { timeout: 30000 });
   check(true, 'exported BVH imports again');
   await page.screenshot({ path: path.join(shots, '4-bvh-import.png') });
+
+  // 4b. GLB export: the button's download passes the glTF validator, and three.js's GLTFLoader
+  // plays it: 22 joints in our order, the motion's duration at the chosen rate, the pelvis where
+  // the motion starts.
+  await page.selectOption('#glbfps', '30');
+  const [dl] = await Promise.all([page.waitForEvent('download'), page.click('#exportglb')]);
+  const glb = readFileSync(await dl.path());
+  const cur = await page.evaluate(() => Array.from(window.__studioApi.current()));
+  const nFrames = cur.length / 66;
+  check(dl.suggestedFilename() === 'motion.glb' && glb.subarray(0, 4).toString('latin1') === 'glTF', `Export GLB downloads ${dl.suggestedFilename()} (${glb.length} bytes)`);
+  const { validator, from } = loadValidator();
+  if (validator) {
+    const r = await validateGlb(validator, glb, 'motion.glb');
+    check(r.errors === 0, `the Khronos glTF validator ${r.version} on the GLB: ${summary(r)}`);
+    for (const m of r.issues) console.log(`info   ${m.severity} ${m.code} ${m.pointer}: ${m.message}`);
+  } else console.log(`info SKIPPED the glTF validator: ${from}`);
+  const viewer = await openPage(`http://127.0.0.1:${port}/tests/browser/gltf-view.html`);
+  await viewer.page.waitForFunction(() => window.viewerReady === true, null, { timeout: 30000 });
+  const b64 = glb.toString('base64');
+  const g0 = await viewer.page.evaluate(([b, t]) => window.showGlb(b, t), [b64, 0]);
+  const wantDuration = Math.floor(((nFrames - 1) * 30) / 20) / 30;
+  const pelvisOff = Math.hypot(g0.positions[0][0] - cur[0], g0.positions[0][1] - cur[1], g0.positions[0][2] - cur[2]);
+  check(Math.abs(g0.duration - wantDuration) < 1e-4 && g0.joints === 22 && g0.names[0] === 'pelvis' && g0.names[21] === 'right_wrist' && pelvisOff < 1e-4,
+    `three.js GLTFLoader plays the GLB: animation "${g0.clip}" of ${g0.duration.toFixed(4)} s (${nFrames} frames at 20 fps resampled to 30: ${wantDuration.toFixed(4)} s), ${g0.joints} joints, ${g0.tracks} tracks, ${g0.vertices} vertices, pelvis at t=0 ${(pelvisOff * 1000).toFixed(3)} mm from the motion's`);
+  const gMid = await viewer.page.evaluate(([b, t]) => window.showGlb(b, t), [b64, g0.duration / 2]);
+  const threeShot = process.env.GLTF_THREE_SCREENSHOT || path.join(shots, '4b-glb-three.png');
+  await viewer.page.locator('#view').screenshot({ path: threeShot });
+  check(gMid.figurePixels > 3000 && viewer.errors.length === 0, `three.js draws the GLB's mannequin mid-clip (${gMid.figurePixels} figure pixels; ${threeShot})${viewer.errors.length ? `; errors: ${viewer.errors.join(' | ')}` : ''}`);
+  await viewer.page.close();
 
   // 5. Share link round trip in a fresh page.
   await page.click('#share');
