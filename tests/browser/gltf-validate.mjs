@@ -2,8 +2,8 @@
 // [B.glb ...]` prints each file's counts of errors, warnings, infos and hints and every issue,
 // and exits 1 when a file has an error. The browser test reuses `validateGlb`.
 //
-// The validator is not a dependency of the tests: it is found in $GLTF_VALIDATOR_DIR (a folder
-// where `npm install gltf-validator` ran, default /tmp/gltfv), else next to this script.
+// The validator is a devDependency of the tests (`npm ci` here installs it); $GLTF_VALIDATOR_DIR (a
+// folder where `npm install gltf-validator` ran) takes precedence.
 import { createRequire } from 'node:module';
 import { existsSync, readFileSync } from 'node:fs';
 import path from 'node:path';
@@ -13,7 +13,7 @@ const here = path.dirname(fileURLToPath(import.meta.url));
 
 /** The validator module, or null (with the reason) where it is not installed. */
 export function loadValidator() {
-  const dirs = [process.env.GLTF_VALIDATOR_DIR || '/tmp/gltfv', here];
+  const dirs = [process.env.GLTF_VALIDATOR_DIR, here].filter(Boolean);
   for (const dir of dirs) {
     if (!existsSync(path.join(dir, 'node_modules/gltf-validator/package.json'))) continue;
     return { validator: createRequire(path.join(dir, 'package.json'))('gltf-validator'), from: dir };

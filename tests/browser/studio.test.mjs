@@ -225,7 +225,7 @@ try {
     const r = await validateGlb(validator, glb, 'motion.glb');
     check(r.errors === 0, `the Khronos glTF validator ${r.version} on the GLB: ${summary(r)}`);
     for (const m of r.issues) console.log(`info   ${m.severity} ${m.code} ${m.pointer}: ${m.message}`);
-  } else console.log(`info SKIPPED the glTF validator: ${from}`);
+  } else check(false, `the Khronos glTF validator runs on the GLB (a devDependency: npm ci in tests/browser): ${from}`);
   const viewer = await openPage(`http://127.0.0.1:${port}/tests/browser/gltf-view.html`);
   await viewer.page.waitForFunction(() => window.viewerReady === true, null, { timeout: 30000 });
   const b64 = glb.toString('base64');
