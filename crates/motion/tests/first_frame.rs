@@ -28,9 +28,10 @@ fn bn(name: &str) -> Option<JointMotion> {
     }
 }
 
+/// Asserts equal lengths, then the largest joint distance.
 fn max_error(a: &[Pose], b: &[Pose]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v)))).fold(0.0, f32::max)
+    motion::skeleton::max_joint_distance(a, b)
 }
 
 /// Whether the old importer would have skipped frame 0 of this file: the geometric T-pose test

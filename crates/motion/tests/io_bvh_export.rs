@@ -18,9 +18,10 @@ fn hml3d_012314() -> JointMotion {
     JointMotion::new(20.0, read_npy(&bytes).unwrap().to_poses().unwrap())
 }
 
+/// Asserts equal lengths, then the largest joint distance.
 fn max_error(a: &[Pose], b: &[Pose]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| norm(sub(*u, *v)))).fold(0.0, f32::max)
+    motion::skeleton::max_joint_distance(a, b)
 }
 
 #[test]

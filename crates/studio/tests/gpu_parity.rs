@@ -12,22 +12,13 @@ use std::path::Path;
 
 use generation::bundle::WEB_WEIGHTS;
 use generation::PathMode;
+use motion::skeleton::max_joint_distance;
 use motion::Pose;
 use studio::engine::{start, Inputs, Model, Recipe, TEXT_DIM};
 use studio::gpu_backend::GpuEngine;
 
 fn tokens(l: usize, k: usize) -> (Vec<f32>, usize) {
     ((0..l * TEXT_DIM).map(|i| (((i + k) * 13) % 23) as f32 / 60.0 - 0.2).collect(), l)
-}
-
-fn max_dist(a: &[Pose], b: &[Pose]) -> f32 {
-    assert_eq!(a.len(), b.len(), "frame counts");
-    a.iter()
-        .zip(b)
-        .flat_map(|(p, q)| {
-            p.iter().zip(q).map(|(u, v)| ((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2) + (u[2] - v[2]).powi(2)).sqrt())
-        })
-        .fold(0f32, f32::max)
 }
 
 #[test]
@@ -107,7 +98,7 @@ fn every_task_gives_the_same_motion_on_wgpu_and_on_the_cpu() {
     for (recipe, inputs) in &cases {
         let a = run_cpu(recipe, inputs);
         let b = run_gpu(recipe, inputs);
-        let d = max_dist(&a, &b);
+        let d = max_joint_distance(&a, &b);
         eprintln!(
             "{:<22} path_mode {:<6} {} frames: wgpu [{}] vs CPU, max joint distance {d:.2e} m",
             recipe.task,

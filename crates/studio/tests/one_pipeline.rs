@@ -18,6 +18,7 @@ use data::task::Task;
 use generation::bundle::{sha256_hex, INSTRUCTIONS_FILE, MANIFEST_FILE, STATS_FILE, TEXT_DIM, WEB_FORMAT, WEB_WEIGHTS};
 use generation::{HintPoint, Request};
 use motion::features::{extract_features, recover_joints, ExtractMode, FEATURE_DIM};
+use motion::skeleton::max_joint_distance;
 use motion::{Pose, NUM_JOINTS};
 use studio::engine::{convert_safetensors, start, Inputs, Manifest, ManifestFile, Model, Recipe};
 
@@ -83,16 +84,6 @@ fn tokens() -> (Vec<f32>, usize) {
     ((0..l * TEXT_DIM).map(|i| ((i * 13) % 23) as f32 / 11.0 - 1.0).collect(), l)
 }
 
-fn max_dist(a: &[Pose], b: &[Pose]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .flat_map(|(p, q)| {
-            p.iter().zip(q).map(|(u, v)| ((u[0] - v[0]).powi(2) + (u[1] - v[1]).powi(2) + (u[2] - v[2]).powi(2)).sqrt())
-        })
-        .fold(0f32, f32::max)
-}
-
 #[test]
 fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     let dir = std::env::temp_dir().join(format!("motionlab-pipeline-{}", std::process::id()));
@@ -124,7 +115,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     };
     let a = run_cli(Task::Text, &Request { text_tokens: Some(tokens()), ..base.clone() });
     let b = studio(&recipe, &Inputs { text_tokens: Some(tokens()), ..Default::default() });
-    let d = max_dist(&a, &b);
+    let d = max_joint_distance(&a, &b);
     eprintln!("text (CFG): CLI path vs studio engine, max joint distance {d:.2e} m");
     assert!(d < 1e-4, "text: {d} m");
     all.push(("cli:text", a.clone()));
@@ -142,7 +133,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     let a =
         run_cli(Task::Trajectory, &Request { hint_points: Some(points), floor_hint: true, seed: 6, ..base.clone() });
     let b = studio(&recipe, &Inputs::default());
-    let d = max_dist(&a, &b);
+    let d = max_joint_distance(&a, &b);
     eprintln!("trajectory (hint projection): max joint distance {d:.2e} m");
     assert!(d < 1e-4, "trajectory: {d} m");
     for &(f, x, z) in &path {
@@ -174,7 +165,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     };
     let a = run_cli(Task::Inbetween, &req);
     let b = studio(&recipe, &Inputs { source: Some(walked.clone()), ..Default::default() });
-    let d = max_dist(&a, &b);
+    let d = max_joint_distance(&a, &b);
     eprintln!("inbetween (hint projection): max joint distance {d:.2e} m");
     assert!(d < 1e-4, "inbetween: {d} m");
     all.push(("cli:inbetween", a));
@@ -196,7 +187,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
         &recipe,
         &Inputs { text_tokens: Some(tokens()), source: Some(walked.clone()), style: None, ..Default::default() },
     );
-    let d = max_dist(&a, &b);
+    let d = max_joint_distance(&a, &b);
     eprintln!("text-edit (3-pass CFG): max joint distance {d:.2e} m");
     assert!(d < 1e-4, "text-edit: {d} m");
     all.push(("cli:text-edit", a));
@@ -329,7 +320,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     for (name, task, req, recipe, inputs) in cases {
         let a = run_cli(task, &req);
         let b = studio(&recipe, &inputs);
-        let d = max_dist(&a, &b);
+        let d = max_joint_distance(&a, &b);
         eprintln!("{name}: CLI path vs studio engine, max joint distance {d:.2e} m");
         assert!(d < 1e-4, "{name}: {d} m");
         all.push((task.cli_name(), a));
