@@ -5,7 +5,6 @@
 //! (computed here, independently of the parser) within 1 mm. Real Bandai-Namco files must map as
 //! the design's table says, and the import time of a 10,000-frame file is printed.
 
-#[path = "retarget_vocab.rs"]
 mod vocab;
 
 use std::path::PathBuf;

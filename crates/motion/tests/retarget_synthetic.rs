@@ -3,7 +3,6 @@
 //! twist and prop joints. Each must map to the expected joints and reproduce the reference
 //! positions within 1 mm; non-humanoids must get a mapping error naming what was missing.
 
-#[path = "retarget_vocab.rs"]
 mod vocab;
 
 use motion::quat::Vec3;
