@@ -199,7 +199,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
         let n = v.iter().map(|x| x * x).sum::<f32>().sqrt();
         v.into_iter().map(|x| x / n).collect()
     };
-    let rows = extract_features(&walked, ExtractMode::Hml3d).unwrap();
+    let (rows, canonical) = motion::features::process(&walked, ExtractMode::Hml3d).unwrap();
     let source_inputs = Inputs { source: Some(walked.clone()), ..Default::default() };
     let floor_points = |heights: &dyn Fn(usize) -> f32| -> Vec<HintPoint> {
         path.iter().map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, heights(f), z] }).collect()
@@ -275,12 +275,15 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
             },
             Inputs { text_tokens: Some(tokens()), ..Default::default() },
         ),
+        // The page draws a path edit over the current motion where it stands and moves it into the
+        // model's canonical frame; the CLI's hint is in that frame. A canonical current motion makes
+        // the two the same request.
         (
             "trajectory-edit",
             Task::TrajectoryEdit,
             Request {
                 source: Some(rows.clone()),
-                hint_points: Some(floor_points(&|f| walked[f][0][1])),
+                hint_points: Some(floor_points(&|f| canonical[f][0][1])),
                 floor_hint: true,
                 frames: rows.len(),
                 seed: 13,
@@ -294,7 +297,7 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
                 seed: 13,
                 ..Default::default()
             },
-            source_inputs.clone(),
+            Inputs { source: Some(canonical.clone()), ..Default::default() },
         ),
         (
             "style",
