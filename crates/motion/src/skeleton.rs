@@ -129,6 +129,19 @@ pub fn forward_kinematics(local: &[Quat; NUM_JOINTS], root: Vec3, offsets: &[Vec
     pose
 }
 
+/// The largest distance between the same joint on the same frame of two motions (metres): how far
+/// apart two runs of one generation or a file and its re-import are. Motions of different lengths
+/// are infinitely far apart.
+pub fn max_joint_distance(a: &[Pose], b: &[Pose]) -> f32 {
+    if a.len() != b.len() {
+        return f32::INFINITY;
+    }
+    a.iter()
+        .zip(b)
+        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| crate::quat::norm(crate::quat::sub(*u, *v))))
+        .fold(0.0, f32::max)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -155,17 +168,4 @@ mod tests {
         // Legs straight down in the zero pose.
         assert!(pose[7][1] < pose[4][1] && pose[4][1] < pose[1][1]);
     }
-}
-
-/// The largest distance between the same joint on the same frame of two motions (metres): how far
-/// apart two runs of one generation or a file and its re-import are. Motions of different lengths
-/// are infinitely far apart.
-pub fn max_joint_distance(a: &[Pose], b: &[Pose]) -> f32 {
-    if a.len() != b.len() {
-        return f32::INFINITY;
-    }
-    a.iter()
-        .zip(b)
-        .flat_map(|(p, q)| p.iter().zip(q).map(|(u, v)| crate::quat::norm(crate::quat::sub(*u, *v))))
-        .fold(0.0, f32::max)
 }
