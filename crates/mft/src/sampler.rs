@@ -224,7 +224,11 @@ fn pass_input(req: &SampleRequest, p: &Pass, x: &Tensor, target_mask: &Tensor, s
 }
 
 /// All passes stacked along the batch ([`StackMode::Masked`]): pass i is rows `i·B..(i+1)·B`.
-fn stacked_input(
+/// The model input of `req`'s passes stacked along the batch at state `x` and noise level `sigma`
+/// (pass i is rows `i·B..(i+1)·B`; a condition a pass lacks is present with a zero mask): what
+/// [`Sampler::stacked_input`] gives each step, and what the GPU runtime lays out once to replay
+/// every step on the device.
+pub fn stacked_input(
     req: &SampleRequest,
     passes: &[Pass],
     x: &Tensor,

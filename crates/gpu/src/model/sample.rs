@@ -3,7 +3,7 @@
 //! profile of one step.
 
 use candle_core::{DType, Device, Tensor};
-use mft::{Guidance, MftInput, SampleRequest, TIMESTEP_DIM};
+use mft::{Guidance, SampleRequest, TIMESTEP_DIM};
 
 use super::plan::Plan;
 use super::prepare::{pad_frames, strip_padding, Prepared};
@@ -126,49 +126,21 @@ impl GpuMft {
             return Err(bad(format!("instruction {:?}, expected (B, {})", idims, cfg.instruction_dim)));
         }
         let b = idims[0];
-        // (instruction, with_source, with_conditions) per pass: the sampler's own pass list.
-        let passes: Vec<(Tensor, bool, bool)> = mft::sampler::passes(req)
-            .map_err(from_mft)?
-            .into_iter()
-            .map(|p| (p.instruction, p.with_source, p.with_conditions))
-            .collect();
+        // The sampler's own passes and stacking; the target and σ are placeholders the replay
+        // overwrites on the device every step.
+        let passes = mft::sampler::passes(req).map_err(from_mft)?;
         let lambdas: (f32, f32) = match req.guidance {
             Guidance::None => (0.0, 0.0),
             Guidance::Generation { lambda_c } => (0.0, lambda_c as f32),
             Guidance::Editing { lambda_s, lambda_c } => (lambda_s as f32, lambda_c as f32),
         };
         let dev = Device::Cpu;
-        let np = passes.len();
-        let cat = |ts: Vec<Tensor>| Tensor::cat(&ts, 0).map_err(from_candle);
         let tmask = match &req.target_mask {
             Some(m) => m.to_dtype(DType::F32).map_err(from_candle)?,
             None => Tensor::ones((b, req.frames), DType::F32, &dev).map_err(from_candle)?,
         };
-        let stack = |s: &Option<(Tensor, Tensor)>, present: Vec<bool>| -> Result<Option<(Tensor, Tensor)>> {
-            let Some((x, m)) = s else { return Ok(None) };
-            if !present.iter().any(|&p| p) {
-                return Ok(None);
-            }
-            let m = m.to_dtype(DType::F32).map_err(from_candle)?;
-            let z = m.zeros_like().map_err(from_candle)?;
-            Ok(Some((
-                cat(vec![x.clone(); np])?,
-                cat(present.iter().map(|&p| if p { m.clone() } else { z.clone() }).collect())?,
-            )))
-        };
-        let src: Vec<bool> = passes.iter().map(|p| p.1).collect();
-        let cond: Vec<bool> = passes.iter().map(|p| p.2).collect();
-        let nbt = np * b;
-        let input = MftInput {
-            target: Tensor::zeros((nbt, req.frames, cfg.feature_dim), DType::F32, &dev).map_err(from_candle)?,
-            target_mask: cat(vec![tmask; np])?,
-            sigma: Tensor::ones(nbt, DType::F32, &dev).map_err(from_candle)?,
-            instruction: cat(passes.iter().map(|p| p.0.clone()).collect())?,
-            source: stack(&req.source, src)?,
-            text: stack(&req.text, cond.clone())?,
-            hint: stack(&req.hint, cond.clone())?,
-            style: stack(&req.style, cond)?,
-        };
+        let x = Tensor::zeros((b, req.frames, cfg.feature_dim), DType::F32, &dev).map_err(from_candle)?;
+        let input = mft::sampler::stacked_input(req, &passes, &x, &tmask, 1.0).map_err(from_mft)?;
         Ok((self.prepare_input(&input)?, b, lambdas))
     }
 }
