@@ -10,7 +10,7 @@ use motion::features::{extract_features, recover_joints, ExtractMode};
 use motion::{JointMotion, FPS};
 use text::TextEncoder;
 
-use crate::cmd_motion::{glb_fps, load_motion, save_motion, OUTPUT_FORMATS};
+use crate::cmd_motion::{load_motion, save_motion, save_options, OUTPUT_FORMATS};
 
 /// Generate or edit a motion with the default model or a checkpoint written by `motionlab train`.
 ///
@@ -97,9 +97,14 @@ pub struct GenerateArgs {
     /// (joint positions).
     #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
-    /// Frame rate of a .glb output: 20 (the motion's own), or 30 or 60 (resampled).
-    #[arg(long, value_parser = ["20", "30", "60"])]
+    /// Frame rate of the output: for a .glb 20 (the motion's own), 30 or 60; for a .bvh with
+    /// --rig any rate from 1 to 240 (default: the rig file's own).
+    #[arg(long)]
     pub fps: Option<String>,
+    /// Write the .bvh on this BVH file's own skeleton (names, hierarchy, offsets, channels, unit,
+    /// up axis): the rig a `--source` clip came from, or any humanoid rig.
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
 }
 
 pub fn run(a: GenerateArgs) -> Result<()> {
@@ -108,7 +113,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     if !matches!(ext.as_str(), "bvh" | "glb" | "json" | "npy") {
         bail!("-o {}: the output must end in {OUTPUT_FORMATS}", a.out.display());
     }
-    let fps = glb_fps(a.fps.as_deref(), &a.out)?;
+    let save = save_options(a.fps.as_deref(), a.rig.as_deref(), &a.out)?;
     let checkpoint =
         a.checkpoint.clone().unwrap_or_else(|| crate::cmd_studio::workspace_root().join("web/models/default"));
     let g = Model::load(&checkpoint).with_context(|| format!("--checkpoint {}", checkpoint.display()))?;
@@ -195,7 +200,7 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     }
     let rows = done.rows;
     let m = JointMotion::new(FPS, recover_joints(&rows));
-    save_motion(&m, &a.out, fps)?;
+    save_motion(&m, &a.out, &save)?;
     let how = if done.warped { ", path walked by warping (--path-mode model: by the model)" } else { "" };
     println!(
         "{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}",

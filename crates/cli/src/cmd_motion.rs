@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use motion::features::{self, ExtractMode, FEATURE_DIM};
-use motion::io::{amc, bvh, bvh_export, gltf, json, npy};
+use motion::io::{amc, bvh, bvh_export, bvh_rig, gltf, json, npy};
 use motion::{JointMotion, Pose, FPS, NUM_JOINTS};
 
 #[derive(Args)]
@@ -40,9 +40,15 @@ pub struct ConvertArgs {
     /// The ASF skeleton of an .amc input.
     #[arg(long)]
     pub asf: Option<PathBuf>,
-    /// Frame rate of a .glb output: 20 (the motion's own), or 30 or 60 (resampled).
-    #[arg(long, value_parser = ["20", "30", "60"])]
+    /// Frame rate of the output: for a .glb 20 (the motion's own), 30 or 60; for a .bvh with
+    /// --rig any rate from 1 to 240 (default: the rig file's own).
+    #[arg(long)]
     pub fps: Option<String>,
+    /// Write a .bvh on this BVH file's own skeleton (its joint names, hierarchy, offsets,
+    /// channels, unit and up axis); the joints it maps to ours follow the motion, the others keep
+    /// their rotations from its reference frame.
+    #[arg(long)]
+    pub rig: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -114,23 +120,79 @@ pub fn load_motion(path: &Path, asf: Option<&Path>) -> Result<JointMotion> {
 /// The output extensions [`save_motion`] writes.
 pub const OUTPUT_FORMATS: &str = ".bvh, .glb, .json or .npy";
 
-/// `--fps` of a .glb output (20, 30 or 60); refused for the other formats, whose frame rate is
-/// the motion's.
-pub fn glb_fps(fps: Option<&str>, path: &Path) -> Result<Option<u32>> {
-    let Some(f) = fps else { return Ok(None) };
-    if extension(path) != "glb" {
-        bail!("--fps {f}: only a .glb output is resampled; {} is written at the motion's 20 fps", path.display());
-    }
-    Ok(Some(f.parse().with_context(|| format!("--fps {f}"))?))
+/// How [`save_motion`] writes: the frame rate and, for a .bvh, the user's rig.
+#[derive(Default)]
+pub struct SaveOptions {
+    /// A .glb's frame rate (20, 30 or 60; `None`: the motion's own).
+    pub glb_fps: Option<u32>,
+    /// A .bvh written on this rig (parsed from `--rig`), at `rig_fps` (`None`: the rig's own).
+    pub rig: Option<bvh::Bvh>,
+    pub rig_fps: Option<f32>,
 }
 
-/// Writes a motion as .bvh, .glb, .json or .npy (joint positions), chosen by the extension; a
-/// .glb at `glb_fps` (see [`glb_fps`]; `None`: the motion's own rate).
-pub fn save_motion(m: &JointMotion, path: &Path, glb_fps: Option<u32>) -> Result<()> {
+/// Checks `--fps` and `--rig` against the output's format and reads the rig: `--fps` is 20, 30
+/// or 60 for a .glb and 1-240 for a .bvh on a rig; `--rig` needs a .bvh output.
+pub fn save_options(fps: Option<&str>, rig: Option<&Path>, path: &Path) -> Result<SaveOptions> {
+    let ext = extension(path);
+    let mut o = SaveOptions::default();
+    if let Some(r) = rig {
+        if ext != "bvh" {
+            bail!("--rig {}: a motion is written on a rig as .bvh, not .{ext} ({})", r.display(), path.display());
+        }
+        let text = std::fs::read_to_string(r).with_context(|| format!("--rig {}: cannot read", r.display()))?;
+        o.rig = Some(bvh::parse_bvh(&text).with_context(|| format!("--rig {}", r.display()))?);
+    }
+    let Some(f) = fps else { return Ok(o) };
+    match (ext.as_str(), o.rig.is_some()) {
+        ("glb", _) => {
+            if !matches!(f, "20" | "30" | "60") {
+                bail!("--fps {f}: a .glb is written at 20, 30 or 60 fps");
+            }
+            o.glb_fps = Some(f.parse()?);
+        }
+        ("bvh", true) => {
+            let v: f32 = f.parse().with_context(|| format!("--fps {f}: not a number"))?;
+            let (lo, hi) = bvh_rig::RIG_FPS_RANGE;
+            if !(lo..=hi).contains(&v) {
+                bail!("--fps {f}: a .bvh on a rig is written at {lo} to {hi} fps");
+            }
+            o.rig_fps = Some(v);
+        }
+        _ => bail!(
+            "--fps {f}: only a .glb or a .bvh written with --rig is resampled; {} is written at the motion's 20 fps",
+            path.display()
+        ),
+    }
+    Ok(o)
+}
+
+/// Writes a motion as .bvh (our 22-joint rig, or the user's with [`SaveOptions::rig`]), .glb,
+/// .json or .npy (joint positions), chosen by the extension. A rig export's report goes to stderr.
+pub fn save_motion(m: &JointMotion, path: &Path, o: &SaveOptions) -> Result<()> {
     let bytes = match extension(path).as_str() {
-        "bvh" => bvh_export::export_bvh(m).into_bytes(),
+        "bvh" => match &o.rig {
+            None => bvh_export::export_bvh(m).into_bytes(),
+            Some(rig) => {
+                let out = bvh_rig::export_on_rig(m, rig, &bvh_rig::RigOptions { fps: o.rig_fps })
+                    .with_context(|| format!("{}: writing on the rig", path.display()))?;
+                let r = &out.report;
+                eprintln!(
+                    "on the rig: {} joints driven, {} kept at the rig's frame {}; root path x{:.3}; {} frames at {} fps",
+                    r.driven.len(),
+                    r.kept,
+                    r.reference_frame,
+                    r.root_scale,
+                    r.frames,
+                    r.fps
+                );
+                for w in &r.warnings {
+                    eprintln!("warning: {w}");
+                }
+                out.text.into_bytes()
+            }
+        },
         "glb" => {
-            gltf::export_glb(m, &gltf::GlbOptions { fps: glb_fps }).with_context(|| format!("{}", path.display()))?
+            gltf::export_glb(m, &gltf::GlbOptions { fps: o.glb_fps }).with_context(|| format!("{}", path.display()))?
         }
         "json" => json::export_json(m).into_bytes(),
         "npy" => npy::write_npy(&[m.len(), NUM_JOINTS, 3], &flatten(&m.poses)),
@@ -164,10 +226,10 @@ pub fn recover(a: RecoverArgs) -> Result<()> {
 }
 
 pub fn convert(a: ConvertArgs) -> Result<()> {
-    let fps = glb_fps(a.fps.as_deref(), &a.output)?;
+    let o = save_options(a.fps.as_deref(), a.rig.as_deref(), &a.output)?;
     let m = load_motion(&a.input, a.asf.as_deref())?;
-    save_motion(&m, &a.output, fps)?;
-    let rate = fps.map_or(String::new(), |f| format!(", written at {f} fps"));
+    save_motion(&m, &a.output, &o)?;
+    let rate = o.glb_fps.map_or(String::new(), |f| format!(", written at {f} fps"));
     eprintln!("{} frames at {} fps ({:.2} s){rate} -> {}", m.len(), m.fps, m.duration_s(), a.output.display());
     Ok(())
 }

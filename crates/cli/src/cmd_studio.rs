@@ -312,7 +312,7 @@ fn write_library(root: &Path) -> Result<()> {
             Some(&sdir.join(format!("{subject}.asf"))),
         )?;
         let file = format!("cmu-{trial}.bvh");
-        crate::cmd_motion::save_motion(&m, &dir.join(&file), None)?;
+        crate::cmd_motion::save_motion(&m, &dir.join(&file), &Default::default())?;
         clips.push(serde_json::json!({ "file": file, "label": format!("{label} (CMU {trial})"), "frames": m.len(), "fps": m.fps }));
     }
     let index = serde_json::json!({ "format": "motionlab-library/1", "clips": clips });

@@ -35,6 +35,31 @@ pub fn resample_times(n_src: usize, src_fps: f32, dst_fps: f32) -> Vec<(usize, u
     (0..n).map(|k| sample(k as f64 * step, n_src)).collect()
 }
 
+/// [`resample_times`] for writing a file at another rate: the output covers the whole source
+/// duration (`⌈(n_src − 1)·dst/src⌉ + 1` frames), so reading the file back at the source rate
+/// gives `n_src` frames again: a written file never loses its last frame to rounding. A last
+/// output time past the last source frame is extrapolated from the last two (`w > 1`), so that
+/// reading back at the source rate lands on the last source frame. Empty for unusable rates, as
+/// [`resample_times`].
+pub fn resample_times_covering(n_src: usize, src_fps: f32, dst_fps: f32) -> Vec<(usize, usize, f32)> {
+    if resampled_len(n_src, src_fps, dst_fps).is_none() || n_src == 0 {
+        return Vec::new();
+    }
+    let step = src_fps as f64 / dst_fps as f64;
+    let span = (n_src - 1) as f64;
+    let n = ((span / step) - 1e-9).ceil().max(0.0) as usize + 1;
+    (0..n)
+        .map(|k| {
+            let x = k as f64 * step;
+            if x > span + 1e-9 && n_src >= 2 {
+                (n_src - 2, n_src - 1, (x - (span - 1.0)) as f32)
+            } else {
+                sample(x.min(span), n_src)
+            }
+        })
+        .collect()
+}
+
 fn sample(x: f64, n_src: usize) -> (usize, usize, f32) {
     let last = n_src - 1;
     // Snap positions within rounding of an integer onto it (k·1.5 and k·6 are exact already).

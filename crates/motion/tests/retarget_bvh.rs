@@ -107,6 +107,12 @@ struct Fixture {
 type JointCtx<'a> = (&'a Vocab, &'a [Vec<usize>], &'a dyn Fn(Vec3) -> Vec3, &'a [Vec3], &'a str, &'a Style, Vec3);
 
 fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: u64) -> Fixture {
+    fixture_holding(voc, v, st, frames, amp, seed, false)
+}
+
+/// [`fixture`], where `hold` keeps the joints that carry none of ours (twist segments, fingers,
+/// props, helpers) at their rest rotation, as rigs whose in-between bones are not animated have them.
+fn fixture_holding(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: u64, hold: bool) -> Fixture {
     let n = voc.joints.len();
     let skel = skeleton_of(voc);
     let rest = zero_pose();
@@ -186,9 +192,14 @@ fn fixture(voc: &Vocab, v: &Variant, st: &Style, frames: usize, amp: f32, seed: 
             (vec![Quat::IDENTITY; n], rest_pos[root])
         } else {
             let l = (0..n)
-                .map(|_| {
+                .map(|i| {
                     let e = [rng.next() * amp, rng.next() * amp, rng.next() * amp];
-                    compose(e, ZXY)
+                    let carries = matches!(voc.joints[i].2, At::J(_) | At::Floor(_));
+                    if hold && !carries {
+                        Quat::IDENTITY
+                    } else {
+                        compose(e, ZXY)
+                    }
                 })
                 .collect();
             let t = k as f32 * 0.02;
@@ -393,4 +404,140 @@ fn import_time_of_a_10000_frame_file() {
     assert_eq!(m.poses.len(), 10_000);
     assert!(max_err(&m.poses, &fx.expected) < 1e-3);
     let _ = NUM_JOINTS;
+}
+
+/// Export onto the user's rig (`motion::io::bvh_rig`): every vocabulary's fixture, imported,
+/// written back on its own rig and imported again, gives the imported joints back (within 1 mm);
+/// an edit (elbows and knees bent, an arm raised: poses no frame of the file holds) comes back
+/// within 1 cm. Files are written at the rig's own rate (20 fps) and at 60 fps.
+#[test]
+fn every_vocabulary_written_on_its_own_rig_comes_back() {
+    rig_round_trips(true, 1e-3, 1e-2);
+}
+
+/// The same with every joint of the file animated, the in-between bones too (twist segments
+/// swung off their bone, CMU's hip joints and lower back, fingers): those joints are not ours, so
+/// the export holds them at the reference pose or re-aims them at their one driven descendant,
+/// which cannot always restore a bone whose in-between joint bent it. The figures are printed.
+#[test]
+fn rigs_whose_in_between_bones_move_come_back_within_5cm() {
+    rig_round_trips(false, 5e-2, 5e-2);
+}
+
+fn rig_round_trips(hold: bool, tol_same: f32, tol_edit: f32) {
+    use motion::io::bvh::parse_bvh;
+    use motion::io::bvh_rig::{export_on_rig, RigOptions};
+    use motion::JointMotion;
+    let vars = variants();
+    let picks: Vec<(usize, usize)> = vec![(1, 0), (0, 1), (2, 2), (3, 3), (5, 0), (6, 1)];
+    let mut failures = Vec::new();
+    let mut worst = (0.0f32, 0.0f32);
+    println!(
+        "{:<46} {:<28} {:<26} {:>10} {:>10} {:>7}",
+        "vocabulary", "variant", "file style", "same", "edited", "driven"
+    );
+    for voc in vocabularies() {
+        for &(vi, si) in &picks {
+            let (v, st) = (vars[vi], styles()[si]);
+            let fx = fixture_holding(&voc, &v, &st, 12, 0.35, 11 + vi as u64 * 7 + si as u64, hold);
+            let rig = parse_bvh(&fx.text).unwrap();
+            let (m, rep) = import_bvh_with_report(&fx.text).unwrap();
+            // A toe the rig lacks is estimated from the ankle and hips on import, not driven.
+            let estimated: Vec<usize> =
+                (0..NUM_JOINTS).filter(|&j| rep.joints[j].source.starts_with("ahead of")).collect();
+            // The edit: forearms, shins and the left upper arm turned about their joints (bone
+            // lengths and the rest of the body kept; poses no frame of the file holds).
+            let edited: Vec<Pose> = m
+                .poses
+                .iter()
+                .map(|p| {
+                    let mut p = *p;
+                    for (j, a) in [(18, 0.5f32), (19, -0.4), (4, -0.3), (5, 0.25), (16, 0.6)] {
+                        let q = Quat::from_axis_angle([1.0, 0.0, 0.0], a);
+                        for d in 0..NUM_JOINTS {
+                            let mut k = d;
+                            while k != 0 && k != j {
+                                k = motion::skeleton::PARENTS[k];
+                            }
+                            if k == j && d != j {
+                                p[d] = add(p[j], q.rotate(motion::quat::sub(p[d], p[j])));
+                            }
+                        }
+                    }
+                    p
+                })
+                .collect();
+            let edit = JointMotion::new(m.fps, edited);
+            let mut errs = [0.0f32; 2];
+            let mut driven = 0;
+            for (k, (motion, fps)) in [(&m, None), (&edit, Some(60.0))].into_iter().enumerate() {
+                let out = match export_on_rig(motion, &rig, &RigOptions { fps }) {
+                    Ok(o) => o,
+                    Err(e) => {
+                        failures.push(format!("{} / {} / {}: {e}", voc.name, v.label, st.label));
+                        continue;
+                    }
+                };
+                driven = out.report.driven.len();
+                let back =
+                    import_bvh(&out.text).unwrap_or_else(|e| panic!("{}: re-import: {e}\n{}", voc.name, out.text));
+                errs[k] = if back.poses.len() == motion.poses.len() {
+                    let keep = |p: &Pose| -> Pose {
+                        std::array::from_fn(|j| if estimated.contains(&j) { [0.0; 3] } else { p[j] })
+                    };
+                    let (b2, m2): (Vec<Pose>, Vec<Pose>) =
+                        back.poses.iter().zip(&motion.poses).map(|(a, b)| (keep(a), keep(b))).unzip();
+                    let e = max_err(&b2, &m2);
+                    if e > 1e-3 {
+                        let per: Vec<String> = (0..NUM_JOINTS)
+                            .map(|j| {
+                                let w = back
+                                    .poses
+                                    .iter()
+                                    .zip(&motion.poses)
+                                    .map(|(a, b)| motion::quat::norm(motion::quat::sub(a[j], b[j])))
+                                    .fold(0.0f32, f32::max);
+                                (j, w)
+                            })
+                            .filter(|(_, w)| *w > 1e-3)
+                            .map(|(j, w)| format!("{} {:.1}", JOINT_NAMES[j], w * 1e3))
+                            .collect();
+                        println!("    {k}: {}", per.join(", "));
+                    }
+                    e
+                } else {
+                    failures.push(format!(
+                        "{} / {}: {} frames written back as {}",
+                        voc.name,
+                        v.label,
+                        motion.poses.len(),
+                        back.poses.len()
+                    ));
+                    f32::INFINITY
+                };
+            }
+            println!(
+                "{:<46} {:<28} {:<26} {:>8.3}mm {:>8.3}mm {:>7}",
+                voc.name,
+                v.label,
+                st.label,
+                errs[0] * 1e3,
+                errs[1] * 1e3,
+                driven
+            );
+            worst = (worst.0.max(errs[0]), worst.1.max(errs[1]));
+            if errs[0] > tol_same || errs[1] > tol_edit {
+                failures.push(format!(
+                    "{} / {} / {}: back {:.3} mm, edited {:.3} mm",
+                    voc.name,
+                    v.label,
+                    st.label,
+                    errs[0] * 1e3,
+                    errs[1] * 1e3
+                ));
+            }
+        }
+    }
+    println!("worst: {:.3} mm (the rig's own motion), {:.3} mm (edited)", worst.0 * 1e3, worst.1 * 1e3);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -637,3 +637,82 @@ fn hand_written_fixtures_map_where_the_joints_were_placed() {
     assert_eq!(m.len(), 3);
     assert!(rep.first_frame.starts_with("kept: every rotation channel is zero"), "{}", rep.first_frame);
 }
+
+/// Export onto the user's rig (issue 16, item 3) for real rigs: Bandai-Namco clips and the CC,
+/// Daz and Biovision rigs built from one. Import rig R, write the motion back on R at 20 and 60
+/// fps (multiples of the motion's rate), import that file: the mapped joints come back within
+/// 1 cm on every frame (toes the rig lacks, estimated on import, not counted; the figures printed
+/// are far below). At R's own 30 fps, reading back at 20 fps interpolates a second time, so fast
+/// limbs come back within 5 cm only. The file keeps R's joint names and channel layout.
+#[test]
+fn real_rigs_written_on_themselves_come_back_within_1cm() {
+    use motion::io::bvh_rig::{export_on_rig, RigOptions};
+    let mut rows: Vec<(String, String)> = Vec::new();
+    for name in ["dataset-1_walk_happy_001.bvh", "dataset-1_kick_normal_001.bvh", "dataset-1_bow_normal_001.bvh"] {
+        let (text, b) = clip(name).unwrap_or_else(|| panic!("{name}: the shared data is needed"));
+        rows.push((name.to_string(), text));
+        if name.contains("walk") {
+            rows.push(("CC rig (rest frame 0)".into(), write_rig(&b, &cc_rig(&b), true)));
+            rows.push(("Daz rig".into(), write_rig(&b, &daz_rig(&b), false)));
+            rows.push(("Biovision rig, toe End Sites".into(), write_rig(&b, &biovision_rig(&b, true), false)));
+            rows.push(("Biovision rig, no End Sites".into(), write_rig(&b, &biovision_rig(&b, false), false)));
+        }
+    }
+    let mut failures = Vec::new();
+    for (label, text) in &rows {
+        let rig = parse_bvh(text).unwrap();
+        let (m, rep) = import_bvh_with_report(text).unwrap();
+        let estimated: Vec<usize> = (0..NUM_JOINTS).filter(|&j| rep.joints[j].source.starts_with("ahead of")).collect();
+        for fps in [Some(20.0), Some(60.0), None] {
+            let out = export_on_rig(&m, &rig, &RigOptions { fps }).unwrap_or_else(|e| panic!("{label}: {e}"));
+            let again = parse_bvh(&out.text).unwrap();
+            let names = |b: &Bvh| b.joints.iter().map(|j| (j.name.clone(), j.channels.clone())).collect::<Vec<_>>();
+            assert_eq!(names(&again), names(&rig), "{label}: joint names or channels changed");
+            let (back, _) = import_bvh_with_report(&out.text).unwrap();
+            let per = per_joint_max(&m, &back);
+            let worst = (0..NUM_JOINTS).filter(|j| !estimated.contains(j)).map(|j| per[j]).fold(0.0f32, f32::max);
+            println!(
+                "{label:<36} {:>6} fps: {} frames, {} driven, {} kept, back within {:.4} mm",
+                out.report.fps,
+                out.report.frames,
+                out.report.driven.len(),
+                out.report.kept,
+                worst * 1e3
+            );
+            let tol = if fps.is_some() { 1e-2 } else { 5e-2 };
+            if back.poses.len() != m.poses.len() || worst > tol {
+                failures.push(format!(
+                    "{label} at {:?}: {} of {} frames, {:.3} mm",
+                    fps,
+                    back.poses.len(),
+                    m.poses.len(),
+                    worst * 1e3
+                ));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Bad requests on the rig export get typed errors, never a panic.
+#[test]
+fn rig_export_refuses_what_it_cannot_write() {
+    use motion::io::bvh_rig::{export_on_rig, RigOptions};
+    use motion::MotionError;
+    let Some((_, b)) = clip("dataset-1_walk_happy_001.bvh") else { return };
+    let (m, _) = bvh_to_motion(&b).unwrap();
+    let bad_fps = export_on_rig(&m, &b, &RigOptions { fps: Some(1000.0) });
+    assert!(matches!(bad_fps, Err(MotionError::Invalid { .. })), "{bad_fps:?}");
+    let empty = export_on_rig(&JointMotion::new(20.0, vec![]), &b, &RigOptions::default());
+    assert!(matches!(empty, Err(MotionError::TooShort { .. })), "{empty:?}");
+    let mut nan = m.clone();
+    nan.poses[3][5][1] = f32::NAN;
+    let e = export_on_rig(&nan, &b, &RigOptions::default()).unwrap_err();
+    assert!(e.to_string().contains("frame 3"), "{e}");
+    let arm = parse_bvh("HIERARCHY\nROOT Base\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n  JOINT Arm1\n  {\n    OFFSET 0 30 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n    End Site\n    {\n      OFFSET 0 10 0\n    }\n  }\n}\nMOTION\nFrames: 1\nFrame Time: 0.0333333\n0 0 0 0 0 0 0 0 0\n").unwrap();
+    let e = export_on_rig(&m, &arm, &RigOptions::default()).unwrap_err();
+    assert!(matches!(e, MotionError::Mapping(_)), "{e}");
+    let long = JointMotion::new(20.0, vec![m.poses[0]; 20_000]);
+    let e = export_on_rig(&long, &b, &RigOptions { fps: Some(60.0) }).unwrap_err();
+    assert!(matches!(e, MotionError::TooLong { .. }), "{e}");
+}

@@ -58,7 +58,7 @@ fn children(j: usize) -> impl Iterator<Item = usize> {
 
 /// Rotation taking `rest_p` exactly onto `obs_p` and, about that axis, `rest_s` as close as
 /// possible to `obs_s`. Falls back to the swing alone when `obs_s` is parallel to `obs_p`.
-fn align(rest_p: Vec3, obs_p: Vec3, rest_s: Vec3, obs_s: Vec3) -> Quat {
+pub(crate) fn align(rest_p: Vec3, obs_p: Vec3, rest_s: Vec3, obs_s: Vec3) -> Quat {
     let q1 = Quat::between(rest_p, obs_p);
     let a = normalize(obs_p);
     let v = q1.rotate(rest_s);
@@ -259,7 +259,7 @@ pub(crate) fn solve_motion(poses: &[Pose]) -> Solved {
 }
 
 /// Row-major f64 matrix of a quaternion.
-fn mat64(q: Quat) -> [[f64; 3]; 3] {
+pub(crate) fn mat64(q: Quat) -> [[f64; 3]; 3] {
     let (w, x, y, z) = (q.w as f64, q.x as f64, q.y as f64, q.z as f64);
     let n = (w * w + x * x + y * y + z * z).sqrt();
     let (w, x, y, z) = (w / n, x / n, y / n, z / n);
@@ -324,7 +324,7 @@ fn mat_mul(a: &[[f64; 3]; 3], b: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 /// Degrees, unwrapped towards `prev` (the other Euler solution is used when it is closer).
-fn continuous_degrees(e: [f64; 3], prev: Option<[f64; 3]>) -> [f64; 3] {
+pub(crate) fn continuous_degrees(e: [f64; 3], prev: Option<[f64; 3]>) -> [f64; 3] {
     use std::f64::consts::PI;
     let deg = |v: [f64; 3]| v.map(f64::to_degrees);
     let Some(prev) = prev else { return deg(e) };
@@ -349,7 +349,7 @@ fn axis_name(a: usize) -> &'static str {
 }
 
 /// A number for the file: fixed point, trailing zeros trimmed; non-finite values are written as 0.
-fn num(out: &mut String, v: f64, decimals: usize) {
+pub(crate) fn num(out: &mut String, v: f64, decimals: usize) {
     let v = if v.is_finite() { v } else { 0.0 };
     let s = format!("{v:.decimals$}");
     let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.') } else { &s };

@@ -4,6 +4,7 @@
 pub mod amc;
 pub mod bvh;
 pub mod bvh_export;
+pub mod bvh_rig;
 pub mod gltf;
 pub mod json;
 pub mod npy;

@@ -376,6 +376,12 @@ impl RigMap {
         self.to_metres
     }
 
+    /// The rotation from the source's axes to ours (Y up), row-major: a source position `p`
+    /// becomes `metres_per_unit · R p`.
+    pub fn source_to_y_up(&self) -> [[f32; 3]; 3] {
+        self.rot
+    }
+
     pub fn report(&self) -> MappingReport {
         let joints = (0..NUM_JOINTS)
             .map(|j| JointReport {
