@@ -2,7 +2,7 @@
 // sampling, BVH/GLB/JSON export, mapping reports and share links are in the wasm module (crates/studio);
 // a Canvas-2D drawing remains for browsers where neither WebGPU nor WebGL2 starts. Nothing read
 // from a link or a file is inserted as HTML (textContent only).
-import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_glb, export_json, share_encode, share_decode, page_tables } from './pkg/studio.js';
+import init, { Studio, create_viewport, import_bvh, import_bvh_report, export_bvh, export_on_rig, export_glb, export_json, share_encode, share_decode, page_tables } from './pkg/studio.js';
 
 const $ = (id) => document.getElementById(id);
 // The skeleton, the tasks, the path joints and the camera come from the wasm module (`engine::PageTables`),
@@ -17,6 +17,7 @@ const t0 = performance.now();
 let studio = null;
 let current = null;      // Float32Array frames*66
 let source = null;       // translucent source motion
+let rig = null;          // the last imported BVH {name, text}: "Export on the imported rig" writes on its skeleton
 let path = [];           // sketched path of the chosen joint [[x, z], ...]
 // Tasks that work on the current motion (it is their source, or their keyframes' poses).
 let SOURCE_TASKS = [];
@@ -468,7 +469,8 @@ async function importFile(file, asStyle = false) {
   const name = String(file.name || 'file').slice(0, 100);
   try {
     if (file.size > 50e6) throw new Error('file is larger than 50 MB');
-    const imp = import_bvh_report(await file.text(), name);
+    const text = await file.text();
+    const imp = import_bvh_report(text, name);
     const report = imp.report();
     const m = imp.motion();
     if (asStyle) {
@@ -480,6 +482,11 @@ async function importFile(file, asStyle = false) {
     }
     state.report = report; state.importError = null;
     showReport(report.text, false);
+    // The file's own skeleton, kept for "Export on the imported rig" (the text only: re-parsed on export).
+    rig = { name, text };
+    $('exportrig').disabled = false;
+    $('exportrig').title = `write the current motion on ${name}'s skeleton (its joint names, offsets, channels, unit and frame rate)`;
+    state.rig = name;
     source = m;
     pushHistory(m, { task: 'import', text: name }, `imported ${name}`.slice(0, 60));
   } catch (e) {
@@ -729,6 +736,16 @@ function wire() {
   $('exportglb').onclick = () => {
     try { if (current) download('motion.glb', export_glb(current, parseInt($('glbfps').value, 10)), 'model/gltf-binary'); } catch (e) { showMessage(String(e.message || e)); }
   };
+  $('exportrig').onclick = () => {
+    try {
+      if (!current || !rig) return;
+      const out = export_on_rig(current, rig.text);
+      const r = out.report();
+      download(rig.name.replace(/\.bvh$/i, '') + '-motion.bvh', out.text());
+      const warn = r.warnings.length ? ` (${r.warnings.join('; ')})` : '';
+      $('genstatus').textContent = `written on ${rig.name}: ${r.driven.length} joints driven, ${r.kept} kept, ${r.frames} frames at ${r.fps} fps${warn}`;
+    } catch (e) { showMessage(String(e.message || e)); }
+  };
   $('exportjson').onclick = () => { try { if (current) download('motion.json', export_json(current)); } catch (e) { showMessage(String(e.message || e)); } };
   $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? 'Pause' : 'Play'; };
   $('scrub').addEventListener('input', (e) => { state.frame = parseInt(e.target.value, 10) || 0; });
@@ -766,7 +783,8 @@ async function main() {
   }
 }
 // Test hooks (read-only state plus the two actions a test drives).
-window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current), exportGlb: (fps) => export_glb(current, fps), current: () => current,
+window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current),
+  exportOnRig: () => { const o = export_on_rig(current, rig.text); return { text: o.text(), report: o.report() }; }, exportGlb: (fps) => export_glb(current, fps), current: () => current,
   path: () => path.map((q) => q.slice()),
   recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
   setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); sceneVersion += 1; } };

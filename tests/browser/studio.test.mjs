@@ -281,6 +281,14 @@ try {
   const st2 = await viewportStats(page);
   check(st2.red > 200, `the dropped walk is drawn (${st2.red} figure pixels)`);
   await page.screenshot({ path: path.join(shots, '7-bvh-drop-report.png'), fullPage: true });
+  // 7a. "Export on the imported rig": the current motion written on the dropped file's skeleton.
+  check(await page.evaluate(() => !document.getElementById('exportrig').disabled), 'export on the imported rig is enabled after the drop');
+  const onRig = await page.evaluate(() => window.__studioApi.exportOnRig());
+  const rigNames = (t) => [...t.matchAll(/^\s*(?:ROOT|JOINT)\s+(\S+)/gm)].map((m) => m[1]).join(',');
+  check(rigNames(onRig.text) === rigNames(walk) && onRig.report.driven.length === 21,
+    `motion written on the imported rig: its ${rigNames(walk).split(',').length} joints, ${onRig.report.driven.length} driven, ${onRig.report.frames} frames at ${onRig.report.fps} fps`);
+  await page.click('#exportrig');
+  await page.waitForFunction(() => document.getElementById('genstatus').textContent.startsWith('written on'), null, { timeout: 10000 });
 
   // 7b. A non-humanoid BVH shows the importer's error; nothing is added to the history.
   await dropFile(page, 'chain.bvh', CHAIN_BVH);

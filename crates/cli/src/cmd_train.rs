@@ -361,3 +361,38 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[derive(Args)]
+pub struct AverageArgs {
+    /// Checkpoint A (a run directory or a web model directory); the output keeps its config,
+    /// statistics, instructions and style encoder.
+    pub a: PathBuf,
+    /// Checkpoint B: the same model, or the same model without A's zero-started condition paths.
+    pub b: PathBuf,
+    /// The weight of A, 0 to 1.
+    #[arg(long, default_value_t = 0.5)]
+    pub weight: f64,
+    /// Output checkpoint directory (weights, config and A's companions; no optimizer state).
+    #[arg(short, long)]
+    pub output: PathBuf,
+}
+
+pub fn average(a: AverageArgs) -> Result<()> {
+    let r = train::average::average(&a.a, &a.b, a.weight, &a.output)
+        .with_context(|| format!("averaging {} and {}", a.a.display(), a.b.display()))?;
+    let zero = if r.zero_started.is_empty() {
+        String::new()
+    } else {
+        format!(", {} of A's tensors mixed with zero (B lacks them: {})", r.zero_started.len(), r.zero_started.join(", "))
+    };
+    eprintln!(
+        "{} tensors = {} x {} + {} x {}{zero} -> {}",
+        r.mixed,
+        a.weight,
+        a.a.display(),
+        1.0 - a.weight,
+        a.b.display(),
+        a.output.display()
+    );
+    Ok(())
+}

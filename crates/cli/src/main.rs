@@ -44,6 +44,8 @@ enum Command {
     Train(cmd_train::TrainArgs),
     /// Train the style encoder on the style labels: --data DIR -o DIR (weights, centroids, report).
     TrainStyle(cmd_style::TrainStyleArgs),
+    /// Mix two checkpoints of one model in weight space: A B --weight W -o OUT (W·A + (1 − W)·B).
+    Average(cmd_train::AverageArgs),
     /// Generate or edit one motion with a trained checkpoint: --task T --checkpoint DIR -o OUT.
     Generate(cmd_generate::GenerateArgs),
     /// Write a web model directory (manifest, f16 shards, stats, instruction vectors, MiniLM) for the studio.
@@ -67,6 +69,7 @@ fn main() {
         Command::Prepare(a) => cmd_prepare::prepare(a),
         Command::Train(a) => cmd_train::run(a),
         Command::TrainStyle(a) => cmd_style::run(a),
+        Command::Average(a) => cmd_train::average(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::ExportWeb(a) => cmd_studio::export(a),
         Command::Studio(a) => cmd_studio::studio(a),

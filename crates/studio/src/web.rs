@@ -319,6 +319,36 @@ pub fn export_glb(flat: &[f32], fps: u32) -> Result<Vec<u8>, JsError> {
     motion::io::gltf::export_glb(&m, &motion::io::gltf::GlbOptions { fps: Some(fps) }).map_err(js)
 }
 
+/// Flat positions written on the skeleton of an imported BVH file (`rig_text`): its joint names,
+/// hierarchy, offsets, channels, unit and up axis, at the rig file's own frame rate. The report
+/// (`{driven, kept, reference_frame, root_scale, fps, frames, warnings}`) says what was driven.
+#[wasm_bindgen]
+pub fn export_on_rig(flat: &[f32], rig_text: &str) -> Result<RigExport, JsError> {
+    let m = JointMotion::new(motion::FPS, from_flat(flat).map_err(js)?);
+    let rig = motion::io::bvh::parse_bvh(rig_text).map_err(js)?;
+    let out = motion::io::bvh_rig::export_on_rig(&m, &rig, &Default::default()).map_err(js)?;
+    let report =
+        serde::Serialize::serialize(&out.report, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
+    Ok(RigExport { text: out.text, report })
+}
+
+/// A motion written on a user's rig: the BVH text and what the export did.
+#[wasm_bindgen]
+pub struct RigExport {
+    text: String,
+    report: JsValue,
+}
+
+#[wasm_bindgen]
+impl RigExport {
+    pub fn text(&self) -> String {
+        self.text.clone()
+    }
+    pub fn report(&self) -> JsValue {
+        self.report.clone()
+    }
+}
+
 /// Flat positions → motion JSON.
 #[wasm_bindgen]
 pub fn export_json(flat: &[f32]) -> Result<String, JsError> {

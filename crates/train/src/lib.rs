@@ -2,7 +2,7 @@
 //! prepared data ([`set`]), batching per task with crops, padding, masks and hints ([`batch`]),
 //! the text table that feeds token states and instruction vectors ([`texts`]), AdamW with
 //! savable state ([`optim`]), the training loop driven by the Motion Curriculum ([`trainer`]),
-//! loss curves ([`plot`]), checkpoints ([`checkpoint`], written under the file names of
+//! loss curves ([`plot`]), weight-space averages of two checkpoints ([`average`]), checkpoints ([`checkpoint`], written under the file names of
 //! `generation::bundle`, which reads them), and the style encoder's training, files and
 //! centroids ([`style`]): a run
 //! given style embeddings ([`set::TrainSet::style_embeddings`]) trains the style tasks, one
@@ -11,6 +11,7 @@
 //! It must not know about browsers or GPUs beyond candle's device, nor about generation
 //! (the `generation` crate) or evaluation metrics: validation here is the cheap per-task flow loss that steers replay weights.
 
+pub mod average;
 pub mod batch;
 pub mod checkpoint;
 mod error;
