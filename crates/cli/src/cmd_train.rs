@@ -383,7 +383,11 @@ pub fn average(a: AverageArgs) -> Result<()> {
     let zero = if r.zero_started.is_empty() {
         String::new()
     } else {
-        format!(", {} of A's tensors mixed with zero (B lacks them: {})", r.zero_started.len(), r.zero_started.join(", "))
+        format!(
+            ", {} of A's tensors mixed with zero (B lacks them: {})",
+            r.zero_started.len(),
+            r.zero_started.join(", ")
+        )
     };
     eprintln!(
         "{} tensors = {} x {} + {} x {}{zero} -> {}",

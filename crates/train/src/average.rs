@@ -75,7 +75,9 @@ pub fn average(a: &Path, b: &Path, w: f64, out: &Path) -> Result<Averaged> {
     use generation::bundle::{
         INSTRUCTIONS_FILE, STATE_FILE, STATS_FILE, STYLE_CENTROIDS_FILE, STYLE_ENCODER_CONFIG, STYLE_ENCODER_FILE,
     };
-    for name in [STATS_FILE, INSTRUCTIONS_FILE, STYLE_ENCODER_FILE, STYLE_ENCODER_CONFIG, STYLE_CENTROIDS_FILE, STATE_FILE] {
+    for name in
+        [STATS_FILE, INSTRUCTIONS_FILE, STYLE_ENCODER_FILE, STYLE_ENCODER_CONFIG, STYLE_CENTROIDS_FILE, STATE_FILE]
+    {
         let from = a.join(name);
         if from.is_file() {
             std::fs::copy(&from, out.join(name)).map_err(|e| TrainError::io(&from, e))?;
