@@ -7,7 +7,6 @@ use clap::Args;
 use data::task::Task;
 use generation::{parse_guidance, parse_hint_json, parse_keyframes, parse_range, Model, PathMode, Request, MAX_FRAMES};
 use motion::features::{extract_features, recover_joints, ExtractMode};
-use motion::{JointMotion, FPS};
 use text::TextEncoder;
 
 use crate::cmd_motion::{load_motion, save_motion, save_options, OUTPUT_FORMATS};
@@ -195,12 +194,13 @@ pub fn run(a: GenerateArgs) -> Result<()> {
     let t0 = std::time::Instant::now();
     let done = g.generate_detail(task, &req, &mut |_, _| true)?;
     let secs = t0.elapsed().as_secs_f64();
-    if let Some(note) = done.note() {
+    let shown = done.shown();
+    if let Some(note) = &shown.note {
         eprintln!("note: {note}");
     }
+    eprintln!("{}", shown.fit_summary());
     let rows = done.rows;
-    let m = JointMotion::new(FPS, recover_joints(&rows));
-    save_motion(&m, &a.out, &save)?;
+    save_motion(&shown.motion, &a.out, &save)?;
     let how = if done.warped { ", path walked by warping (--path-mode model: by the model)" } else { "" };
     println!(
         "{task}: {} frames, {} steps, seed {}, {:.2} s{how} -> {}",

@@ -50,7 +50,43 @@ pub struct Finished {
     pub glide_frames: usize,
 }
 
+/// What a user is shown of a finished generation: the motion on one rigid skeleton (the
+/// recovered joints fitted by [`motion::rigid::fit_rigid`], so the viewport plays, the share link
+/// carries and every exporter writes the same motion, with bones that keep their length), how far
+/// the fit moved the joints, and how the path was followed.
+#[derive(Clone, Debug)]
+pub struct Shown {
+    pub motion: JointMotion,
+    pub fit: motion::rigid::FitResidual,
+    pub note: Option<String>,
+}
+
+impl Shown {
+    fn of(poses: Vec<motion::Pose>, note: Option<String>) -> Shown {
+        let fit = motion::rigid::fit_rigid(&JointMotion::new(motion::FPS, poses));
+        Shown { motion: fit.motion, fit: fit.residual, note }
+    }
+
+    /// The fit's residual in a line: mean and worst over all joints, and the worst group.
+    pub fn fit_summary(&self) -> String {
+        let (mean, worst) = self.fit.overall();
+        let groups: Vec<String> =
+            self.fit.groups().iter().map(|(g, m, w)| format!("{g} {:.1}/{:.1}", m * 1e3, w * 1e3)).collect();
+        format!(
+            "rigid fit moved the joints {:.1} mm on average, {:.1} mm at most (mean/worst mm: {})",
+            mean * 1e3,
+            worst * 1e3,
+            groups.join(", ")
+        )
+    }
+}
+
 impl Finished {
+    /// The motion a user is shown ([`Shown`]).
+    pub fn shown(&self) -> Shown {
+        Shown::of(features::recover_joints(&self.rows), self.note())
+    }
+
     /// How the path was followed, in a user's words, where that is worth saying.
     pub fn note(&self) -> Option<String> {
         let n = self.rows.len();
@@ -419,21 +455,21 @@ impl Generation {
         Ok(Finished { rows, warped, glide_frames })
     }
 
-    /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
-    /// path edits.
+    /// The result as joint positions (frames poses at 20 fps) on one rigid skeleton, placed into
+    /// the drawn frame for path edits.
     pub fn finish(&self, m: &Model) -> Result<JointMotion> {
-        Ok(self.finish_noted(m)?.0)
+        Ok(self.finish_shown(m)?.motion)
     }
 
-    /// [`Generation::finish`] with what a user should be told about how the path was followed
-    /// ([`Finished::note`]).
-    pub fn finish_noted(&self, m: &Model) -> Result<(JointMotion, Option<String>)> {
+    /// [`Generation::finish`] with the fit's residual and what a user should be told about how
+    /// the path was followed ([`Shown`]).
+    pub fn finish_shown(&self, m: &Model) -> Result<Shown> {
         let done = self.finish_detail(m)?;
         let mut poses = features::recover_joints(&done.rows);
         if let Some(p) = &self.placement {
             poses.iter_mut().for_each(|q| p.frame.place(q));
         }
-        Ok((JointMotion::new(motion::FPS, poses), done.note()))
+        Ok(Shown::of(poses, done.note()))
     }
 }
 

@@ -19,8 +19,8 @@ pub mod request;
 pub use bundle::{Manifest, ManifestFile, Model};
 pub use error::{GenerationError, Result};
 pub use frame::TrackFrame;
-pub use generation::Finished;
 pub use generation::Generation;
+pub use generation::{Finished, Shown};
 pub use request::{
     parse_guidance, parse_hint_json, parse_keyframes, parse_range, HintPoint, PathMode, Placement, Request, MAX_FRAMES,
     MIN_FRAMES, PATH_WALK_TEXT,

@@ -264,9 +264,9 @@ impl Studio {
         self.reclaim_gpu_generation();
         let model = self.model.as_ref().ok_or_else(|| js("the model is not loaded"))?;
         let g = self.gen.take().ok_or_else(|| js("no generation in progress"))?;
-        let (motion, note) = g.finish_noted(model).map_err(js)?;
-        self.note = note.unwrap_or_default();
-        Ok(to_flat(&motion))
+        let shown = g.finish_shown(model).map_err(js)?;
+        self.note = shown.note.unwrap_or_default();
+        Ok(to_flat(&shown.motion))
     }
 
     /// What the user should know about the last finished generation (how its path was
