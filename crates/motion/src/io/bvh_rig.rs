@@ -17,9 +17,10 @@
 //!    undriven joints between, at their reference pose) point where the motion's do: one
 //!    descendant exactly; a pelvis or chest (a centre child and a left/right pair) with the centre
 //!    child exactly and the left-minus-right line as close as it can. Bone lengths stay the rig's.
-//!    An undriven joint off the root-to-pelvis chain with one driven descendant (CMU's hip joints and lower
-//!    back, which move the hips and spine independently of the pelvis; twist segments) turns the
-//!    least it must to point at where that descendant belongs, relative to the pelvis.
+//!    An undriven joint below a driven one, off the root-to-pelvis chain, with one driven
+//!    descendant (CMU's hip joints and lower back, which move the hips and spine independently of
+//!    the pelvis; twist segments; CC's second neck bone) turns the least it must to point at where
+//!    that descendant belongs relative to the driven joint above it.
 //! 4. The root's translation puts the rig's pelvis at the motion's pelvis, scaled by the ratio of
 //!    the rig's leg length to the motion's (1 for a motion that came from this rig), so the feet
 //!    keep their contact on a rig of another size.
@@ -211,15 +212,16 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
         ));
     };
 
-    // Undriven joints between the pelvis and one driven descendant (CMU's hip joints and lower
-    // back, twist segments) aim at it: step 3b of the module documentation.
-    // The pelvis's chain is held at the reference pose, so its position (the holder at its
-    // reference translation) is the reference one in every frame.
-    let pelvis_driven = matches!(sources[0], JointSource::Joint(_));
-    let pelvis_at = p_ref[pelvis_entry];
+    // Undriven joints with one driven descendant aim at it (step 3 of the module documentation),
+    // relative to their nearest driven ancestor (the joint whose swing placed them).
+    let mut driven_ancestor: Vec<Option<usize>> = vec![None; n];
+    for i in 0..n {
+        driven_ancestor[i] =
+            entries[i].parent.and_then(|p| if driven_by[p].is_some() { Some(p) } else { driven_ancestor[p] });
+    }
     let aims: Vec<bool> = (0..n)
         .map(|i| {
-            pelvis_driven
+            driven_ancestor[i].is_some()
                 && !chain.contains(&i)
                 && driven_by[i].is_none()
                 && descendants[i].len() == 1
@@ -262,7 +264,9 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
                 None if aims[i] => {
                     let held = gp.mul(entries[i].rot);
                     let (k, v) = descendants[i][0];
-                    let want = sub(scale(sub(pose[k], pose[0]), root_scale), sub(at[i], pelvis_at));
+                    let a = driven_ancestor[i].expect("aims only below a driven joint");
+                    let ja = driven_by[a].expect("a driven joint");
+                    let want = sub(sub(pose[k], pose[ja]), sub(at[i], at[a]));
                     Quat::between(held.rotate(v), want).mul(held).normalized()
                 }
                 None => gp.mul(entries[i].rot),
