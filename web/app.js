@@ -668,8 +668,8 @@ function tick(now) {
       acc -= 1; state.frame += 1;
       if (state.frame >= state.frames) state.frame = $('loop').checked ? 0 : state.frames - 1;
     }
-    $('scrub').value = state.frame;
   }
+  if (state.frames > 0 && $('scrub').value != state.frame) $('scrub').value = state.frame;   // also after a key step
   draw();
   requestAnimationFrame(tick);
 }
@@ -750,8 +750,19 @@ function wire() {
   $('play').onclick = () => { state.playing = !state.playing; $('play').textContent = state.playing ? 'Pause' : 'Play'; };
   $('scrub').addEventListener('input', (e) => { state.frame = parseInt(e.target.value, 10) || 0; });
   $('length').addEventListener('input', (e) => { $('lengthval').textContent = `${parseFloat(e.target.value).toFixed(1)} s`; });
+  // Keyboard: space plays/pauses, arrows step a frame (and pause), Home/End jump to the ends,
+  // Ctrl+Z (Cmd+Z) undoes; never while typing in a field.
   document.addEventListener('keydown', (e) => {
-    if (e.code === 'Space' && !(e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement)) { e.preventDefault(); $('play').click(); }
+    const typing = e.target instanceof HTMLInputElement || e.target instanceof HTMLSelectElement || e.target instanceof HTMLTextAreaElement;
+    if (typing) return;
+    const pause = () => { if (state.playing) $('play').click(); };
+    const last = Math.max(0, state.frames - 1);
+    if (e.code === 'Space') { e.preventDefault(); $('play').click(); }
+    else if (e.key === 'ArrowLeft' || e.key === 'ArrowRight') {
+      e.preventDefault(); pause();
+      state.frame = Math.min(last, Math.max(0, state.frame + (e.key === 'ArrowRight' ? 1 : -1)));
+    } else if (e.key === 'Home' || e.key === 'End') { e.preventDefault(); pause(); state.frame = e.key === 'Home' ? 0 : last; }
+    else if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === 'z') { e.preventDefault(); undo(); }
   });
   window.addEventListener('hashchange', openLink);
 }

@@ -281,6 +281,15 @@ try {
   const st2 = await viewportStats(page);
   check(st2.red > 200, `the dropped walk is drawn (${st2.red} figure pixels)`);
   await page.screenshot({ path: path.join(shots, '7-bvh-drop-report.png'), fullPage: true });
+  // 7a'. Keyboard: End jumps to the last frame, ArrowLeft steps back one, Home to the first.
+  await page.evaluate(() => document.activeElement && document.activeElement.blur()); await page.keyboard.press('End');
+  const fEnd = await page.evaluate(() => window.__studio.frame);
+  await page.keyboard.press('ArrowLeft');
+  const fBack = await page.evaluate(() => window.__studio.frame);
+  await page.keyboard.press('Home');
+  const fHome = await page.evaluate(() => window.__studio.frame);
+  const nFrames = await page.evaluate(() => window.__studio.frames);
+  check(fEnd === nFrames - 1 && fBack === nFrames - 2 && fHome === 0, `keys End/ArrowLeft/Home go to frames ${fEnd}/${fBack}/${fHome} of ${nFrames}`);
   // 7a. "Export on the imported rig": the current motion written on the dropped file's skeleton.
   check(await page.evaluate(() => !document.getElementById('exportrig').disabled), 'export on the imported rig is enabled after the drop');
   const onRig = await page.evaluate(() => window.__studioApi.exportOnRig());
