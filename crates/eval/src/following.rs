@@ -774,11 +774,11 @@ pub(crate) fn path_section(
                     ..Default::default()
                 };
                 let rows = gen(task, &req)?;
-                alone.push((motion::features::recover_joints(&rows), p));
+                alone.push((crate::bench::joints_of(&rows), p));
                 req.hint_projection = true;
                 let mut rows = gen(task, &req)?;
                 lock(&mut rows, &req)?;
-                let j = motion::features::recover_joints(&rows);
+                let j = crate::bench::joints_of(&rows);
                 if !path.name.starts_with("line 2.5") {
                     walking_defaults.push((j.clone(), p));
                 }
@@ -808,7 +808,7 @@ pub(crate) fn path_section(
             glide += w.glide_frames;
             let mut rows = w.rows;
             lock(&mut rows, &req)?;
-            let j = motion::features::recover_joints(&rows);
+            let j = crate::bench::joints_of(&rows);
             if !path.name.starts_with("line 2.5") {
                 warped_walking.push((j.clone(), p));
             }

@@ -252,8 +252,56 @@ fn progress_bar(opts: &BenchOptions) -> indicatif::ProgressBar {
     pb
 }
 
-pub(super) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
-    recover_joints(rows)
+/// The joints a user is shown of generated rows: recovered, then fitted onto one rigid skeleton
+/// (`motion::rigid::fit_rigid`, as `generation::Shown` does for the CLI and the page), so the
+/// joint-level figures measure the motion that is written and played. Each fit's residual is
+/// tallied for the report ([`take_fit_tally`]).
+pub(crate) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
+    let fit = motion::rigid::fit_rigid(&motion::JointMotion::new(motion::FPS, recover_joints(rows)));
+    FIT_TALLY.with(|t| t.borrow_mut().add(&fit.residual));
+    fit.motion.poses
+}
+
+thread_local! {
+    /// The fits of one run (the evaluator samples on one thread; candle's own threads never call here).
+    static FIT_TALLY: std::cell::RefCell<FitTally> = std::cell::RefCell::new(FitTally::default());
+}
+
+/// Residuals of the rigid fits of a run's generated motions.
+#[derive(Default)]
+pub(super) struct FitTally {
+    motions: usize,
+    sum_mean: [f64; motion::NUM_JOINTS],
+    max: [f32; motion::NUM_JOINTS],
+}
+
+impl FitTally {
+    fn add(&mut self, r: &motion::rigid::FitResidual) {
+        self.motions += 1;
+        for j in 0..motion::NUM_JOINTS {
+            self.sum_mean[j] += r.mean_m[j] as f64;
+            self.max[j] = self.max[j].max(r.max_m[j]);
+        }
+    }
+}
+
+/// The tally since the last call, as the report's summary (`None` when nothing was fitted).
+pub(super) fn take_fit_tally() -> Option<super::report::RigidFitSummary> {
+    let t = FIT_TALLY.with(|t| std::mem::take(&mut *t.borrow_mut()));
+    if t.motions == 0 {
+        return None;
+    }
+    let r = motion::rigid::FitResidual {
+        mean_m: std::array::from_fn(|j| (t.sum_mean[j] / t.motions as f64) as f32),
+        max_m: t.max,
+    };
+    let (mean, worst) = r.overall();
+    Some(super::report::RigidFitSummary {
+        motions: t.motions,
+        mean_mm: mean as f64 * 1e3,
+        worst_mm: worst as f64 * 1e3,
+        groups: r.groups().into_iter().map(|(g, m, w)| (g.to_string(), m as f64 * 1e3, w as f64 * 1e3)).collect(),
+    })
 }
 
 pub(super) fn mean(v: impl Iterator<Item = f64>) -> f64 {

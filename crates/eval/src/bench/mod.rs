@@ -26,6 +26,7 @@ use crate::set::EvalSet;
 use crate::{EvalError, Result};
 
 mod ctx;
+pub(crate) use ctx::joints_of;
 mod edit;
 mod hinted;
 mod report;
@@ -166,6 +167,7 @@ pub fn planned_samples(o: &BenchOptions) -> usize {
 /// Runs every section and returns the report.
 pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
     let t0 = Instant::now();
+    let _ = ctx::take_fit_tally(); // a fresh tally of this run's rigid fits
     let set = inp.set;
     let mut c = Ctx::new(inp, opts)?;
     opts.check_sections()?;
@@ -217,6 +219,7 @@ pub fn run(inp: &BenchInputs, opts: &BenchOptions) -> Result<Report> {
         floor,
         seconds: t0.elapsed().as_secs_f64(),
         threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+        rigid_fit: ctx::take_fit_tally(),
     })
 }
 

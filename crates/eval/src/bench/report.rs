@@ -60,6 +60,22 @@ pub struct Report {
     pub floor: Vec<FloorCheck>,
     pub seconds: f64,
     pub threads: String,
+    /// How far the rigid fit moved the generated motions' joints before the joint-level figures
+    /// were taken (absent in reports written before the fit).
+    #[serde(default)]
+    pub rigid_fit: Option<RigidFitSummary>,
+}
+
+/// The rigid fit's residual over a run's generated motions, millimetres.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RigidFitSummary {
+    pub motions: usize,
+    /// Mean over motions, joints and frames.
+    pub mean_mm: f64,
+    /// Largest over motions, joints and frames.
+    pub worst_mm: f64,
+    /// `(group, mean, worst)` per joint group of `motion::rigid::JOINT_GROUPS`.
+    pub groups: Vec<(String, f64, f64)>,
 }
 
 pub(super) fn row(method: &str, samples: usize, metrics: BTreeMap<String, f64>, note: Option<String>) -> Row {
@@ -193,6 +209,16 @@ pub fn markdown(r: &Report) -> String {
         ));
     }
     s.push_str(&format!("- data: manifest sha256 `{}`\n", r.data_hash));
+    if let Some(f) = &r.rigid_fit {
+        let g: Vec<String> = f.groups.iter().map(|(n, m, w)| format!("{n} {m:.1}/{w:.1}")).collect();
+        s.push_str(&format!(
+            "- joint-level figures are taken on the generated motions fitted onto one rigid skeleton (what the CLI writes and the page plays); the fit moved the joints of {} motions {:.1} mm on average, {:.1} mm at most (mean/worst mm per group: {})\n",
+            f.motions,
+            f.mean_mm,
+            f.worst_mm,
+            g.join(", ")
+        ));
+    }
     s.push_str(&format!(
         "- date {}, seed {}, mode {}, {} Euler steps, samples: text {} (+ MultiModality {} × {}), trajectory {} per row, in-between {} per row, edits {} per section, style {}; one run (no replications); {:.0} s, RAYON_NUM_THREADS={}\n\n",
         r.date, o.seed, if o.quick { "--quick" } else { "full" }, o.steps, o.text, o.mm_texts, o.mm_gens, o.trajectory, o.inbetween, o.edit, o.style, r.seconds, r.threads
