@@ -50,10 +50,15 @@ pub struct Finished {
     pub glide_frames: usize,
 }
 
-/// What a user is shown of a finished generation: the motion on one rigid skeleton (the
-/// recovered joints fitted by [`motion::rigid::fit_rigid`], so the viewport plays, the share link
-/// carries and every exporter writes the same motion, with bones that keep their length), how far
-/// the fit moved the joints, and how the path was followed.
+/// What a user is shown of a finished generation: the recovered joints (what the viewport plays,
+/// the share link carries and the JSON/NPY files hold), how far the rigid skeleton that the BVH,
+/// GLB and rig exports write ([`motion::rigid::fit_rigid`]) is from them, and how the path was
+/// followed.
+///
+/// The shown motion is not replaced by the fitted one: the fit keeps every bone's length, so a
+/// hinted wrist, foot or head that hint projection put exactly on its target moves off it where
+/// the rigid arm or leg cannot reach (up to 0.43 m measured on a hand path); re-meeting hinted
+/// joints inside the rigid skeleton (IK) is what that step needs first.
 #[derive(Clone, Debug)]
 pub struct Shown {
     pub motion: JointMotion,
@@ -63,8 +68,9 @@ pub struct Shown {
 
 impl Shown {
     fn of(poses: Vec<motion::Pose>, note: Option<String>) -> Shown {
-        let fit = motion::rigid::fit_rigid(&JointMotion::new(motion::FPS, poses));
-        Shown { motion: fit.motion, fit: fit.residual, note }
+        let motion = JointMotion::new(motion::FPS, poses);
+        let fit = motion::rigid::fit_rigid(&motion).residual;
+        Shown { motion, fit, note }
     }
 
     /// The fit's residual in a line: mean and worst over all joints, and the worst group.
@@ -455,14 +461,14 @@ impl Generation {
         Ok(Finished { rows, warped, glide_frames })
     }
 
-    /// The result as joint positions (frames poses at 20 fps) on one rigid skeleton, placed into
-    /// the drawn frame for path edits.
+    /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
+    /// path edits.
     pub fn finish(&self, m: &Model) -> Result<JointMotion> {
         Ok(self.finish_shown(m)?.motion)
     }
 
-    /// [`Generation::finish`] with the fit's residual and what a user should be told about how
-    /// the path was followed ([`Shown`]).
+    /// [`Generation::finish`] with the rigid fit's residual and what a user should be told about
+    /// how the path was followed ([`Shown`]).
     pub fn finish_shown(&self, m: &Model) -> Result<Shown> {
         let done = self.finish_detail(m)?;
         let mut poses = features::recover_joints(&done.rows);

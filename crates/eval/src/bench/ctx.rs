@@ -252,14 +252,14 @@ fn progress_bar(opts: &BenchOptions) -> indicatif::ProgressBar {
     pb
 }
 
-/// The joints a user is shown of generated rows: recovered, then fitted onto one rigid skeleton
-/// (`motion::rigid::fit_rigid`, as `generation::Shown` does for the CLI and the page), so the
-/// joint-level figures measure the motion that is written and played. Each fit's residual is
-/// tallied for the report ([`take_fit_tally`]).
+/// The joints a user is shown of generated rows (`generation::Shown`: the recovered joints, what
+/// the page plays). How far the rigid skeleton of a BVH or GLB export of each is from them
+/// (`motion::rigid::fit_rigid`) is tallied for the report ([`take_fit_tally`]).
 pub(crate) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
-    let fit = motion::rigid::fit_rigid(&motion::JointMotion::new(motion::FPS, recover_joints(rows)));
+    let m = motion::JointMotion::new(motion::FPS, recover_joints(rows));
+    let fit = motion::rigid::fit_rigid(&m);
     FIT_TALLY.with(|t| t.borrow_mut().add(&fit.residual));
-    fit.motion.poses
+    m.poses
 }
 
 thread_local! {

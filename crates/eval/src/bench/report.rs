@@ -60,8 +60,8 @@ pub struct Report {
     pub floor: Vec<FloorCheck>,
     pub seconds: f64,
     pub threads: String,
-    /// How far the rigid fit moved the generated motions' joints before the joint-level figures
-    /// were taken (absent in reports written before the fit).
+    /// How far the rigid skeleton a BVH or GLB export holds is from the generated motions (the
+    /// joint-level figures are taken on the motions as generated; absent in older reports).
     #[serde(default)]
     pub rigid_fit: Option<RigidFitSummary>,
 }
@@ -212,7 +212,7 @@ pub fn markdown(r: &Report) -> String {
     if let Some(f) = &r.rigid_fit {
         let g: Vec<String> = f.groups.iter().map(|(n, m, w)| format!("{n} {m:.1}/{w:.1}")).collect();
         s.push_str(&format!(
-            "- joint-level figures are taken on the generated motions fitted onto one rigid skeleton (what the CLI writes and the page plays); the fit moved the joints of {} motions {:.1} mm on average, {:.1} mm at most (mean/worst mm per group: {})\n",
+            "- rigid fit: a BVH or GLB export (one rigid skeleton) of the {} generated motions is {:.1} mm from them on average, {:.1} mm at most (mean/worst mm per group: {}); the joint-level figures are taken on the motions as generated, which the page plays\n",
             f.motions,
             f.mean_mm,
             f.worst_mm,
