@@ -288,8 +288,8 @@ try {
   const fBack = await page.evaluate(() => window.__studio.frame);
   await page.keyboard.press('Home');
   const fHome = await page.evaluate(() => window.__studio.frame);
-  const nFrames = await page.evaluate(() => window.__studio.frames);
-  check(fEnd === nFrames - 1 && fBack === nFrames - 2 && fHome === 0, `keys End/ArrowLeft/Home go to frames ${fEnd}/${fBack}/${fHome} of ${nFrames}`);
+  const nKey = await page.evaluate(() => window.__studio.frames);
+  check(fEnd === nKey - 1 && fBack === nKey - 2 && fHome === 0, `keys End/ArrowLeft/Home go to frames ${fEnd}/${fBack}/${fHome} of ${nKey}`);
   // 7a. "Export on the imported rig": the current motion written on the dropped file's skeleton.
   check(await page.evaluate(() => !document.getElementById('exportrig').disabled), 'export on the imported rig is enabled after the drop');
   const onRig = await page.evaluate(() => window.__studioApi.exportOnRig());
@@ -298,6 +298,7 @@ try {
     `motion written on the imported rig: its ${rigNames(walk).split(',').length} joints, ${onRig.report.driven.length} driven, ${onRig.report.frames} frames at ${onRig.report.fps} fps`);
   await page.click('#exportrig');
   await page.waitForFunction(() => document.getElementById('genstatus').textContent.startsWith('written on'), null, { timeout: 10000 });
+  await page.screenshot({ path: path.join(shots, '7c-export-on-rig.png'), fullPage: true });
 
   // 7b. A non-humanoid BVH shows the importer's error; nothing is added to the history.
   await dropFile(page, 'chain.bvh', CHAIN_BVH);
