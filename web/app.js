@@ -382,7 +382,8 @@ async function generate() {
     const ms = performance.now() - start;
     state.lastGenMs = ms; state.generations += 1;
     if (state.firstMotionMs === null) state.firstMotionMs = performance.now() - t0;
-    $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s`;
+    const where = onGpu === 'done' ? 'GPU' : 'CPU';   // the CPU loop above runs only when the GPU did not finish
+    $('lasttime').textContent = `last generation: ${(ms / 1000).toFixed(2)} s, ${recipe.steps} steps on the ${where}`;
     // How a path was followed (walked by the text's gait, or moved along): next to the progress.
     const note = studio.note();
     if (note) $('genstatus').textContent = note;

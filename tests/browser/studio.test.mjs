@@ -161,6 +161,8 @@ try {
   console.log(`info pelvis travel over the clip: ${travel.toFixed(3)} m (model: ${JSON.stringify((await page.evaluate(() => window.__studio.model)).origin)})`);
   console.log(`info first visit: ${bytes()} bytes; page open to model ready ${loadMs} ms; page open to first motion ${firstMotionMs} ms (in-page clock ${s1.firstMotionMs.toFixed(0)} ms) (generation ${s1.lastGenMs.toFixed(0)} ms)`);
   await page.screenshot({ path: path.join(shots, '2-text-generation.png') });
+  const lastTime = await page.textContent('#lasttime');
+  check(/^last generation: \d+\.\d\d s, \d+ steps on the (CPU|GPU)$/.test(lastTime), `the panel shows the last generation's time and steps ("${lastTime}")`);
 
   // 2. Space toggles playback; the counter moves while playing.
   await page.keyboard.press('Space');
