@@ -715,4 +715,9 @@ fn rig_export_refuses_what_it_cannot_write() {
     let long = JointMotion::new(20.0, vec![m.poses[0]; 20_000]);
     let e = export_on_rig(&long, &b, &RigOptions { fps: Some(60.0) }).unwrap_err();
     assert!(matches!(e, MotionError::TooLong { .. }), "{e}");
+    // Frames within the limit but too many values for a big rig (fps 1 keeps the file short,
+    // the motion itself is what would not fit).
+    let huge = JointMotion::new(20.0, vec![m.poses[0]; 400_000]);
+    let e = export_on_rig(&huge, &b, &RigOptions { fps: Some(1.0) }).unwrap_err();
+    assert!(e.to_string().contains("values"), "{e}");
 }

@@ -35,7 +35,8 @@
 //! motion's whole duration, so reading it back never loses the last frame), as the importers do.
 //! Limits, each a typed error: a rig file that does not map as a humanoid, a rig whose root chain
 //! to the pelvis carries no position channels, a motion with non-finite positions or none, a
-//! frame rate outside [`RIG_FPS_RANGE`], more than [`MAX_RIG_FRAMES`] written frames.
+//! frame rate outside [`RIG_FPS_RANGE`], more than [`MAX_RIG_FRAMES`] written frames or [`MAX_RIG_VALUES`]
+//! written channel values.
 
 use std::fmt::Write;
 
@@ -57,6 +58,9 @@ const FORMAT: &str = "BVH rig export";
 pub const RIG_FPS_RANGE: (f32, f32) = (1.0, 240.0);
 /// Most frames one rig export writes (after resampling): 10 minutes at 60 fps.
 pub const MAX_RIG_FRAMES: usize = 36_000;
+/// Most channel values one rig export writes (frames × channels: about 160 MB of text), so that a
+/// rig of hundreds of joints cannot make the file, or the memory behind it, unbounded.
+pub const MAX_RIG_VALUES: usize = 20_000_000;
 
 /// How to write the motion onto the rig.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -116,6 +120,19 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
     let plan = resample_times_covering(m.poses.len(), m.fps, fps);
     if plan.len() > MAX_RIG_FRAMES {
         return Err(MotionError::TooLong { frames: plan.len(), max: MAX_RIG_FRAMES });
+    }
+    let values = plan.len().saturating_mul(rig.num_channels()).max(m.poses.len().saturating_mul(rig.joints.len() * 3));
+    if values > MAX_RIG_VALUES {
+        return Err(MotionError::invalid(
+            FORMAT,
+            format!(
+                "{} frames × {} channels ({} motion frames × {} joints) come to {values} values, more than the {MAX_RIG_VALUES} one export holds: write a shorter motion",
+                plan.len(),
+                rig.num_channels(),
+                m.poses.len(),
+                rig.joints.len()
+            ),
+        ));
     }
 
     let (_, map) = bvh_to_motion(rig)?;
