@@ -405,7 +405,67 @@ function setCurrent(m) {
 }
 function pushHistory(motion, recipe, label) {
   history.push({ motion, recipe, label }); historyIndex = history.length - 1;
-  setCurrent(motion); renderHistory();
+  setCurrent(motion); renderHistory(); saveHistory();
+}
+
+// ---------- the history kept in the browser ----------
+// Motions and recipes survive a reload or a crashed tab (localStorage, at most STORE_MAX
+// characters: the oldest entries go first); what is read back is checked like any input.
+const STORE_KEY = 'motionlab.history.v1', STORE_MAX = 4_000_000, STORE_ITEMS = 200, STORE_FRAMES = 10_000;
+function motionToText(m) {
+  const b = new Uint8Array(m.buffer, m.byteOffset, m.byteLength);
+  let s = ''; for (let i = 0; i < b.length; i += 0x8000) s += String.fromCharCode.apply(null, b.subarray(i, i + 0x8000));
+  return btoa(s);
+}
+function motionFromText(t) {
+  const s = atob(t);
+  if (s.length % (J * 3 * 4) !== 0 || s.length / (J * 3 * 4) > STORE_FRAMES) throw new Error('a stored motion has a wrong size');
+  const b = new Uint8Array(s.length); for (let i = 0; i < s.length; i++) b[i] = s.charCodeAt(i);
+  const m = new Float32Array(b.buffer);
+  if (!m.every(Number.isFinite)) throw new Error('a stored motion has non-finite values');
+  return m;
+}
+function saveHistory() {
+  try {
+    const items = history.map((h) => ({ motion: motionToText(h.motion), recipe: h.recipe, label: h.label }));
+    let json = JSON.stringify({ index: historyIndex, items });
+    let dropped = 0;
+    while (json.length > STORE_MAX && items.length > 1) { items.shift(); dropped += 1; json = JSON.stringify({ index: Math.max(0, historyIndex - dropped), items }); }
+    localStorage.setItem(STORE_KEY, json);
+    state.stored = items.length;
+    $('storenote').textContent = `${items.length} of ${history.length} motions kept in this browser${dropped ? ' (the oldest did not fit)' : ''}`;
+  } catch (e) {
+    state.stored = 0;
+    $('storenote').textContent = `The history is not kept across reloads: ${e.name === 'QuotaExceededError' ? 'the browser storage is full' : (e.message || e)}`;
+  }
+}
+function loadHistory() {
+  let raw = null;
+  try { raw = localStorage.getItem(STORE_KEY); } catch (e) { $('storenote').textContent = `The browser refuses storage: ${e.message || e}`; return; }
+  if (!raw) return;
+  try {
+    if (raw.length > STORE_MAX * 1.5) throw new Error('too large');
+    const v = JSON.parse(raw);
+    if (!v || !Array.isArray(v.items) || v.items.length > STORE_ITEMS) throw new Error('not a history');
+    const items = v.items.map((h) => {
+      if (typeof h.label !== 'string' || typeof h.motion !== 'string' || typeof h.recipe !== 'object') throw new Error('a malformed entry');
+      return { motion: motionFromText(h.motion), recipe: h.recipe, label: h.label.slice(0, 100) };
+    });
+    history.push(...items);
+    historyIndex = Math.min(Math.max(0, Number.isInteger(v.index) ? v.index : items.length - 1), items.length - 1);
+    if (items.length) { setCurrent(history[historyIndex].motion); applyRecipe(history[historyIndex].recipe); }
+    renderHistory();
+    state.stored = items.length;
+    $('storenote').textContent = `${items.length} motions restored from this browser`;
+  } catch (e) {
+    try { localStorage.removeItem(STORE_KEY); } catch (_) { /* storage refused: nothing to clear */ }
+    showMessage(`The history kept in this browser could not be read (${e.message || e}) and was cleared.`);
+  }
+}
+function clearHistory() {
+  history.length = 0; historyIndex = -1; renderHistory();
+  try { localStorage.removeItem(STORE_KEY); } catch (_) { /* storage refused: nothing to clear */ }
+  state.stored = 0; $('storenote').textContent = 'History cleared (the motion on screen stays until you generate or import another).';
 }
 function renderHistory() {
   const ol = $('history'); ol.replaceChildren();
@@ -413,7 +473,7 @@ function renderHistory() {
     const li = document.createElement('li');
     li.textContent = `${h.label} (${(h.motion.length / 66 / FPS).toFixed(1)} s)`;
     if (i === historyIndex) li.className = 'current';
-    li.onclick = () => { historyIndex = i; setCurrent(h.motion); applyRecipe(h.recipe); renderHistory(); };
+    li.onclick = () => { historyIndex = i; setCurrent(h.motion); applyRecipe(h.recipe); renderHistory(); saveHistory(); };
     ol.appendChild(li);
   });
 }
@@ -732,6 +792,7 @@ function wire() {
   $('generate').onclick = generate;
   $('cancel').onclick = () => { cancelRequested = true; };
   $('undo').onclick = undo;
+  $('clearhistory').onclick = clearHistory;
   $('share').onclick = share;
   $('exportbvh').onclick = () => { try { if (current) download('motion.bvh', export_bvh(current)); } catch (e) { showMessage(String(e.message || e)); } };
   $('exportglb').onclick = () => {
@@ -787,6 +848,7 @@ async function main() {
   if (state.error) return;
   try {
     await loadLibrary();
+    loadHistory();
     openLink();
     await loadModel();
   } catch (e) {

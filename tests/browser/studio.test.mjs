@@ -325,6 +325,25 @@ try {
   await page.check('#footlock');
   check(fl0.on && fl0.r && fl0.r.no_foot_lock === undefined && !sfl0.message && !sfl.message && fl1 && fl1.no_foot_lock === true,
     `foot lock: on by default, and a generation with it off records no_foot_lock (${sfl.message || 'no error'})`);
+  // History survives a reload (kept in the browser's storage); "Clear history" empties it.
+  const nBefore = (await page.$$('#history li')).length;
+  const curBefore = await page.evaluate(() => Array.from(window.__studioApi.current().slice(0, 66)));
+  await page.reload();
+  await page.waitForFunction(() => window.__studio.ready, null, { timeout: 120000 });
+  const nAfter = (await page.$$('#history li')).length;
+  const curAfter = await page.evaluate(() => (window.__studioApi.current() ? Array.from(window.__studioApi.current().slice(0, 66)) : null));
+  const note = await page.textContent('#storenote');
+  check(nAfter === nBefore && JSON.stringify(curAfter) === JSON.stringify(curBefore), `history survives a reload (${nBefore} -> ${nAfter} entries, the current motion restored; "${note}")`);
+  await page.screenshot({ path: path.join(shots, '7d-history-after-reload.png'), fullPage: true });
+  await page.click('#clearhistory');
+  const cleared = await page.evaluate(() => document.querySelectorAll('#history li').length === 0 && localStorage.getItem('motionlab.history.v1') === null);
+  check(cleared, 'Clear history empties the list and the stored copy');
+  // A damaged stored history is cleared with a message, and the page still works.
+  await page.evaluate(() => localStorage.setItem('motionlab.history.v1', '{"items":[{"motion":"@@","recipe":{},"label":"x"}]}'));
+  await page.reload();
+  await page.waitForFunction(() => window.__studio.ready, null, { timeout: 120000 });
+  const dmg = await page.textContent('#message');
+  check(dmg.includes('could not be read') && (await page.$$('#history li')).length === 0, `a damaged stored history is cleared with a message ("${dmg.slice(0, 80)}")`);
   check(errors.length === 0, `no console errors on the main page (${errors.join(' | ')})`);
 
   await p2.page.close();
