@@ -328,7 +328,7 @@ try {
   // History survives a reload (kept in the browser's storage); "Clear history" empties it.
   const nBefore = (await page.$$('#history li')).length;
   const curBefore = await page.evaluate(() => Array.from(window.__studioApi.current().slice(0, 66)));
-  await page.reload();
+  await page.goto(base);   // the page without the share link its URL now carries (a link would add its motion)
   await page.waitForFunction(() => window.__studio.ready, null, { timeout: 120000 });
   const nAfter = (await page.$$('#history li')).length;
   const curAfter = await page.evaluate(() => (window.__studioApi.current() ? Array.from(window.__studioApi.current().slice(0, 66)) : null));
@@ -340,7 +340,7 @@ try {
   check(cleared, 'Clear history empties the list and the stored copy');
   // A damaged stored history is cleared with a message, and the page still works.
   await page.evaluate(() => localStorage.setItem('motionlab.history.v1', '{"items":[{"motion":"@@","recipe":{},"label":"x"}]}'));
-  await page.reload();
+  await page.goto(base);
   await page.waitForFunction(() => window.__studio.ready, null, { timeout: 120000 });
   const dmg = await page.textContent('#message');
   check(dmg.includes('could not be read') && (await page.$$('#history li')).length === 0, `a damaged stored history is cleared with a message ("${dmg.slice(0, 80)}")`);
