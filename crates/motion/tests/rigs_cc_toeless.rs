@@ -721,3 +721,24 @@ fn rig_export_refuses_what_it_cannot_write() {
     let e = export_on_rig(&huge, &b, &RigOptions { fps: Some(1.0) }).unwrap_err();
     assert!(e.to_string().contains("values"), "{e}");
 }
+
+/// A joint name the reader takes with a brace in it (`JOINT Chest { {` reads as "Chest {", found
+/// by the fuzzer) is written so that the file reads back as the same hierarchy.
+#[test]
+fn a_rig_with_a_brace_in_a_name_is_written_readably() {
+    use motion::io::bvh_rig::{export_on_rig, RigOptions};
+    let (text, _) = clip("dataset-1_walk_happy_001.bvh").expect("the shared data is needed");
+    let lines: Vec<&str> = text.lines().collect();
+    let at = lines.iter().position(|l| l.trim() == "JOINT Chest").expect("a Chest joint");
+    assert_eq!(lines[at + 1].trim(), "{");
+    let mut odd: Vec<String> = lines.iter().map(|l| l.to_string()).collect();
+    odd[at] = "JOINT Chest { {".into();
+    odd.remove(at + 1);
+    let rig = parse_bvh(&odd.join("\n")).unwrap();
+    assert!(rig.joints.iter().any(|j| j.name == "Chest {"), "the reader keeps the brace in the name");
+    let (m, _) = bvh_to_motion(&rig).unwrap();
+    let out = export_on_rig(&m, &rig, &RigOptions { fps: Some(20.0) }).unwrap();
+    let back = parse_bvh(&out.text).expect("the written file reads back");
+    assert_eq!(back.joints.len(), rig.joints.len());
+    assert!(back.joints.iter().any(|j| j.name == "Chest ("), "written as a parenthesis");
+}

@@ -444,7 +444,10 @@ fn write_file(rig: &Bvh, frames: &[(Vec<Quat>, Vec3)], holder: usize, reference:
         }
         let ind = "  ".repeat(depth(i));
         let kw = if j.parent.is_none() { "ROOT" } else { "JOINT" };
-        let _ = writeln!(out, "{ind}{kw} {}\n{ind}{{", j.name);
+        // A name the reader took with a brace in it ("spine {" from "JOINT spine { {") would read
+        // back as another hierarchy: braces in names are written as parentheses.
+        let name = j.name.replace('{', "(").replace('}', ")");
+        let _ = writeln!(out, "{ind}{kw} {name}\n{ind}{{");
         write_vec(&mut out, &format!("{ind}  OFFSET"), j.offset);
         let names: Vec<&str> = j.channels.iter().map(|c| c.name()).collect();
         let _ = writeln!(out, "{ind}  CHANNELS {} {}", names.len(), names.join(" "));
