@@ -62,24 +62,28 @@ pub struct Finished {
 #[derive(Clone, Debug)]
 pub struct Shown {
     pub motion: JointMotion,
-    pub fit: motion::rigid::FitResidual,
     pub note: Option<String>,
 }
 
 impl Shown {
     fn of(poses: Vec<motion::Pose>, note: Option<String>) -> Shown {
-        let motion = JointMotion::new(motion::FPS, poses);
-        let fit = motion::rigid::fit_rigid(&motion).residual;
-        Shown { motion, fit, note }
+        Shown { motion: JointMotion::new(motion::FPS, poses), note }
     }
 
-    /// The fit's residual in a line: mean and worst over all joints, and the worst group.
+    /// How far the rigid skeleton a BVH, GLB or rig export writes is from the shown motion (a
+    /// fit of the whole motion: computed when asked, not for every generation the page plays).
+    pub fn fit(&self) -> motion::rigid::FitResidual {
+        motion::rigid::fit_rigid(&self.motion).residual
+    }
+
+    /// [`Shown::fit`] in a line: mean and worst over all joints, and per joint group.
     pub fn fit_summary(&self) -> String {
-        let (mean, worst) = self.fit.overall();
+        let fit = self.fit();
+        let (mean, worst) = fit.overall();
         let groups: Vec<String> =
-            self.fit.groups().iter().map(|(g, m, w)| format!("{g} {:.1}/{:.1}", m * 1e3, w * 1e3)).collect();
+            fit.groups().iter().map(|(g, m, w)| format!("{g} {:.1}/{:.1}", m * 1e3, w * 1e3)).collect();
         format!(
-            "rigid fit moved the joints {:.1} mm on average, {:.1} mm at most (mean/worst mm: {})",
+            "a BVH or GLB of this motion (one rigid skeleton) is {:.1} mm from it on average, {:.1} mm at most (mean/worst mm: {})",
             mean * 1e3,
             worst * 1e3,
             groups.join(", ")

@@ -157,7 +157,7 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
             entries.push(Entry { parent: Some(i), rot: Quat::IDENTITY, trans: scale(u.rotate(site), to_m) });
         }
     }
-    let (g_ref, p_ref) = forward(&entries, |i| entries[i].rot, |i| entries[i].trans);
+    let (g_ref, p_ref) = forward(&entries);
     let ref_pose: Pose = std::array::from_fn(|j| source_position(&sources[j], &p_ref, to_m));
 
     // Which rig joint each of our joints drives (the first of ours wins a shared source).
@@ -181,8 +181,12 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
             }
         }
     }
-    let children: Vec<Vec<usize>> =
-        (0..entries.len()).map(|i| (0..entries.len()).filter(|&c| entries[c].parent == Some(i)).collect()).collect();
+    let mut children: Vec<Vec<usize>> = vec![Vec::new(); entries.len()];
+    for (c, e) in entries.iter().enumerate() {
+        if let Some(p) = e.parent {
+            children[p].push(c);
+        }
+    }
     let descendants: Vec<Descendants> = (0..entries.len())
         .map(|i| {
             if i >= n {
@@ -294,10 +298,10 @@ pub fn export_on_rig(m: &JointMotion, rig: &Bvh, options: &RigOptions) -> Result
             };
             local[i] = gp.inv().mul(g[i]).normalized();
         }
-        // Positions with the holder's translation at its reference value, then the shift that puts
-        // the pelvis in place (the holder's parent frame is fixed: only undriven joints lie above it).
-        let (_, p0) = forward(&entries, |i| if i < n { local[i] } else { Quat::IDENTITY }, |i| entries[i].trans);
-        let pelvis_now = source_position(&sources[0], &p0, to_m);
+        // `at` has the holder at its reference translation; the shift puts the pelvis in place (the
+        // holder's parent frame is fixed: only undriven joints lie above it). The pelvis comes
+        // from joints, never from an End Site, so `at` covers it.
+        let pelvis_now = source_position(&sources[0], &at, to_m);
         let shift = sub(scale(pose[0], root_scale), pelvis_now);
         let holder_parent = entries[holder].parent.map_or(Quat::IDENTITY, |p| g[p]);
         let t_holder = add(entries[holder].trans, holder_parent.inv().rotate(shift));
@@ -343,19 +347,20 @@ fn check_motion(m: &JointMotion) -> Result<()> {
     Ok(())
 }
 
-/// Global rotations and positions of the rig entries (parents come before children).
-fn forward(entries: &[Entry], rot: impl Fn(usize) -> Quat, trans: impl Fn(usize) -> Vec3) -> (Vec<Quat>, Vec<Vec3>) {
-    let mut g = Vec::with_capacity(entries.len());
-    let mut p = Vec::with_capacity(entries.len());
-    for (i, e) in entries.iter().enumerate() {
+/// Global rotations and positions of the rig entries at their reference pose (parents come
+/// before children).
+fn forward(entries: &[Entry]) -> (Vec<Quat>, Vec<Vec3>) {
+    let mut g: Vec<Quat> = Vec::with_capacity(entries.len());
+    let mut p: Vec<Vec3> = Vec::with_capacity(entries.len());
+    for e in entries {
         match e.parent {
             None => {
-                g.push(rot(i));
-                p.push(trans(i));
+                g.push(e.rot);
+                p.push(e.trans);
             }
             Some(q) => {
-                let pos = add(p[q], g[q].rotate(trans(i)));
-                g.push(g[q].mul(rot(i)).normalized());
+                let pos = add(p[q], g[q].rotate(e.trans));
+                g.push(g[q].mul(e.rot).normalized());
                 p.push(pos);
             }
         }
@@ -366,13 +371,7 @@ fn forward(entries: &[Entry], rot: impl Fn(usize) -> Quat, trans: impl Fn(usize)
 /// Where one of our joints sits, given the rig entries' positions (our axes, metres; `to_m`
 /// metres per source unit for an estimated toe's length).
 fn source_position(s: &JointSource, p: &[Vec3], to_m: f32) -> Vec3 {
-    match *s {
-        JointSource::Joint(i) => p[i],
-        JointSource::Lerp { a, b, t } => lerp(p[a], p[b], t),
-        JointSource::Ahead { ankle, left_hip, right_hip, length, .. } => {
-            crate::retarget::toe_estimate(p[ankle], p[left_hip], p[right_hip], [0.0, 1.0, 0.0], length * to_m)
-        }
-    }
+    s.locate(|i| p[i], Some(([0.0, 1.0, 0.0], to_m)))
 }
 
 /// Global rotations of our 22 joints from the fit's local ones.

@@ -87,6 +87,22 @@ pub enum JointSource {
     Ahead { ankle: usize, left_hip: usize, right_hip: usize, up: Vec3, length: f32 },
 }
 
+impl JointSource {
+    /// Where the joint sits given the source joints' positions `get(i)`: in the source's axes and
+    /// units (`axes: None`), or in axes where `up` is up and positions are `scale` times the
+    /// source's (`Some((up, scale))`, which only an estimated toe needs to know).
+    pub fn locate(&self, get: impl Fn(usize) -> Vec3, axes: Option<(Vec3, f32)>) -> Vec3 {
+        match *self {
+            JointSource::Joint(i) => get(i),
+            JointSource::Lerp { a, b, t } => lerp(get(a), get(b), t),
+            JointSource::Ahead { ankle, left_hip, right_hip, up, length } => {
+                let (up, length) = axes.map_or((up, length), |(u, s)| (u, length * s));
+                toe_estimate(get(ankle), get(left_hip), get(right_hip), up, length)
+            }
+        }
+    }
+}
+
 /// Forward and downward parts of an estimated toe bone, as fractions of its length: the toe
 /// points where the figure faces, tilted 22.5° down (a foot standing flat, ankle above the ball).
 pub const TOE_AHEAD: (f32, f32) = (0.9239, 0.3827);
@@ -334,13 +350,7 @@ impl RigMap {
     pub fn apply(&self, frame_global: &[Vec3]) -> Pose {
         let get = |i: usize| frame_global.get(i).copied().unwrap_or([f32::NAN; 3]);
         std::array::from_fn(|j| {
-            let p = match self.sources[j] {
-                JointSource::Joint(i) => get(i),
-                JointSource::Lerp { a, b, t } => lerp(get(a), get(b), t),
-                JointSource::Ahead { ankle, left_hip, right_hip, up, length } => {
-                    toe_estimate(get(ankle), get(left_hip), get(right_hip), up, length)
-                }
-            };
+            let p = self.sources[j].locate(get, None);
             let r = &self.rot;
             scale([dot(r[0], p), dot(r[1], p), dot(r[2], p)], self.to_metres)
         })
