@@ -792,6 +792,7 @@ pub(crate) fn path_section(
     let mut warped: Vec<(Vec<Pose>, usize)> = Vec::new();
     let mut warped_walking: Vec<(Vec<Pose>, usize)> = Vec::new();
     let mut glide = 0usize;
+    let mut repeated = 0usize;
     for (p, path) in paths.iter().enumerate() {
         for s in 0..f.path_seeds {
             let seed = f.seed.wrapping_mul(104_729).wrapping_add((p * 100 + s * 2 + 1) as u64);
@@ -806,6 +807,7 @@ pub(crate) fn path_section(
             let w = motion::pathwarp::warp_onto_path(&rows, &path.points)
                 .map_err(|e| EvalError::Data(format!("path warp of {}: {e}", path.name)))?;
             glide += w.glide_frames;
+            repeated += w.cycle.map_or(0, |c| c.repeated_frames);
             let mut rows = w.rows;
             lock(&mut rows, &req)?;
             let j = crate::bench::joints_of(&rows);
@@ -854,7 +856,7 @@ pub(crate) fn path_section(
         method: "text + root warp + foot lock".into(),
         samples: warped.len(),
         metrics: path_figures(&warped, &paths, EVERY),
-        note: Some(format!("the baseline without learning: a walk (or run) from the path's text, its root carried along the path by arc length (motion::pathwarp); {glide} frames where the path outran the walk")),
+        note: Some(format!("the baseline without learning: a walk (or run) from the path's text, its root carried along the path by arc length (motion::pathwarp), its last gait cycle repeated where the path is longer than the walk ({repeated} frames); {glide} frames where the path outran a walk without a repeatable cycle")),
     });
     rows.push(Row {
         method: "root warp, walking paths".into(),

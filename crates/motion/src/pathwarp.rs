@@ -6,8 +6,11 @@
 //! 1. **Retime by arc length.** Target frame t shows the source at the time τ(t) where the
 //!    source's own root has covered the distance the path covers by t, so a planted foot stays
 //!    planted (the body advances exactly as far as its legs carry it). Where the path stops, τ
-//!    stops; where the path runs past the end of the source's walk, the last pose is held and
-//!    the root goes on alone (reported as `glide_frames`).
+//!    stops; where the path runs past the end of the source's walk, the walk goes on with its
+//!    last gait cycle repeated (found by [`gait_cycle`]: the latest frame that an earlier one
+//!    matches, joined with a short blend), so a short walk still steps to the path's end. Only a
+//!    source without a repeatable cycle (one that stops, or never repeats a pose) holds its last
+//!    pose while the root goes on alone (reported as `glide_frames`).
 //! 2. **Turn with the path.** The facing keeps its offset to the source's direction of travel
 //!    (a walk backwards stays backwards), measured against the path's tangent instead.
 //! 3. The body-relative channels (root height, `ric`, rotations, local velocities, contacts) are
@@ -25,9 +28,50 @@ pub struct PathWarp {
     /// Source time of every target frame (in source frames).
     pub source_time: Vec<f64>,
     /// Frames where the path had run past the end of the source's walk (the root moves on while
-    /// the pose is held): 0 when the source walks far enough.
+    /// the pose is held): 0 when the source walks far enough or its gait cycle could be repeated.
     pub glide_frames: usize,
+    /// The repeated gait cycle, where the path needed more walk than the source has: its length
+    /// in source frames and how many target frames show a repetition of it.
+    pub cycle: Option<GaitCycle>,
 }
+
+/// A gait cycle [`warp_onto_path`] repeated past the end of its source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaitCycle {
+    /// Last source frame played before the first repetition (later frames, where a walk slows
+    /// down or stops, are left out).
+    pub end: usize,
+    /// Source frames in one cycle: after frame `end` the source goes on from `end + 1 - period`.
+    pub period: usize,
+    /// Root distance one cycle covers, metres.
+    pub length: f64,
+    /// Target frames that show a repetition (source time past the source's last frame).
+    pub repeated_frames: usize,
+}
+
+/// Shortest gait cycle looked for, frames (0.6 s at 20 fps: longer than one step, so a cycle
+/// is two steps and left and right stay in turn).
+const MIN_CYCLE: usize = 12;
+/// Longest gait cycle looked for, frames (2.5 s: a slow walk's two steps).
+const MAX_CYCLE: usize = 50;
+/// Within a cycle, no stretch of this many frames may cover less than [`MIN_STRETCH_PACE`]
+/// times the cycle's mean pace: a cycle that holds a stop is no gait.
+const STRETCH: usize = 2;
+const MIN_STRETCH_PACE: f64 = 0.25;
+/// Frames compared on each side of a candidate seam.
+const SEAM_WINDOW: usize = 3;
+/// A seam whose body-relative joint positions differ by more than this (RMS, metres) is no
+/// cycle: the pose would jump.
+const MAX_SEAM_RMS: f64 = 0.06;
+/// A cycle must carry the root at least this far (metres) to be walked again.
+const MIN_CYCLE_LENGTH: f64 = 0.2;
+/// A cycle is repeated only where the path asks for at most this many times its pace (a wave
+/// that drifts a little is no walk to play at ten times its speed).
+const MAX_CYCLE_PACE: f64 = 3.0;
+/// Frames over which the seam's offset is blended away.
+const SEAM_BLEND: usize = 4;
+/// At most this many repetitions of the cycle (a bound on the work for an absurd path).
+const MAX_REPEATS: usize = 400;
 
 /// Half-window (frames) of the tangent and travel-direction estimates.
 const TANGENT_HALF_WINDOW: usize = 4;
@@ -102,6 +146,90 @@ fn time_at_length(s: &[f64], target: f64) -> f64 {
     (k - 1) as f64 + if b > a { (target - a) / (b - a) } else { 0.0 }
 }
 
+/// A repeatable gait cycle of `rows`: the frames `end + 1 - period ..= end`, after whose last
+/// the motion can go on from the cycle's first because frame `end - period` matches frame `end`
+/// in the body-relative joint positions (RMS over [`SEAM_WINDOW`] frames on each side, at most
+/// [`MAX_SEAM_RMS`]). The latest `end` with such a cycle wins, so a walk that slows down or stops
+/// at its end repeats its last cycle at pace; a cycle lasts [`MIN_CYCLE`] to [`MAX_CYCLE`]
+/// frames, carries the root at least [`MIN_CYCLE_LENGTH`] and at `min_speed` metres per frame or
+/// more, and holds no stop ([`STRETCH`]). `None` without one.
+pub fn gait_cycle(rows: &[FeatureRow], min_speed: f64) -> Option<GaitSeam> {
+    let n = rows.len();
+    let ric = crate::features::RIC;
+    let seam = |end: usize, p: usize| -> f64 {
+        let mut sum = 0.0;
+        for k in 0..SEAM_WINDOW {
+            let (a, b) = (&rows[end - k], &rows[end - p - k]);
+            for c in ric.clone() {
+                sum += ((a[c] - b[c]) as f64).powi(2);
+            }
+        }
+        (sum / (SEAM_WINDOW * ric.len()) as f64).sqrt()
+    };
+    let track: Vec<[f64; 2]> = recover_joints(rows).iter().map(|q| [q[0][0] as f64, q[0][2] as f64]).collect();
+    let len = cumulative_length(&track);
+    for end in (n / 2..n).rev() {
+        let mut best: Option<GaitSeam> = None;
+        for period in MIN_CYCLE..(end + 1).saturating_sub(SEAM_WINDOW).min(MAX_CYCLE + 1) {
+            let length = len[end] - len[end - period];
+            if length < MIN_CYCLE_LENGTH || length < min_speed * period as f64 {
+                continue;
+            }
+            let pace = length / period as f64;
+            let stops = (end - period..=end - STRETCH)
+                .any(|a| len[a + STRETCH] - len[a] < MIN_STRETCH_PACE * pace * STRETCH as f64);
+            if stops {
+                continue;
+            }
+            let rms = seam(end, period);
+            if rms <= MAX_SEAM_RMS && best.is_none_or(|b| rms < b.seam_rms) {
+                best = Some(GaitSeam { end, period, length, seam_rms: rms });
+            }
+        }
+        if best.is_some() {
+            return best;
+        }
+    }
+    None
+}
+
+/// Where [`gait_cycle`] found a cycle.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GaitSeam {
+    /// Last source frame before the cycle repeats (frames after it are not used).
+    pub end: usize,
+    /// Frames in the cycle.
+    pub period: usize,
+    /// Root distance one cycle covers, metres.
+    pub length: f64,
+    /// Body-relative joint-position RMS across the seam, metres.
+    pub seam_rms: f64,
+}
+
+/// `rows` up to the seam's end with its gait cycle appended until the root has covered `needed`
+/// metres (or [`MAX_REPEATS`] times); each repetition starts with the seam's offset (frame
+/// `end` against frame `end - period`) blended away over [`SEAM_BLEND`] frames.
+fn repeat_cycle(rows: &[FeatureRow], c: &GaitSeam, have: f64, needed: f64) -> Vec<FeatureRow> {
+    let (end, period) = (c.end, c.period);
+    let repeats = (((needed - have) / c.length).ceil().max(1.0) as usize).min(MAX_REPEATS);
+    let (last, before) = (&rows[end], &rows[end - period]);
+    let mut out = rows[..=end].to_vec();
+    out.reserve(repeats * period);
+    for _ in 0..repeats {
+        for k in 0..period {
+            let mut r = rows[end + 1 - period + k];
+            let w = 1.0 - (k + 1) as f32 / (SEAM_BLEND + 1) as f32;
+            if w > 0.0 {
+                for c in crate::features::ROOT_Y.start..CONTACTS.start {
+                    r[c] += w * (last[c] - before[c]);
+                }
+            }
+            out.push(r);
+        }
+    }
+    out
+}
+
 /// Carries the gait of `rows` (denormalised features of a motion that travels, e.g. a walk from
 /// text) along `path`: one floor position (x, z), metres, per target frame, in the frame the
 /// rows are recovered in (the path's first point is where the root starts; the representation
@@ -123,8 +251,35 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
     if let Some(t) = path.iter().position(|p| !(p[0].is_finite() && p[1].is_finite())) {
         return Err(MotionError::invalid("path warp", format!("path point {t} is not finite")));
     }
-    let src_track: Vec<[f64; 2]> = recover_joints(rows).iter().map(|p| [p[0][0] as f64, p[0][2] as f64]).collect();
-    let src_len = cumulative_length(&src_track);
+    let root_track = |rows: &[FeatureRow]| -> Vec<[f64; 2]> {
+        recover_joints(rows).iter().map(|p| [p[0][0] as f64, p[0][2] as f64]).collect()
+    };
+    let p0 = path[0];
+    let track: Vec<[f64; 2]> = path.iter().map(|p| [(p[0] - p0[0]) as f64, (p[1] - p0[1]) as f64]).collect();
+    let m = track.len();
+    let len = cumulative_length(&track);
+    let needed = *len.last().expect("m >= 2");
+
+    let mut src_track = root_track(rows);
+    let mut src_len = cumulative_length(&src_track);
+    // A path longer than the source's walk: the walk goes on with its last gait cycle.
+    let mut cycle = None;
+    let extended;
+    let rows = if needed > src_len[n - 1] + 1e-9 {
+        match gait_cycle(rows, needed / (m - 1) as f64 / MAX_CYCLE_PACE) {
+            Some(seam) => {
+                extended = repeat_cycle(rows, &seam, src_len[seam.end], needed);
+                src_track = root_track(&extended);
+                src_len = cumulative_length(&src_track);
+                cycle = Some(GaitCycle { end: seam.end, period: seam.period, length: seam.length, repeated_frames: 0 });
+                &extended[..]
+            }
+            None => rows,
+        }
+    } else {
+        rows
+    };
+    let n = rows.len();
     let src_travel = travel_angles(&src_track).ok_or_else(|| {
         MotionError::invalid("path warp", "the source motion does not travel: there is no gait to carry along a path")
     })?;
@@ -140,10 +295,6 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
             .collect(),
     );
 
-    let p0 = path[0];
-    let track: Vec<[f64; 2]> = path.iter().map(|p| [(p[0] - p0[0]) as f64, (p[1] - p0[1]) as f64]).collect();
-    let m = track.len();
-    let len = cumulative_length(&track);
     // A path that never moves keeps the source's first direction of travel.
     let tgt_travel = travel_angles(&track).unwrap_or_else(|| vec![src_travel[0]; m]);
     let total = *src_len.last().expect("n >= 2");
@@ -154,6 +305,9 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
             glide_frames += 1;
         }
         source_time.push(time_at_length(&src_len, l));
+    }
+    if let Some(c) = cycle.as_mut() {
+        c.repeated_frames = source_time.iter().filter(|&&tau| tau > c.end as f64).count();
     }
 
     // Resample the body-relative channels at τ(t).
@@ -205,7 +359,7 @@ pub fn warp_onto_path(rows: &[FeatureRow], path: &[[f32; 2]]) -> Result<PathWarp
             out[t][2] = out[t.saturating_sub(1)][2];
         }
     }
-    Ok(PathWarp { rows: out, source_time, glide_frames })
+    Ok(PathWarp { rows: out, source_time, glide_frames, cycle })
 }
 
 /// A floor path with one (x, z) per frame from sparse points `(frame, x, z)` (as the page's
@@ -296,9 +450,64 @@ mod tests {
         assert!((w.source_time[30] - 60.0).abs() < 0.1, "{}", w.source_time[30]);
         assert!((w.source_time[100] - w.source_time[60]).abs() < 1e-9);
         assert_eq!(w.glide_frames, 0);
-        // Three times the source's whole length: the path outruns the walk.
+        assert_eq!(w.cycle, None, "the source walks far enough: nothing repeated");
+    }
+
+    #[test]
+    fn a_walk_too_short_for_its_path_repeats_its_gait_cycle() {
+        // Three times the source's whole length.
+        let rows = walk(120, 0.03);
         let far: Vec<[f32; 2]> = (0..120).map(|t| [0.0, 0.09 * t as f32]).collect();
-        assert!(warp_onto_path(&rows, &far).unwrap().glide_frames > 70);
+        let w = warp_onto_path(&rows, &far).unwrap();
+        assert_eq!(w.glide_frames, 0);
+        let c = w.cycle.expect("the swing repeats every 2π/0.3 ≈ 21 frames");
+        assert!(c.period % 21 == 0 || c.period % 21 == 20 || c.period % 21 == 1, "period {}", c.period);
+        assert!(c.repeated_frames > 70, "{c:?}");
+        // The path is met and the swing goes on past the source's end (it is not held).
+        let root = root(&w.rows);
+        assert!((root[119][1] - far[119][1]).abs() < 1e-3, "{:?}", root[119]);
+        let swing: Vec<f32> = w.rows[80..].iter().map(|r| r[RIC.start + 2]).collect();
+        let (lo, hi) = swing.iter().fold((f32::MAX, f32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!(hi - lo > 0.3, "the repeated frames swing: {lo}..{hi}");
+        // The seam is blended: no frame-to-frame jump of the swing beyond the source's own.
+        let own = rows.windows(2).map(|p| (p[1][RIC.start + 2] - p[0][RIC.start + 2]).abs()).fold(0f32, f32::max);
+        let warped = w.rows.windows(2).map(|p| (p[1][RIC.start + 2] - p[0][RIC.start + 2]).abs()).fold(0f32, f32::max);
+        assert!(warped < 3.5 * own + 1e-3, "largest step {warped} against the source's {own} at 3x the pace");
+    }
+
+    #[test]
+    fn a_walk_that_stops_repeats_the_cycle_before_the_stop() {
+        // Walks 80 frames, then stands still with the swing frozen for 40.
+        let mut rows = walk(120, 0.03);
+        let frozen = rows[79];
+        for r in &mut rows[80..] {
+            *r = frozen;
+            r[2] = 0.0;
+        }
+        let far: Vec<[f32; 2]> = (0..120).map(|t| [0.0, 0.06 * t as f32]).collect();
+        let w = warp_onto_path(&rows, &far).unwrap();
+        assert_eq!(w.glide_frames, 0);
+        let c = w.cycle.expect("a cycle before the stop");
+        assert!(c.end <= 81, "the cycle ends where the walk still walks: {c:?}");
+        assert!(c.repeated_frames > 0 && c.period <= 50, "{c:?}");
+        // The path is walked at twice the source's pace, so the source's 80 walking frames last
+        // 40 target frames: every later frame repeats the cycle instead of showing the stop.
+        assert!(c.repeated_frames >= 120 - 45, "{c:?}");
+    }
+
+    #[test]
+    fn a_source_that_never_repeats_a_pose_holds_it_and_says_so() {
+        // The swing drifts instead of cycling: no earlier frame matches the last one.
+        let mut rows = walk(120, 0.03);
+        for (t, r) in rows.iter_mut().enumerate() {
+            for j in 1..NUM_JOINTS {
+                r[RIC.start + 3 * (j - 1) + 2] = 0.01 * t as f32;
+            }
+        }
+        let far: Vec<[f32; 2]> = (0..120).map(|t| [0.0, 0.09 * t as f32]).collect();
+        let w = warp_onto_path(&rows, &far).unwrap();
+        assert_eq!(w.cycle, None);
+        assert!(w.glide_frames > 70, "{}", w.glide_frames);
     }
 
     #[test]
