@@ -48,42 +48,53 @@ pub struct Finished {
     /// Frames at the end where the path outran the generated walk (the pose is held there);
     /// all frames where the text's motion did not travel and its root was moved onto the path.
     pub glide_frames: usize,
+    /// Frames that repeat the text's last gait cycle because the path needed more walk than it
+    /// has ([`motion::pathwarp::GaitCycle`]): 0 when the walk was long enough.
+    pub repeated_frames: usize,
+    /// The joint targets the rows were projected onto, in the rows' own frame: the shown motion
+    /// meets them again inside its rigid skeleton ([`Shown`]). Empty without projection.
+    pub targets: Vec<JointTarget>,
 }
 
-/// What a user is shown of a finished generation: the recovered joints (what the viewport plays,
-/// the share link carries and the JSON/NPY files hold), how far the rigid skeleton that the BVH,
-/// GLB and rig exports write ([`motion::rigid::fit_rigid`]) is from them, and how the path was
-/// followed.
-///
-/// The shown motion is not replaced by the fitted one: the fit keeps every bone's length, so a
-/// hinted wrist, foot or head that hint projection put exactly on its target moves off it where
-/// the rigid arm or leg cannot reach (up to 0.43 m measured on a hand path); re-meeting hinted
-/// joints inside the rigid skeleton (IK) is what that step needs first.
+/// What a user is shown of a finished generation: the recovered joints fitted onto one rigid
+/// skeleton ([`motion::rigid::fit_rigid_meeting`]), hinted joints brought back onto their
+/// targets inside it, and how the path was followed. This one motion is what the viewport
+/// plays, the share link and the history keep, the evaluator measures and every exporter
+/// (BVH, GLB, the user's rig) writes, so a file reads back as what was seen.
 #[derive(Clone, Debug)]
 pub struct Shown {
     pub motion: JointMotion,
     pub note: Option<String>,
+    /// How far the rigid motion is from the joints the model's features recover (bones of
+    /// constant length against the model's drifting ones).
+    pub residual: motion::rigid::FitResidual,
+    /// The largest distance of a hinted joint from its target in the shown motion, metres (0
+    /// without a hint): where a rigid limb is too short to reach a point, it says by how much.
+    pub target_miss_m: f32,
 }
 
 impl Shown {
-    fn of(poses: Vec<motion::Pose>, note: Option<String>) -> Shown {
-        Shown { motion: JointMotion::new(motion::FPS, poses), note }
+    /// The shown motion of rows whose hinted joints were projected onto `targets` (empty: none).
+    pub fn of_rows(rows: &[FeatureRow], targets: &[JointTarget], note: Option<String>) -> Shown {
+        let model = JointMotion::new(motion::FPS, features::recover_joints(rows));
+        let fit = motion::rigid::fit_rigid_meeting(&model, targets);
+        let target_miss_m = motion::rigid::target_miss(&fit.motion.poses, targets);
+        Shown { motion: fit.motion, note, residual: fit.residual, target_miss_m }
     }
 
-    /// How far the rigid skeleton a BVH, GLB or rig export writes is from the shown motion (a
-    /// fit of the whole motion: computed when asked, not for every generation the page plays).
-    pub fn fit(&self) -> motion::rigid::FitResidual {
-        motion::rigid::fit_rigid(&self.motion).residual
-    }
-
-    /// [`Shown::fit`] in a line: mean and worst over all joints, and per joint group.
+    /// How far the rigid motion is from the model's joints, in a line: mean and worst over all
+    /// joints, and per joint group; and how far hinted joints are from their targets.
     pub fn fit_summary(&self) -> String {
-        let fit = self.fit();
-        let (mean, worst) = fit.overall();
+        let (mean, worst) = self.residual.overall();
         let groups: Vec<String> =
-            fit.groups().iter().map(|(g, m, w)| format!("{g} {:.1}/{:.1}", m * 1e3, w * 1e3)).collect();
+            self.residual.groups().iter().map(|(g, m, w)| format!("{g} {:.1}/{:.1}", m * 1e3, w * 1e3)).collect();
+        let miss = if self.target_miss_m > 0.0 {
+            format!("; hinted joints within {:.1} mm of their targets", self.target_miss_m * 1e3)
+        } else {
+            String::new()
+        };
         format!(
-            "a BVH or GLB of this motion (one rigid skeleton) is {:.1} mm from it on average, {:.1} mm at most (mean/worst mm: {})",
+            "one rigid skeleton: {:.1} mm from the model's joints on average, {:.1} mm at most (mean/worst mm: {}){miss}",
             mean * 1e3,
             worst * 1e3,
             groups.join(", ")
@@ -94,13 +105,17 @@ impl Shown {
 impl Finished {
     /// The motion a user is shown ([`Shown`]).
     pub fn shown(&self) -> Shown {
-        Shown::of(features::recover_joints(&self.rows), self.note())
+        Shown::of_rows(&self.rows, &self.targets, self.note())
     }
 
     /// How the path was followed, in a user's words, where that is worth saying.
     pub fn note(&self) -> Option<String> {
         let n = self.rows.len();
         match (self.warped, self.glide_frames) {
+            (true, 0) if self.repeated_frames > 0 => Some(format!(
+                "the path is walked by the text's own gait; its last step cycle is repeated on the last {} of {n} frames to reach the path's end",
+                self.repeated_frames
+            )),
             (true, 0) => Some("the path is walked by the text's own gait".into()),
             (true, g) => Some(format!(
                 "the path is walked by the text's own gait; it outruns the walk on its last {g} of {n} frames, where the pose is held: ask for a faster motion"
@@ -434,10 +449,12 @@ impl Generation {
             return Err(bad("sample", format!("non-finite value at entry {i}")));
         }
         let mut rows = m.denormalise(&v);
-        if !self.projected && !self.targets.is_empty() {
-            project_rows(&mut rows, &self.targets, self.placement.as_ref())?;
+        let mut targets = canonical_targets(&rows, &self.targets, self.placement.as_ref()).into_owned();
+        if !self.projected && !targets.is_empty() {
+            project_rows(&mut rows, &targets, None)?;
         }
         let mut glide_frames = 0;
+        let mut repeated_frames = 0;
         let mut warped = false;
         if let Some(path) = &self.warp {
             // `auto` keeps a warp only where the text's motion covers at least half the path.
@@ -445,6 +462,7 @@ impl Generation {
             match motion::pathwarp::warp_onto_path(&rows, path) {
                 Ok(w) if !auto || 2 * w.glide_frames <= w.rows.len() => {
                     glide_frames = w.glide_frames;
+                    repeated_frames = w.cycle.map_or(0, |c| c.repeated_frames);
                     rows = w.rows;
                     warped = true;
                 }
@@ -454,6 +472,7 @@ impl Generation {
                 // projection does, and plays it in its own time.
                 _ => {
                     project_rows(&mut rows, &self.warp_fallback, None)?;
+                    targets = self.warp_fallback.clone();
                     glide_frames = rows.len();
                 }
             }
@@ -462,7 +481,7 @@ impl Generation {
             motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default())
                 .map_err(|e| bad("foot lock", e.to_string()))?;
         }
-        Ok(Finished { rows, warped, glide_frames })
+        Ok(Finished { rows, warped, glide_frames, repeated_frames, targets })
     }
 
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for
@@ -474,19 +493,23 @@ impl Generation {
     /// [`Generation::finish`] with the rigid fit's residual and what a user should be told about
     /// how the path was followed ([`Shown`]).
     pub fn finish_shown(&self, m: &Model) -> Result<Shown> {
-        let done = self.finish_detail(m)?;
-        let mut poses = features::recover_joints(&done.rows);
+        let mut shown = self.finish_detail(m)?.shown();
         if let Some(p) = &self.placement {
-            poses.iter_mut().for_each(|q| p.frame.place(q));
+            // A rigid move of the whole motion: the skeleton stays one rigid skeleton.
+            shown.motion.poses.iter_mut().for_each(|q| p.frame.place(q));
         }
-        Ok(Shown::of(poses, done.note()))
+        Ok(shown)
     }
 }
 
-/// Moves denormalised rows onto the targets; drawn targets of a path edit are first put where
+/// `targets` in the rows' canonical frame: drawn targets of a path edit are put where
 /// [`crate::TrackFrame::place`] takes them to the drawn point, given the rows' pelvis track
 /// (which projecting a joint other than the pelvis leaves as it is).
-fn project_rows(rows: &mut [FeatureRow], targets: &[JointTarget], placement: Option<&Placement>) -> Result<()> {
+fn canonical_targets<'a>(
+    rows: &[FeatureRow],
+    targets: &'a [JointTarget],
+    placement: Option<&Placement>,
+) -> std::borrow::Cow<'a, [JointTarget]> {
     let mut targets = std::borrow::Cow::Borrowed(targets);
     if let Some(p) = placement.filter(|p| !p.drawn.is_empty()) {
         let roots: Vec<(f32, f32)> = features::recover_joints(rows).iter().map(|q| (q[0][0], q[0][2])).collect();
@@ -498,6 +521,13 @@ fn project_rows(rows: &mut [FeatureRow], targets: &[JointTarget], placement: Opt
             ts[i].position[2] = cz;
         }
     }
+    targets
+}
+
+/// Moves denormalised rows onto the targets (drawn targets of a path edit as
+/// [`canonical_targets`] puts them).
+fn project_rows(rows: &mut [FeatureRow], targets: &[JointTarget], placement: Option<&Placement>) -> Result<()> {
+    let targets = canonical_targets(rows, targets, placement);
     motion::constraints::project_onto_targets(rows, &targets).map_err(|e| bad("hint", e.to_string()))
 }
 

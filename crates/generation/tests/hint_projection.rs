@@ -155,3 +155,71 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     let text_only = Request { hint_points: None, path_mode: PathMode::Warp, ..req.clone() };
     assert!(g.generate_detail(Task::Text, &text_only, &mut |_, _| true).is_err());
 }
+
+/// The shown motion is one rigid skeleton that meets a projected wrist hint inside it: every
+/// hinted point within the arm's reach (collar to wrist) is met within 1 mm, one beyond it is
+/// missed by exactly how far it is out of reach, and a BVH of it reads back as it is.
+#[test]
+fn the_shown_motion_is_rigid_and_meets_its_hint_where_the_arm_reaches() {
+    let g = default_model();
+    let frames = 80;
+    // A right-wrist circle in front of the chest (joint 21), a point every 4th frame.
+    let points: Vec<HintPoint> = (0..frames)
+        .step_by(4)
+        .map(|f| {
+            let a = f as f32 / 8.0;
+            HintPoint { frame: f, joint: 21, position: [-0.3 + 0.15 * a.cos(), 1.25 + 0.15 * a.sin(), 0.3] }
+        })
+        .collect();
+    let req = Request {
+        hint_points: Some(points.clone()),
+        frames,
+        steps: 8,
+        seed: 5,
+        hint_projection: true,
+        ..Default::default()
+    };
+    let done = g.generate_detail(Task::Trajectory, &req, &mut |_, _| true).unwrap();
+    assert_eq!(done.targets.len(), points.len(), "the finished generation keeps the targets it was projected onto");
+    let shown = done.shown();
+    let m = &shown.motion;
+    assert!(
+        motion::rigid::bone_length_spread(m).iter().all(|s| *s < 1e-4),
+        "one rigid skeleton: {:?}",
+        motion::rigid::bone_length_spread(m)
+    );
+    let fit = motion::rigid::fit_rigid(m);
+    let arm = fit.bone_lengths[17] + fit.bone_lengths[19] + fit.bone_lengths[21];
+    let (mut met, mut out) = (0, 0);
+    for p in &points {
+        let pose = &m.poses[p.frame];
+        let miss = motion::quat::norm(motion::quat::sub(pose[21], p.position));
+        let beyond = motion::quat::norm(motion::quat::sub(p.position, pose[14])) - arm;
+        if beyond < -1e-3 {
+            assert!(miss < 1e-3, "frame {}: reachable, missed by {miss} m", p.frame);
+            met += 1;
+        } else {
+            assert!(
+                (miss - beyond.max(0.0)).abs() < 2e-3,
+                "frame {}: {beyond} m out of reach, missed by {miss}",
+                p.frame
+            );
+            out += 1;
+        }
+    }
+    assert!(met > 0, "some points are within reach ({met} met, {out} out of reach)");
+    assert!(
+        (shown.target_miss_m
+            - points
+                .iter()
+                .map(|p| motion::quat::norm(motion::quat::sub(m.poses[p.frame][21], p.position)))
+                .fold(0.0, f32::max))
+        .abs()
+            < 1e-5
+    );
+    // A BVH of the shown motion reads back as it (the file is what was seen).
+    let bvh = motion::io::bvh_export::export_bvh(m);
+    let back = motion::io::bvh::import_bvh(&bvh).unwrap();
+    assert_eq!(back.poses.len(), m.poses.len());
+    assert!(motion::skeleton::max_joint_distance(&back.poses, &m.poses) < 1e-3);
+}

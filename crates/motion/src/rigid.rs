@@ -9,11 +9,19 @@
 //! HumanML3D data, Bandai-Namco imports) comes back unchanged; one whose bone lengths drift
 //! (generated motions) or whose pelvis and chest points move independently (CMU's skeleton) is
 //! projected onto the rig, and [`FitResidual`] says by how much.
+//!
+//! [`fit_rigid_meeting`] fits a generated motion whose joints were put on hinted targets (hint
+//! projection): the fit would pull a hinted wrist, foot or head off its target where the rigid
+//! limb is shorter or longer than the generated one, so each hinted joint is brought back onto
+//! its target inside the rigid skeleton (FABRIK on the chain from the nearest fixed branch, the
+//! rest of the body as fitted) and the rotations are solved again. The fitted motion then meets
+//! the hint wherever the rigid limb reaches, and the files written from it are the same motion.
 
 use serde::Serialize;
 
+use crate::constraints::JointTarget;
 use crate::io::bvh_export::solve_motion;
-use crate::quat::{norm, sub, Quat, Vec3};
+use crate::quat::{add, norm, scale, sub, Quat, Vec3};
 use crate::skeleton::{NUM_JOINTS, PARENTS};
 use crate::{JointMotion, Pose};
 
@@ -102,6 +110,129 @@ pub fn fit_rigid(m: &JointMotion) -> RigidFit {
     }
 }
 
+/// [`fit_rigid`] of `m`, then every target joint brought back onto its target inside the rigid
+/// skeleton (see the module documentation) and the rotations solved again from those poses; the
+/// residual is against `m`. Pelvis targets need nothing: the fit keeps the root's positions. A
+/// target outside the motion or not finite is skipped (the caller validated them already); one
+/// the rigid limb cannot reach is approached as far as the limb stretches.
+pub fn fit_rigid_meeting(m: &JointMotion, targets: &[JointTarget]) -> RigidFit {
+    let fit = fit_rigid(m);
+    let mut poses = fit.motion.poses.clone();
+    let mut moved = false;
+    for t in targets {
+        if t.joint == 0 || t.joint >= NUM_JOINTS || t.frame >= poses.len() || t.position.iter().any(|v| !v.is_finite())
+        {
+            continue;
+        }
+        let pose = &mut poses[t.frame];
+        let goal = if t.height { t.position } else { [t.position[0], pose[t.joint][1], t.position[2]] };
+        moved |= reach(pose, t.joint, goal);
+    }
+    if !moved {
+        return fit;
+    }
+    let mut refit = fit_rigid(&JointMotion::new(m.fps, poses));
+    refit.residual = FitResidual::between(&refit.motion.poses, &m.poses);
+    refit
+}
+
+/// The largest distance of a target joint from its target (height ignored where the target
+/// has none), metres; 0 without targets.
+pub fn target_miss(poses: &[Pose], targets: &[JointTarget]) -> f32 {
+    targets
+        .iter()
+        .filter(|t| t.frame < poses.len() && t.joint < NUM_JOINTS)
+        .map(|t| {
+            let q = poses[t.frame][t.joint];
+            let d = sub(q, t.position);
+            if t.height {
+                norm(d)
+            } else {
+                d[0].hypot(d[2])
+            }
+        })
+        .fold(0.0, f32::max)
+}
+
+/// Joints with more than one child (the pelvis and the upper spine): an IK chain stops below
+/// them, so their children keep the branch geometry the rig was solved with.
+fn is_branch(j: usize) -> bool {
+    (1..NUM_JOINTS).filter(|&c| PARENTS[c] == j).count() > 1
+}
+
+/// FABRIK iterations and the distance (m) at which a reachable target counts as met.
+const FABRIK_ITERATIONS: usize = 32;
+const FABRIK_TOLERANCE: f32 = 1e-5;
+
+/// Moves `joint` of `pose` to `goal` by turning the bones of its chain: the joints from `joint`
+/// up to (not including) the first one whose parent is a branch, which stays fixed. Bone lengths
+/// are kept; joints below the chain move with their chain joint. Returns whether anything moved.
+fn reach(pose: &mut Pose, joint: usize, goal: Vec3) -> bool {
+    // chain[0] is the fixed root, chain[k] the target joint.
+    let mut chain = vec![joint];
+    while !is_branch(PARENTS[*chain.last().expect("non-empty")]) {
+        let j = *chain.last().expect("non-empty");
+        if j == 0 {
+            break;
+        }
+        chain.push(PARENTS[j]);
+    }
+    chain.reverse();
+    if chain.len() < 2 || chain[0] == 0 {
+        return false;
+    }
+    let before = *pose;
+    let lengths: Vec<f32> = chain.windows(2).map(|w| norm(sub(pose[w[1]], pose[w[0]]))).collect();
+    let mut p: Vec<Vec3> = chain.iter().map(|&j| pose[j]).collect();
+    let root = p[0];
+    let k = p.len() - 1;
+    let place = |from: Vec3, toward: Vec3, len: f32| -> Vec3 {
+        let d = sub(toward, from);
+        let n = norm(d);
+        if n < 1e-9 {
+            from
+        } else {
+            add(from, scale(d, len / n))
+        }
+    };
+    if norm(sub(goal, root)) >= lengths.iter().sum::<f32>() {
+        // Out of reach: the chain straightens toward the goal.
+        for i in 1..=k {
+            p[i] = place(p[i - 1], goal, lengths[i - 1]);
+        }
+    } else {
+        for _ in 0..FABRIK_ITERATIONS {
+            if norm(sub(p[k], goal)) < FABRIK_TOLERANCE {
+                break;
+            }
+            p[k] = goal;
+            for i in (0..k).rev() {
+                p[i] = place(p[i + 1], p[i], lengths[i]);
+            }
+            p[0] = root;
+            for i in 1..=k {
+                p[i] = place(p[i - 1], p[i], lengths[i - 1]);
+            }
+        }
+    }
+    for (i, &j) in chain.iter().enumerate() {
+        pose[j] = p[i];
+    }
+    // Joints below the chain (or beside it, below a chain joint) follow their nearest moved
+    // ancestor; joint indices put every parent before its children.
+    let in_chain = |j: usize| chain.contains(&j);
+    let mut delta = [[0f32; 3]; NUM_JOINTS];
+    for j in 0..NUM_JOINTS {
+        if in_chain(j) {
+            delta[j] = sub(pose[j], before[j]);
+        } else if j > 0 && (in_chain(PARENTS[j]) && PARENTS[j] != chain[0] || delta[PARENTS[j]] != [0.0; 3]) {
+            delta[j] = delta[PARENTS[j]];
+            pose[j] = add(before[j], delta[j]);
+        }
+    }
+    pose.iter().zip(&before).any(|(a, b)| a != b)
+}
+
 /// Bone-length spread of a motion: per bone, the standard deviation over frames, metres (index 0
 /// unused). Zero for a rigid motion.
 pub fn bone_length_spread(m: &JointMotion) -> [f32; NUM_JOINTS] {
@@ -146,5 +277,72 @@ mod tests {
         assert!((l - crate::skeleton::TARGET_LENGTHS[20]).abs() < 1e-5);
         assert!(bone_length_spread(&fit2.motion).iter().all(|s| *s < 1e-5));
         assert!(fit_rigid(&JointMotion::new(20.0, vec![])).motion.is_empty());
+    }
+
+    /// A walk-like rigid motion whose right wrist (21) and left foot (10) were stretched to
+    /// targets, as hint projection leaves a generated motion.
+    fn stretched() -> (JointMotion, Vec<JointTarget>) {
+        let mut poses: Vec<Pose> = (0..30)
+            .map(|k| {
+                let mut local = [Quat::IDENTITY; NUM_JOINTS];
+                local[0] = Quat::yaw(0.03 * k as f32);
+                local[17] = Quat::from_axis_angle([0.0, 0.0, 1.0], -1.0);
+                local[19] = Quat::from_axis_angle([1.0, 0.0, 0.0], 0.05 * k as f32);
+                local[1] = Quat::from_axis_angle([1.0, 0.0, 0.0], 0.02 * k as f32);
+                forward_kinematics(&local, [0.0, 0.9, 0.02 * k as f32], &target_offsets())
+            })
+            .collect();
+        let mut targets = Vec::new();
+        for f in (0..30).step_by(5) {
+            // 4 cm further out along the forearm, 3 cm off to the side: reachable by bending less.
+            let w = crate::quat::add(poses[f][21], [0.03, -0.02, 0.01]);
+            poses[f][21] = w;
+            targets.push(JointTarget::at(f, 21, w));
+            let t = crate::quat::add(poses[f][10], [0.0, 0.02, 0.03]);
+            poses[f][10] = t;
+            targets.push(JointTarget::at(f, 10, t));
+        }
+        (JointMotion::new(20.0, poses), targets)
+    }
+
+    #[test]
+    fn hinted_joints_are_met_again_inside_the_rigid_skeleton() {
+        let (m, targets) = stretched();
+        let plain = fit_rigid(&m);
+        assert!(target_miss(&plain.motion.poses, &targets) > 0.01, "the plain fit pulls them off");
+        let fit = fit_rigid_meeting(&m, &targets);
+        assert!(target_miss(&fit.motion.poses, &targets) < 1e-3, "{}", target_miss(&fit.motion.poses, &targets));
+        // Still one rigid skeleton, the same one, and the solved rotations reproduce the poses.
+        assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4), "{:?}", bone_length_spread(&fit.motion));
+        for j in 1..NUM_JOINTS {
+            assert!((fit.bone_lengths[j] - plain.bone_lengths[j]).abs() < 1e-4, "bone {j}");
+        }
+        let again = fit_rigid(&fit.motion);
+        assert!(again.residual.overall().1 < 1e-4, "a file of it is it: {:?}", again.residual.overall());
+        // Only the hinted chains moved: the head and the other arm are as fitted.
+        for (a, b) in fit.motion.poses.iter().zip(&plain.motion.poses) {
+            for j in [15, 20, 18, 16, 2, 5, 8, 11] {
+                assert!(norm(sub(a[j], b[j])) < 1e-4, "joint {j} moved");
+            }
+        }
+    }
+
+    #[test]
+    fn an_unreachable_target_is_approached_as_far_as_the_limb_stretches() {
+        let (m, _) = stretched();
+        let plain = fit_rigid(&m);
+        // The chain of a wrist starts at its collar (the chest, a branch, holds the collars).
+        let collar = plain.motion.poses[0][14];
+        let far = crate::quat::add(collar, [-2.0, 0.0, 0.0]);
+        let fit = fit_rigid_meeting(&m, &[JointTarget::at(0, 21, far)]);
+        let arm = fit.bone_lengths[17] + fit.bone_lengths[19] + fit.bone_lengths[21];
+        let d = norm(sub(fit.motion.poses[0][21], collar));
+        assert!((d - arm).abs() < 1e-3, "straight arm: {d} against {arm}");
+        assert!(norm(sub(fit.motion.poses[0][14], collar)) < 1e-4, "the collar stays");
+        assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
+        // Floor targets (no height) leave the height to the fit.
+        let floor = JointTarget { height: false, ..JointTarget::at(0, 10, [0.1, 5.0, 0.1]) };
+        let f = fit_rigid_meeting(&m, &[floor]);
+        assert!((f.motion.poses[0][10][1] - plain.motion.poses[0][10][1]).abs() < 0.05);
     }
 }

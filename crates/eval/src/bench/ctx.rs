@@ -6,7 +6,7 @@ use std::time::Instant;
 
 use data::task::Task;
 use generation::{Model, Request, MAX_FRAMES, MIN_FRAMES};
-use motion::features::{recover_joints, FeatureRow};
+use motion::features::FeatureRow;
 use motion::{Pose, NUM_JOINTS};
 use rand::seq::SliceRandom;
 use rand::Rng;
@@ -252,14 +252,33 @@ fn progress_bar(opts: &BenchOptions) -> indicatif::ProgressBar {
     pb
 }
 
-/// The joints a user is shown of generated rows (`generation::Shown`: the recovered joints, what
-/// the page plays). How far the rigid skeleton of a BVH or GLB export of each is from them
-/// (`motion::rigid::fit_rigid`) is tallied for the report ([`take_fit_tally`]).
+/// The joints a user is shown of generated rows without a projected hint
+/// ([`generation::Shown`]: the recovered joints on one rigid skeleton, what the page plays and
+/// a BVH or GLB holds). How far that skeleton is from the recovered joints is tallied for the
+/// report ([`take_fit_tally`]).
 pub(crate) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
-    let m = motion::JointMotion::new(motion::FPS, recover_joints(rows));
-    let fit = motion::rigid::fit_rigid(&m);
-    FIT_TALLY.with(|t| t.borrow_mut().add(&fit.residual));
-    m.poses
+    joints_meeting(rows, &[])
+}
+
+/// [`joints_of`] for rows whose hinted joints were projected onto `targets`: the shown motion
+/// meets them again inside its rigid skeleton.
+pub(crate) fn joints_meeting(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
+    let shown = generation::Shown::of_rows(rows, targets, None);
+    FIT_TALLY.with(|t| t.borrow_mut().add(&shown.residual));
+    shown.motion.poses
+}
+
+/// The targets of a hint: every masked joint of `hint` on the masked frames it covers.
+pub(super) fn hint_targets(hint: &[Pose], mask: &[[bool; NUM_JOINTS]]) -> Vec<motion::constraints::JointTarget> {
+    let mut out = Vec::new();
+    for (t, (m, pose)) in mask.iter().zip(hint).enumerate() {
+        for j in 0..NUM_JOINTS {
+            if m[j] {
+                out.push(motion::constraints::JointTarget::at(t, j, pose[j]));
+            }
+        }
+    }
+    out
 }
 
 thread_local! {

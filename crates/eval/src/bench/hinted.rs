@@ -11,7 +11,9 @@ use motion::{Pose, FPS, NUM_JOINTS};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use super::ctx::{clamp_frames, control_metrics, insert, joints_of, mean, Captioned, Ctx, SectionSeed};
+use super::ctx::{
+    clamp_frames, control_metrics, hint_targets, insert, joints_meeting, mean, Captioned, Ctx, SectionSeed,
+};
 use super::report::{row, Section};
 use crate::metrics;
 use crate::set::EvalClip;
@@ -138,7 +140,8 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
     let masks: Vec<Vec<[bool; NUM_JOINTS]>> =
         picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| s.hint.mask(k, f, &mut rng)).collect();
     let hints: Vec<&[Pose]> = picked.iter().map(|&i| set.test[i].joints.as_slice()).collect();
-    let score = |c: &Ctx, rows: &[&[FeatureRow]], rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
+    // `meet`: the rows were projected onto the hint, so the shown motions meet it again.
+    let score = |c: &Ctx, rows: &[&[FeatureRow]], meet: bool, rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
         let emb = c.embed(rows)?;
         let mut m = BTreeMap::new();
         insert(&mut m, "FID", c.fid_real(&emb));
@@ -148,20 +151,27 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
         if let Ok(d) = metrics::diversity(&emb, 300, rng) {
             insert(&mut m, "Diversity", d);
         }
-        let joints: Vec<Vec<Pose>> = rows.iter().map(|r| joints_of(r)).collect();
+        let joints: Vec<Vec<Pose>> = rows
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let targets = if meet { hint_targets(hints[k], &masks[k]) } else { Vec::new() };
+                joints_meeting(r, &targets)
+            })
+            .collect();
         insert(&mut m, "foot skating", mean(joints.iter().map(|j| metrics::foot_skating_ratio(j, FPS))));
         control_metrics(&mut m, &joints, &hints, &masks, s.hint.error_prefix())?;
         Ok(m)
     };
     let mut rows = Vec::new();
     let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| set.test[i].features.as_slice()).collect();
-    rows.push(row("ground truth", gt.len(), score(c, &gt, &mut rng)?, None));
+    rows.push(row("ground truth", gt.len(), score(c, &gt, false, &mut rng)?, None));
     let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
     let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
     rows.push(row(
         "nearest-neighbour retrieval",
         nn_rows.len(),
-        score(c, &nn_rows, &mut rng)?,
+        score(c, &nn_rows, false, &mut rng)?,
         Some("control error over the frames the retrieved clip covers".into()),
     ));
     let mut gen = Vec::new();
@@ -186,14 +196,19 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
         locked.push(l);
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
-    rows.push(row("model", g_rows.len(), score(c, &g_rows, &mut rng)?, None));
+    rows.push(row("model", g_rows.len(), score(c, &g_rows, false, &mut rng)?, None));
     let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
-    rows.push(row("model + hint projection", p_rows.len(), score(c, &p_rows, &mut rng)?, Some(PROJECTION_NOTE.into())));
+    rows.push(row(
+        "model + hint projection",
+        p_rows.len(),
+        score(c, &p_rows, true, &mut rng)?,
+        Some(PROJECTION_NOTE.into()),
+    ));
     let l_rows: Vec<&[FeatureRow]> = locked.iter().map(|r| r.as_slice()).collect();
     rows.push(row(
         "model + hint projection + foot lock",
         l_rows.len(),
-        score(c, &l_rows, &mut rng)?,
+        score(c, &l_rows, true, &mut rng)?,
         Some(FOOT_LOCK_NOTE.into()),
     ));
     let mut columns: Vec<String> = ["FID", "R@3", "Diversity", "foot skating"].map(String::from).to_vec();
