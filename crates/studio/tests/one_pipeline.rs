@@ -17,7 +17,7 @@ use candle_core::{DType, Device, Tensor};
 use data::task::Task;
 use generation::bundle::{sha256_hex, INSTRUCTIONS_FILE, MANIFEST_FILE, STATS_FILE, TEXT_DIM, WEB_FORMAT, WEB_WEIGHTS};
 use generation::{HintPoint, Request};
-use motion::features::{extract_features, recover_joints, ExtractMode, FEATURE_DIM};
+use motion::features::{extract_features, ExtractMode, FEATURE_DIM};
 use motion::skeleton::max_joint_distance;
 use motion::{Pose, NUM_JOINTS};
 use studio::engine::{convert_safetensors, start, Inputs, Manifest, ManifestFile, Model, Recipe};
@@ -88,10 +88,47 @@ fn tokens() -> (Vec<f32>, usize) {
 fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     let dir = std::env::temp_dir().join(format!("motionlab-pipeline-{}", std::process::id()));
     let man = write_model(&dir);
+    let all = every_case(&dir, &man);
+    for (name, poses) in &all {
+        assert!(poses.iter().flatten().flatten().all(|v| v.is_finite()), "{name}: finite");
+    }
+    if let Some(out) = std::env::var_os("MOTIONLAB_PIPELINE_JOINTS") {
+        let json: HashMap<&str, &Vec<Pose>> = all.iter().map(|(n, p)| (*n, p)).collect();
+        std::fs::write(PathBuf::from(out), serde_json::to_string(&json).unwrap()).unwrap();
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The same cases with the shipped default model (whose motions are humanoid, so the BVH
+/// importer takes them): every case's shown motion is one rigid skeleton, and its BVH and JSON
+/// files read back as it, every frame: what the page plays is what the files hold.
+#[test]
+fn every_task_of_the_shipped_model_is_one_rigid_motion_that_its_files_hold() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default");
+    let man = Manifest::from_json(&std::fs::read(dir.join(MANIFEST_FILE)).unwrap()).unwrap();
+    let all = every_case(&dir, &man);
+    assert!(all.len() >= 15, "{} cases", all.len());
+    for (name, poses) in &all {
+        let m = motion::JointMotion::new(motion::FPS, poses.clone());
+        let spread = motion::rigid::bone_length_spread(&m).iter().cloned().fold(0.0, f32::max);
+        assert!(spread < 1e-4, "{name}: bone lengths vary by {spread} m");
+        let bvh = motion::io::bvh::import_bvh(&motion::io::bvh_export::export_bvh(&m))
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        let json = motion::io::json::import_json(&motion::io::json::export_json(&m)).unwrap();
+        assert_eq!(bvh.poses.len(), m.poses.len(), "{name}: no frame lost");
+        let (db, dj) = (max_joint_distance(&bvh.poses, poses), max_joint_distance(&json.poses, poses));
+        eprintln!("{name}: rigid to {spread:.1e} m; BVH round trip {db:.1e} m, JSON {dj:.1e} m");
+        assert!(db < 1e-3 && dj < 1e-3, "{name}: BVH {db} m, JSON {dj} m");
+    }
+}
+
+/// Every case through the CLI's path and the studio engine on the model in `dir`; asserts they
+/// agree and returns the joints of each (both paths of the first four cases, the CLI's after).
+fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
     // The CLI's model: the directory read natively. The page's: the fetched bytes.
-    let cli = Model::load(&dir).unwrap();
+    let cli = Model::load(dir).unwrap();
     let r = |n: &str| std::fs::read(dir.join(n)).unwrap();
-    let page = Model::from_web_files(&man, &r(WEB_WEIGHTS), &r(STATS_FILE), &r(INSTRUCTIONS_FILE)).unwrap();
+    let page = Model::from_web_files(man, &r(WEB_WEIGHTS), &r(STATS_FILE), &r(INSTRUCTIONS_FILE)).unwrap();
     let studio = |recipe: &Recipe, inputs: &Inputs| -> Vec<Pose> {
         let mut g = start(&page, recipe, inputs).unwrap();
         while !g.step(&page).unwrap() {}
@@ -99,8 +136,9 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
     };
     // `motionlab generate`: hint projection and foot locking on by default.
     let base = Request { frames: 60, steps: 4, seed: 5, hint_projection: true, foot_lock: true, ..Default::default() };
+    // What `motionlab generate` writes: the shown motion (one rigid skeleton).
     let run_cli = |task: Task, req: &Request| -> Vec<Pose> {
-        recover_joints(&cli.generate(task, req, &mut |_, _| true).unwrap())
+        cli.generate_detail(task, req, &mut |_, _| true).unwrap().shown().motion.poses
     };
     let mut all: Vec<(&str, Vec<Pose>)> = Vec::new();
 
@@ -329,12 +367,5 @@ fn the_cli_path_and_the_studio_engine_give_the_same_motion() {
         all.push((task.cli_name(), a));
     }
 
-    for (name, poses) in &all {
-        assert!(poses.iter().flatten().flatten().all(|v| v.is_finite()), "{name}: finite");
-    }
-    if let Some(out) = std::env::var_os("MOTIONLAB_PIPELINE_JOINTS") {
-        let json: HashMap<&str, &Vec<Pose>> = all.iter().map(|(n, p)| (*n, p)).collect();
-        std::fs::write(PathBuf::from(out), serde_json::to_string(&json).unwrap()).unwrap();
-    }
-    let _ = std::fs::remove_dir_all(&dir);
+    all
 }

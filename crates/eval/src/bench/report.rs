@@ -212,7 +212,7 @@ pub fn markdown(r: &Report) -> String {
     if let Some(f) = &r.rigid_fit {
         let g: Vec<String> = f.groups.iter().map(|(n, m, w)| format!("{n} {m:.1}/{w:.1}")).collect();
         s.push_str(&format!(
-            "- rigid fit: a BVH or GLB export (one rigid skeleton) of the {} generated motions is {:.1} mm from them on average, {:.1} mm at most (mean/worst mm per group: {}); the joint-level figures are taken on the motions as generated, which the page plays\n",
+            "- rigid fit: the joint-level figures are taken on each motion fitted onto one rigid skeleton, projected hints met again inside it (generation::Shown: what the page plays and a BVH or GLB holds); over the {} motions that skeleton is {:.1} mm from the joints the features recover on average, {:.1} mm at most (mean/worst mm per group: {})\n",
             f.motions,
             f.mean_mm,
             f.worst_mm,
