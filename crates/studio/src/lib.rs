@@ -1,6 +1,6 @@
 //! The browser studio: the page's recipe as a `generation` request ([`engine`]), the WebGPU
 //! backend that runs a generation's sampler on the device ([`gpu_backend`]), the style library,
-//! the share-link codec, flat joint arrays for the page, the viewport, the web export, and
+//! flat joint arrays for the page, the viewport, the web export, and
 //! (wasm32 only) the `wasm-bindgen` API that the page's JavaScript calls.
 //!
 //! Owns: what the page needs from the model and the motion core. Must not know about: the DOM
@@ -10,7 +10,8 @@
 pub mod engine;
 pub mod flat;
 pub mod gpu_backend;
-pub mod share;
+/// The share-link codec (its own crate, so that a fuzz target builds it without the model).
+pub use ::share;
 pub mod viewport;
 
 #[cfg(not(target_arch = "wasm32"))]

@@ -1,5 +1,8 @@
 //! Share links: a motion and its recipe in a URL fragment.
 //!
+//! Owns: the link format and its checks. Must not know about: the model, the page or how a
+//! recipe is read (it carries the recipe's JSON text as it is).
+//!
 //! Fragment: `m1.` + base64url (no padding) of the raw-deflate-compressed payload:
 //!
 //! | bytes | content |
@@ -18,6 +21,8 @@
 //! Decoding never trusts the link: the version, the fragment length, the decompressed size,
 //! every varint and the exact payload size are checked, and every failure is a [`ShareError`].
 
+use base64::engine::general_purpose::URL_SAFE_NO_PAD;
+use base64::{DecodeError, Engine as _};
 use miniz_oxide::deflate::compress_to_vec;
 use miniz_oxide::inflate::decompress_to_vec_with_limit;
 use motion::{JointMotion, Pose, NUM_JOINTS};
@@ -56,50 +61,20 @@ pub enum ShareError {
     Unshareable(String),
 }
 
-const B64: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789-_";
-
-/// base64url without padding.
+/// base64url without padding (RFC 4648 §5).
 pub fn b64_encode(bytes: &[u8]) -> String {
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], *chunk.get(1).unwrap_or(&0), *chunk.get(2).unwrap_or(&0)];
-        let n = (b[0] as u32) << 16 | (b[1] as u32) << 8 | b[2] as u32;
-        let chars = chunk.len() + 1;
-        for i in 0..chars {
-            out.push(B64[((n >> (18 - 6 * i)) & 63) as usize] as char);
-        }
-    }
-    out
+    URL_SAFE_NO_PAD.encode(bytes)
 }
 
-/// Inverse of [`b64_encode`]; names the first bad character.
+/// Inverse of [`b64_encode`]; names the first bad character (its position in characters).
 pub fn b64_decode(s: &str) -> Result<Vec<u8>, ShareError> {
-    let mut vals = Vec::with_capacity(s.len());
-    for (pos, ch) in s.chars().enumerate() {
-        let v = match ch {
-            'A'..='Z' => ch as u8 - b'A',
-            'a'..='z' => ch as u8 - b'a' + 26,
-            '0'..='9' => ch as u8 - b'0' + 52,
-            '-' => 62,
-            '_' => 63,
-            _ => return Err(ShareError::BadCharacter { pos, ch }),
-        };
-        vals.push(v as u32);
-    }
-    if vals.len() % 4 == 1 {
-        return Err(ShareError::BadLength);
-    }
-    let mut out = Vec::with_capacity(vals.len() * 3 / 4);
-    for chunk in vals.chunks(4) {
-        let mut n = 0u32;
-        for (i, v) in chunk.iter().enumerate() {
-            n |= v << (18 - 6 * i);
-        }
-        for i in 0..chunk.len() - 1 {
-            out.push((n >> (16 - 8 * i)) as u8);
-        }
-    }
-    Ok(out)
+    URL_SAFE_NO_PAD.decode(s).map_err(|e| match e {
+        DecodeError::InvalidByte(at, _) | DecodeError::InvalidLastSymbol(at, _) => ShareError::BadCharacter {
+            pos: s.get(..at).map_or(at, |p| p.chars().count()),
+            ch: s.get(at..).and_then(|r| r.chars().next()).unwrap_or('?'),
+        },
+        DecodeError::InvalidLength(_) | DecodeError::InvalidPadding => ShareError::BadLength,
+    })
 }
 
 fn push_varint(out: &mut Vec<u8>, v: i64) {
