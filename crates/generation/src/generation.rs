@@ -51,8 +51,9 @@ pub struct Finished {
     /// Frames that repeat the text's last gait cycle because the path needed more walk than it
     /// has ([`motion::pathwarp::GaitCycle`]): 0 when the walk was long enough.
     pub repeated_frames: usize,
-    /// The joint targets the rows were projected onto, in the rows' own frame: the shown motion
-    /// meets them again inside its rigid skeleton ([`Shown`]). Empty without projection.
+    /// The joint targets the shown motion meets again inside its rigid skeleton ([`Shown`]), in
+    /// the rows' own frame: the hint the rows were projected onto, and the feet foot locking
+    /// planted. Empty without either.
     pub targets: Vec<JointTarget>,
 }
 
@@ -478,8 +479,16 @@ impl Generation {
             }
         }
         if let Some(keep) = &self.foot_lock {
-            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default())
-                .map_err(|e| bad("foot lock", e.to_string()))?;
+            let opts = motion::footlock::FootLock::default();
+            motion::footlock::lock_feet(&mut rows, keep, &opts).map_err(|e| bad("foot lock", e.to_string()))?;
+            // The shown motion keeps the locked feet where they are (a hinted foot keeps its hint).
+            let hinted: std::collections::HashSet<(usize, usize)> =
+                targets.iter().map(|t| (t.frame, t.joint)).collect();
+            targets.extend(
+                motion::footlock::planted_targets(&rows, &opts)
+                    .into_iter()
+                    .filter(|t| !hinted.contains(&(t.frame, t.joint))),
+            );
         }
         Ok(Finished { rows, warped, glide_frames, repeated_frames, targets })
     }

@@ -150,6 +150,24 @@ fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
     out
 }
 
+/// The planted feet of (locked) rows as joint targets: on every frame a toe is below
+/// `opts.height`, its ankle and its toe where the rows have them. A rigid fit that meets these
+/// (`crate::rigid::fit_rigid_meeting`) keeps the feet where [`lock_feet`] held them, instead of
+/// letting the rigid legs slide them again.
+pub fn planted_targets(rows: &[FeatureRow], opts: &FootLock) -> Vec<JointTarget> {
+    let poses = recover_joints(rows);
+    let mut out = Vec::new();
+    for (t, p) in poses.iter().enumerate() {
+        for leg in &LEGS {
+            if p[leg.toe][1] < opts.height {
+                out.push(JointTarget::at(t, leg.ankle, p[leg.ankle]));
+                out.push(JointTarget::at(t, leg.toe, p[leg.toe]));
+            }
+        }
+    }
+    out
+}
+
 /// Holds planted feet still in `rows` (denormalised features); see the module doc. `keep` are
 /// the hint's targets, whose legs are not moved near their frames. Errors on non-finite settings;
 /// rows of fewer than two frames are left as they are.

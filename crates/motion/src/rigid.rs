@@ -119,14 +119,26 @@ pub fn fit_rigid_meeting(m: &JointMotion, targets: &[JointTarget]) -> RigidFit {
     let fit = fit_rigid(m);
     let mut poses = fit.motion.poses.clone();
     let mut moved = false;
-    for t in targets {
-        if t.joint == 0 || t.joint >= NUM_JOINTS || t.frame >= poses.len() || t.position.iter().any(|v| !v.is_finite())
-        {
-            continue;
+    // Per frame, parents before children (joint indices put every parent first), so that a
+    // target below another one (a toe below an ankle) turns only the bones below it.
+    let mut order: Vec<&JointTarget> = targets
+        .iter()
+        .filter(|t| {
+            t.joint > 0 && t.joint < NUM_JOINTS && t.frame < poses.len() && t.position.iter().all(|v| v.is_finite())
+        })
+        .collect();
+    order.sort_by_key(|t| (t.frame, t.joint));
+    let mut pinned = [false; NUM_JOINTS];
+    let mut frame = usize::MAX;
+    for t in order {
+        if t.frame != frame {
+            frame = t.frame;
+            pinned = [false; NUM_JOINTS];
         }
         let pose = &mut poses[t.frame];
         let goal = if t.height { t.position } else { [t.position[0], pose[t.joint][1], t.position[2]] };
-        moved |= reach(pose, t.joint, goal);
+        moved |= reach(pose, t.joint, goal, &pinned);
+        pinned[t.joint] = true;
     }
     if !moved {
         return fit;
@@ -161,21 +173,26 @@ fn is_branch(j: usize) -> bool {
 }
 
 /// FABRIK iterations and the distance (m) at which a reachable target counts as met.
-const FABRIK_ITERATIONS: usize = 32;
+const FABRIK_ITERATIONS: usize = 500;
 const FABRIK_TOLERANCE: f32 = 1e-5;
 
 /// Moves `joint` of `pose` to `goal` by turning the bones of its chain: the joints from `joint`
-/// up to (not including) the first one whose parent is a branch, which stays fixed. Bone lengths
-/// are kept; joints below the chain move with their chain joint. Returns whether anything moved.
-fn reach(pose: &mut Pose, joint: usize, goal: Vec3) -> bool {
+/// up to the first one whose parent is a branch (which stays fixed), or up to a `pinned`
+/// ancestor (met already on this frame, which stays fixed). Bone lengths are kept; joints below
+/// the chain move with their chain joint. Returns whether anything moved.
+fn reach(pose: &mut Pose, joint: usize, goal: Vec3, pinned: &[bool; NUM_JOINTS]) -> bool {
     // chain[0] is the fixed root, chain[k] the target joint.
     let mut chain = vec![joint];
-    while !is_branch(PARENTS[*chain.last().expect("non-empty")]) {
+    loop {
         let j = *chain.last().expect("non-empty");
-        if j == 0 {
+        let p = PARENTS[j];
+        if j == 0 || is_branch(p) {
             break;
         }
-        chain.push(PARENTS[j]);
+        chain.push(p);
+        if pinned[p] {
+            break;
+        }
     }
     chain.reverse();
     if chain.len() < 2 || chain[0] == 0 {
@@ -325,6 +342,24 @@ mod tests {
                 assert!(norm(sub(a[j], b[j])) < 1e-4, "joint {j} moved");
             }
         }
+    }
+
+    #[test]
+    fn a_toe_below_a_hinted_ankle_turns_only_the_foot() {
+        let (m, _) = stretched();
+        let plain = fit_rigid(&m);
+        let p = &plain.motion.poses[7];
+        let ankle = crate::quat::add(p[7], [0.02, 0.01, 0.03]);
+        let toe = crate::quat::add(p[10], [0.04, 0.0, 0.05]);
+        let targets = [JointTarget::at(7, 10, toe), JointTarget::at(7, 7, ankle)];
+        let fit = fit_rigid_meeting(&m, &targets);
+        let q = &fit.motion.poses[7];
+        assert!(norm(sub(q[7], ankle)) < 1e-3, "ankle {}", norm(sub(q[7], ankle)));
+        // The toe is met as far as the foot bone reaches from the met ankle.
+        let foot = fit.bone_lengths[10];
+        let expect = (norm(sub(toe, ankle)) - foot).abs();
+        assert!((norm(sub(q[10], toe)) - expect).abs() < 2e-3, "toe {} vs {expect}", norm(sub(q[10], toe)));
+        assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
     }
 
     #[test]

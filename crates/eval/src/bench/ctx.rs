@@ -268,6 +268,19 @@ pub(crate) fn joints_meeting(rows: &[FeatureRow], targets: &[motion::constraints
     shown.motion.poses
 }
 
+/// [`joints_meeting`] for rows that foot locking cleaned up: the planted feet are targets too,
+/// so the shown motion keeps them where the lock held them (as `generation` does).
+pub(crate) fn joints_locked(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
+    let hinted: HashSet<(usize, usize)> = targets.iter().map(|t| (t.frame, t.joint)).collect();
+    let mut all = targets.to_vec();
+    all.extend(
+        motion::footlock::planted_targets(rows, &motion::footlock::FootLock::default())
+            .into_iter()
+            .filter(|t| !hinted.contains(&(t.frame, t.joint))),
+    );
+    joints_meeting(rows, &all)
+}
+
 /// The targets of a hint: every masked joint of `hint` on the masked frames it covers.
 pub(super) fn hint_targets(hint: &[Pose], mask: &[[bool; NUM_JOINTS]]) -> Vec<motion::constraints::JointTarget> {
     let mut out = Vec::new();

@@ -12,7 +12,8 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::ctx::{
-    clamp_frames, control_metrics, hint_targets, insert, joints_meeting, mean, Captioned, Ctx, SectionSeed,
+    clamp_frames, control_metrics, hint_targets, insert, joints_locked, joints_meeting, mean, Captioned, Ctx,
+    SectionSeed,
 };
 use super::report::{row, Section};
 use crate::metrics;
@@ -141,7 +142,13 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
         picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| s.hint.mask(k, f, &mut rng)).collect();
     let hints: Vec<&[Pose]> = picked.iter().map(|&i| set.test[i].joints.as_slice()).collect();
     // `meet`: the rows were projected onto the hint, so the shown motions meet it again.
-    let score = |c: &Ctx, rows: &[&[FeatureRow]], meet: bool, rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
+    // `locked`: foot locking cleaned them up, so the shown motions keep the planted feet too.
+    let score = |c: &Ctx,
+                 rows: &[&[FeatureRow]],
+                 meet: bool,
+                 locked: bool,
+                 rng: &mut ChaCha8Rng|
+     -> Result<BTreeMap<String, f64>> {
         let emb = c.embed(rows)?;
         let mut m = BTreeMap::new();
         insert(&mut m, "FID", c.fid_real(&emb));
@@ -156,7 +163,11 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
             .enumerate()
             .map(|(k, r)| {
                 let targets = if meet { hint_targets(hints[k], &masks[k]) } else { Vec::new() };
-                joints_meeting(r, &targets)
+                if locked {
+                    joints_locked(r, &targets)
+                } else {
+                    joints_meeting(r, &targets)
+                }
             })
             .collect();
         insert(&mut m, "foot skating", mean(joints.iter().map(|j| metrics::foot_skating_ratio(j, FPS))));
@@ -165,13 +176,13 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
     };
     let mut rows = Vec::new();
     let gt: Vec<&[FeatureRow]> = picked.iter().map(|&i| set.test[i].features.as_slice()).collect();
-    rows.push(row("ground truth", gt.len(), score(c, &gt, false, &mut rng)?, None));
+    rows.push(row("ground truth", gt.len(), score(c, &gt, false, false, &mut rng)?, None));
     let nn: Vec<&EvalClip> = captions.iter().map(|s| c.retrieve(s)).collect::<Result<_>>()?;
     let nn_rows: Vec<&[FeatureRow]> = nn.iter().map(|cl| cl.features.as_slice()).collect();
     rows.push(row(
         "nearest-neighbour retrieval",
         nn_rows.len(),
-        score(c, &nn_rows, false, &mut rng)?,
+        score(c, &nn_rows, false, false, &mut rng)?,
         Some("control error over the frames the retrieved clip covers".into()),
     ));
     let mut gen = Vec::new();
@@ -196,19 +207,19 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
         locked.push(l);
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
-    rows.push(row("model", g_rows.len(), score(c, &g_rows, false, &mut rng)?, None));
+    rows.push(row("model", g_rows.len(), score(c, &g_rows, false, false, &mut rng)?, None));
     let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
     rows.push(row(
         "model + hint projection",
         p_rows.len(),
-        score(c, &p_rows, true, &mut rng)?,
+        score(c, &p_rows, true, false, &mut rng)?,
         Some(PROJECTION_NOTE.into()),
     ));
     let l_rows: Vec<&[FeatureRow]> = locked.iter().map(|r| r.as_slice()).collect();
     rows.push(row(
         "model + hint projection + foot lock",
         l_rows.len(),
-        score(c, &l_rows, true, &mut rng)?,
+        score(c, &l_rows, true, true, &mut rng)?,
         Some(FOOT_LOCK_NOTE.into()),
     ));
     let mut columns: Vec<String> = ["FID", "R@3", "Diversity", "foot skating"].map(String::from).to_vec();

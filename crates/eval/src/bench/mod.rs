@@ -26,7 +26,7 @@ use crate::set::EvalSet;
 use crate::{EvalError, Result};
 
 mod ctx;
-pub(crate) use ctx::joints_of;
+pub(crate) use ctx::{joints_locked, joints_of};
 mod edit;
 mod hinted;
 mod report;
