@@ -51,10 +51,12 @@ pub struct Finished {
     /// Frames that repeat the text's last gait cycle because the path needed more walk than it
     /// has ([`motion::pathwarp::GaitCycle`]): 0 when the walk was long enough.
     pub repeated_frames: usize,
-    /// The joint targets the shown motion meets again inside its rigid skeleton ([`Shown`]), in
-    /// the rows' own frame: the hint the rows were projected onto, and the feet foot locking
-    /// planted. Empty without either.
+    /// The joint targets the rows were projected onto, in the rows' own frame: the shown motion
+    /// meets them again inside its rigid skeleton ([`Shown`]). Empty without projection.
     pub targets: Vec<JointTarget>,
+    /// Foot locking (the hinted points whose legs it leaves alone), applied to the rows and
+    /// again to the shown rigid motion; `None`: off.
+    pub foot_lock: Option<Vec<JointTarget>>,
 }
 
 /// What a user is shown of a finished generation: the recovered joints fitted onto one rigid
@@ -75,10 +77,23 @@ pub struct Shown {
 }
 
 impl Shown {
-    /// The shown motion of rows whose hinted joints were projected onto `targets` (empty: none).
-    pub fn of_rows(rows: &[FeatureRow], targets: &[JointTarget], note: Option<String>) -> Shown {
+    /// The shown motion of rows whose hinted joints were projected onto `targets` (empty: none),
+    /// with planted feet held again on the rigid skeleton where `foot_lock` (the points whose
+    /// legs it leaves alone) is given: the fit moves feet the rows' foot lock held.
+    pub fn of_rows(
+        rows: &[FeatureRow],
+        targets: &[JointTarget],
+        foot_lock: Option<&[JointTarget]>,
+        note: Option<String>,
+    ) -> Shown {
         let model = JointMotion::new(motion::FPS, features::recover_joints(rows));
-        let fit = motion::rigid::fit_rigid_meeting(&model, targets);
+        let mut fit = motion::rigid::fit_rigid_meeting(&model, targets);
+        if let Some(keep) = foot_lock {
+            // Thigh, shin and foot keep their lengths: the motion stays one rigid skeleton.
+            motion::footlock::lock_feet_on_poses(&mut fit.motion.poses, keep, &motion::footlock::FootLock::default())
+                .expect("the default foot-lock settings are valid");
+            fit.residual = motion::rigid::FitResidual::between(&fit.motion.poses, &model.poses);
+        }
         let target_miss_m = motion::rigid::target_miss(&fit.motion.poses, targets);
         Shown { motion: fit.motion, note, residual: fit.residual, target_miss_m }
     }
@@ -106,7 +121,7 @@ impl Shown {
 impl Finished {
     /// The motion a user is shown ([`Shown`]).
     pub fn shown(&self) -> Shown {
-        Shown::of_rows(&self.rows, &self.targets, self.note())
+        Shown::of_rows(&self.rows, &self.targets, self.foot_lock.as_deref(), self.note())
     }
 
     /// How the path was followed, in a user's words, where that is worth saying.
@@ -479,18 +494,10 @@ impl Generation {
             }
         }
         if let Some(keep) = &self.foot_lock {
-            let opts = motion::footlock::FootLock::default();
-            motion::footlock::lock_feet(&mut rows, keep, &opts).map_err(|e| bad("foot lock", e.to_string()))?;
-            // The shown motion keeps the locked feet where they are (a hinted foot keeps its hint).
-            let hinted: std::collections::HashSet<(usize, usize)> =
-                targets.iter().map(|t| (t.frame, t.joint)).collect();
-            targets.extend(
-                motion::footlock::planted_targets(&rows, &opts)
-                    .into_iter()
-                    .filter(|t| !hinted.contains(&(t.frame, t.joint))),
-            );
+            motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default())
+                .map_err(|e| bad("foot lock", e.to_string()))?;
         }
-        Ok(Finished { rows, warped, glide_frames, repeated_frames, targets })
+        Ok(Finished { rows, warped, glide_frames, repeated_frames, targets, foot_lock: self.foot_lock.clone() })
     }
 
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for

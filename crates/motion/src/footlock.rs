@@ -150,42 +150,16 @@ fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
     out
 }
 
-/// The planted feet of (locked) rows as joint targets: on every frame a toe is below
-/// `opts.height`, its ankle and its toe where the rows have them. A rigid fit that meets these
-/// (`crate::rigid::fit_rigid_meeting`) keeps the feet where [`lock_feet`] held them, instead of
-/// letting the rigid legs slide them again.
-pub fn planted_targets(rows: &[FeatureRow], opts: &FootLock) -> Vec<JointTarget> {
-    let poses = recover_joints(rows);
-    let mut out = Vec::new();
-    for (t, p) in poses.iter().enumerate() {
-        for leg in &LEGS {
-            if p[leg.toe][1] < opts.height {
-                out.push(JointTarget::at(t, leg.ankle, p[leg.ankle]));
-                out.push(JointTarget::at(t, leg.toe, p[leg.toe]));
-            }
-        }
-    }
-    out
-}
-
-/// Holds planted feet still in `rows` (denormalised features); see the module doc. `keep` are
-/// the hint's targets, whose legs are not moved near their frames. Errors on non-finite settings;
-/// rows of fewer than two frames are left as they are.
-pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
-    if !(opts.height.is_finite() && opts.height > 0.0) || opts.blend > 1000 {
-        return Err(MotionError::invalid(
-            "foot lock",
-            format!("height {} must be positive and blend {} at most 1000 frames", opts.height, opts.blend),
-        ));
-    }
-    let n = rows.len();
+/// The pose-level foot lock [`lock_feet`] applies (see the module doc): the poses with planted
+/// feet held, and what was done. Thigh, shin and foot keep their lengths on every frame, so a
+/// rigid motion stays rigid.
+fn lock_poses(poses: &[Pose], keep: &[JointTarget], opts: &FootLock) -> (Vec<Pose>, FootLockReport) {
+    let n = poses.len();
     let mut report = FootLockReport::default();
+    let mut moved: Vec<Pose> = poses.to_vec();
     if n < 2 {
-        return Ok(report);
+        return (moved, report);
     }
-    let poses: Vec<Pose> = recover_joints(rows);
-    let theta = headings(rows);
-    let mut moved: Vec<Pose> = poses.clone();
     let b = opts.blend;
     for leg in &LEGS {
         let planted: Vec<bool> = poses.iter().map(|p| p[leg.toe][1] < opts.height).collect();
@@ -232,11 +206,6 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
                     shift[t] = Some(([delta[0] * scale, delta[1] * scale], w));
                 }
             }
-            for row in &mut rows[s..=e] {
-                for &c in &leg.contacts {
-                    row[CONTACTS.start + c] = 1.0;
-                }
-            }
         }
         for (t, s) in shift.iter().enumerate() {
             let Some((delta, _)) = *s else { continue };
@@ -257,6 +226,52 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
             moved[t][leg.knee] = knee.map(|v| v as f32);
             moved[t][leg.ankle] = ankle.map(|v| v as f32);
             moved[t][leg.toe] = toe.map(|v| v as f32);
+        }
+    }
+    (moved, report)
+}
+
+/// Holds planted feet still in a motion's joint positions (the pose-level [`lock_feet`]): for
+/// the shown motion, a rigid skeleton that stays rigid (thigh, shin and foot keep their lengths).
+pub fn lock_feet_on_poses(poses: &mut [Pose], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
+    check(opts)?;
+    let (moved, report) = lock_poses(poses, keep, opts);
+    poses.copy_from_slice(&moved);
+    Ok(report)
+}
+
+fn check(opts: &FootLock) -> Result<()> {
+    if !(opts.height.is_finite() && opts.height > 0.0) || opts.blend > 1000 {
+        return Err(MotionError::invalid(
+            "foot lock",
+            format!("height {} must be positive and blend {} at most 1000 frames", opts.height, opts.blend),
+        ));
+    }
+    Ok(())
+}
+
+/// Holds planted feet still in `rows` (denormalised features); see the module doc. `keep` are
+/// the hint's targets, whose legs are not moved near their frames. Errors on non-finite settings;
+/// rows of fewer than two frames are left as they are.
+pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
+    check(opts)?;
+    let n = rows.len();
+    if n < 2 {
+        return Ok(FootLockReport::default());
+    }
+    let poses: Vec<Pose> = recover_joints(rows);
+    let theta = headings(rows);
+    let (moved, report) = lock_poses(&poses, keep, opts);
+    for leg in &LEGS {
+        for (s, e) in runs_of(&poses.iter().map(|p| p[leg.toe][1] < opts.height).collect::<Vec<_>>(), opts.min_run) {
+            let (lo, hi) = (s.saturating_sub(opts.blend), (e + opts.blend).min(n - 1));
+            if !keep.iter().any(|k| (lo..=hi).contains(&k.frame) && [leg.knee, leg.ankle, leg.toe].contains(&k.joint)) {
+                for row in &mut rows[s..=e] {
+                    for &c in &leg.contacts {
+                        row[CONTACTS.start + c] = 1.0;
+                    }
+                }
+            }
         }
     }
     // Write the moved joints back: root-relative in the facing frame, as the features store them.
@@ -369,6 +384,22 @@ mod tests {
         assert!(rows[15][CONTACTS.start] == 1.0 && rows[15][CONTACTS.start + 1] == 1.0);
         let c = LOCAL_VEL.start + 3 * 10;
         assert!(rows[15][c].abs() < 1e-3 && rows[15][c + 2].abs() < 1e-3, "{:?}", &rows[15][c..c + 3]);
+    }
+
+    #[test]
+    fn the_pose_level_lock_moves_joints_as_the_rows_lock_does() {
+        let mut rows = sliding_left_foot(40, 0.02);
+        let mut poses = recover_joints(&rows);
+        let on_rows = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        let on_poses = lock_feet_on_poses(&mut poses, &[], &FootLock::default()).unwrap();
+        assert_eq!(on_rows, on_poses);
+        let locked = recover_joints(&rows);
+        for (a, b) in poses.iter().zip(&locked) {
+            for j in 0..crate::NUM_JOINTS {
+                assert!(planar(a[j], b[j]) < 1e-4 && (a[j][1] - b[j][1]).abs() < 1e-4, "joint {j}");
+            }
+        }
+        assert!(lock_feet_on_poses(&mut poses, &[], &FootLock { height: -1.0, ..FootLock::default() }).is_err());
     }
 
     #[test]

@@ -1,5 +1,6 @@
 //! Share links of real motions: a 10 s dataset clip round-trips within 1 mm per joint; its link
-//! length is printed (run with --nocapture).
+//! length is printed (run with --nocapture). With `MOTIONLAB_SHARE_SEED=FILE` the link of its
+//! first 2 s is written to FILE (the share fuzz target's seed, `fuzz/corpus/share`).
 
 use std::path::PathBuf;
 
@@ -32,4 +33,8 @@ fn ten_second_clip_round_trips_within_a_millimetre() {
     );
     assert!(worst <= 0.001, "worst joint error {worst} m");
     assert_eq!(back.recipe, recipe);
+    if let Some(out) = std::env::var_os("MOTIONLAB_SHARE_SEED") {
+        let two = JointMotion::new(m.fps, m.poses[..40].to_vec());
+        std::fs::write(out, encode(&two, recipe).unwrap()).unwrap();
+    }
 }

@@ -263,22 +263,17 @@ pub(crate) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
 /// [`joints_of`] for rows whose hinted joints were projected onto `targets`: the shown motion
 /// meets them again inside its rigid skeleton.
 pub(crate) fn joints_meeting(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
-    let shown = generation::Shown::of_rows(rows, targets, None);
+    let shown = generation::Shown::of_rows(rows, targets, None, None);
     FIT_TALLY.with(|t| t.borrow_mut().add(&shown.residual));
     shown.motion.poses
 }
 
-/// [`joints_meeting`] for rows that foot locking cleaned up: the planted feet are targets too,
-/// so the shown motion keeps them where the lock held them (as `generation` does).
+/// [`joints_meeting`] for rows that foot locking cleaned up: the shown motion holds the planted
+/// feet again on its rigid skeleton, leaving the hinted legs alone (as `generation` does).
 pub(crate) fn joints_locked(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
-    let hinted: HashSet<(usize, usize)> = targets.iter().map(|t| (t.frame, t.joint)).collect();
-    let mut all = targets.to_vec();
-    all.extend(
-        motion::footlock::planted_targets(rows, &motion::footlock::FootLock::default())
-            .into_iter()
-            .filter(|t| !hinted.contains(&(t.frame, t.joint))),
-    );
-    joints_meeting(rows, &all)
+    let shown = generation::Shown::of_rows(rows, targets, Some(targets), None);
+    FIT_TALLY.with(|t| t.borrow_mut().add(&shown.residual));
+    shown.motion.poses
 }
 
 /// The targets of a hint: every masked joint of `hint` on the masked frames it covers.
