@@ -95,8 +95,16 @@ fn flatten(poses: &[Pose]) -> Vec<f32> {
     poses.iter().flat_map(|p| p.iter().flat_map(|v| v.iter().copied())).collect()
 }
 
-/// Any supported motion file as 22-joint global positions.
+/// Any supported motion file as 22-joint global positions, fitted onto one rigid skeleton
+/// (`motion::rigid::fit_rigid`: what is edited, shown and written is one rigid motion; a rigid
+/// file comes back as it is, `motionlab inspect` says how far a non-rigid one moved).
 pub fn load_motion(path: &Path, asf: Option<&Path>) -> Result<JointMotion> {
+    let m = load_positions(path, asf)?;
+    Ok(motion::rigid::fit_rigid(&m).motion)
+}
+
+/// [`load_motion`] before the rigid fit: the positions the file's reader gives.
+fn load_positions(path: &Path, asf: Option<&Path>) -> Result<JointMotion> {
     let shown = path.display();
     match extension(path).as_str() {
         "bvh" => Ok(bvh::import_bvh(&read_text(path)?).with_context(|| format!("{shown}"))?),

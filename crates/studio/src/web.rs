@@ -424,5 +424,7 @@ pub fn import_bvh_report(text: &str, file_name: &str) -> Result<ImportedBvh, JsE
     let mut value = serde_json::to_value(&report).map_err(js)?;
     value["text"] = serde_json::Value::String(report.to_string());
     let report = serde::Serialize::serialize(&value, &serde_wasm_bindgen::Serializer::json_compatible()).map_err(js)?;
-    Ok(ImportedBvh { motion: to_flat(&m), report })
+    // What the page shows, edits and exports is the motion on one rigid skeleton (the report
+    // says how far that moved it from the file's joints).
+    Ok(ImportedBvh { motion: to_flat(&motion::rigid::fit_rigid(&m).motion), report })
 }
