@@ -120,6 +120,55 @@ fn every_task_of_the_shipped_model_is_one_rigid_motion_that_its_files_hold() {
         eprintln!("{name}: rigid to {spread:.1e} m; BVH round trip {db:.1e} m, JSON {dj:.1e} m");
         assert!(db < 1e-3 && dj < 1e-3, "{name}: BVH {db} m, JSON {dj} m");
     }
+    // Written on other rigs (a Bandai-Namco capture, the CC and Biovision fixtures): the file reads
+    // back with every limb bone (shoulder to wrist, hip to toe) pointing as in the shown motion
+    // (the rig keeps its own bone lengths, so directions are what must match; the bones from the
+    // pelvis and the chest to the hips, collars and neck sit where the rig's own branches have
+    // them, and are printed).
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("../motion/tests/fixtures");
+    let bandai = testdata::shared().join("data/bandai-namco/dataset-1/data/dataset-1_walk_normal_001.bvh");
+    for rig_path in [bandai, fixtures.join("cc_mini.bvh"), fixtures.join("biovision_mini.bvh")] {
+        let text = std::fs::read_to_string(&rig_path).unwrap_or_else(|e| panic!("{}: {e}", rig_path.display()));
+        let rig = motion::io::bvh::parse_bvh(&text).unwrap();
+        let (_, map) = motion::io::bvh::import_bvh_with_report(&text).unwrap();
+        let placed: Vec<bool> = map.joints.iter().map(|j| !j.source.starts_with("ahead of")).collect();
+        let label = rig_path.file_name().unwrap().to_string_lossy().to_string();
+        let (mut worst_all, mut branch_all) = (0f32, 0f32);
+        for (name, poses) in all.iter().filter(|(n, _)| !n.starts_with("studio:")) {
+            let m = motion::JointMotion::new(motion::FPS, poses.clone());
+            let out =
+                motion::io::bvh_rig::export_on_rig(&m, &rig, &motion::io::bvh_rig::RigOptions { fps: Some(20.0) })
+                    .unwrap_or_else(|e| panic!("{label}, {name}: {e}"));
+            let back = motion::io::bvh::import_bvh(&out.text).unwrap();
+            assert_eq!(back.poses.len(), m.poses.len(), "{label}, {name}: frames");
+            const LIMBS: [usize; 12] = [4, 5, 7, 8, 10, 11, 16, 17, 18, 19, 20, 21];
+            let mut worst = 0f32;
+            let mut per = [0f32; NUM_JOINTS];
+            for (a, b) in m.poses.iter().zip(&back.poses) {
+                for j in 1..NUM_JOINTS {
+                    let p = motion::skeleton::PARENTS[j];
+                    if !(placed[j] && placed[p]) {
+                        continue;
+                    }
+                    let (u, v) = (motion::quat::sub(a[j], a[p]), motion::quat::sub(b[j], b[p]));
+                    let c = motion::quat::dot(u, v) / (motion::quat::norm(u) * motion::quat::norm(v)).max(1e-9);
+                    let d = c.clamp(-1.0, 1.0).acos().to_degrees();
+                    per[j] = per[j].max(d);
+                    if LIMBS.contains(&j) {
+                        worst = worst.max(d);
+                    }
+                }
+            }
+            let branches =
+                per.iter().enumerate().filter(|(j, _)| !LIMBS.contains(j)).map(|(_, d)| *d).fold(0.0, f32::max);
+            branch_all = branch_all.max(branches);
+            worst_all = worst_all.max(worst);
+            assert!(worst < 2.0, "{label}, {name}: a limb bone is {worst:.2}° off");
+        }
+        eprintln!(
+            "on the rig {label}: every task's limb bones within {worst_all:.2}° of the shown motion (branch bones, the rig's own: {branch_all:.1}°)"
+        );
+    }
 }
 
 /// Every case through the CLI's path and the studio engine on the model in `dir`; asserts they
