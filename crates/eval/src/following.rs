@@ -844,10 +844,10 @@ pub(crate) fn path_section(
         method: "model + hint projection + foot lock".into(),
         samples: defaults.len(),
         metrics: path_figures(&defaults, &paths, EVERY),
-        note: Some("the CLI's and the studio's defaults".into()),
+        note: Some("`--path-mode model` (the paper's model with the defaults' projection and foot lock)".into()),
     });
     rows.push(Row {
-        method: "defaults, walking paths (0.8-1.4 m/s, arcs, S, stop)".into(),
+        method: "model + projection, walking paths (0.8-1.4 m/s, arcs, S, stop)".into(),
         samples: walking_defaults.len(),
         metrics: path_figures(&walking_defaults, &paths, EVERY),
         note: None,
@@ -856,7 +856,7 @@ pub(crate) fn path_section(
         method: "text + root warp + foot lock".into(),
         samples: warped.len(),
         metrics: path_figures(&warped, &paths, EVERY),
-        note: Some(format!("the baseline without learning: a walk (or run) from the path's text, its root carried along the path by arc length (motion::pathwarp), its last gait cycle repeated where the path is longer than the walk ({repeated} frames); {glide} frames where the path outran a walk without a repeatable cycle")),
+        note: Some(format!("the baseline without learning: a walk (or run) from the path's text, its root carried along the path by arc length (motion::pathwarp), its last gait cycle repeated where the path is longer than the walk ({repeated} frames); {glide} frames where the path outran a walk without a repeatable cycle; what the CLI and the studio do for a pelvis path with a text (`--path-mode auto`, the default)")),
     });
     rows.push(Row {
         method: "root warp, walking paths".into(),
@@ -866,7 +866,7 @@ pub(crate) fn path_section(
     });
     for (p, path) in paths.iter().enumerate() {
         rows.push(Row {
-            method: format!("defaults: {}", path.name),
+            method: format!("model + projection: {}", path.name),
             samples: per_path[p].len(),
             metrics: path_figures(&per_path[p], &paths, EVERY),
             note: Some(format!("text \"{}\" and none", path.text)),
