@@ -19,6 +19,7 @@ let current = null;      // Float32Array frames*66
 let source = null;       // translucent source motion
 let rig = null;          // the last imported BVH {name, text}: "Export on the imported rig" writes on its skeleton
 let path = [];           // sketched path of the chosen joint [[x, z], ...]
+let pathTimes = [];      // the pointer's time stamp (ms) of each sketched point; [] for a path not drawn by hand
 // Tasks that work on the current motion (it is their source, or their keyframes' poses).
 let SOURCE_TASKS = [];
 // Edits that keep the current motion's length (one frame less: its feature frames).
@@ -191,7 +192,7 @@ function takesStyleClip() {
 function editPath() {
   if (!current) { showMessage('Edit the path works on the current motion: generate or import one first.'); return; }
   const n = state.frames - 1;
-  path = [];
+  path = []; pathTimes = [];
   const j = PATH_JOINTS[$('pathjoint').value] ?? 0;
   const w = pathWindow(n);
   for (let f = w ? w[0] : 0; f < (w ? w[1] : n); f++) { const p = joint(current, f, j); path.push([p[0], p[2]]); }
@@ -268,6 +269,24 @@ async function loadLibrary() {
   state.libraryClips = library.clips.map((c) => c.file);
 }
 
+// Where each sketched point lies in [0, 1] of the path's time: by the drawing's own timing
+// ("drawn": the pointer's time stamps, so a stroke drawn slowly is walked slowly), or by arc
+// length ("even"). A path not drawn by hand (pre-filled from a motion, or set by a link) has one
+// point per frame, so "drawn" takes its points' order as their time.
+function pathParameters(mode) {
+  const n = path.length;
+  if (n < 2) return [0];
+  if (mode === 'even') {
+    const s = [0];
+    for (let i = 1; i < n; i++) s.push(s[i - 1] + Math.hypot(path[i][0] - path[i - 1][0], path[i][1] - path[i - 1][1]));
+    const L = s[n - 1];
+    return L > 1e-9 ? s.map((v) => v / L) : path.map((_, i) => i / (n - 1));
+  }
+  const t = pathTimes.length === n ? pathTimes : null;
+  const T = t ? t[n - 1] - t[0] : 0;
+  return t && T > 1e-6 ? t.map((v) => (v - t[0]) / T) : path.map((_, i) => i / (n - 1));
+}
+
 function recipeFromControls() {
   const g = $('guidance').value.trim();
   const guidance = g ? g.split(',').map(Number) : [];
@@ -288,12 +307,15 @@ function recipeFromControls() {
     if (w) r.path_window = w;
     const [w0, w1] = w || [0, frames];
     // At most 64 points (evenly along the sketch) in millimetres, so a link carries the recipe.
+    // Each point's frame: where it lies in the drawing's time (as drawn) or along its length
+    // (even speed), spread over the window.
     const n = path.length, k = Math.min(n, 64);
+    const at = pathParameters($('pathtiming').value);
     const mm = (v) => Math.round(v * 1000) / 1000;
     const seen = new Set();
     for (let i = 0; i < k; i++) {
       const j = k === 1 ? 0 : Math.round(i * (n - 1) / (k - 1));
-      const f = w0 + Math.round(j * Math.max(0, w1 - 1 - w0) / (n - 1));
+      const f = w0 + Math.round(at[j] * Math.max(0, w1 - 1 - w0));
       if (!seen.has(f)) { seen.add(f); r.path.push([f, mm(path[j][0]), mm(path[j][1])]); }
     }
   }
@@ -320,8 +342,9 @@ function applyRecipe(r) {
   if (Number.isFinite(r.seed)) $('seed').value = r.seed;
   if (Array.isArray(r.guidance)) $('guidance').value = r.guidance.filter(Number.isFinite).join(',');
   if (Array.isArray(r.path) && r.path.length > 1 && r.path.length <= 4096) {
-    const p = r.path.filter((q) => Array.isArray(q) && Number.isFinite(q[1]) && Number.isFinite(q[2])).map((q) => [q[1], q[2]]);
-    if (p.length > 1) { path = p; sceneVersion += 1; }
+    const ok = r.path.filter((q) => Array.isArray(q) && Number.isFinite(q[0]) && Number.isFinite(q[1]) && Number.isFinite(q[2]));
+    // The points' frames stand in for their drawing times, so the restored recipe spreads them as before.
+    if (ok.length > 1) { path = ok.map((q) => [q[1], q[2]]); pathTimes = ok.map((q) => q[0]); sceneVersion += 1; }
   }
   if (typeof r.style === 'string' && r.style) {
     if (state.styleLabels.includes(r.style)) $('style').value = r.style;
@@ -763,17 +786,22 @@ let wiredCanvas = false;
 function wireCanvas() {
   wiredCanvas = true;
   let drag = null;
+  // Pointer events serve mouse, pen and touch alike: with "draw path" ticked (or Shift held) a
+  // drag sketches the path, else it turns the camera.
   canvas.addEventListener('pointerdown', (e) => {
-    if (e.shiftKey) {
+    if (!e.isPrimary) return;
+    if (e.shiftKey || $('drawpath').checked) {
       const p = floorPoint(e);
       const near = p && PATH_EDIT_TASKS.includes($('task').value) ? nearestPathPoint(p) : -1;
       if (near >= 0) drag = { bend: near, last: p };             // bend the path around that point
-      else { path = p ? [p] : []; sceneVersion += 1; drag = 'sketch'; }
+      else { path = p ? [p] : []; pathTimes = p ? [e.timeStamp] : []; sceneVersion += 1; drag = 'sketch'; }
     } else drag = [e.clientX, e.clientY];
     canvas.setPointerCapture(e.pointerId);
   });
+  canvas.addEventListener('pointercancel', () => { drag = null; });
   canvas.addEventListener('pointermove', (e) => {
-    if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); sceneVersion += 1; } }
+    if (!e.isPrimary) return;
+    if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); pathTimes.push(e.timeStamp); sceneVersion += 1; } }
     else if (drag && drag.bend !== undefined) { const p = floorPoint(e); if (p) { bendPath(drag.bend, p[0] - drag.last[0], p[1] - drag.last[1]); drag.last = p; } }
     else if (drag) { cam.yaw -= (e.clientX - drag[0]) * 0.01; cam.pitch = Math.min(1.4, Math.max(0.05, cam.pitch + (e.clientY - drag[1]) * 0.01)); drag = [e.clientX, e.clientY]; }
   });
@@ -787,6 +815,7 @@ function wire() {
   $('task').addEventListener('change', () => { sceneVersion += 1; updateTaskControls(); });
   $('stylefile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f, true); });
   $('editpath').onclick = editPath;
+  $('drawpath').addEventListener('change', (e) => canvas.classList.toggle('drawing', e.target.checked));
   $('keyframes').addEventListener('input', () => { sceneVersion += 1; });
   $('bvhfile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f); });
   $('generate').onclick = generate;
@@ -861,5 +890,5 @@ window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () 
   exportOnRig: () => { const o = export_on_rig(current, rig.text); return { text: o.text(), report: o.report() }; }, exportGlb: (fps) => export_glb(current, fps), current: () => current,
   path: () => path.map((q) => q.slice()),
   recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
-  setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); sceneVersion += 1; } };
+  setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); pathTimes = []; sceneVersion += 1; } };
 main();

@@ -778,7 +778,7 @@ pub(crate) fn path_section(
                 req.hint_projection = true;
                 let mut rows = gen(task, &req)?;
                 lock(&mut rows, &req)?;
-                let j = crate::bench::joints_locked(&rows, &req.joint_targets());
+                let j = crate::bench::joints_locked(&rows, &req.joint_targets(), &[]);
                 if !path.name.starts_with("line 2.5") {
                     walking_defaults.push((j.clone(), p));
                 }
@@ -810,7 +810,7 @@ pub(crate) fn path_section(
             repeated += w.cycle.map_or(0, |c| c.repeated_frames);
             let mut rows = w.rows;
             lock(&mut rows, &req)?;
-            let j = crate::bench::joints_locked(&rows, &[]);
+            let j = crate::bench::joints_locked(&rows, &[], &[]);
             if !path.name.starts_with("line 2.5") {
                 warped_walking.push((j.clone(), p));
             }

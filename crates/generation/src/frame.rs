@@ -42,6 +42,12 @@ impl TrackFrame {
         t
     }
 
+    /// The frame that only moves the canonical origin to `(x, z)`: a pelvis path drawn for a new
+    /// motion starting there is generated from the origin and placed back where it was drawn.
+    pub fn translation(x: f32, z: f32) -> TrackFrame {
+        TrackFrame { origin: (x, z), rot: (1.0, 0.0), scale: 1.0 }
+    }
+
     /// A floor point of the motion's frame in the canonical frame.
     pub fn to_canonical(&self, x: f32, z: f32) -> (f32, f32) {
         let (dx, dz) = (x - self.origin.0, z - self.origin.1);

@@ -36,6 +36,9 @@ pub struct Generation {
     /// `auto` only: where the text's motion does not travel (no gait to carry), the path's
     /// points it is projected onto instead.
     warp_fallback: Vec<JointTarget>,
+    /// The figure whose skeleton the shown motion takes: the pinned poses of in-betweening, else
+    /// the source motion of an edit (its joints); empty for a new motion (its own skeleton).
+    skeleton: Vec<motion::Pose>,
 }
 
 /// A finished generation: the rows and how the path was followed.
@@ -57,6 +60,9 @@ pub struct Finished {
     /// Foot locking (the hinted points whose legs it leaves alone), applied to the rows and
     /// again to the shown rigid motion; `None`: off.
     pub foot_lock: Option<Vec<JointTarget>>,
+    /// The figure whose skeleton the shown motion takes (an edit's source, in-betweening's pinned
+    /// poses); empty: the motion's own.
+    pub skeleton: Vec<motion::Pose>,
 }
 
 /// What a user is shown of a finished generation: the recovered joints fitted onto one rigid
@@ -78,19 +84,23 @@ pub struct Shown {
 
 impl Shown {
     /// The shown motion of rows whose hinted joints were projected onto `targets` (empty: none),
-    /// with planted feet held again on the rigid skeleton where `foot_lock` (the points whose
-    /// legs it leaves alone) is given: the fit moves feet the rows' foot lock held.
+    /// on the rigid skeleton of `skeleton` (an edited or pinned figure; empty: the motion's own),
+    /// with planted feet held again where `foot_lock` (the points whose legs it leaves alone) is
+    /// given: the fit moves feet the rows' foot lock held.
     pub fn of_rows(
         rows: &[FeatureRow],
         targets: &[JointTarget],
         foot_lock: Option<&[JointTarget]>,
+        skeleton: &[motion::Pose],
         note: Option<String>,
     ) -> Shown {
         let model = JointMotion::new(motion::FPS, features::recover_joints(rows));
-        let mut fit = motion::rigid::fit_rigid_meeting(&model, targets);
+        let mut fit = motion::rigid::fit_rigid_meeting(&model, targets, skeleton);
         if let Some(keep) = foot_lock {
             // Thigh, shin and foot keep their lengths: the motion stays one rigid skeleton.
-            motion::footlock::lock_feet_on_poses(&mut fit.motion.poses, keep, &motion::footlock::FootLock::default())
+            // Contacts as the rows' own lock planted them (the fit raises or lowers toes a little).
+            let opts = motion::footlock::FootLock::default();
+            motion::footlock::lock_feet_on_poses(&mut fit.motion.poses, &model.poses, keep, &opts)
                 .expect("the default foot-lock settings are valid");
             fit.residual = motion::rigid::FitResidual::between(&fit.motion.poses, &model.poses);
         }
@@ -121,7 +131,7 @@ impl Shown {
 impl Finished {
     /// The motion a user is shown ([`Shown`]).
     pub fn shown(&self) -> Shown {
-        Shown::of_rows(&self.rows, &self.targets, self.foot_lock.as_deref(), self.note())
+        Shown::of_rows(&self.rows, &self.targets, self.foot_lock.as_deref(), &self.skeleton, self.note())
     }
 
     /// How the path was followed, in a user's words, where that is worth saying.
@@ -378,6 +388,11 @@ impl Generation {
             projected: true,
             warp: None,
             warp_fallback: Vec::new(),
+            skeleton: req
+                .keyframe_poses
+                .clone()
+                .or_else(|| req.source.as_ref().map(|s| features::recover_joints(s)))
+                .unwrap_or_default(),
         })
     }
 
@@ -497,7 +512,15 @@ impl Generation {
             motion::footlock::lock_feet(&mut rows, keep, &motion::footlock::FootLock::default())
                 .map_err(|e| bad("foot lock", e.to_string()))?;
         }
-        Ok(Finished { rows, warped, glide_frames, repeated_frames, targets, foot_lock: self.foot_lock.clone() })
+        Ok(Finished {
+            rows,
+            warped,
+            glide_frames,
+            repeated_frames,
+            targets,
+            foot_lock: self.foot_lock.clone(),
+            skeleton: self.skeleton.clone(),
+        })
     }
 
     /// The result as joint positions (frames poses at 20 fps), placed into the drawn frame for

@@ -153,7 +153,9 @@ fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
 /// The pose-level foot lock [`lock_feet`] applies (see the module doc): the poses with planted
 /// feet held, and what was done. Thigh, shin and foot keep their lengths on every frame, so a
 /// rigid motion stays rigid.
-fn lock_poses(poses: &[Pose], keep: &[JointTarget], opts: &FootLock) -> (Vec<Pose>, FootLockReport) {
+/// A foot is planted where the toe of `contact` (the same motion, or another version of it) is
+/// below the height.
+fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &FootLock) -> (Vec<Pose>, FootLockReport) {
     let n = poses.len();
     let mut report = FootLockReport::default();
     let mut moved: Vec<Pose> = poses.to_vec();
@@ -162,7 +164,8 @@ fn lock_poses(poses: &[Pose], keep: &[JointTarget], opts: &FootLock) -> (Vec<Pos
     }
     let b = opts.blend;
     for leg in &LEGS {
-        let planted: Vec<bool> = poses.iter().map(|p| p[leg.toe][1] < opts.height).collect();
+        let planted: Vec<bool> =
+            (0..n).map(|t| contact.get(t).unwrap_or(&poses[t])[leg.toe][1] < opts.height).collect();
         // Per frame: the planar shift of the foot and its weight (1 inside a run).
         let mut shift: Vec<Option<([f64; 2], f64)>> = vec![None; n];
         for (s, e) in runs_of(&planted, opts.min_run) {
@@ -233,9 +236,17 @@ fn lock_poses(poses: &[Pose], keep: &[JointTarget], opts: &FootLock) -> (Vec<Pos
 
 /// Holds planted feet still in a motion's joint positions (the pose-level [`lock_feet`]): for
 /// the shown motion, a rigid skeleton that stays rigid (thigh, shin and foot keep their lengths).
-pub fn lock_feet_on_poses(poses: &mut [Pose], keep: &[JointTarget], opts: &FootLock) -> Result<FootLockReport> {
+/// A foot counts as planted where its toe is below the height in `contact` (the motion the rows'
+/// own lock planted, so that a rigid fit which lowers or raises a toe does not merge or split
+/// the contact runs; pass `poses` itself to detect them on the poses).
+pub fn lock_feet_on_poses(
+    poses: &mut [Pose],
+    contact: &[Pose],
+    keep: &[JointTarget],
+    opts: &FootLock,
+) -> Result<FootLockReport> {
     check(opts)?;
-    let (moved, report) = lock_poses(poses, keep, opts);
+    let (moved, report) = lock_poses(poses, contact, keep, opts);
     poses.copy_from_slice(&moved);
     Ok(report)
 }
@@ -261,7 +272,7 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
     }
     let poses: Vec<Pose> = recover_joints(rows);
     let theta = headings(rows);
-    let (moved, report) = lock_poses(&poses, keep, opts);
+    let (moved, report) = lock_poses(&poses, &poses, keep, opts);
     for leg in &LEGS {
         for (s, e) in runs_of(&poses.iter().map(|p| p[leg.toe][1] < opts.height).collect::<Vec<_>>(), opts.min_run) {
             let (lo, hi) = (s.saturating_sub(opts.blend), (e + opts.blend).min(n - 1));
@@ -391,7 +402,8 @@ mod tests {
         let mut rows = sliding_left_foot(40, 0.02);
         let mut poses = recover_joints(&rows);
         let on_rows = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
-        let on_poses = lock_feet_on_poses(&mut poses, &[], &FootLock::default()).unwrap();
+        let contact = poses.clone();
+        let on_poses = lock_feet_on_poses(&mut poses, &contact, &[], &FootLock::default()).unwrap();
         assert_eq!(on_rows, on_poses);
         let locked = recover_joints(&rows);
         for (a, b) in poses.iter().zip(&locked) {
@@ -399,7 +411,9 @@ mod tests {
                 assert!(planar(a[j], b[j]) < 1e-4 && (a[j][1] - b[j][1]).abs() < 1e-4, "joint {j}");
             }
         }
-        assert!(lock_feet_on_poses(&mut poses, &[], &FootLock { height: -1.0, ..FootLock::default() }).is_err());
+        assert!(
+            lock_feet_on_poses(&mut poses, &contact, &[], &FootLock { height: -1.0, ..FootLock::default() }).is_err()
+        );
     }
 
     #[test]

@@ -20,7 +20,7 @@
 use serde::Serialize;
 
 use crate::constraints::JointTarget;
-use crate::io::bvh_export::solve_motion;
+use crate::io::bvh_export::{solve_motion, solve_motion_on};
 use crate::quat::{add, norm, scale, sub, Quat, Vec3};
 use crate::skeleton::{NUM_JOINTS, PARENTS};
 use crate::{JointMotion, Pose};
@@ -97,7 +97,18 @@ pub struct RigidFit {
 /// Fits `m` onto its rigid skeleton (see the module documentation). Frames with non-finite
 /// positions fit to non-finite positions; an empty motion gives an empty fit.
 pub fn fit_rigid(m: &JointMotion) -> RigidFit {
-    let solved = solve_motion(&m.poses);
+    rigid_fit_of(m, solve_motion(&m.poses))
+}
+
+/// [`fit_rigid`] onto the skeleton of another motion (`skeleton`: its bone lengths and branch
+/// geometry), e.g. the source of an edit or the poses of pinned keyframes, so that the result
+/// keeps that figure's proportions and can meet its poses exactly. An empty `skeleton` is
+/// [`fit_rigid`].
+pub fn fit_rigid_on(m: &JointMotion, skeleton: &[Pose]) -> RigidFit {
+    rigid_fit_of(m, solve_motion_on(&m.poses, skeleton))
+}
+
+fn rigid_fit_of(m: &JointMotion, solved: crate::io::bvh_export::Solved) -> RigidFit {
     let offsets = solved.rig.offsets;
     let bone_lengths = std::array::from_fn(|j| if j == 0 { 0.0 } else { norm(offsets[j]) });
     let residual = FitResidual::between(&solved.fitted, &m.poses);
@@ -110,13 +121,13 @@ pub fn fit_rigid(m: &JointMotion) -> RigidFit {
     }
 }
 
-/// [`fit_rigid`] of `m`, then every target joint brought back onto its target inside the rigid
+/// [`fit_rigid_on`] of `m` (onto `skeleton`'s rig; empty: `m`'s own), then every target joint brought back onto its target inside the rigid
 /// skeleton (see the module documentation) and the rotations solved again from those poses; the
 /// residual is against `m`. Pelvis targets need nothing: the fit keeps the root's positions. A
 /// target outside the motion or not finite is skipped (the caller validated them already); one
 /// the rigid limb cannot reach is approached as far as the limb stretches.
-pub fn fit_rigid_meeting(m: &JointMotion, targets: &[JointTarget]) -> RigidFit {
-    let fit = fit_rigid(m);
+pub fn fit_rigid_meeting(m: &JointMotion, targets: &[JointTarget], skeleton: &[Pose]) -> RigidFit {
+    let fit = fit_rigid_on(m, skeleton);
     let mut poses = fit.motion.poses.clone();
     let mut moved = false;
     // Per frame, parents before children (joint indices put every parent first), so that a
@@ -327,7 +338,7 @@ mod tests {
         let (m, targets) = stretched();
         let plain = fit_rigid(&m);
         assert!(target_miss(&plain.motion.poses, &targets) > 0.01, "the plain fit pulls them off");
-        let fit = fit_rigid_meeting(&m, &targets);
+        let fit = fit_rigid_meeting(&m, &targets, &[]);
         assert!(target_miss(&fit.motion.poses, &targets) < 1e-3, "{}", target_miss(&fit.motion.poses, &targets));
         // Still one rigid skeleton, the same one, and the solved rotations reproduce the poses.
         assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4), "{:?}", bone_length_spread(&fit.motion));
@@ -345,6 +356,21 @@ mod tests {
     }
 
     #[test]
+    fn a_motion_fitted_on_another_figure_takes_its_bone_lengths() {
+        let (m, _) = stretched();
+        // A figure 10 % taller.
+        let tall: Vec<Pose> = fit_rigid(&m).motion.poses.iter().map(|p| p.map(|v| scale(v, 1.1))).collect();
+        let fit = fit_rigid_on(&m, &tall);
+        let own = fit_rigid(&m);
+        for j in 1..NUM_JOINTS {
+            assert!((fit.bone_lengths[j] - 1.1 * own.bone_lengths[j]).abs() < 1e-4, "bone {j}");
+        }
+        assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
+        // The file of it is it (its own median rig is the figure's).
+        assert!(fit_rigid(&fit.motion).residual.overall().1 < 1e-4);
+    }
+
+    #[test]
     fn a_toe_below_a_hinted_ankle_turns_only_the_foot() {
         let (m, _) = stretched();
         let plain = fit_rigid(&m);
@@ -352,7 +378,7 @@ mod tests {
         let ankle = crate::quat::add(p[7], [0.02, 0.01, 0.03]);
         let toe = crate::quat::add(p[10], [0.04, 0.0, 0.05]);
         let targets = [JointTarget::at(7, 10, toe), JointTarget::at(7, 7, ankle)];
-        let fit = fit_rigid_meeting(&m, &targets);
+        let fit = fit_rigid_meeting(&m, &targets, &[]);
         let q = &fit.motion.poses[7];
         assert!(norm(sub(q[7], ankle)) < 1e-3, "ankle {}", norm(sub(q[7], ankle)));
         // The toe is met as far as the foot bone reaches from the met ankle.
@@ -369,7 +395,7 @@ mod tests {
         // The chain of a wrist starts at its collar (the chest, a branch, holds the collars).
         let collar = plain.motion.poses[0][14];
         let far = crate::quat::add(collar, [-2.0, 0.0, 0.0]);
-        let fit = fit_rigid_meeting(&m, &[JointTarget::at(0, 21, far)]);
+        let fit = fit_rigid_meeting(&m, &[JointTarget::at(0, 21, far)], &[]);
         let arm = fit.bone_lengths[17] + fit.bone_lengths[19] + fit.bone_lengths[21];
         let d = norm(sub(fit.motion.poses[0][21], collar));
         assert!((d - arm).abs() < 1e-3, "straight arm: {d} against {arm}");
@@ -377,7 +403,7 @@ mod tests {
         assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
         // Floor targets (no height) leave the height to the fit.
         let floor = JointTarget { height: false, ..JointTarget::at(0, 10, [0.1, 5.0, 0.1]) };
-        let f = fit_rigid_meeting(&m, &[floor]);
+        let f = fit_rigid_meeting(&m, &[floor], &[]);
         assert!((f.motion.poses[0][10][1] - plain.motion.poses[0][10][1]).abs() < 0.05);
     }
 }

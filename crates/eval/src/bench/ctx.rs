@@ -257,21 +257,30 @@ fn progress_bar(opts: &BenchOptions) -> indicatif::ProgressBar {
 /// a BVH or GLB holds). How far that skeleton is from the recovered joints is tallied for the
 /// report ([`take_fit_tally`]).
 pub(crate) fn joints_of(rows: &[FeatureRow]) -> Vec<Pose> {
-    joints_meeting(rows, &[])
+    joints_meeting(rows, &[], &[])
 }
 
 /// [`joints_of`] for rows whose hinted joints were projected onto `targets`: the shown motion
 /// meets them again inside its rigid skeleton.
-pub(crate) fn joints_meeting(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
-    let shown = generation::Shown::of_rows(rows, targets, None, None);
+/// `skeleton`: the figure the request edits or pins (its source or keyframe poses; empty: none).
+pub(crate) fn joints_meeting(
+    rows: &[FeatureRow],
+    targets: &[motion::constraints::JointTarget],
+    skeleton: &[Pose],
+) -> Vec<Pose> {
+    let shown = generation::Shown::of_rows(rows, targets, None, skeleton, None);
     FIT_TALLY.with(|t| t.borrow_mut().add(&shown.residual));
     shown.motion.poses
 }
 
 /// [`joints_meeting`] for rows that foot locking cleaned up: the shown motion holds the planted
 /// feet again on its rigid skeleton, leaving the hinted legs alone (as `generation` does).
-pub(crate) fn joints_locked(rows: &[FeatureRow], targets: &[motion::constraints::JointTarget]) -> Vec<Pose> {
-    let shown = generation::Shown::of_rows(rows, targets, Some(targets), None);
+pub(crate) fn joints_locked(
+    rows: &[FeatureRow],
+    targets: &[motion::constraints::JointTarget],
+    skeleton: &[Pose],
+) -> Vec<Pose> {
+    let shown = generation::Shown::of_rows(rows, targets, Some(targets), skeleton, None);
     FIT_TALLY.with(|t| t.borrow_mut().add(&shown.residual));
     shown.motion.poses
 }

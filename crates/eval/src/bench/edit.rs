@@ -63,6 +63,7 @@ pub(super) fn edit_section(c: &mut Ctx, task: Task) -> Result<Section> {
         })
         .collect();
     let sources: Vec<Vec<FeatureRow>> = picked.iter().map(|&k| source_rows(c, k)).collect();
+    let source_joints: Vec<Vec<Pose>> = sources.iter().map(|s| motion::features::recover_joints(s)).collect();
     let t_emb = c.embed(&targets)?;
     let t_ref = metrics::FidReference::new(&t_emb).ok();
     let s_refs: Vec<&[FeatureRow]> = sources.iter().map(|s| s.as_slice()).collect();
@@ -71,35 +72,42 @@ pub(super) fn edit_section(c: &mut Ctx, task: Task) -> Result<Section> {
     let masks: Vec<Vec<[bool; NUM_JOINTS]>> = targets.iter().map(|t| data::masks::pelvis(t.len())).collect();
     let hints: Vec<&[Pose]> =
         picked.iter().map(|&k| c.set.test[c.set.test_pairs[k].target].joints.as_slice()).collect();
-    // `meet`: the rows were projected onto the hint, so the shown motions meet it again.
-    let score =
-        |rows: &[&[FeatureRow]], emb: &[Vec<f32>], meet: bool, rng: &mut ChaCha8Rng| -> Result<BTreeMap<String, f64>> {
-            let mut m = BTreeMap::new();
-            let to_t = metrics::edit_retrieval(emb, &t_emb, 32, rng)?;
-            let to_s = metrics::edit_retrieval(emb, &s_emb, 32, rng)?;
-            for k in 0..3 {
-                insert(&mut m, &format!("->target R@{}", k + 1), to_t.r_at[k]);
-            }
-            insert(&mut m, "->target AvgR", to_t.avg_rank);
-            insert(&mut m, "->source R@1", to_s.r_at[0]);
-            insert(&mut m, "->source AvgR", to_s.avg_rank);
-            insert(&mut m, "FID", t_ref.as_ref().and_then(|r| r.fid(emb).ok()).unwrap_or(f64::NAN));
-            if trajectory {
-                let joints: Vec<Vec<Pose>> = rows
-                    .iter()
-                    .enumerate()
-                    .map(|(k, r)| {
-                        let targets = if meet { hint_targets(hints[k], &masks[k]) } else { Vec::new() };
-                        joints_meeting(r, &targets)
-                    })
-                    .collect();
-                control_metrics(&mut m, &joints, &hints, &masks, "")?;
-            }
-            Ok(m)
-        };
+    // `generated`: the model's edits (shown on their source's figure); `meet`: the rows were
+    // projected onto the hint, so the shown motions meet it again.
+    let score = |rows: &[&[FeatureRow]],
+                 emb: &[Vec<f32>],
+                 generated: bool,
+                 meet: bool,
+                 rng: &mut ChaCha8Rng|
+     -> Result<BTreeMap<String, f64>> {
+        let mut m = BTreeMap::new();
+        let to_t = metrics::edit_retrieval(emb, &t_emb, 32, rng)?;
+        let to_s = metrics::edit_retrieval(emb, &s_emb, 32, rng)?;
+        for k in 0..3 {
+            insert(&mut m, &format!("->target R@{}", k + 1), to_t.r_at[k]);
+        }
+        insert(&mut m, "->target AvgR", to_t.avg_rank);
+        insert(&mut m, "->source R@1", to_s.r_at[0]);
+        insert(&mut m, "->source AvgR", to_s.avg_rank);
+        insert(&mut m, "FID", t_ref.as_ref().and_then(|r| r.fid(emb).ok()).unwrap_or(f64::NAN));
+        if trajectory {
+            let joints: Vec<Vec<Pose>> = rows
+                .iter()
+                .enumerate()
+                .map(|(k, r)| {
+                    let targets = if meet { hint_targets(hints[k], &masks[k]) } else { Vec::new() };
+                    // A generated edit keeps the figure of its source.
+                    let skeleton: &[Pose] = if generated { &source_joints[k] } else { &[] };
+                    joints_meeting(r, &targets, skeleton)
+                })
+                .collect();
+            control_metrics(&mut m, &joints, &hints, &masks, "")?;
+        }
+        Ok(m)
+    };
     let mut rows = Vec::new();
-    rows.push(row("ground truth (target)", targets.len(), score(&targets, &t_emb, false, &mut rng)?, None));
-    rows.push(row("source itself", s_refs.len(), score(&s_refs, &s_emb, false, &mut rng)?, None));
+    rows.push(row("ground truth (target)", targets.len(), score(&targets, &t_emb, false, false, &mut rng)?, None));
+    rows.push(row("source itself", s_refs.len(), score(&s_refs, &s_emb, false, false, &mut rng)?, None));
     let mut gen = Vec::new();
     let mut projected = Vec::new();
     for (n, &k) in picked.iter().enumerate() {
@@ -128,14 +136,14 @@ pub(super) fn edit_section(c: &mut Ctx, task: Task) -> Result<Section> {
     }
     let g_rows: Vec<&[FeatureRow]> = gen.iter().map(|r| r.as_slice()).collect();
     let g_emb = c.embed(&g_rows)?;
-    rows.push(row("model", g_rows.len(), score(&g_rows, &g_emb, false, &mut rng)?, None));
+    rows.push(row("model", g_rows.len(), score(&g_rows, &g_emb, true, false, &mut rng)?, None));
     if trajectory {
         let p_rows: Vec<&[FeatureRow]> = projected.iter().map(|r| r.as_slice()).collect();
         let p_emb = c.embed(&p_rows)?;
         rows.push(row(
             "model + hint projection",
             p_rows.len(),
-            score(&p_rows, &p_emb, true, &mut rng)?,
+            score(&p_rows, &p_emb, true, true, &mut rng)?,
             Some(PROJECTION_NOTE.into()),
         ));
     }

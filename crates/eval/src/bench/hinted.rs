@@ -142,6 +142,7 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
         picked.iter().zip(&frames).enumerate().map(|(k, (_, &f))| s.hint.mask(k, f, &mut rng)).collect();
     let hints: Vec<&[Pose]> = picked.iter().map(|&i| set.test[i].joints.as_slice()).collect();
     // `meet`: the rows were projected onto the hint, so the shown motions meet it again.
+    let keyframed = matches!(s.task, Task::Inbetween | Task::TextInbetween);
     // `locked`: foot locking cleaned them up, so the shown motions keep the planted feet too.
     let score = |c: &Ctx,
                  rows: &[&[FeatureRow]],
@@ -163,10 +164,12 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
             .enumerate()
             .map(|(k, r)| {
                 let targets = if meet { hint_targets(hints[k], &masks[k]) } else { Vec::new() };
+                // In-betweening pins the clip's poses: the shown motion takes that figure.
+                let skeleton: &[Pose] = if meet && keyframed { hints[k] } else { &[] };
                 if locked {
-                    joints_locked(r, &targets)
+                    joints_locked(r, &targets, skeleton)
                 } else {
-                    joints_meeting(r, &targets)
+                    joints_meeting(r, &targets, skeleton)
                 }
             })
             .collect();

@@ -243,7 +243,13 @@ pub(crate) struct Solved {
 
 /// Builds the rig of `poses` and solves every frame onto it (see the module documentation).
 pub(crate) fn solve_motion(poses: &[Pose]) -> Solved {
-    let rig = build_rig(poses);
+    solve_motion_on(poses, poses)
+}
+
+/// Solves every frame of `poses` onto the rig of `skeleton` (its bone lengths and branch
+/// geometry; `poses` itself for [`solve_motion`]): an edit keeps the figure it edits.
+pub(crate) fn solve_motion_on(poses: &[Pose], skeleton: &[Pose]) -> Solved {
+    let rig = build_rig(if skeleton.is_empty() { poses } else { skeleton });
     let mut locals = Vec::with_capacity(poses.len());
     let mut fitted = Vec::with_capacity(poses.len());
     let mut prev: Option<([Quat; NUM_JOINTS], [Quat; NUM_JOINTS])> = None;
