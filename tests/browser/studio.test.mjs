@@ -461,9 +461,9 @@ try {
     const hdr = await jp.page.evaluate(() => ({ m: Array.from(window.__studioApi.current()), r: window.__studioApi.recipe() }));
     let hdWorst = 0;
     for (const [f, x, z] of hdr.r.path) hdWorst = Math.max(hdWorst, offOf(hdr.m, f, 15, x, z));
-    const hdm = rigidMiss(hdr.m, hdr.r.path, [12, 15]);
+    const hdm = rigidMiss(hdr.m, hdr.r.path, [3, 6, 9, 12, 15]);
     check(!hd.message && hdr.r.path_joint === 'head' && !('path_window' in hdr.r) && hdr.r.path.length > 10 && hdm.worst < 0.002,
-      `a head path with text completes and meets the path where the neck reaches it (${hd.message || `worst head error ${(hdm.worst * 1000).toFixed(2)} mm; ${hdm.out} of ${hdr.r.path.length} points beyond reach; raw worst ${(hdWorst * 1000).toFixed(0)} mm`})`);
+      `a head path with text completes and meets the path where the bending spine reaches it (${hd.message || `worst head error ${(hdm.worst * 1000).toFixed(2)} mm; ${hdm.out} of ${hdr.r.path.length} points beyond reach; raw worst ${(hdWorst * 1000).toFixed(0)} mm`})`);
     await jp.page.waitForTimeout(300);
     await jp.page.screenshot({ path: path.join(shots, '10b-head-path.png') });
     // A window past the clip is the engine's typed error, shown on the page.

@@ -148,7 +148,7 @@ pub fn fit_rigid_meeting(m: &JointMotion, targets: &[JointTarget], skeleton: &[P
         }
         let pose = &mut poses[t.frame];
         let goal = if t.height { t.position } else { [t.position[0], pose[t.joint][1], t.position[2]] };
-        moved |= reach(pose, t.joint, goal, &pinned);
+        moved |= reach(pose, t.joint, goal, !t.height, &pinned);
         pinned[t.joint] = true;
     }
     if !moved {
@@ -188,16 +188,22 @@ const FABRIK_ITERATIONS: usize = 500;
 const FABRIK_TOLERANCE: f32 = 1e-5;
 
 /// Moves `joint` of `pose` to `goal` by turning the bones of its chain: the joints from `joint`
-/// up to the first one whose parent is a branch (which stays fixed), or up to a `pinned`
-/// ancestor (met already on this frame, which stays fixed). Bone lengths are kept; joints below
-/// the chain move with their chain joint. Returns whether anything moved.
-fn reach(pose: &mut Pose, joint: usize, goal: Vec3, pinned: &[bool; NUM_JOINTS]) -> bool {
+/// up to the first one whose parent is a branch (which stays fixed; for the head and the neck,
+/// up to the spine's first joint above the pelvis), or up to a `pinned` ancestor (met already on
+/// this frame, which stays fixed). Bone lengths are kept; joints beside the chain turn with it,
+/// joints below the target joint move with it. With `free_height` (a floor point) a goal out of
+/// reach at its height is moved up or down to the nearest height the chain reaches above that
+/// floor point. Returns whether anything moved.
+fn reach(pose: &mut Pose, joint: usize, mut goal: Vec3, free_height: bool, pinned: &[bool; NUM_JOINTS]) -> bool {
     // chain[0] is the fixed root, chain[k] the target joint.
     let mut chain = vec![joint];
+    // The head and the neck bend the spine from above the pelvis (the chest and what hangs
+    // from it turn with the spine); every other chain stops below a branch.
+    let through_chest = matches!(joint, 12 | 15);
     loop {
         let j = *chain.last().expect("non-empty");
         let p = PARENTS[j];
-        if j == 0 || is_branch(p) {
+        if j == 0 || p == 0 || is_branch(p) && !through_chest {
             break;
         }
         chain.push(p);
@@ -214,6 +220,14 @@ fn reach(pose: &mut Pose, joint: usize, goal: Vec3, pinned: &[bool; NUM_JOINTS])
     let mut p: Vec<Vec3> = chain.iter().map(|&j| pose[j]).collect();
     let root = p[0];
     let k = p.len() - 1;
+    let total: f32 = lengths.iter().sum();
+    if free_height && norm(sub(goal, root)) > total {
+        let h = (goal[0] - root[0]).hypot(goal[2] - root[2]);
+        let l = total * 0.9999;
+        if h < l {
+            goal[1] = root[1] + (goal[1] - root[1]).signum() * (l * l - h * h).sqrt();
+        }
+    }
     let place = |from: Vec3, toward: Vec3, len: f32| -> Vec3 {
         let d = sub(toward, from);
         let n = norm(d);
@@ -223,7 +237,7 @@ fn reach(pose: &mut Pose, joint: usize, goal: Vec3, pinned: &[bool; NUM_JOINTS])
             add(from, scale(d, len / n))
         }
     };
-    if norm(sub(goal, root)) >= lengths.iter().sum::<f32>() {
+    if norm(sub(goal, root)) >= total {
         // Out of reach: the chain straightens toward the goal.
         for i in 1..=k {
             p[i] = place(p[i - 1], goal, lengths[i - 1]);
@@ -246,16 +260,28 @@ fn reach(pose: &mut Pose, joint: usize, goal: Vec3, pinned: &[bool; NUM_JOINTS])
     for (i, &j) in chain.iter().enumerate() {
         pose[j] = p[i];
     }
-    // Joints below the chain (or beside it, below a chain joint) follow their nearest moved
-    // ancestor; joint indices put every parent before its children.
-    let in_chain = |j: usize| chain.contains(&j);
-    let mut delta = [[0f32; 3]; NUM_JOINTS];
-    for j in 0..NUM_JOINTS {
-        if in_chain(j) {
-            delta[j] = sub(pose[j], before[j]);
-        } else if j > 0 && (in_chain(PARENTS[j]) && PARENTS[j] != chain[0] || delta[PARENTS[j]] != [0.0; 3]) {
-            delta[j] = delta[PARENTS[j]];
-            pose[j] = add(before[j], delta[j]);
+    // Joints beside the chain (hanging from a chain joint) turn with the chain bone that leaves
+    // that joint, so a branch keeps its shape (the chest's collars turn with the spine); joints
+    // below the target joint move with it. Joint indices put every parent before its children.
+    let index = |j: usize| chain.iter().position(|&c| c == j);
+    let mut turn: [Option<Quat>; NUM_JOINTS] = [None; NUM_JOINTS];
+    for j in 1..NUM_JOINTS {
+        let par = PARENTS[j];
+        if index(j).is_some() {
+            continue;
+        }
+        let r = match index(par) {
+            Some(0) => None, // beside the fixed root: stays
+            Some(i) if i + 1 < chain.len() => {
+                let next = chain[i + 1];
+                Some(Quat::between(sub(before[next], before[par]), sub(pose[next], pose[par])))
+            }
+            Some(_) => Some(Quat::IDENTITY), // below the target joint
+            None => turn[par],
+        };
+        if let Some(r) = r {
+            pose[j] = add(pose[par], r.rotate(sub(before[j], before[par])));
+            turn[j] = Some(r);
         }
     }
     pose.iter().zip(&before).any(|(a, b)| a != b)
@@ -386,6 +412,25 @@ mod tests {
         let expect = (norm(sub(toe, ankle)) - foot).abs();
         assert!((norm(sub(q[10], toe)) - expect).abs() < 2e-3, "toe {} vs {expect}", norm(sub(q[10], toe)));
         assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
+    }
+
+    #[test]
+    fn a_head_target_bends_the_spine_and_the_chest_turns_with_it() {
+        let (m, _) = stretched();
+        let plain = fit_rigid(&m);
+        let p = plain.motion.poses[4];
+        let goal = crate::quat::add(p[15], [0.0, -0.05, 0.15]); // a nod and a lean forward
+        let fit = fit_rigid_meeting(&m, &[JointTarget::at(4, 15, goal)], &[]);
+        let q = fit.motion.poses[4];
+        assert!(norm(sub(q[15], goal)) < 1e-3, "head {}", norm(sub(q[15], goal)));
+        assert!(norm(sub(q[9], p[9])) > 0.01, "the spine bends");
+        // The chest triangle keeps its shape: the collars' distances to the neck are the same.
+        for c in [13, 14] {
+            assert!((norm(sub(q[c], q[12])) - norm(sub(p[c], p[12]))).abs() < 1e-4, "collar {c}");
+        }
+        assert!(norm(sub(q[1], p[1])) < 1e-6 && norm(sub(q[3], p[3])) < 1e-6, "the pelvis and spine1 stay");
+        assert!(bone_length_spread(&fit.motion).iter().all(|s| *s < 1e-4));
+        assert!(fit_rigid(&fit.motion).residual.overall().1 < 1e-4, "a file of it is it");
     }
 
     #[test]

@@ -379,15 +379,6 @@ impl Recipe {
             if w0 >= w1 || w1 > frames {
                 return Err(StudioError::PathWindow { start: w0, end: w1, frames });
             }
-            // A new motion along a pelvis path drawn from frame 0 starts where the path starts:
-            // generated from the canonical origin, placed back at the drawn start.
-            if track.is_none() && j == 0 {
-                if let Some(&(0, x, z)) = self.path.iter().min_by_key(|p| p.0) {
-                    if x.is_finite() && z.is_finite() && x.abs() <= 100.0 && z.abs() <= 100.0 {
-                        track = Some(TrackFrame::translation(x, z));
-                    }
-                }
-            }
             // A path edit keeps the current motion's height of the joint as the placeholder.
             let height = |f: usize| canonical_source.get(f).map(|p| p[j][1]).unwrap_or(m.joint_stats.mean[j][1]);
             let mut points = Vec::with_capacity(self.path.len());
