@@ -561,7 +561,7 @@ impl Generation {
             targets,
             foot_lock: self.foot_lock.clone(),
             skeleton: self.skeleton.clone(),
-            placement: self.placement.as_ref().map(|p| p.frame.clone()),
+            placement: self.placement.as_ref().map(|p| p.frame),
         })
     }
 

@@ -461,7 +461,7 @@ mod tests {
         let w = warp_onto_path(&rows, &far).unwrap();
         assert_eq!(w.glide_frames, 0);
         let c = w.cycle.expect("the swing repeats every 2π/0.3 ≈ 21 frames");
-        assert!(c.period % 21 == 0 || c.period % 21 == 20 || c.period % 21 == 1, "period {}", c.period);
+        assert!([0, 1, 20].contains(&(c.period % 21)), "period {}", c.period);
         assert!(c.repeated_frames > 70, "{c:?}");
         // The path is met and the swing goes on past the source's end (it is not held).
         let root = root(&w.rows);
