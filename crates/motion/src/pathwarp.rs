@@ -45,7 +45,7 @@ pub struct GaitCycle {
     pub period: usize,
     /// Root distance one cycle covers, metres.
     pub length: f64,
-    /// Target frames that show a repetition (source time past the source's last frame).
+    /// Target frames that show a repetition (source time past `end`).
     pub repeated_frames: usize,
 }
 
