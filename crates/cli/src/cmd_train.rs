@@ -106,6 +106,11 @@ pub struct TrainArgs {
     /// resumed run keeps it).
     #[arg(long, conflicts_with = "resume")]
     pub zero_started_lr_scale: Option<f64>,
+    /// Weight of the foot-contact loss: the squared speed (m/s)² of the predicted ankles and toes
+    /// where the real motion's feet are planted, added to the flow loss (train::footloss; 0:
+    /// none). With --resume: the checkpoint's, or this one from here on. [default: 0 for a new run]
+    #[arg(long)]
+    pub foot_contact: Option<f64>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -281,6 +286,13 @@ pub fn run(a: TrainArgs) -> Result<()> {
     }
     opts.balance = a.balance.unwrap_or(0.0);
     opts.resume_balance = if a.resume { a.balance } else { None };
+    if let Some(w) = a.foot_contact {
+        if !(w.is_finite() && (0.0..=100.0).contains(&w)) {
+            bail!("--foot-contact {w}: must be in [0, 100]");
+        }
+    }
+    opts.foot_contact = a.foot_contact.unwrap_or(0.0);
+    opts.resume_foot_contact = if a.resume { a.foot_contact } else { None };
     opts.init_from = a.init.clone();
     if let Some(k) = a.zero_started_lr_scale {
         if !(k.is_finite() && k > 0.0 && k <= 1e3) {

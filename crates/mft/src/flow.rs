@@ -85,12 +85,7 @@ where
     M: VelocityModel + ?Sized,
     R: Rng + ?Sized,
 {
-    let (b, t, c) = batch.x0.dims3()?;
-    let dev = batch.x0.device();
-    let sigma: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
-    let sigma = Tensor::from_vec(sigma, b, dev)?;
-    let eps = Tensor::from_vec(standard_normals(rng, b * t * c), (b, t, c), dev)?;
-    flow_loss_with_weighted(model, batch, &sigma, &eps, weight)
+    Ok(flow_loss_and_estimate(model, batch, rng, weight)?.0)
 }
 
 /// Flow-matching loss for given σ (B) and noise ε (B, T, feature_dim). Returns a scalar.
@@ -112,6 +107,37 @@ pub fn flow_loss_with_weighted<M: VelocityModel + ?Sized>(
     eps: &Tensor,
     weight: LossWeight,
 ) -> Result<Tensor> {
+    Ok(flow_loss_terms(model, batch, sigma, eps, weight)?.0)
+}
+
+/// [`flow_loss_weighted`] that also returns the network's clean estimate `x̂_0 = x_σ − σ·v̂`
+/// (B, T, feature_dim, normalised features), for losses on the predicted motion itself.
+pub fn flow_loss_and_estimate<M, R>(
+    model: &M,
+    batch: &FlowBatch,
+    rng: &mut R,
+    weight: LossWeight,
+) -> Result<(Tensor, Tensor)>
+where
+    M: VelocityModel + ?Sized,
+    R: Rng + ?Sized,
+{
+    let (b, t, c) = batch.x0.dims3()?;
+    let dev = batch.x0.device();
+    let sigma: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
+    let sigma = Tensor::from_vec(sigma, b, dev)?;
+    let eps = Tensor::from_vec(standard_normals(rng, b * t * c), (b, t, c), dev)?;
+    flow_loss_terms(model, batch, &sigma, &eps, weight)
+}
+
+/// The weighted flow loss (a scalar) and the clean estimate x̂_0 (B, T, feature_dim).
+fn flow_loss_terms<M: VelocityModel + ?Sized>(
+    model: &M,
+    batch: &FlowBatch,
+    sigma: &Tensor,
+    eps: &Tensor,
+    weight: LossWeight,
+) -> Result<(Tensor, Tensor)> {
     weight.validate()?;
     let (b, t, c) = batch.x0.dims3()?;
     if eps.dims() != [b, t, c] {
@@ -158,6 +184,8 @@ pub fn flow_loss_with_weighted<M: VelocityModel + ?Sized>(
     if valid < 0.5 {
         return Err(MftError::Input { what: "target_mask", message: "no valid target frame in the batch".into() });
     }
+    // x_σ = σ·ε + (1 − σ)·x_0 and v = ε − x_0 give x_0 = x_σ − σ·v.
+    let x0_hat = (&input.target - s.broadcast_mul(&pred)?)?;
     let err = (pred - v)?.sqr()?.broadcast_mul(&mask.unsqueeze(2)?)?;
-    Ok((err.sum_all()? / (valid as f64 * c as f64))?)
+    Ok(((err.sum_all()? / (valid as f64 * c as f64))?, x0_hat))
 }

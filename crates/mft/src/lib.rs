@@ -28,7 +28,10 @@ pub use config::{
 };
 pub use device::{DeviceChoice, DeviceError};
 pub use error::{MftError, Result};
-pub use flow::{flow_loss, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch, LossWeight};
+pub use flow::{
+    flow_loss, flow_loss_and_estimate, flow_loss_weighted, flow_loss_with, flow_loss_with_weighted, FlowBatch,
+    LossWeight,
+};
 pub use model::{Mft, MftInput, Stream};
 pub use sampler::{
     sample, sample_corrected, Correction, Guidance, Pass, SampleRequest, Sampler, StackMode, VelocityModel,

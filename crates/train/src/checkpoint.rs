@@ -63,6 +63,9 @@ pub struct TrainState {
     /// The run's initial weights came from this model directory (a fine-tune), if any.
     #[serde(default)]
     pub init_from: Option<String>,
+    /// Weight of the foot-contact loss next to the flow loss (absent in older states: 0).
+    #[serde(default)]
+    pub foot_contact: f64,
 }
 
 fn uniform_draw() -> f64 {

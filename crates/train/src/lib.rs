@@ -2,7 +2,7 @@
 //! prepared data ([`set`]), batching per task with crops, padding, masks and hints ([`batch`]),
 //! the text table that feeds token states and instruction vectors ([`texts`]), AdamW with
 //! savable state ([`optim`]), the training loop driven by the Motion Curriculum ([`trainer`]),
-//! loss curves ([`plot`]), weight-space averages of two checkpoints ([`average`]), checkpoints ([`checkpoint`], written under the file names of
+//! the foot-contact loss on the predicted motion ([`footloss`]), loss curves ([`plot`]), weight-space averages of two checkpoints ([`average`]), checkpoints ([`checkpoint`], written under the file names of
 //! `generation::bundle`, which reads them), and the style encoder's training, files and
 //! centroids ([`style`]): a run
 //! given style embeddings ([`set::TrainSet::style_embeddings`]) trains the style tasks, one
@@ -15,6 +15,7 @@ pub mod average;
 pub mod batch;
 pub mod checkpoint;
 mod error;
+pub mod footloss;
 pub mod optim;
 pub mod plot;
 pub mod set;

@@ -18,12 +18,13 @@ use candle_core::{Device, Tensor, Var};
 use candle_nn::VarMap;
 use data::curriculum::{Curriculum, CurriculumConfig};
 use data::task::Task;
-use mft::{flow_loss_weighted, flow_loss_with_weighted, FlowBatch, LossWeight, Mft, MftConfig};
+use mft::{flow_loss_and_estimate, flow_loss_weighted, flow_loss_with_weighted, FlowBatch, LossWeight, Mft, MftConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::batch::Batcher;
 use crate::checkpoint::{self, SaveParts, TrainState, FORMAT};
+use crate::footloss::FootContactLoss;
 use crate::optim::{AdamW, AdamWParams};
 use crate::plot;
 use crate::set::{Selection, TrainSet};
@@ -34,6 +35,8 @@ use crate::{Result, TrainError};
 pub const LOSSES_CSV: &str = "losses.csv";
 /// Name of the validation log inside the output directory.
 pub const VALIDATION_CSV: &str = "validation.csv";
+/// Name of the foot-contact loss log ([`crate::footloss`]; runs with a foot-contact weight).
+pub const FOOT_CSV: &str = "foot_contact.csv";
 /// Name of the loss plot inside the output directory.
 pub const LOSSES_PNG: &str = "losses.png";
 
@@ -86,6 +89,11 @@ pub struct TrainOptions {
     /// A resumed run starts AdamW's moments afresh instead of reading `optimizer.safetensors`
     /// (which may then be absent: a checkpoint sent without it is a third of the size).
     pub fresh_optimizer: bool,
+    /// Weight of the foot-contact loss ([`crate::footloss`]) next to the flow loss, for a new run
+    /// (0: none); a resumed run keeps its own unless `resume_foot_contact` is given.
+    pub foot_contact: f64,
+    /// A resumed run continues with this foot-contact weight instead of its own (recorded).
+    pub resume_foot_contact: Option<f64>,
 }
 
 impl TrainOptions {
@@ -114,6 +122,8 @@ impl TrainOptions {
             init_from: None,
             device: Device::Cpu,
             fresh_optimizer: false,
+            foot_contact: 0.0,
+            resume_foot_contact: None,
         }
     }
 }
@@ -339,6 +349,9 @@ pub fn train(
             state.adamw.lr = lr;
         }
         state.balance = balance;
+        if let Some(w) = opts.resume_foot_contact {
+            state.foot_contact = w;
+        }
         let mut opt = AdamW::new(&vars_of(&loaded.varmap), state.adamw.clone())?;
         if !opts.fresh_optimizer {
             checkpoint::load_optimizer(dir, &mut opt)?;
@@ -380,6 +393,7 @@ pub fn train(
             loss_weight: opts.loss_weight,
             balance,
             init_from: opts.init_from.as_ref().map(|p| p.display().to_string()),
+            foot_contact: opts.foot_contact,
         };
         (varmap, model, opt, state)
     };
@@ -449,6 +463,31 @@ pub fn train(
     let mut last_ckpt = Instant::now();
     let budget_s = opts.max_minutes.map(|m| m * 60.0);
     let bar = progress_bar(opts);
+    if !(state.foot_contact.is_finite() && state.foot_contact >= 0.0) {
+        return Err(TrainError::invalid("foot contact weight", format!("{} (0 or more)", state.foot_contact)));
+    }
+    let foot = if state.foot_contact > 0.0 {
+        Some(FootContactLoss::new(&set.stats, state.foot_contact, motion::FPS as f64, &device)?)
+    } else {
+        None
+    };
+    let (mut foot_sum, mut foot_n) = (0f64, 0u64);
+    let mut foot_file = match &foot {
+        Some(_) => {
+            let path = dir.join(FOOT_CSV);
+            let new = !path.exists();
+            let mut f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(true)
+                .open(&path)
+                .map_err(|e| TrainError::io(&path, e))?;
+            if new {
+                writeln!(f, "step,foot_speed_sq").map_err(|e| TrainError::io(&path, e))?;
+            }
+            Some(f)
+        }
+        None => None,
+    };
     let mut sums: HashMap<Task, (f64, usize)> = HashMap::new();
     let stopped_by;
     loop {
@@ -470,10 +509,28 @@ pub fn train(
         rng.set_stream(state.step);
         let task = state.curriculum.draw(state.samples_seen, &mut rng);
         let batch = batcher.batch(task, opts.batch, &mut rng)?;
-        let loss = flow_loss_weighted(&model, &batch, &mut rng, state.loss_weight)?;
+        let (loss, foot_v) = match &foot {
+            Some(f) => {
+                let (flow, x0_hat) = flow_loss_and_estimate(&model, &batch, &mut rng, state.loss_weight)?;
+                let speed_sq = f.speed_sq(&x0_hat, &batch.x0, &batch.target_mask)?;
+                let foot_v = speed_sq.to_scalar::<f32>()? as f64;
+                let flow_v = flow.to_scalar::<f32>()? as f64;
+                ((flow + (speed_sq * f.weight)?)?, Some((flow_v, foot_v)))
+            }
+            None => (flow_loss_weighted(&model, &batch, &mut rng, state.loss_weight)?, None),
+        };
         let grads = loss.backward()?;
         opt.step(&grads)?;
-        let loss_v = loss.to_scalar::<f32>()? as f64;
+        let mut loss_v = loss.to_scalar::<f32>()? as f64;
+        if let Some((flow_v, v)) = foot_v {
+            // losses.csv keeps the flow loss, comparable across runs; the foot term goes to its own log.
+            loss_v = flow_v;
+            foot_sum += v;
+            foot_n += 1;
+            if let Some(f) = foot_file.as_mut() {
+                writeln!(f, "{},{v:.6}", state.step + 1).map_err(|e| TrainError::io(dir.join(FOOT_CSV), e))?;
+            }
+        }
         if !loss_v.is_finite() {
             return Err(TrainError::invalid(
                 "loss",
@@ -519,13 +576,18 @@ pub fn train(
         let steps_now = state.step - start_step;
         let sps = (state.samples_seen - start_samples) as f64 / elapsed.max(1e-9);
         let msg = format!(
-            "step {} | {:.2} steps/s | {:.1} samples/s | {} | {} loss {:.4}",
+            "step {} | {:.2} steps/s | {:.1} samples/s | {} | {} loss {:.4}{}",
             state.step,
             steps_now as f64 / elapsed.max(1e-9),
             sps,
             phase_label(&state.curriculum, state.samples_seen),
             task,
-            loss_v
+            loss_v,
+            if foot_n > 0 {
+                format!(" | planted feet {:.3} m/s (rms, mean of this invocation)", (foot_sum / foot_n as f64).sqrt())
+            } else {
+                String::new()
+            }
         );
         match &bar {
             Some(b) => {

@@ -1,0 +1,157 @@
+//! Foot-contact loss on the network's clean estimate x̂_0: where the real motion has a foot on
+//! the floor (its contact labels), the predicted foot must not move.
+//!
+//! The flow loss alone lets a small model slide its planted feet (ABLATIONS.md §4: every
+//! fine-tune at our budget broke the gait the path warp relies on). Like MDM's foot-contact
+//! term, this adds the squared velocity of the ankle and toe joints of the *predicted* motion on
+//! the frames where the *real* one's foot joints are in contact.
+//!
+//! The velocity comes from the features alone, without integrating the root: with `R_t` the
+//! facing rotation of frame t, a joint's global position is `P_t = R_t⁻¹·ric_t + r_t` and
+//! `r_{t+1} − r_t = R_{t+1}⁻¹·v_t` (`motion::features::recover_joints`), so
+//!
+//! `|P_{t+1} − P_t| = |ric_{t+1} + v_t − Rot_y(−ω_t)·ric_t|`,
+//!
+//! where ω_t is row t's yaw velocity (a half angle, so the rotation is by 2ω_t). Every term is
+//! local to rows t and t+1, so the loss is cheap and differentiable.
+
+use candle_core::{DType, Device, Tensor};
+use motion::features::{Stats, CONTACTS, RIC};
+use motion::skeleton::{FEET_LEFT, FEET_RIGHT};
+
+use crate::Result;
+
+/// The loss and the data it needs: the feature statistics (to leave normalised space) and its
+/// weight next to the flow loss.
+pub struct FootContactLoss {
+    /// (1, 1, feature_dim) each.
+    mean: Tensor,
+    std: Tensor,
+    /// Feature columns of the ric (x, y, z) of the four contact joints, in the order of the
+    /// contact labels: left ankle, left toe, right ankle, right toe.
+    ric_columns: Tensor,
+    fps: f64,
+    pub weight: f64,
+}
+
+/// The joints of the four contact labels (`CONTACTS`), in their order.
+pub const CONTACT_JOINTS: [usize; 4] = [FEET_LEFT[0], FEET_LEFT[1], FEET_RIGHT[0], FEET_RIGHT[1]];
+
+impl FootContactLoss {
+    pub fn new(stats: &Stats, weight: f64, fps: f64, device: &Device) -> Result<Self> {
+        let dim = stats.mean.len();
+        let mean = Tensor::from_vec(stats.mean.clone(), (1, 1, dim), device)?;
+        let std = Tensor::from_vec(stats.std.clone(), (1, 1, dim), device)?;
+        let cols: Vec<u32> =
+            CONTACT_JOINTS.iter().flat_map(|&j| (0..3).map(move |a| (RIC.start + 3 * (j - 1) + a) as u32)).collect();
+        let ric_columns = Tensor::from_vec(cols, 12, device)?;
+        Ok(FootContactLoss { mean, std, ric_columns, fps, weight })
+    }
+
+    /// Squared speed of the predicted foot joints, in (m/s)², on the transitions t → t+1 where
+    /// the real motion's joint is in contact and both frames are valid, averaged over them
+    /// (0 where there is none); not yet multiplied by `weight`.
+    /// `x0_hat`, `x0`: (B, T, feature_dim) normalised; `target_mask`: (B, T).
+    pub fn speed_sq(&self, x0_hat: &Tensor, x0: &Tensor, target_mask: &Tensor) -> Result<Tensor> {
+        let (b, t, _) = x0.dims3()?;
+        if t < 2 {
+            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
+        }
+        let pred = x0_hat.broadcast_mul(&self.std)?.broadcast_add(&self.mean)?;
+        let real = x0.broadcast_mul(&self.std)?.broadcast_add(&self.mean)?;
+        // Real contact labels of row t: (B, T − 1, 4).
+        let contact = real.narrow(2, CONTACTS.start, 4)?.narrow(1, 0, t - 1)?.gt(0.5)?.to_dtype(DType::F32)?;
+        let valid = target_mask.ne(0f64)?.to_dtype(DType::F32)?;
+        let both = (valid.narrow(1, 0, t - 1)? * valid.narrow(1, 1, t - 1)?)?.unsqueeze(2)?;
+        let w = contact.broadcast_mul(&both)?;
+
+        let ric = pred.index_select(&self.ric_columns, 2)?.reshape((b, t, 4, 3))?;
+        let now = ric.narrow(1, 0, t - 1)?; // (B, T−1, 4, 3)
+        let next = ric.narrow(1, 1, t - 1)?;
+        let omega2 = (pred.narrow(2, 0, 1)?.narrow(1, 0, t - 1)? * 2.0)?; // (B, T−1, 1)
+        let (c, s) = (omega2.cos()?.unsqueeze(3)?, omega2.sin()?.unsqueeze(3)?); // (B, T−1, 1, 1)
+        let v = pred.narrow(2, 1, 2)?.narrow(1, 0, t - 1)?.unsqueeze(2)?; // (B, T−1, 1, 2)
+        let (nx, ny, nz) = (now.narrow(3, 0, 1)?, now.narrow(3, 1, 1)?, now.narrow(3, 2, 1)?);
+        // Rot_y(−ω)·ric_t as `yaw_inv_rotate(−ω, ·)` computes it.
+        let rx = (nx.broadcast_mul(&c)? + nz.broadcast_mul(&s)?)?;
+        let rz = (nz.broadcast_mul(&c)? - nx.broadcast_mul(&s)?)?;
+        let dx = ((next.narrow(3, 0, 1)? + v.narrow(3, 0, 1)?.broadcast_as((b, t - 1, 4, 1))?)? - rx)?;
+        let dz = ((next.narrow(3, 2, 1)? + v.narrow(3, 1, 1)?.broadcast_as((b, t - 1, 4, 1))?)? - rz)?;
+        let dy = (next.narrow(3, 1, 1)? - ny)?;
+        let sq = ((dx.sqr()? + dy.sqr()?)? + dz.sqr()?)?.squeeze(3)?; // (B, T−1, 4), m²/frame²
+        let count = w.sum_all()?.to_scalar::<f32>()?;
+        if count < 0.5 {
+            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
+        }
+        Ok(((sq * w)?.sum_all()? * (self.fps * self.fps / count as f64))?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use motion::features::{recover_joints, FeatureRow, FEATURE_DIM};
+    use rand::{Rng, SeedableRng};
+
+    /// The feature-space velocity equals the velocity of the joints `recover_joints` gives, for
+    /// arbitrary rows (the identity holds for any features, not only consistent ones).
+    #[test]
+    fn feature_velocity_matches_recovered_joints() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let t = 9;
+        let rows: Vec<FeatureRow> = (0..t)
+            .map(|_| {
+                let mut r = [0f32; FEATURE_DIM];
+                for x in r.iter_mut() {
+                    *x = rng.random_range(-0.5..0.5);
+                }
+                // Every foot joint in contact on every row.
+                for c in CONTACTS {
+                    r[c] = 1.0;
+                }
+                r
+            })
+            .collect();
+        let poses = recover_joints(&rows);
+        // Identity statistics: the rows are their own normalised features.
+        let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
+        let loss = FootContactLoss::new(&stats, 1.0, 1.0, &Device::Cpu).unwrap();
+        let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+        let x = Tensor::from_vec(flat, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
+        let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).unwrap();
+        let got = loss.speed_sq(&x, &x, &mask).unwrap().to_scalar::<f32>().unwrap() as f64;
+        let mut want = 0f64;
+        for f in 0..t - 1 {
+            for j in CONTACT_JOINTS {
+                let (a, b) = (poses[f][j], poses[f + 1][j]);
+                want += (0..3).map(|k| ((b[k] - a[k]) as f64).powi(2)).sum::<f64>();
+            }
+        }
+        want /= ((t - 1) * 4) as f64;
+        assert!((got - want).abs() < 1e-4 * want.max(1e-3), "feature-space {got}, recovered joints {want}");
+    }
+
+    /// Only frames whose real contact label is on count; a motion with no contact costs 0.
+    #[test]
+    fn only_real_contacts_count() {
+        let t = 5;
+        let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
+        let loss = FootContactLoss::new(&stats, 1.0, 20.0, &Device::Cpu).unwrap();
+        let mut rows = vec![[0f32; FEATURE_DIM]; t];
+        // The predicted root moves 0.1 m per frame: every foot joint moves with it.
+        for r in rows.iter_mut() {
+            r[1] = 0.1;
+        }
+        let flat: Vec<f32> = rows.iter().flatten().copied().collect();
+        let pred = Tensor::from_vec(flat.clone(), (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
+        let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).unwrap();
+        let none = loss.speed_sq(&pred, &pred, &mask).unwrap().to_scalar::<f32>().unwrap();
+        assert_eq!(none, 0.0);
+        let mut real = flat;
+        real[CONTACTS.start] = 1.0; // the left ankle of row 0
+        let real = Tensor::from_vec(real, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
+        let one = loss.speed_sq(&pred, &real, &mask).unwrap().to_scalar::<f32>().unwrap();
+        // 0.1 m/frame at 20 fps = 2 m/s: 4 (m/s)².
+        assert!((one - 4.0).abs() < 1e-4, "{one}");
+    }
+}
