@@ -122,8 +122,8 @@ async function loadModel() {
     $('loadtext').textContent = 'Preparing model…';
     await new Promise((r) => setTimeout(r, 0));
     try {
-      studio.load(out['mft.f16.safetensors'], out['stats.safetensors'], out['instructions.safetensors'],
-        out['minilm/model.f16.safetensors'], out['minilm/tokenizer.json'], out['minilm/config.json']);
+      studio.load(out['mft.quant.safetensors'], out['stats.safetensors'], out['instructions.safetensors'],
+        out['minilm/model.quant.safetensors'], out['minilm/tokenizer.json'], out['minilm/config.json']);
     } catch (e) {
       // A damaged cached copy: drop the cache and download once more.
       if (fromCache > 0 && attempt === 0) { await caches.delete(CACHE); cache = await openCache(); continue; }
@@ -880,9 +880,28 @@ async function main() {
     loadHistory();
     openLink();
     await loadModel();
+    registerOffline();
+    // A first visit opens on a motion: the default text at the default steps (not when a link or
+    // the saved history brings one, nor with ?first=none, which the browser tests use).
+    if (!current && !location.hash && params.get('first') !== 'none') await generate();
   } catch (e) {
     state.error = String(e.message || e);
     showMessage(`Could not start: ${state.error}`);
+  }
+}
+
+// After the first visit the page opens and generates offline: the service worker (sw.js, written
+// by `motionlab studio`) keeps the page, and the model files are in the page's own cache.
+// Registered once the model is loaded, so its download does not compete with the model's.
+async function registerOffline() {
+  state.offline = 'unavailable';
+  if (!('serviceWorker' in navigator) || !/^https?:$/.test(location.protocol)) return;
+  try {
+    const reg = await navigator.serviceWorker.register('sw.js');
+    state.offline = reg.active ? 'ready' : 'installing';
+    navigator.serviceWorker.ready.then(() => { state.offline = 'ready'; });
+  } catch (e) {
+    state.offline = `refused: ${e.message || e}`;   // e.g. no sw.js on a static host without it
   }
 }
 // Test hooks (read-only state plus the two actions a test drives).

@@ -23,7 +23,7 @@ const shared = process.env.MOTIONLAB_SHARED || path.resolve(root, '../shared');
 // The style steps use the shipped default model (it has a style encoder; test-tiny has none).
 const styleModel = process.env.STUDIO_STYLE_MODEL || 'default';
 mkdirSync(shots, { recursive: true });
-if (styleModel === 'default' && !existsSync(path.join(root, 'web/models/default/minilm/model.f16.safetensors'))) {
+if (styleModel === 'default' && !existsSync(path.join(root, 'web/models/default/minilm/model.quant.safetensors'))) {
   // The repository ships the default model without its text-encoder files: complete it.
   execFileSync(path.join(root, 'target/release/motionlab'), ['studio', '--no-serve', '--no-build', '--model', 'default'], { cwd: root, stdio: 'inherit' });
 }
@@ -36,7 +36,8 @@ function check(cond, what) {
 
 const server = spawn('python3', ['-m', 'http.server', String(port), '--bind', '127.0.0.1'], { cwd: root, stdio: 'ignore' });
 await new Promise((r) => setTimeout(r, 800));
-const base = `http://127.0.0.1:${port}/index.html?model=${model}`;
+// ?first=none: no motion of its own on opening, so that every generation counted is the test's.
+const base = `http://127.0.0.1:${port}/index.html?model=${model}&first=none`;
 const browser = await chromium.launch({
   executablePath: process.env.CHROMIUM || '/usr/bin/chromium', headless: true,
   args: ['--enable-unsafe-webgpu', '--no-first-run', '--disable-background-networking', '--disable-component-update', '--disable-sync'],
@@ -368,7 +369,7 @@ try {
   // 8b. Style transfer with the shipped model's style encoder: a style label, then the style of
   // a dropped BVH; a link keeps the label and says that a dropped clip cannot be carried.
   {
-    const sp = await openPage(`http://127.0.0.1:${port}/index.html?model=${styleModel}`);
+    const sp = await openPage(`http://127.0.0.1:${port}/index.html?model=${styleModel}&first=none`);
     await sp.page.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 180000 });
     const labels = await sp.page.evaluate(() => window.__studio.styleLabels);
     const opts = await sp.page.$$eval('#style option', (os) => os.map((o) => o.value));
@@ -576,6 +577,66 @@ try {
   console.log(`info first visit: ${v1.modelBytes} model bytes over the network, ${v1.stored} files cached, ready in ${v1.ms} ms; second visit: ${v2.modelBytes} bytes, ${v2.hits} cache hits, ready in ${v2.ms} ms`);
   check(v1.modelBytes > 0 && v2.modelBytes === 0 && v2.hits === v1.stored && v2.hits > 0, 'a second visit reads the model from the cache');
   await ctx.close();
+
+  // 12. The shipped default as a newcomer gets it from `motionlab studio`: the bytes of the first
+  //     visit over the network (precompressed files, Content-Encoding), page open to ready and to
+  //     the first motion; the second visit's bytes (the service worker and the model cache answer);
+  //     then the network turned off: the page opens again and generates.
+  {
+    const sport = port + 1;
+    const srv = spawn(path.join(root, 'target/release/motionlab'), ['studio', '--no-build', '--model', 'default', '--port', String(sport)], { cwd: root, stdio: ['ignore', 'pipe', 'inherit'] });
+    await new Promise((resolve, reject) => {
+      srv.stdout.on('data', (d) => { if (String(d).includes('http://127.0.0.1')) resolve(); });
+      srv.on('exit', (c) => reject(new Error(`motionlab studio exited with ${c}`)));
+    });
+    const url = `http://127.0.0.1:${sport}/index.html`;
+    const sctx = await browser.newContext({ viewport: { width: 1300, height: 800 } });
+    const visitBytes = async (pg) => {
+      const cdp = await sctx.newCDPSession(pg);
+      await cdp.send('Network.enable');
+      const served = new Map();   // requestId -> answered by the network (not the worker or a cache)
+      let bytes = 0, requests = 0;
+      cdp.on('Network.responseReceived', (e) => served.set(e.requestId, !(e.response.fromServiceWorker || e.response.fromDiskCache || e.response.fromPrefetchCache)));
+      cdp.on('Network.loadingFinished', (e) => { if (served.get(e.requestId)) { bytes += e.encodedDataLength; requests += 1; } });
+      return () => ({ bytes, requests });
+    };
+    const timed = async (pg) => {
+      const t0 = Date.now();
+      await pg.goto(url);
+      await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 180000 });
+      const ready = Date.now() - t0;
+      await pg.waitForFunction(() => window.__studio.generations > 0 || window.__studio.error, null, { timeout: 180000 });
+      return { ready, first: Date.now() - t0, error: await pg.evaluate(() => window.__studio.error) };
+    };
+    const p1 = await sctx.newPage();
+    const b1 = await visitBytes(p1);
+    const t1 = await timed(p1);
+    await p1.waitForFunction(() => window.__studio.offline === 'ready' || /refused|unavailable/.test(window.__studio.offline || ''), null, { timeout: 120000 });
+    await p1.waitForTimeout(500);
+    const first = b1();
+    const sw = await p1.evaluate(() => window.__studio.offline);
+    console.log(`info first visit of the default model: ${(first.bytes / 1e6).toFixed(2)} MB over the network in ${first.requests} responses; ready in ${t1.ready} ms, first motion at ${t1.first} ms; service worker ${sw}`);
+    check(!t1.error && first.bytes <= 25e6, `the first visit downloads at most 25 MB (${(first.bytes / 1e6).toFixed(2)} MB)`);
+    check(sw === 'ready', `the service worker is installed (${sw})`);
+    await p1.screenshot({ path: path.join(shots, '12a-default-first-visit.png') });
+    await p1.close();
+    const p2 = await sctx.newPage();
+    const b2 = await visitBytes(p2);
+    const t2 = await timed(p2);
+    const second = b2();
+    console.log(`info second visit: ${second.bytes} bytes over the network in ${second.requests} responses; ready in ${t2.ready} ms, first motion at ${t2.first} ms`);
+    check(!t2.error && second.bytes === 0, `a second visit downloads nothing (${second.bytes} bytes)`);
+    await p2.close();
+    await sctx.setOffline(true);
+    const p3 = await sctx.newPage();
+    const t3 = await timed(p3);
+    const res = await p3.evaluate(() => ({ frames: window.__studio.frames, text: document.getElementById('message').textContent }));
+    check(!t3.error && res.frames > 10, `offline, the page opens and generates (${t3.error || `${res.frames} frames at ${t3.first} ms`})`);
+    await p3.screenshot({ path: path.join(shots, '12b-default-offline.png') });
+    await p3.close();
+    await sctx.close();
+    srv.kill();
+  }
 } catch (e) {
   console.log(`FAIL ${e.stack || e}`);
   failures += 1;

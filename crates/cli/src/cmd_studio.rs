@@ -274,6 +274,8 @@ pub fn studio(a: StudioArgs) -> Result<()> {
         export_web(&ExportOptions { weights, minilm, stats_bvh: default_stats_bvh(), out: model_dir.clone() })?;
     }
     write_library(&root)?;
+    write_service_worker(&root)?;
+    precompress(&root)?;
     if a.no_serve {
         return Ok(());
     }
@@ -337,7 +339,7 @@ fn complete_text_encoder(model_dir: &Path) -> Result<()> {
         .with_context(|| format!("{}", mpath.display()))?;
     let minilm = text::weights::default_dir();
     for (name, src) in [
-        (MINILM_WEIGHTS, text::weights::MODEL_F16),
+        (MINILM_WEIGHTS, text::weights::MODEL_QUANT),
         (MINILM_TOKENIZER, text::weights::TOKENIZER),
         (MINILM_CONFIG, text::weights::CONFIG),
     ] {
@@ -377,6 +379,8 @@ fn mime(path: &Path) -> &'static str {
         "wasm" => "application/wasm",
         "json" => "application/json",
         "png" => "image/png",
+        "svg" => "image/svg+xml",
+        "webmanifest" => "application/manifest+json",
         "bvh" | "txt" => "text/plain; charset=utf-8",
         _ => "application/octet-stream",
     }
@@ -401,31 +405,196 @@ fn handle(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
     let mut reader = BufReader::new(stream.try_clone()?);
     let mut line = String::new();
     reader.read_line(&mut line)?;
-    loop {
+    let (mut accept, mut if_none_match) = (String::new(), String::new());
+    for _ in 0..100 {
         let mut h = String::new();
         if reader.read_line(&mut h)? == 0 || h == "\r\n" || h == "\n" {
             break;
+        }
+        if let Some((name, value)) = h.split_once(':') {
+            match name.trim().to_ascii_lowercase().as_str() {
+                "accept-encoding" => accept = value.trim().to_ascii_lowercase(),
+                "if-none-match" => if_none_match = value.trim().to_string(),
+                _ => {}
+            }
         }
     }
     let mut parts = line.split_whitespace();
     let (method, target) = (parts.next().unwrap_or(""), parts.next().unwrap_or("/"));
     let path = target.split(['?', '#']).next().unwrap_or("/");
     let rel = if path == "/" { "index.html" } else { path.trim_start_matches('/') };
-    let ok_path =
-        !rel.split('/').any(|c| c == ".." || c.starts_with('.')) && (rel == "index.html" || rel.starts_with("web/"));
+    let ok_path = !rel.split('/').any(|c| c == ".." || c.starts_with('.'))
+        && (rel == "index.html" || rel == SERVICE_WORKER || rel.starts_with("web/"));
     let file = root.join(rel);
-    let respond = |s: &mut TcpStream, code: &str, ctype: &str, body: &[u8], head: bool| -> std::io::Result<()> {
-        write!(s, "HTTP/1.1 {code}\r\nContent-Type: {ctype}\r\nContent-Length: {}\r\nCache-Control: no-cache\r\nConnection: close\r\n\r\n", body.len())?;
-        if !head {
-            s.write_all(body)?;
-        }
-        Ok(())
+    let head = method == "HEAD";
+    if method != "GET" && !head {
+        return respond(&mut stream, "405 Method Not Allowed", &[("Content-Type", "text/plain")], b"GET only", false);
+    }
+    let meta = match std::fs::metadata(&file) {
+        Ok(m) if ok_path && m.is_file() => m,
+        _ => return respond(&mut stream, "404 Not Found", &[("Content-Type", "text/plain")], b"not found", head),
     };
-    if method != "GET" && method != "HEAD" {
-        return respond(&mut stream, "405 Method Not Allowed", "text/plain", b"GET only", false);
+    // A precompressed sibling (`motionlab studio` writes them) when the browser takes it and it is
+    // not older than the file.
+    let fresh = |enc_path: &Path| {
+        std::fs::metadata(enc_path).ok().filter(|e| e.modified().ok() >= meta.modified().ok()).is_some()
+    };
+    let mut encoding = None;
+    for (token, ext) in [("br", "br"), ("gzip", "gz")] {
+        let enc_path = PathBuf::from(format!("{}.{ext}", file.display()));
+        if accept.split(',').any(|t| t.split(';').next().unwrap_or("").trim() == token) && fresh(&enc_path) {
+            encoding = Some((token, enc_path));
+            break;
+        }
     }
-    match (ok_path, std::fs::read(&file)) {
-        (true, Ok(body)) => respond(&mut stream, "200 OK", mime(&file), &body, method == "HEAD"),
-        _ => respond(&mut stream, "404 Not Found", "text/plain", b"not found", method == "HEAD"),
+    let modified = meta.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).unwrap_or_default();
+    let etag = format!("\"{:x}-{:x}-{}\"", meta.len(), modified.as_nanos(), encoding.as_ref().map_or("id", |e| e.0));
+    let mut headers = vec![("Content-Type", mime(&file)), ("Cache-Control", "no-cache"), ("Vary", "Accept-Encoding")];
+    if let Some((token, _)) = &encoding {
+        headers.push(("Content-Encoding", token));
     }
+    let etag_header = etag.clone();
+    headers.push(("ETag", etag_header.as_str()));
+    if if_none_match.split(',').any(|t| t.trim() == etag) {
+        return respond(&mut stream, "304 Not Modified", &headers, b"", true);
+    }
+    let body = match &encoding {
+        Some((_, p)) => std::fs::read(p),
+        None => std::fs::read(&file),
+    };
+    match body {
+        Ok(body) => respond(&mut stream, "200 OK", &headers, &body, head),
+        Err(_) => respond(&mut stream, "404 Not Found", &[("Content-Type", "text/plain")], b"not found", head),
+    }
+}
+
+fn respond(s: &mut TcpStream, code: &str, headers: &[(&str, &str)], body: &[u8], head: bool) -> std::io::Result<()> {
+    let mut h = format!("HTTP/1.1 {code}\r\nContent-Length: {}\r\nConnection: close\r\n", body.len());
+    for (k, v) in headers {
+        h.push_str(&format!("{k}: {v}\r\n"));
+    }
+    h.push_str("\r\n");
+    s.write_all(h.as_bytes())?;
+    if !head {
+        s.write_all(body)?;
+    }
+    Ok(())
+}
+
+/// The service worker's path at the root of the page (its scope is the page's folder).
+const SERVICE_WORKER: &str = "sw.js";
+
+/// The files the service worker keeps for offline use (paths under the root).
+fn shell_files(root: &Path) -> Vec<String> {
+    let mut v: Vec<String> = [
+        "index.html",
+        "web/app.js",
+        "web/style.css",
+        "web/app.webmanifest",
+        "web/icon.svg",
+        "web/pkg/studio.js",
+        "web/pkg/studio_bg.wasm",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    v.retain(|f| root.join(f).is_file());
+    v
+}
+
+/// Writes `/sw.js` from `web/sw.src.js`: its version is the sha256 of the shell files and of
+/// every model manifest, so that a new build or a new model installs a new worker (and an
+/// unchanged page is served from the worker's cache, with nothing downloaded).
+fn write_service_worker(root: &Path) -> Result<()> {
+    let src = root.join("web/sw.src.js");
+    let template = std::fs::read_to_string(&src).with_context(|| format!("reading {}", src.display()))?;
+    let files = shell_files(root);
+    // The version: the sha256 of the files' names and sha256s, in order.
+    let mut digests = String::new();
+    for f in &files {
+        let bytes = std::fs::read(root.join(f)).with_context(|| format!("reading {f}"))?;
+        digests.push_str(&format!("{f} {}\n", studio::engine::sha256_hex(&bytes)));
+    }
+    let mut manifests: Vec<PathBuf> = std::fs::read_dir(root.join("web/models"))
+        .map(|r| {
+            r.filter_map(|e| e.ok())
+                .map(|e| e.path().join(generation::bundle::MANIFEST_FILE))
+                .filter(|p| p.is_file())
+                .collect()
+        })
+        .unwrap_or_default();
+    manifests.sort();
+    for m in &manifests {
+        let bytes = std::fs::read(m).with_context(|| format!("reading {}", m.display()))?;
+        let rel = m.strip_prefix(root).unwrap_or(m);
+        digests.push_str(&format!("{} {}\n", rel.display(), studio::engine::sha256_hex(&bytes)));
+    }
+    let version = studio::engine::sha256_hex(digests.as_bytes())[..16].to_string();
+    let list = serde_json::to_string(&files).expect("a list of strings serialises");
+    let out = template.replace("__VERSION__", &version).replace("__FILES__", &list);
+    let dst = root.join(SERVICE_WORKER);
+    if std::fs::read_to_string(&dst).ok().as_deref() != Some(out.as_str()) {
+        std::fs::write(&dst, out).with_context(|| format!("writing {}", dst.display()))?;
+    }
+    Ok(())
+}
+
+/// Writes a brotli (`.br`) and a gzip (`.gz`) copy next to every file the page downloads (the
+/// shell, the service worker, the keyframe library and the model directories), where a copy is
+/// missing or older than its file; the server sends them with `Content-Encoding`. A static host
+/// can serve the same files (README, "Static hosting").
+fn precompress(root: &Path) -> Result<()> {
+    let mut files: Vec<PathBuf> = shell_files(root).iter().map(|f| root.join(f)).collect();
+    files.push(root.join(SERVICE_WORKER));
+    let mut stack = vec![root.join("web/models"), root.join("web/library")];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if !matches!(p.extension().and_then(|x| x.to_str()), Some("br" | "gz" | "md")) {
+                files.push(p);
+            }
+        }
+    }
+    let t0 = Instant::now();
+    let (mut made, mut raw, mut br_total) = (0usize, 0u64, 0u64);
+    for f in files.iter().filter(|f| f.is_file()) {
+        let data = std::fs::read(f).with_context(|| format!("reading {}", f.display()))?;
+        let modified = std::fs::metadata(f)?.modified()?;
+        raw += data.len() as u64;
+        for ext in ["br", "gz"] {
+            let dst = PathBuf::from(format!("{}.{ext}", f.display()));
+            if std::fs::metadata(&dst).ok().and_then(|m| m.modified().ok()).is_some_and(|m| m >= modified) {
+                if ext == "br" {
+                    br_total += std::fs::metadata(&dst)?.len();
+                }
+                continue;
+            }
+            let packed = if ext == "br" {
+                let mut out = Vec::new();
+                let params = brotli::enc::BrotliEncoderParams { quality: 9, lgwin: 22, ..Default::default() };
+                brotli::BrotliCompress(&mut data.as_slice(), &mut out, &params)?;
+                br_total += out.len() as u64;
+                out
+            } else {
+                let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
+                enc.write_all(&data)?;
+                enc.finish()?
+            };
+            let tmp = PathBuf::from(format!("{}.partial", dst.display()));
+            std::fs::write(&tmp, &packed).with_context(|| format!("writing {}", tmp.display()))?;
+            std::fs::rename(&tmp, &dst).with_context(|| format!("writing {}", dst.display()))?;
+            made += 1;
+        }
+    }
+    if made > 0 {
+        eprintln!(
+            "precompressed {made} files ({:.1} MB of files, {:.1} MB as brotli; {:.0} s)",
+            raw as f64 / 1e6,
+            br_total as f64 / 1e6,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
 }

@@ -3,7 +3,7 @@
 //! | file | training checkpoint (`motionlab train`) | web model directory (`motionlab export-web`) |
 //! | --- | --- | --- |
 //! | MFT config | `config.json` | `manifest.json`'s `config` |
-//! | MFT weights | `model.safetensors` (f32) | [`WEB_WEIGHTS`] (f16, widened to f32 on load) |
+//! | MFT weights | `model.safetensors` (f32) | [`WEB_WEIGHTS`] (int8 matrices, widened to f32 on load) |
 //! | statistics | [`STATS_FILE`]: `mean`, `std` (263), `joint_mean`, `joint_std` (22 × 3) | the same file |
 //! | instruction vectors | [`INSTRUCTIONS_FILE`]: one 384-d vector per task, keyed by its CLI name | the same file |
 //! | style encoder (optional) | [`STYLE_ENCODER_FILE`], [`STYLE_ENCODER_CONFIG`] | the same files |
@@ -29,8 +29,11 @@ use crate::{GenerationError, Result};
 pub const WEB_FORMAT: &str = "motionlab-web/1";
 /// The manifest of a web model directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
-/// The f16 MFT weights of a web model directory.
-pub const WEB_WEIGHTS: &str = "mft.f16.safetensors";
+/// The compact MFT weights of a web model directory (`mft::checkpoint::compact_weights`: int8
+/// matrices, widened on load).
+pub const WEB_WEIGHTS: &str = "mft.quant.safetensors";
+/// The f16 weights file of web model directories exported before the compact one; still read.
+pub const LEGACY_WEB_WEIGHTS: &str = "mft.f16.safetensors";
 /// Normalisation statistics (both encodings).
 pub const STATS_FILE: &str = "stats.safetensors";
 /// Instruction vectors (both encodings).
@@ -42,7 +45,7 @@ pub const STYLE_ENCODER_CONFIG: &str = "style_encoder.json";
 /// Per-style-label centroids: one unit vector per label name.
 pub const STYLE_CENTROIDS_FILE: &str = "style_centroids.safetensors";
 /// The page's text encoder files of a web model directory.
-pub const MINILM_WEIGHTS: &str = "minilm/model.f16.safetensors";
+pub const MINILM_WEIGHTS: &str = "minilm/model.quant.safetensors";
 pub const MINILM_TOKENIZER: &str = "minilm/tokenizer.json";
 pub const MINILM_CONFIG: &str = "minilm/config.json";
 /// The run state of a training checkpoint (written last, so a directory whose state parses is
@@ -90,8 +93,19 @@ impl Manifest {
                 return Err(GenerationError::Manifest(format!("bad file entry {:?}", f.name)));
             }
         }
-        m.require(&[WEB_WEIGHTS, STATS_FILE, INSTRUCTIONS_FILE])?;
+        m.require(&[STATS_FILE, INSTRUCTIONS_FILE])?;
+        m.require(&[m.weights_file()])?;
         Ok(m)
+    }
+
+    /// The MFT weights file the directory lists: [`WEB_WEIGHTS`], or [`LEGACY_WEB_WEIGHTS`] in a
+    /// directory exported before it.
+    pub fn weights_file(&self) -> &'static str {
+        if self.file(WEB_WEIGHTS).is_none() && self.file(LEGACY_WEB_WEIGHTS).is_some() {
+            LEGACY_WEB_WEIGHTS
+        } else {
+            WEB_WEIGHTS
+        }
     }
 
     /// Checks that every file of `names` is listed.
@@ -256,7 +270,7 @@ impl Model {
         }
     }
 
-    /// A model from its parts: MFT weights (f32, or f16/bf16 widened to f32), and the contents
+    /// A model from its parts: MFT weights (f32, or f16/bf16/compact widened to f32), and the contents
     /// of [`STATS_FILE`] and [`INSTRUCTIONS_FILE`].
     pub fn from_parts(config: &MftConfig, weights: &[u8], stats: &[u8], instructions: &[u8]) -> Result<Model> {
         let model = mft::checkpoint::inference_model_widened(config, weights, &Device::Cpu)?;
@@ -266,11 +280,11 @@ impl Model {
     }
 
     /// The web model from the contents of its three model files, each checked against `manifest`.
-    pub fn from_web_files(manifest: &Manifest, mft_f16: &[u8], stats: &[u8], instructions: &[u8]) -> Result<Model> {
-        manifest.verify(WEB_WEIGHTS, mft_f16)?;
+    pub fn from_web_files(manifest: &Manifest, mft: &[u8], stats: &[u8], instructions: &[u8]) -> Result<Model> {
+        manifest.verify(manifest.weights_file(), mft)?;
         manifest.verify(STATS_FILE, stats)?;
         manifest.verify(INSTRUCTIONS_FILE, instructions)?;
-        Model::from_parts(&manifest.config, mft_f16, stats, instructions)
+        Model::from_parts(&manifest.config, mft, stats, instructions)
     }
 
     pub fn device(&self) -> &Device {
@@ -402,7 +416,8 @@ mod native {
         if ckpt.is_file() {
             Ok((mft::checkpoint::read_config(dir)?, ckpt))
         } else if dir.join(MANIFEST_FILE).is_file() {
-            Ok((read_manifest(dir)?.config, dir.join(WEB_WEIGHTS)))
+            let m = read_manifest(dir)?;
+            Ok((m.config.clone(), dir.join(m.weights_file())))
         } else {
             Err(bad(dir, "neither a training checkpoint (model.safetensors) nor a web model (manifest.json)"))
         }
@@ -435,7 +450,7 @@ mod native {
         fn load_web(dir: &Path) -> Result<Model> {
             let manifest = read_manifest(dir)?;
             let f = |n: &str| read(&dir.join(n));
-            Model::from_web_files(&manifest, &f(WEB_WEIGHTS)?, &f(STATS_FILE)?, &f(INSTRUCTIONS_FILE)?)
+            Model::from_web_files(&manifest, &f(manifest.weights_file())?, &f(STATS_FILE)?, &f(INSTRUCTIONS_FILE)?)
         }
     }
 }

@@ -111,9 +111,26 @@ pub fn parse_weights(bytes: &[u8], device: &Device) -> Result<HashMap<String, Te
     Ok(out)
 }
 
+/// The page's copy of MFT weights (f32 or f16 safetensors): every matrix of 16,384 values or more
+/// as int8 rows with f16 scales, the rest as f16 (`quant`); [`parse_weights_widened`] reads it
+/// back. 5.7 M parameters: 11.5 MB as f16, 5.9 MB compact.
+pub fn compact_weights(bytes: &[u8]) -> Result<Vec<u8>> {
+    quant::quantize(bytes, "MFT weights", |_, shape| {
+        (shape.len() == 2 && shape.iter().product::<usize>() >= 16_384).then_some(quant::Scheme::Int8)
+    })
+    .map_err(|e| MftError::CheckpointTensor { tensor: "-".into(), reason: e.to_string() })
+}
+
 /// [`parse_weights`], with every f16/bf16 tensor widened to f32 (the web export's weights).
 pub fn parse_weights_widened(bytes: &[u8], device: &Device) -> Result<HashMap<String, Tensor>> {
-    let mut tensors = parse_weights(bytes, device)?;
+    // Compact weights ([`compact_weights`]) widen to f16 first; other buffers pass as they are.
+    let mut tensors = if quant::is_quantized(bytes) {
+        let wide = quant::widen(bytes.to_vec(), safetensors::Dtype::F16, "MFT weights")
+            .map_err(|e| MftError::CheckpointTensor { tensor: "-".into(), reason: e.to_string() })?;
+        parse_weights(&wide, device)?
+    } else {
+        parse_weights(bytes, device)?
+    };
     for (name, t) in tensors.iter_mut() {
         if matches!(t.dtype(), DType::F16 | DType::BF16) {
             *t = t

@@ -124,9 +124,9 @@ pub fn style_files(ckpt: &Path) -> Result<Vec<(String, Vec<u8>)>> {
 pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     let (config, weights, origin, ckpt) = match &opts.weights {
         WeightsSource::Checkpoint(dir) => {
-            let cfg = mft::checkpoint::read_config(dir)?;
-            let w = read(&dir.join(mft::checkpoint::WEIGHTS_FILE))?;
-            (cfg, w, dir.display().to_string(), Some(dir.clone()))
+            // A training checkpoint, or a web model directory (re-exported, e.g. into the compact format).
+            let (cfg, path) = generation::bundle::weights_of(dir)?;
+            (cfg, read(&path)?, dir.display().to_string(), Some(dir.clone()))
         }
         WeightsSource::Random { config, seed } => {
             let cfg = MftConfig::named(config)?;
@@ -136,8 +136,8 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
         }
     };
     // Strict load first: the exported shard must be exactly this config's parameters.
-    mft::checkpoint::inference_model(&config, &weights, &Device::Cpu)?;
-    let mft16 = convert_safetensors(&weights, DType::F16)?;
+    mft::checkpoint::inference_model_widened(&config, &weights, &Device::Cpu)?;
+    let compact = mft::checkpoint::compact_weights(&weights)?;
     let from_ckpt = |name: &str| ckpt.as_ref().map(|d| d.join(name)).filter(|p| p.is_file());
     let stats = match from_ckpt(STATS_FILE) {
         Some(p) => read(&p)?,
@@ -150,12 +150,12 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
     };
     parse_instructions(&instructions)?;
     let mut files: Vec<(String, Vec<u8>)> =
-        vec![(MFT_FILE.into(), mft16), (STATS_FILE.into(), stats), (INSTRUCTIONS_FILE.into(), instructions)];
+        vec![(MFT_FILE.into(), compact), (STATS_FILE.into(), stats), (INSTRUCTIONS_FILE.into(), instructions)];
     if let Some(dir) = &ckpt {
         files.extend(style_files(dir)?);
     }
     for (dst, src) in [
-        (MINILM_WEIGHTS, "model.f16.safetensors"),
+        (MINILM_WEIGHTS, text::weights::MODEL_QUANT),
         (MINILM_TOKENIZER, "tokenizer.json"),
         (MINILM_CONFIG, "config.json"),
     ] {

@@ -71,13 +71,19 @@ impl TextEncoder {
         Ok(enc)
     }
 
-    /// Builds the encoder from the contents of a weights file (F32 or F16 safetensors),
+    /// Builds the encoder from the contents of a weights file (F32, F16 or compact safetensors),
     /// `tokenizer.json` and `config.json` (the browser's path: bytes from `fetch`).
     pub fn from_bytes(weights: Vec<u8>, tokenizer_json: &[u8], config_json: &[u8]) -> Result<Self> {
         Self::build(weights, tokenizer_json, config_json, "text encoder weights")
     }
 
     fn build(weights: Vec<u8>, tokenizer_json: &[u8], config_json: &[u8], what: &str) -> Result<Self> {
+        // Compact weights (`model.quant.safetensors`) widen to f16 first; other files pass as they are.
+        let weights = if quant::is_quantized(&weights) {
+            quant::widen(weights, safetensors::Dtype::F16, what).map_err(|e| TextError::Quant(e.to_string()))?
+        } else {
+            weights
+        };
         check_weights(&weights, what)?;
         let config: Config = serde_json::from_slice(config_json)
             .map_err(|source| TextError::Json { what: CONFIG.to_string(), source })?;

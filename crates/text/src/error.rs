@@ -8,6 +8,10 @@ pub type Result<T> = std::result::Result<T, TextError>;
 /// What went wrong while installing, loading or running the text encoder, or using its cache.
 #[derive(Debug, thiserror::Error)]
 pub enum TextError {
+    /// Compact weights that do not widen (`quant`).
+    #[error("text encoder weights: {0}")]
+    Quant(String),
+
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

@@ -133,3 +133,90 @@ fn f16_weights_agree_with_f32() {
     assert!(worst_tok < 1e-2, "token state max |diff| {worst_tok:e}");
     assert!(worst_tok > 0.0, "the f16 file is not f16");
 }
+
+#[test]
+fn compact_weights_agree_with_f32() {
+    let dir = encoder_dir();
+    let f32_enc = encoder();
+    let f32_bytes = std::fs::read(dir.join(weights::MODEL_F32)).unwrap();
+    let compact = weights::quantized_model(&f32_bytes).unwrap();
+    let installed = dir.join(weights::MODEL_QUANT);
+    if installed.is_file() {
+        assert_eq!(
+            std::fs::read(&installed).unwrap(),
+            compact,
+            "the installed compact copy is not the one this code makes"
+        );
+    }
+    // The browser's path: bytes in, widened on load, computing in f32.
+    let enc = TextEncoder::from_bytes(
+        compact.clone(),
+        &std::fs::read(dir.join(weights::TOKENIZER)).unwrap(),
+        &std::fs::read(dir.join(weights::CONFIG)).unwrap(),
+    )
+    .unwrap();
+    let mut worst_cos = 1f64;
+    let mut sum_cos = 0f64;
+    let refs = references();
+    // The reference sentences, then captions and paraphrases of the kind users type.
+    let mut texts: Vec<String> = refs.iter().map(|r| r.text.clone()).collect();
+    texts.extend(
+        [
+            "a person kicks with the right leg",
+            "someone walks forward slowly",
+            "a happy person waves both hands",
+            "the man bows politely",
+            "a tired old man shuffles to the left",
+            "run in a circle",
+            "jump",
+            "a person punches twice and then steps back",
+            "a person walks backwards",
+            "a man dashes forward",
+            "someone delivers a kick with one leg",
+            "a person slashes with a sword",
+            "a woman dances happily",
+            "a sad person walks slowly with the head down",
+            "an angry man stomps forward",
+            "a proud person struts",
+            "a childish person skips around",
+            "an elderly person walks with small steps",
+            "an exhausted runner jogs",
+            "a giant walks heavily",
+            "the person raises the left hand",
+            "wave goodbye with the right hand",
+            "a person turns right while walking",
+            "a person calls someone over",
+            "a person guides someone to the side",
+            "someone responds with a nod",
+            "a person says bye bye",
+            "a musical person walks to a rhythm",
+            "a feminine walk",
+            "a masculine person walks confidently",
+            "a youthful person walks energetically",
+            "a not confident person walks hesitantly",
+            "a chimpira walks with attitude",
+            "walk in an S shape",
+            "stop halfway and look around",
+            "a person sits down on a chair",
+            "crouch and then stand up",
+            "the figure spins around twice",
+        ]
+        .map(String::from),
+    );
+    for t in &texts {
+        let a = f32_enc.encode(t).unwrap();
+        let b = enc.encode(t).unwrap();
+        let c = cosine(&a.sentence, &b.sentence);
+        worst_cos = worst_cos.min(c);
+        sum_cos += c;
+    }
+    eprintln!(
+        "compact ({:.1} MB) vs f32 ({:.1} MB): sentence cosine min {worst_cos:.5}, mean {:.5} over {} sentences",
+        compact.len() as f64 / 1e6,
+        f32_bytes.len() as f64 / 1e6,
+        sum_cos / texts.len() as f64,
+        texts.len()
+    );
+    assert!(worst_cos >= 0.995, "cosine {worst_cos}");
+    assert!(compact.len() * 4 < f32_bytes.len(), "not compact: {} bytes", compact.len());
+}
