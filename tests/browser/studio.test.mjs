@@ -605,6 +605,9 @@ try {
       await pg.goto(url);
       await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 180000 });
       const ready = Date.now() - t0;
+      // A first visit opens on a motion of its own; a later one restores its history, so the test
+      // asks for one (the Generate button, as a person would).
+      if (await pg.evaluate(() => window.__studio.generations === 0 && window.__studio.frames > 0)) await pg.click('#generate');
       await pg.waitForFunction(() => window.__studio.generations > 0 || window.__studio.error, null, { timeout: 180000 });
       return { ready, first: Date.now() - t0, error: await pg.evaluate(() => window.__studio.error) };
     };

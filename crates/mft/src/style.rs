@@ -271,14 +271,8 @@ impl StyleEncoder {
     /// nothing else. Errors name the tensor.
     pub fn from_safetensors(cfg: &StyleEncoderConfig, bytes: &[u8], device: &Device) -> Result<Self> {
         cfg.validate()?;
-        let tensors = crate::checkpoint::parse_weights(bytes, device)?;
-        let tensors: HashMap<String, Tensor> = tensors
-            .into_iter()
-            .map(|(k, v)| {
-                let v = if v.dtype() == DType::F16 { v.to_dtype(DType::F32)? } else { v };
-                Ok((k, v))
-            })
-            .collect::<Result<_>>()?;
+        // f32, f16 or compact weights, widened to f32.
+        let tensors = crate::checkpoint::parse_weights_widened(bytes, device)?;
         let varmap = VarMap::new();
         let backend = SeededInit { varmap: varmap.clone(), rng: Mutex::new(ChaCha8Rng::seed_from_u64(0)), zeros: true };
         Self::new(VarBuilder::from_backend(Box::new(backend), DType::F32, device.clone()), cfg)?;

@@ -76,6 +76,22 @@ fn scale_of(v: &[f32], levels: f32) -> f16 {
     f16::from_f32(if m > 0.0 { m / levels } else { 0.0 })
 }
 
+/// The int4 scale of a group with the least squared error: the largest magnitude mapped to 7,
+/// or a little less (clipping the largest values to round the many small ones more finely);
+/// 16 candidates from 1.0 down to 0.625 of the largest magnitude.
+fn best_int4_scale(g: &[f32]) -> f16 {
+    let full = scale_of(g, 7.0);
+    let mut best = (f64::INFINITY, full);
+    for k in 0..16 {
+        let s = f16::from_f32(full.to_f32() * (1.0 - 0.025 * k as f32));
+        let err: f64 = g.iter().map(|&x| ((x - quant(x, s.to_f32(), 7.0) as f32 * s.to_f32()) as f64).powi(2)).sum();
+        if err < best.0 {
+            best = (err, s);
+        }
+    }
+    best.1
+}
+
 fn quant(x: f32, s: f32, levels: f32) -> i32 {
     if s > 0.0 {
         (x / s).round().clamp(-levels, levels) as i32
@@ -127,7 +143,7 @@ pub fn quantize(bytes: &[u8], what: &str, choose: impl Fn(&str, &[usize]) -> Opt
                 let mut q = Vec::with_capacity(values.len() / 2);
                 let mut scales = Vec::with_capacity(groups * 2);
                 for g in values.chunks_exact(group) {
-                    let s = scale_of(g, 7.0);
+                    let s = best_int4_scale(g);
                     for pair in g.chunks_exact(2) {
                         let lo = (quant(pair[0], s.to_f32(), 7.0) + 8) as u8;
                         let hi = (quant(pair[1], s.to_f32(), 7.0) + 8) as u8;
@@ -305,7 +321,7 @@ mod tests {
     }
 
     #[test]
-    fn int8_and_int4_widen_within_half_a_step() {
+    fn int8_and_int4_widen_within_their_steps() {
         let w8 = weights(6 * 40, 1);
         let w4 = weights(4 * 64, 2);
         let bias = weights(6, 3);
@@ -326,14 +342,16 @@ mod tests {
         assert!(!is_quantized(&wide));
         let st = SafeTensors::deserialize(&wide).unwrap();
         assert_eq!(st.len(), 3, "scales or shapes left in the widened buffer");
-        for (name, orig, cols, levels) in [("a.weight", &w8, 40, 127.0), ("b.weight", &w4, 32, 7.0)] {
+        for (name, orig, cols, levels) in [("a.weight", &w8, 40, 127.0), ("b.weight", &w4, 32, 7.0 * 0.625)] {
             let (dtype, _, got) = read(&wide, name);
             assert_eq!(dtype, Dtype::F32);
             for (row, (g, o)) in got.chunks(cols).zip(orig.chunks(cols)).enumerate() {
                 let max = o.iter().fold(0f32, |m, x| m.max(x.abs()));
                 let step = max / levels;
                 let worst = g.iter().zip(o).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-                assert!(worst <= 0.5 * step * 1.01 + 1e-6, "{name} group {row}: error {worst} against step {step}");
+                // int8: within half a step; int4: the scale may clip, to at most 0.625 of the largest value.
+                let bound = if levels > 100.0 { 0.5 * step * 1.01 } else { max - 7.0 * max / 7.0 * 0.625 + 0.5 * step };
+                assert!(worst <= bound + 1e-6, "{name} group {row}: error {worst} against {bound}");
             }
         }
         let (_, shape, b) = read(&wide, "a.bias");

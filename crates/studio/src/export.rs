@@ -8,7 +8,7 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use candle_core::{DType, Device, Tensor};
+use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use data::task::Task;
 use mft::{Mft, MftConfig};
@@ -100,7 +100,7 @@ pub fn encode_instructions(minilm: &Path) -> Result<Vec<u8>> {
 }
 
 /// The style encoder files of a checkpoint for the web directory, checked by loading them:
-/// weights converted to f16, config, and centroids when the checkpoint has them. None when the
+/// weights in the compact format (int8 matrices), config, and centroids when the checkpoint has them. None when the
 /// checkpoint has no style encoder.
 pub fn style_files(ckpt: &Path) -> Result<Vec<(String, Vec<u8>)>> {
     let (w, c) = (ckpt.join(STYLE_ENCODER_FILE), ckpt.join(STYLE_ENCODER_CONFIG));
@@ -108,9 +108,11 @@ pub fn style_files(ckpt: &Path) -> Result<Vec<(String, Vec<u8>)>> {
         return Ok(Vec::new());
     }
     let (weights, config) = (read(&w)?, read(&c)?);
-    let half = convert_safetensors(&weights, DType::F16)?;
-    let enc = load_style_encoder(&config, &half)?;
-    let mut out = vec![(STYLE_ENCODER_FILE.to_string(), half), (STYLE_ENCODER_CONFIG.to_string(), config)];
+    let weights = quant::widen(weights, safetensors::tensor::Dtype::F32, STYLE_ENCODER_FILE)
+        .map_err(|e| StudioError::File { file: w.display().to_string(), reason: e.to_string() })?;
+    let compact = mft::checkpoint::compact_weights(&weights)?;
+    let enc = load_style_encoder(&config, &compact)?;
+    let mut out = vec![(STYLE_ENCODER_FILE.to_string(), compact), (STYLE_ENCODER_CONFIG.to_string(), config)];
     let cp = ckpt.join(STYLE_CENTROIDS_FILE);
     if cp.is_file() {
         let cents = read(&cp)?;
@@ -126,7 +128,10 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
         WeightsSource::Checkpoint(dir) => {
             // A training checkpoint, or a web model directory (re-exported, e.g. into the compact format).
             let (cfg, path) = generation::bundle::weights_of(dir)?;
-            (cfg, read(&path)?, dir.display().to_string(), Some(dir.clone()))
+            // Compact weights are widened first, so that they are quantised once, not twice.
+            let w = quant::widen(read(&path)?, safetensors::tensor::Dtype::F32, "MFT weights")
+                .map_err(|e| StudioError::File { file: path.display().to_string(), reason: e.to_string() })?;
+            (cfg, w, dir.display().to_string(), Some(dir.clone()))
         }
         WeightsSource::Random { config, seed } => {
             let cfg = MftConfig::named(config)?;
@@ -203,13 +208,13 @@ mod tests {
     }
 
     #[test]
-    fn style_encoder_exports_as_f16_and_embeds_like_the_f32_one() {
+    fn style_encoder_exports_compact_and_embeds_like_the_f32_one() {
         let (dir, enc) = style_ckpt("export");
         let files = style_files(&dir).unwrap();
         let names: Vec<&str> = files.iter().map(|f| f.0.as_str()).collect();
         assert_eq!(names, [STYLE_ENCODER_FILE, STYLE_ENCODER_CONFIG, STYLE_CENTROIDS_FILE]);
         let f32_bytes = std::fs::metadata(dir.join(STYLE_ENCODER_FILE)).unwrap().len() as f64;
-        assert!((files[0].1.len() as f64) < 0.6 * f32_bytes, "weights are not f16");
+        assert!((files[0].1.len() as f64) < 0.4 * f32_bytes, "weights are not compact");
         let web = load_style_encoder(&files[1].1, &files[0].1).unwrap();
         let rows: Vec<FeatureRow> =
             (0..60).map(|t| std::array::from_fn(|k| ((t * 7 + k) % 13) as f32 * 0.1 - 0.6)).collect();
@@ -217,7 +222,8 @@ mod tests {
         let b = style_embedding(&enc, &rows).unwrap();
         assert_eq!(a.len(), 256);
         let cos: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
-        assert!(cos > 0.999, "f16 export changes the embedding: cosine {cos}");
+        eprintln!("compact style encoder against f32: embedding cosine {cos:.6}");
+        assert!(cos > 0.999, "the compact export changes the embedding: cosine {cos}");
         let c = parse_style_centroids(&files[2].1, 256).unwrap();
         assert_eq!(c.iter().map(|x| x.0.as_str()).collect::<Vec<_>>(), ["elderly", "happy"]);
         assert!(parse_style_centroids(&files[2].1, 128).is_err());

@@ -9,7 +9,7 @@
 //! | --- | --- |
 //! | `model.safetensors` | the wheel's weights as they are (f32, 90.9 MB) |
 //! | `model.f16.safetensors` | the same tensors, every F32 one stored as F16; `embeddings.position_ids` kept as I64 |
-//! | `model.quant.safetensors` | the page's copy ([`quantized_model`]): the word embeddings as int4 in groups of 16, the other matrices as int8 rows, the rest f16 (`quant`; widened on load) |
+//! | `model.quant.safetensors` | the page's copy ([`quantized_model`]): the word embeddings as int4 in groups of 32, the other matrices as int8 rows, the rest f16 (`quant`; widened on load) |
 //! | `tokenizer.json`, `vocab.txt`, `config.json` | the wheel's tokenizer and BERT config |
 //! | `manifest.json` | sha256 and size of each file above, and the wheel's sha256 (written last) |
 
@@ -288,15 +288,15 @@ fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
 }
 
 /// The page's copy of the f32 weights: `embeddings.word_embeddings.weight` (30,522 × 384, half of
-/// the model) as int4 in groups of 16, every other matrix of 16,384 values or more as int8 rows,
-/// the rest as f16: 90.9 MB → 18.4 MB. Sentence embeddings within a cosine of 0.9965 of the f32
-/// ones over 41 sentences (the references and user-like phrasings; `tests/encoder.rs` prints the
-/// figure; groups of 32 gave 17.7 MB and 0.9955). Deterministic.
+/// the model) as int4 in groups of 32, every other matrix of 16,384 values or more as int8 rows,
+/// the rest as f16: 90.9 MB → 17.7 MB. Sentence embeddings within a cosine of 0.9955 of the f32
+/// ones over 41 sentences, mean 0.9981 (the references and user-like phrasings;
+/// `tests/encoder.rs` prints the figure; groups of 16 gave 18.4 MB and 0.9965). Deterministic.
 pub fn quantized_model(f32_bytes: &[u8]) -> Result<Vec<u8>> {
     quant::quantize(f32_bytes, MODEL_F32, |name, shape| {
         let n: usize = shape.iter().product();
         if name == "embeddings.word_embeddings.weight" {
-            Some(quant::Scheme::Int4 { group: 16 })
+            Some(quant::Scheme::Int4 { group: 32 })
         } else if shape.len() == 2 && n >= 16_384 {
             Some(quant::Scheme::Int8)
         } else {
