@@ -172,11 +172,36 @@ function setupStyles(files) {
 }
 
 // Shows the controls the chosen task uses.
+// The panel follows the task: only the controls the chosen task reads are shown, named in the
+// user's words, with a line saying what the task works on.
+const TEXT_LABELS = { 'text-edit': 'How should it change?', 'text-trajectory-edit': 'How should it change?' };
+const TASK_HINTS = {
+  text: 'A new motion from your words.',
+  unconditional: 'A new motion of the model\'s own choosing.',
+  'text-edit': 'Changes the current motion as described; its length stays.',
+  inbetween: 'Keeps the pinned frames\' poses and makes the motion between them.',
+  masked: 'Makes the chosen frames again; the rest of the current motion stays.',
+  trajectory: 'Walks the path you sketch on the floor.',
+  'text-trajectory': 'Does what you describe along the path you sketch.',
+  'trajectory-edit': 'Moves the current motion onto the path you sketch or bend.',
+  'text-trajectory-edit': 'Moves the current motion onto your path and changes it as described.',
+  'style-transfer': 'The current motion in the chosen style.',
+  style: 'A new motion in the chosen style.',
+};
 function updateTaskControls() {
   const t = $('task').value;
+  const paths = t.includes('trajectory');
   $('kfrow').hidden = t !== 'inbetween';
-  $('pathrow').hidden = !t.includes('trajectory');
+  $('kfinput').hidden = t !== 'inbetween';
+  $('rangeinput').hidden = t !== 'masked';
+  $('pathrow').hidden = !paths;
+  $('drawrow').hidden = !paths;
+  $('pathhint').hidden = !paths;
+  $('textrow').hidden = !t.includes('text');
+  $('textlabel').textContent = TEXT_LABELS[t] || 'Describe the motion';
+  $('lengthrow').hidden = KEEP_LENGTH.includes(t);
   $('stylerow').hidden = !!state.styleWhy || !STYLE_TASKS.includes(t);
+  $('taskhint').textContent = TASK_HINTS[t] || '';
 }
 
 function styleClipNote() {

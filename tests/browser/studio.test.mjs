@@ -59,7 +59,7 @@ async function openPage(url) {
 async function generate(page, task, text, steps, seconds) {
   const before = await page.evaluate(() => window.__studio.generations);
   await page.selectOption('#task', task);
-  await page.fill('#text', text);
+  if (await page.isVisible('#text')) await page.fill('#text', text);   // the panel shows it only for tasks with text
   await page.fill('#steps', String(steps));
   await page.$eval('#length', (el, v) => { el.value = v; el.dispatchEvent(new Event('input')); }, String(seconds));
   await page.click('#generate');
@@ -175,6 +175,7 @@ try {
   const s2 = await generate(page, 'text-edit', 'raise the left hand higher', 3, 4);
   check(s2.generations === 2 && !s2.message, `text edit completes (${s2.message || 'no error'})`);
   await page.screenshot({ path: path.join(shots, '3-text-edit.png') });
+  await page.selectOption('#task', 'masked');
   await page.fill('#range', '10-30');
   const s3 = await generate(page, 'masked', '', 3, 4);
   check(s3.generations === 3 && !s3.message, `range regeneration completes (${s3.message || 'no error'})`);
@@ -577,6 +578,28 @@ try {
   console.log(`info first visit: ${v1.modelBytes} model bytes over the network, ${v1.stored} files cached, ready in ${v1.ms} ms; second visit: ${v2.modelBytes} bytes, ${v2.hits} cache hits, ready in ${v2.ms} ms`);
   check(v1.modelBytes > 0 && v2.modelBytes === 0 && v2.hits === v1.stored && v2.hits > 0, 'a second visit reads the model from the cache');
   await ctx.close();
+
+  // 13. The panel follows the task: each task shows only the controls it reads (text for the text
+  //     tasks, pinned frames for in-betweening, the range for regenerating part, the path tools for
+  //     the path tasks), on a desktop and on a phone screen; a screenshot of each.
+  for (const [w, h] of [[1300, 800], [414, 860]]) {
+    const pctx = await browser.newContext({ viewport: { width: w, height: h } });
+    const pg = await pctx.newPage();
+    await pg.goto(base);
+    await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    const tasks = await pg.$$eval('#task option', (os) => os.filter((o) => !o.disabled).map((o) => o.value));
+    let wrong = [];
+    for (const t of tasks) {
+      await pg.selectOption('#task', t);
+      const v = await pg.evaluate(() => Object.fromEntries(['textrow', 'kfinput', 'rangeinput', 'drawrow', 'lengthrow', 'taskhint'].map((id) => [id, !document.getElementById(id).hidden && document.getElementById(id).offsetParent !== null])));
+      const want = { textrow: t.includes('text'), kfinput: t === 'inbetween', rangeinput: t === 'masked', drawrow: t.includes('trajectory') };
+      for (const [id, on] of Object.entries(want)) if (v[id] !== on) wrong.push(`${t}: ${id} ${v[id] ? 'shown' : 'hidden'}`);
+      if (!v.taskhint) wrong.push(`${t}: no line saying what the task does`);
+      await pg.screenshot({ path: path.join(shots, `13-panel-${t}-${w}px.png`), fullPage: true });
+    }
+    check(tasks.length >= 9 && wrong.length === 0, `at ${w} px the panel shows each of ${tasks.length} tasks' own controls only (${wrong.join('; ') || 'all as expected'})`);
+    await pctx.close();
+  }
 
   // 12. The shipped default as a newcomer gets it from `motionlab studio`: the bytes of the first
   //     visit over the network (precompressed files, Content-Encoding), page open to ready and to

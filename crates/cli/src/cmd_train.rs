@@ -111,6 +111,10 @@ pub struct TrainArgs {
     /// none). With --resume: the checkpoint's, or this one from here on. [default: 0 for a new run]
     #[arg(long)]
     pub foot_contact: Option<f64>,
+    /// The foot-contact loss counts only items whose flow time σ lies below this, weighted
+    /// (1 − σ/S)² (a new run; default: every item, weight 1).
+    #[arg(long, conflicts_with = "resume")]
+    pub foot_contact_below: Option<f64>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -292,6 +296,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     }
     opts.foot_contact = a.foot_contact.unwrap_or(0.0);
+    if let Some(s) = a.foot_contact_below {
+        if !(s.is_finite() && s > 0.0 && s <= 1.0) {
+            bail!("--foot-contact-below {s}: must be in (0, 1]");
+        }
+    }
+    opts.foot_contact_below = a.foot_contact_below;
     opts.resume_foot_contact = if a.resume { a.foot_contact } else { None };
     opts.init_from = a.init.clone();
     if let Some(k) = a.zero_started_lr_scale {

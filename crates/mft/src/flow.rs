@@ -111,13 +111,14 @@ pub fn flow_loss_with_weighted<M: VelocityModel + ?Sized>(
 }
 
 /// [`flow_loss_weighted`] that also returns the network's clean estimate `x̂_0 = x_σ − σ·v̂`
-/// (B, T, feature_dim, normalised features), for losses on the predicted motion itself.
+/// (B, T, feature_dim, normalised features), for losses on the predicted motion itself, and the
+/// items' flow times σ (B).
 pub fn flow_loss_and_estimate<M, R>(
     model: &M,
     batch: &FlowBatch,
     rng: &mut R,
     weight: LossWeight,
-) -> Result<(Tensor, Tensor)>
+) -> Result<(Tensor, Tensor, Tensor)>
 where
     M: VelocityModel + ?Sized,
     R: Rng + ?Sized,
@@ -127,7 +128,8 @@ where
     let sigma: Vec<f32> = (0..b).map(|_| rng.random::<f32>()).collect();
     let sigma = Tensor::from_vec(sigma, b, dev)?;
     let eps = Tensor::from_vec(standard_normals(rng, b * t * c), (b, t, c), dev)?;
-    flow_loss_terms(model, batch, &sigma, &eps, weight)
+    let (loss, x0_hat) = flow_loss_terms(model, batch, &sigma, &eps, weight)?;
+    Ok((loss, x0_hat, sigma))
 }
 
 /// The weighted flow loss (a scalar) and the clean estimate x̂_0 (B, T, feature_dim).

@@ -66,6 +66,9 @@ pub struct TrainState {
     /// Weight of the foot-contact loss next to the flow loss (absent in older states: 0).
     #[serde(default)]
     pub foot_contact: f64,
+    /// The foot-contact loss counts only items below this flow time (absent: every item).
+    #[serde(default)]
+    pub foot_contact_below: Option<f64>,
 }
 
 fn uniform_draw() -> f64 {

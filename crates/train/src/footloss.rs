@@ -32,27 +32,32 @@ pub struct FootContactLoss {
     ric_columns: Tensor,
     fps: f64,
     pub weight: f64,
+    /// Only items with a flow time σ below this count, weighted `(1 − σ/limit)²` (None: every
+    /// item, weight 1). At a large σ the estimate is the mean over the gaits the noise allows;
+    /// holding that mean's feet still teaches feet that never leave the floor (ABLATIONS.md §5).
+    pub below_sigma: Option<f64>,
 }
 
 /// The joints of the four contact labels (`CONTACTS`), in their order.
 pub const CONTACT_JOINTS: [usize; 4] = [FEET_LEFT[0], FEET_LEFT[1], FEET_RIGHT[0], FEET_RIGHT[1]];
 
 impl FootContactLoss {
-    pub fn new(stats: &Stats, weight: f64, fps: f64, device: &Device) -> Result<Self> {
+    pub fn new(stats: &Stats, weight: f64, below_sigma: Option<f64>, fps: f64, device: &Device) -> Result<Self> {
         let dim = stats.mean.len();
         let mean = Tensor::from_vec(stats.mean.clone(), (1, 1, dim), device)?;
         let std = Tensor::from_vec(stats.std.clone(), (1, 1, dim), device)?;
         let cols: Vec<u32> =
             CONTACT_JOINTS.iter().flat_map(|&j| (0..3).map(move |a| (RIC.start + 3 * (j - 1) + a) as u32)).collect();
         let ric_columns = Tensor::from_vec(cols, 12, device)?;
-        Ok(FootContactLoss { mean, std, ric_columns, fps, weight })
+        Ok(FootContactLoss { mean, std, ric_columns, fps, weight, below_sigma })
     }
 
     /// Squared speed of the predicted foot joints, in (m/s)², on the transitions t → t+1 where
     /// the real motion's joint is in contact and both frames are valid, averaged over them
     /// (0 where there is none); not yet multiplied by `weight`.
-    /// `x0_hat`, `x0`: (B, T, feature_dim) normalised; `target_mask`: (B, T).
-    pub fn speed_sq(&self, x0_hat: &Tensor, x0: &Tensor, target_mask: &Tensor) -> Result<Tensor> {
+    /// `x0_hat`, `x0`: (B, T, feature_dim) normalised; `target_mask`: (B, T); `sigma`: (B), the
+    /// items' flow times (see [`FootContactLoss::below_sigma`]).
+    pub fn speed_sq(&self, x0_hat: &Tensor, x0: &Tensor, target_mask: &Tensor, sigma: &Tensor) -> Result<Tensor> {
         let (b, t, _) = x0.dims3()?;
         if t < 2 {
             return Ok(Tensor::zeros((), DType::F32, x0.device())?);
@@ -64,6 +69,18 @@ impl FootContactLoss {
         let valid = target_mask.ne(0f64)?.to_dtype(DType::F32)?;
         let both = (valid.narrow(1, 0, t - 1)? * valid.narrow(1, 1, t - 1)?)?.unsqueeze(2)?;
         let w = contact.broadcast_mul(&both)?;
+        let w = match self.below_sigma {
+            None => w,
+            Some(limit) => {
+                let per_item: Vec<f32> = sigma
+                    .to_dtype(DType::F32)?
+                    .to_vec1::<f32>()?
+                    .into_iter()
+                    .map(|s| (1.0 - s as f64 / limit).max(0.0).powi(2) as f32)
+                    .collect();
+                w.broadcast_mul(&Tensor::from_vec(per_item, (b, 1, 1), x0.device())?)?
+            }
+        };
 
         let ric = pred.index_select(&self.ric_columns, 2)?.reshape((b, t, 4, 3))?;
         let now = ric.narrow(1, 0, t - 1)?; // (B, T−1, 4, 3)
@@ -79,7 +96,9 @@ impl FootContactLoss {
         let dz = ((next.narrow(3, 2, 1)? + v.narrow(3, 1, 1)?.broadcast_as((b, t - 1, 4, 1))?)? - rz)?;
         let dy = (next.narrow(3, 1, 1)? - ny)?;
         let sq = ((dx.sqr()? + dy.sqr()?)? + dz.sqr()?)?.squeeze(3)?; // (B, T−1, 4), m²/frame²
-        let count = w.sum_all()?.to_scalar::<f32>()?;
+                                                                      // Normalised by the contact transitions, not by their weights: a batch of noisy items
+                                                                      // adds little.
+        let count = (contact.broadcast_mul(&both)?).sum_all()?.to_scalar::<f32>()?;
         if count < 0.5 {
             return Ok(Tensor::zeros((), DType::F32, x0.device())?);
         }
@@ -115,11 +134,12 @@ mod tests {
         let poses = recover_joints(&rows);
         // Identity statistics: the rows are their own normalised features.
         let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
-        let loss = FootContactLoss::new(&stats, 1.0, 1.0, &Device::Cpu).unwrap();
+        let loss = FootContactLoss::new(&stats, 1.0, None, 1.0, &Device::Cpu).unwrap();
+        let sigma = Tensor::zeros(1, DType::F32, &Device::Cpu).unwrap();
         let flat: Vec<f32> = rows.iter().flatten().copied().collect();
         let x = Tensor::from_vec(flat, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
         let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).unwrap();
-        let got = loss.speed_sq(&x, &x, &mask).unwrap().to_scalar::<f32>().unwrap() as f64;
+        let got = loss.speed_sq(&x, &x, &mask, &sigma).unwrap().to_scalar::<f32>().unwrap() as f64;
         let mut want = 0f64;
         for f in 0..t - 1 {
             for j in CONTACT_JOINTS {
@@ -136,7 +156,8 @@ mod tests {
     fn only_real_contacts_count() {
         let t = 5;
         let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
-        let loss = FootContactLoss::new(&stats, 1.0, 20.0, &Device::Cpu).unwrap();
+        let loss = FootContactLoss::new(&stats, 1.0, Some(0.5), 20.0, &Device::Cpu).unwrap();
+        let sigma = Tensor::zeros(1, DType::F32, &Device::Cpu).unwrap();
         let mut rows = vec![[0f32; FEATURE_DIM]; t];
         // The predicted root moves 0.1 m per frame: every foot joint moves with it.
         for r in rows.iter_mut() {
@@ -145,13 +166,19 @@ mod tests {
         let flat: Vec<f32> = rows.iter().flatten().copied().collect();
         let pred = Tensor::from_vec(flat.clone(), (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
         let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).unwrap();
-        let none = loss.speed_sq(&pred, &pred, &mask).unwrap().to_scalar::<f32>().unwrap();
+        let none = loss.speed_sq(&pred, &pred, &mask, &sigma).unwrap().to_scalar::<f32>().unwrap();
         assert_eq!(none, 0.0);
         let mut real = flat;
         real[CONTACTS.start] = 1.0; // the left ankle of row 0
         let real = Tensor::from_vec(real, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
-        let one = loss.speed_sq(&pred, &real, &mask).unwrap().to_scalar::<f32>().unwrap();
+        let one = loss.speed_sq(&pred, &real, &mask, &sigma).unwrap().to_scalar::<f32>().unwrap();
         // 0.1 m/frame at 20 fps = 2 m/s: 4 (m/s)².
         assert!((one - 4.0).abs() < 1e-4, "{one}");
+        // At σ = 0.25 with the limit 0.5 the item weighs (1 − 0.5)² = 0.25; at σ ≥ 0.5 nothing.
+        let at = |s: f32| {
+            let sigma = Tensor::from_vec(vec![s], 1, &Device::Cpu).unwrap();
+            loss.speed_sq(&pred, &real, &mask, &sigma).unwrap().to_scalar::<f32>().unwrap()
+        };
+        assert!((at(0.25) - 1.0).abs() < 1e-4 && at(0.6) == 0.0, "{} {}", at(0.25), at(0.6));
     }
 }

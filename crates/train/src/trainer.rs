@@ -94,6 +94,9 @@ pub struct TrainOptions {
     pub foot_contact: f64,
     /// A resumed run continues with this foot-contact weight instead of its own (recorded).
     pub resume_foot_contact: Option<f64>,
+    /// The foot-contact loss counts only items below this flow time ([`FootContactLoss::below_sigma`]);
+    /// a new run's, recorded in the state.
+    pub foot_contact_below: Option<f64>,
 }
 
 impl TrainOptions {
@@ -124,6 +127,7 @@ impl TrainOptions {
             fresh_optimizer: false,
             foot_contact: 0.0,
             resume_foot_contact: None,
+            foot_contact_below: None,
         }
     }
 }
@@ -394,6 +398,7 @@ pub fn train(
             balance,
             init_from: opts.init_from.as_ref().map(|p| p.display().to_string()),
             foot_contact: opts.foot_contact,
+            foot_contact_below: opts.foot_contact_below,
         };
         (varmap, model, opt, state)
     };
@@ -467,7 +472,13 @@ pub fn train(
         return Err(TrainError::invalid("foot contact weight", format!("{} (0 or more)", state.foot_contact)));
     }
     let foot = if state.foot_contact > 0.0 {
-        Some(FootContactLoss::new(&set.stats, state.foot_contact, motion::FPS as f64, &device)?)
+        Some(FootContactLoss::new(
+            &set.stats,
+            state.foot_contact,
+            state.foot_contact_below,
+            motion::FPS as f64,
+            &device,
+        )?)
     } else {
         None
     };
@@ -511,8 +522,8 @@ pub fn train(
         let batch = batcher.batch(task, opts.batch, &mut rng)?;
         let (loss, foot_v) = match &foot {
             Some(f) => {
-                let (flow, x0_hat) = flow_loss_and_estimate(&model, &batch, &mut rng, state.loss_weight)?;
-                let speed_sq = f.speed_sq(&x0_hat, &batch.x0, &batch.target_mask)?;
+                let (flow, x0_hat, sigma) = flow_loss_and_estimate(&model, &batch, &mut rng, state.loss_weight)?;
+                let speed_sq = f.speed_sq(&x0_hat, &batch.x0, &batch.target_mask, &sigma)?;
                 let foot_v = speed_sq.to_scalar::<f32>()? as f64;
                 let flow_v = flow.to_scalar::<f32>()? as f64;
                 ((flow + (speed_sq * f.weight)?)?, Some((flow_v, foot_v)))
