@@ -119,7 +119,7 @@ pub fn quantize(bytes: &[u8], what: &str, choose: impl Fn(&str, &[usize]) -> Opt
         };
         let bad = |message: String| Error::Tensor { what: what.into(), tensor: name.clone(), message };
         let rows = shape.first().copied().unwrap_or(1);
-        let row_len = if rows == 0 { 0 } else { values.len() / rows };
+        let row_len = values.len().checked_div(rows).unwrap_or(0);
         match choose(&name, &shape) {
             Some(_) if shape.len() < 2 || row_len == 0 => {
                 return Err(bad(format!("shape {shape:?}: only tensors of rank 2 or more with values quantise")))

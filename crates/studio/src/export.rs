@@ -1,6 +1,6 @@
-//! Writing a web model directory (native only): `manifest.json`, `mft.f16.safetensors`,
+//! Writing a web model directory (native only): `manifest.json`, `mft.quant.safetensors` (compact),
 //! `stats.safetensors`, `instructions.safetensors` (precomputed so the page never encodes task
-//! instructions) and `minilm/` (f16 weights, `tokenizer.json`, `config.json`); when the
+//! instructions) and `minilm/` (compact weights, `tokenizer.json`, `config.json`); when the
 //! checkpoint has a style encoder (`motionlab train --style-encoder`), also
 //! `style_encoder.safetensors` (f16), `style_encoder.json` and, when present,
 //! `style_centroids.safetensors` (per style label, for picking a style by name).
@@ -29,7 +29,7 @@ pub enum WeightsSource {
 /// Options of [`export_web`].
 pub struct ExportOptions {
     pub weights: WeightsSource,
-    /// Installed MiniLM directory (`model.f16.safetensors`, `tokenizer.json`, `config.json`).
+    /// Installed MiniLM directory (`model.quant.safetensors`, `tokenizer.json`, `config.json`).
     pub minilm: PathBuf,
     /// BVH files to compute normalisation statistics from when the checkpoint has none.
     pub stats_bvh: Vec<PathBuf>,

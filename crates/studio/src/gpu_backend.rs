@@ -64,7 +64,7 @@ pub struct GpuEngine {
 
 impl GpuEngine {
     /// Opens the first adapter of `choice` that has what the kernels need and uploads the
-    /// model's weights (`mft.f16.safetensors` of the web model directory, converted to f32).
+    /// model's weights (`mft.quant.safetensors` of the web model directory, widened to f32).
     /// The error text is the reason to show beside the CPU fallback.
     ///
     /// A software adapter (device type CPU: SwiftShader in a browser without a GPU, lavapipe
@@ -73,7 +73,7 @@ impl GpuEngine {
     /// wasm CPU path (`crates/gpu/tests/web_model.rs`).
     pub async fn open(
         config: &MftConfig,
-        mft_f16: &[u8],
+        mft_weights: &[u8],
         choice: gpu::BackendChoice,
         allow_software: bool,
     ) -> std::result::Result<GpuEngine, String> {
@@ -82,8 +82,8 @@ impl GpuEngine {
         if adapter.device_type == "Cpu" && !allow_software {
             return Err(format!("{} is a software adapter (no GPU): the candle CPU path is faster", adapter.name));
         }
-        let weights =
-            mft::checkpoint::parse_weights_widened(mft_f16, &candle_core::Device::Cpu).map_err(|e| e.to_string())?;
+        let weights = mft::checkpoint::parse_weights_widened(mft_weights, &candle_core::Device::Cpu)
+            .map_err(|e| e.to_string())?;
         let model = gpu::GpuMft::from_tensors(g, config, weights).map_err(|e| format!("{}: {e}", adapter.name))?;
         let kind = match adapter.backend.as_str() {
             "BrowserWebGpu" => "webgpu".to_string(),

@@ -44,7 +44,7 @@ pub struct FloorCheck {
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Report {
     pub checkpoint: String,
-    /// sha256 of the checkpoint's weights (model.safetensors, or mft.f16.safetensors of a web model directory).
+    /// sha256 of the checkpoint's weights (model.safetensors, or the MFT weights file of a web model directory).
     pub checkpoint_sha256: String,
     pub checkpoint_step: Option<u64>,
     pub evaluator: String,
