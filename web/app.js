@@ -194,6 +194,9 @@ function updateTaskControls() {
   $('kfrow').hidden = t !== 'inbetween';
   $('kfinput').hidden = t !== 'inbetween';
   $('rangeinput').hidden = t !== 'masked';
+  $('pinframe').hidden = t !== 'inbetween';
+  $('rangestart').hidden = t !== 'masked';
+  $('rangeend').hidden = t !== 'masked';
   $('pathrow').hidden = !paths;
   $('drawrow').hidden = !paths;
   $('pathhint').hidden = !paths;
@@ -353,6 +356,21 @@ function recipeFromControls() {
 }
 
 // Pinned frames shown as keyframe markers (while an in-betweening task is chosen).
+// The playhead sets pinned frames and the range to regenerate (buttons, and P, [ and ] keys).
+function pinFrame() {
+  const kf = new Set($('keyframes').value.split(',').map((x) => parseInt(x.trim(), 10)).filter(Number.isFinite));
+  if (kf.has(state.frame)) kf.delete(state.frame); else kf.add(state.frame);
+  $('keyframes').value = Array.from(kf).sort((a, b) => a - b).join(',');
+  sceneVersion += 1;
+}
+function setRangeEnd(which) {
+  const rg = $('range').value.split('-').map((s) => parseInt(s.trim(), 10));
+  let [a, b] = rg.length === 2 && rg.every(Number.isFinite) ? rg : [0, Math.max(0, state.frames - 1)];
+  if (which === 'start') a = state.frame; else b = state.frame;
+  if (a > b) [a, b] = [b, a];
+  $('range').value = `${a}-${b}`;
+}
+
 function shownKeyframes() {
   if ($('task').value !== 'inbetween') return [];
   return $('keyframes').value.split(',').map((x) => parseInt(x.trim(), 10)).filter((n) => Number.isFinite(n) && n >= 0 && n < state.frames);
@@ -879,7 +897,12 @@ function wire() {
       state.frame = Math.min(last, Math.max(0, state.frame + (e.key === 'ArrowRight' ? 1 : -1)));
     } else if (e.key === 'Home' || e.key === 'End') { e.preventDefault(); pause(); state.frame = e.key === 'Home' ? 0 : last; }
     else if ((e.ctrlKey || e.metaKey) && e.key.toLowerCase() === 'z') { e.preventDefault(); undo(); }
+    else if (e.key.toLowerCase() === 'p' && $('task').value === 'inbetween') { e.preventDefault(); pinFrame(); }
+    else if ((e.key === '[' || e.key === ']') && $('task').value === 'masked') { e.preventDefault(); setRangeEnd(e.key === '[' ? 'start' : 'end'); }
   });
+  $('pinframe').addEventListener('click', pinFrame);
+  $('rangestart').addEventListener('click', () => setRangeEnd('start'));
+  $('rangeend').addEventListener('click', () => setRangeEnd('end'));
   window.addEventListener('hashchange', openLink);
 }
 

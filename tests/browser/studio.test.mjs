@@ -598,6 +598,31 @@ try {
       await pg.screenshot({ path: path.join(shots, `13-panel-${t}-${w}px.png`), fullPage: true });
     }
     check(tasks.length >= 9 && wrong.length === 0, `at ${w} px the panel shows each of ${tasks.length} tasks' own controls only (${wrong.join('; ') || 'all as expected'})`);
+    if (w === 1300) {
+      // The playhead pins frames and sets the range: a motion, End, ArrowLeft ×3, "Pin this frame"; P at
+      // Home; then [ and ] around a stretch for the range task.
+      await generate(pg, 'text', 'a person walks forward', 3, 3);
+      await pg.selectOption('#task', 'inbetween');
+      await pg.fill('#keyframes', '');
+      await pg.locator('#viewport').click({ position: { x: 5, y: 5 } });
+      await pg.keyboard.press('End');
+      for (let i = 0; i < 3; i++) await pg.keyboard.press('ArrowLeft');
+      const at = await pg.evaluate(() => window.__studio.frame);
+      await pg.click('#pinframe');
+      await pg.locator('#viewport').click({ position: { x: 5, y: 5 } });
+      await pg.keyboard.press('Home');
+      await pg.keyboard.press('p');
+      const kf = await pg.inputValue('#keyframes');
+      check(kf === `0,${at}`, `"Pin this frame" and P pin the playhead's frames (${kf}, playhead was at ${at})`);
+      await pg.selectOption('#task', 'masked');
+      await pg.locator('#viewport').click({ position: { x: 5, y: 5 } });
+      for (let i = 0; i < 10; i++) await pg.keyboard.press('ArrowRight');
+      await pg.keyboard.press('[');
+      for (let i = 0; i < 15; i++) await pg.keyboard.press('ArrowRight');
+      await pg.click('#rangeend');
+      const rg = await pg.inputValue('#range');
+      check(rg === '10-25', `[ and "End here" set the range to regenerate from the playhead (${rg})`);
+    }
     await pctx.close();
   }
 
