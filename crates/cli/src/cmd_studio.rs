@@ -436,13 +436,12 @@ fn handle(mut stream: TcpStream, root: &Path) -> std::io::Result<()> {
     };
     // A precompressed sibling (`motionlab studio` writes them) when the browser takes it and it is
     // not older than the file.
-    let fresh = |enc_path: &Path| {
-        std::fs::metadata(enc_path).ok().filter(|e| e.modified().ok() >= meta.modified().ok()).is_some()
-    };
     let mut encoding = None;
     for (token, ext) in [("br", "br"), ("gzip", "gz")] {
         let enc_path = PathBuf::from(format!("{}.{ext}", file.display()));
-        if accept.split(',').any(|t| t.split(';').next().unwrap_or("").trim() == token) && fresh(&enc_path) {
+        if accept.split(',').any(|t| t.split(';').next().unwrap_or("").trim() == token)
+            && is_fresh_copy(&file, &enc_path)
+        {
             encoding = Some((token, enc_path));
             break;
         }
@@ -479,6 +478,13 @@ fn respond(s: &mut TcpStream, code: &str, headers: &[(&str, &str)], body: &[u8],
         s.write_all(body)?;
     }
     Ok(())
+}
+
+/// Whether the precompressed `copy` of `file` exists and is not older than it (the one rule for
+/// writing copies and for serving them).
+fn is_fresh_copy(file: &Path, copy: &Path) -> bool {
+    let modified = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    matches!((modified(file), modified(copy)), (Some(f), Some(c)) if c >= f)
 }
 
 /// The service worker's path at the root of the page (its scope is the page's folder).
@@ -560,26 +566,30 @@ fn precompress(root: &Path) -> Result<()> {
     let t0 = Instant::now();
     let (mut made, mut raw, mut br_total) = (0usize, 0u64, 0u64);
     for f in files.iter().filter(|f| f.is_file()) {
-        let data = std::fs::read(f).with_context(|| format!("reading {}", f.display()))?;
-        let modified = std::fs::metadata(f)?.modified()?;
-        raw += data.len() as u64;
+        raw += std::fs::metadata(f)?.len();
+        // Read only when a copy must be made: an unchanged page starts without reading its files.
+        let mut data: Option<Vec<u8>> = None;
         for ext in ["br", "gz"] {
             let dst = PathBuf::from(format!("{}.{ext}", f.display()));
-            if std::fs::metadata(&dst).ok().and_then(|m| m.modified().ok()).is_some_and(|m| m >= modified) {
+            if is_fresh_copy(f, &dst) {
                 if ext == "br" {
                     br_total += std::fs::metadata(&dst)?.len();
                 }
                 continue;
             }
+            if data.is_none() {
+                data = Some(std::fs::read(f).with_context(|| format!("reading {}", f.display()))?);
+            }
+            let data = data.as_deref().expect("read above");
             let packed = if ext == "br" {
                 let mut out = Vec::new();
                 let params = brotli::enc::BrotliEncoderParams { quality: 9, lgwin: 22, ..Default::default() };
-                brotli::BrotliCompress(&mut data.as_slice(), &mut out, &params)?;
+                brotli::BrotliCompress(&mut &data[..], &mut out, &params)?;
                 br_total += out.len() as u64;
                 out
             } else {
                 let mut enc = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::best());
-                enc.write_all(&data)?;
+                enc.write_all(data)?;
                 enc.finish()?
             };
             let tmp = PathBuf::from(format!("{}.partial", dst.display()));
