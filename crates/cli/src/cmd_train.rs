@@ -115,6 +115,11 @@ pub struct TrainArgs {
     /// (1 − σ/S)² (a new run; default: every item, weight 1).
     #[arg(long, conflicts_with = "resume")]
     pub foot_contact_below: Option<f64>,
+    /// Weight of the foot-velocity loss: the squared error (m/s)² of the predicted ankles' and
+    /// toes' velocity against the real motion's, on every frame and at every flow time, added to
+    /// the flow loss (train::footloss; a new run; 0: none).
+    #[arg(long, conflicts_with = "resume")]
+    pub foot_velocity: Option<f64>,
     /// Do not re-run the process with the glibc malloc tunables set.
     #[arg(long)]
     pub no_malloc_tuning: bool,
@@ -302,6 +307,12 @@ pub fn run(a: TrainArgs) -> Result<()> {
         }
     }
     opts.foot_contact_below = a.foot_contact_below;
+    if let Some(w) = a.foot_velocity {
+        if !(w.is_finite() && (0.0..=100.0).contains(&w)) {
+            bail!("--foot-velocity {w}: must be in [0, 100]");
+        }
+    }
+    opts.foot_velocity = a.foot_velocity.unwrap_or(0.0);
     opts.resume_foot_contact = if a.resume { a.foot_contact } else { None };
     opts.init_from = a.init.clone();
     if let Some(k) = a.zero_started_lr_scale {

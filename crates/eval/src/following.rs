@@ -755,7 +755,7 @@ pub(crate) fn path_section(
     for (p, path) in paths.iter().enumerate() {
         let points: Vec<HintPoint> = (0..f.frames)
             .step_by(EVERY)
-            .map(|t| HintPoint { frame: t, joint: 0, position: [path.points[t][0], pelvis_height, path.points[t][1]] })
+            .map(|t| HintPoint::at(t, 0, [path.points[t][0], pelvis_height, path.points[t][1]]))
             .collect();
         for with_text in [true, false] {
             for s in 0..f.path_seeds {

@@ -233,7 +233,6 @@ impl Generation {
             let from_text = Request {
                 text_tokens,
                 hint_points: None,
-                floor_hint: false,
                 path_mode: PathMode::Model,
                 path_text_tokens: None,
                 ..req.clone()
@@ -272,7 +271,13 @@ impl Generation {
         if st.style && m.excluded_tasks.contains(&task) {
             return Err(bad("style", format!("task {task} was not trained in this checkpoint (its run had no style embeddings; train with --style-encoder DIR)")));
         }
-        needs(req.hint_points.is_some(), trajectory_task, "hint", "a hint (controlled joint points)")?;
+        // In-betweening takes points (joint targets) next to its keyframes; the path tasks need them.
+        needs(
+            req.hint_points.is_some(),
+            trajectory_task || (keyframe_task && req.hint_points.is_some()),
+            "hint",
+            "a hint (controlled joint points)",
+        )?;
         needs(req.keyframes.is_some(), keyframe_task, "keyframes", "keyframes")?;
         if keyframe_task && req.keyframe_poses.is_none() {
             return Err(bad("keyframes", format!("task {task} needs the poses its keyframes pin (a source motion)")));

@@ -36,6 +36,22 @@ pub struct HintPoint {
     pub frame: usize,
     pub joint: usize,
     pub position: [f32; 3],
+    /// The height is a placeholder (a point of a path drawn on the floor): it conditions the
+    /// model, and hint projection moves only x and z. False for a point placed in space (a hint
+    /// file, a joint dragged in the studio): all three coordinates are the target.
+    pub floor: bool,
+}
+
+impl HintPoint {
+    /// A point placed in space: all three coordinates are the target.
+    pub fn at(frame: usize, joint: usize, position: [f32; 3]) -> Self {
+        HintPoint { frame, joint, position, floor: false }
+    }
+
+    /// A point of a floor path: x and z are the target, the height only a placeholder.
+    pub fn on_floor(frame: usize, joint: usize, position: [f32; 3]) -> Self {
+        HintPoint { frame, joint, position, floor: true }
+    }
 }
 
 /// Path edits drawn over a motion in its own frame: where its canonical frame lies, and the
@@ -97,11 +113,8 @@ pub struct Request {
     /// Source frames `[start, end)` to regenerate (masked reconstruction): zeroed and masked out
     /// of the source stream. `None`: the whole source is the condition.
     pub source_range: Option<(usize, usize)>,
-    /// Controlled points (trajectory tasks).
+    /// Controlled points (trajectory tasks; in-betweening too, next to its keyframes).
     pub hint_points: Option<Vec<HintPoint>>,
-    /// The hint points' heights are placeholders (a path drawn on the floor): they condition the
-    /// model, and hint projection moves only x and z.
-    pub floor_hint: bool,
     /// Keyframe frames (in-between tasks); poses come from `keyframe_poses`.
     pub keyframes: Option<Vec<usize>>,
     /// Poses the keyframes take their positions from (one per target frame at least up to the
@@ -138,7 +151,10 @@ impl Request {
         let bad = |m: String| Err(GenerationError::input("path mode", m));
         let path_task = matches!(task, Task::Trajectory | Task::TextTrajectory);
         let points = self.hint_points.as_deref().unwrap_or(&[]);
-        let pelvis_only = !points.is_empty() && points.iter().all(|p| p.joint == 0);
+        // A floor path mixed with points placed in space (a joint dragged in the studio) is the
+        // model's to follow: a warp would keep only the path.
+        let mixed = points.iter().any(|p| p.floor) && points.iter().any(|p| !p.floor);
+        let pelvis_only = !points.is_empty() && points.iter().all(|p| p.joint == 0) && !mixed;
         // Auto warps a path over the whole clip only: a path over a window leaves the rest of
         // the motion to the model, which a warp would freeze.
         let (first, last) = points.iter().fold((usize::MAX, 0), |(a, b), p| (a.min(p.frame), b.max(p.frame)));
@@ -188,7 +204,7 @@ impl Request {
             .hint_points
             .iter()
             .flatten()
-            .map(|p| JointTarget { frame: p.frame, joint: p.joint, position: p.position, height: !self.floor_hint })
+            .map(|p| JointTarget { frame: p.frame, joint: p.joint, position: p.position, height: !p.floor })
             .collect();
         if let (Some(keys), Some(poses)) = (&self.keyframes, &self.keyframe_poses) {
             for &k in keys.iter().filter(|&&k| k < poses.len()) {
@@ -246,7 +262,7 @@ pub fn parse_hint_json(text: &str, frames: usize) -> Result<Vec<HintPoint>> {
         if p.position.iter().any(|v| !v.is_finite() || v.abs() > 1000.0) {
             return Err(bad(format!("point {i}: position {:?} is not a finite position within 1 km", p.position)));
         }
-        out.push(HintPoint { frame: p.frame, joint, position: p.position });
+        out.push(HintPoint::at(p.frame, joint, p.position));
     }
     Ok(out)
 }

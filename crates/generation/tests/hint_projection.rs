@@ -27,8 +27,7 @@ fn pelvis_error(rows: &[motion::features::FeatureRow], points: &[HintPoint]) -> 
 fn projection_meets_a_pelvis_path_and_keyframes_exactly() {
     let g = default_model();
     let frames = 60;
-    let points: Vec<HintPoint> =
-        (0..frames).map(|f| HintPoint { frame: f, joint: 0, position: [f as f32 * 0.025, 0.93, 0.0] }).collect();
+    let points: Vec<HintPoint> = (0..frames).map(|f| HintPoint::at(f, 0, [f as f32 * 0.025, 0.93, 0.0])).collect();
     let mut req = Request { hint_points: Some(points.clone()), frames, steps: 8, seed: 3, ..Default::default() };
     let plain = g.generate(Task::Trajectory, &req, &mut |_, _| true).unwrap();
     req.hint_projection = true;
@@ -82,8 +81,7 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
         let a = f as f32 * 0.04 / 3.0;
         [3.0 * a.sin(), 0.93, 3.0 * (1.0 - a.cos())]
     };
-    let points: Vec<HintPoint> =
-        (0..frames).step_by(4).map(|f| HintPoint { frame: f, joint: 0, position: at(f) }).collect();
+    let points: Vec<HintPoint> = (0..frames).step_by(4).map(|f| HintPoint::on_floor(f, 0, at(f))).collect();
     let enc =
         text::TextEncoder::load_f16(&text::weights::default_dir()).expect("the text encoder (motionlab text-encoder)");
     let e = enc.encode("a person walks forward").unwrap();
@@ -91,7 +89,6 @@ fn path_modes_warp_where_they_apply_and_refuse_where_they_cannot() {
     let req = Request {
         text_tokens: Some(tokens.clone()),
         hint_points: Some(points.clone()),
-        floor_hint: true,
         frames,
         steps: 6,
         seed: 2,
@@ -168,7 +165,7 @@ fn the_shown_motion_is_rigid_and_meets_its_hint_where_the_arm_reaches() {
         .step_by(4)
         .map(|f| {
             let a = f as f32 / 8.0;
-            HintPoint { frame: f, joint: 21, position: [-0.3 + 0.15 * a.cos(), 1.25 + 0.15 * a.sin(), 0.3] }
+            HintPoint::at(f, 21, [-0.3 + 0.15 * a.cos(), 1.25 + 0.15 * a.sin(), 0.3])
         })
         .collect();
     let req = Request {

@@ -174,7 +174,25 @@ pub struct Recipe {
     /// that applies; `model` lets the model follow it; `warp` insists on warping.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub path_mode: Option<PathMode>,
+    /// Joint targets set by dragging the figure: where a joint of [`PATH_JOINTS`] should be on
+    /// a frame, all three coordinates (metres, in the frame the path is drawn in). They join the
+    /// hint of the path tasks and of in-betweening, next to the path and the pinned poses.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub targets: Vec<JointGoal>,
 }
+
+/// One joint target of a recipe: `{"frame": 30, "joint": "right_wrist", "position": [x, y, z]}`,
+/// the form of a point of the CLI's hint JSON.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct JointGoal {
+    pub frame: usize,
+    pub joint: String,
+    pub position: [f32; 3],
+}
+
+/// Most joint targets one recipe may carry (six joints on every frame of the longest clip).
+pub const MAX_TARGETS: usize = 6 * (MAX_FRAMES + 1);
 
 /// The caption whose motion walks a pelvis path drawn without a text.
 pub use generation::PATH_WALK_TEXT;
@@ -286,6 +304,27 @@ impl Recipe {
         self.path_mode.unwrap_or(PathMode::Auto)
     }
 
+    /// A joint target's joint index and position, checked: a joint the studio offers, a frame
+    /// inside the target, a finite position within 100 m of the origin and 5 m of the floor.
+    fn goal(&self, g: &JointGoal, frames: usize) -> Result<(usize, [f32; 3])> {
+        let j = path_joint_index(&g.joint)?;
+        let [x, y, z] = g.position;
+        let ok = [x, y, z].iter().all(|v| v.is_finite())
+            && x.abs() <= 100.0
+            && z.abs() <= 100.0
+            && (-1.0..=5.0).contains(&y);
+        if g.frame >= frames || !ok {
+            return Err(bad(
+                "joint targets",
+                format!(
+                    "{} on frame {} at ({x}, {y}, {z}) is outside the clip ({frames} frames) or the 100 m floor (height -1 to 5 m)",
+                    g.joint, g.frame
+                ),
+            ));
+        }
+        Ok((j, g.position))
+    }
+
     /// The task the recipe names.
     pub fn task(&self) -> Result<Task> {
         self.task.parse::<Task>().map_err(|_| bad("task", format!("unknown task {:?}", self.task)))
@@ -347,7 +386,20 @@ impl Recipe {
             return Err(bad("frames", format!("{frames} frames; {MIN_FRAMES} to {MAX_FRAMES} (2 to 9.8 s at 20 fps)")));
         }
         req.frames = frames;
-        if st.hint && matches!(task, Task::Inbetween | Task::TextInbetween) {
+        let keyframe_task = matches!(task, Task::Inbetween | Task::TextInbetween);
+        if !self.targets.is_empty() && !st.hint {
+            return Err(bad(
+                "joint targets",
+                format!(
+                    "task {} takes no joint targets; they join a sketched path or pinned frames (a path task or in-betweening)",
+                    task.cli_name()
+                ),
+            ));
+        }
+        if self.targets.len() > MAX_TARGETS {
+            return Err(bad("joint targets", format!("{} targets; at most {MAX_TARGETS}", self.targets.len())));
+        }
+        if st.hint && keyframe_task {
             // A library clip is moved into the canonical frame (retargeted, at the origin,
             // facing +Z), where the model's own motions live.
             let src: Vec<Pose> = if self.keyframe_clip.is_empty() {
@@ -367,12 +419,22 @@ impl Recipe {
             };
             req.keyframes = Some(self.keyframes.clone());
             req.keyframe_poses = Some(src);
+            // Pinned poses are where they stand: so are the targets placed over them.
+            let mut points = Vec::with_capacity(self.targets.len());
+            for g in &self.targets {
+                let (j, p) = self.goal(g, frames)?;
+                points.push(HintPoint::at(g.frame, j, p));
+            }
+            req.hint_points = (!points.is_empty()).then_some(points);
         } else if st.hint {
             let j = path_joint_index(&self.path_joint)?;
-            if self.path.len() < 2 {
+            if self.path.len() == 1 || (self.path.is_empty() && self.targets.is_empty()) {
                 return Err(bad(
                     "path",
-                    format!("draw a {} path of at least two points", motion::skeleton::JOINT_NAMES[j]),
+                    format!(
+                        "draw a {} path of at least two points (or drag a joint of the figure)",
+                        motion::skeleton::JOINT_NAMES[j]
+                    ),
                 ));
             }
             let (w0, w1) = self.path_window.unwrap_or((0, frames));
@@ -381,8 +443,22 @@ impl Recipe {
             }
             // A path edit keeps the current motion's height of the joint as the placeholder.
             let height = |f: usize| canonical_source.get(f).map(|p| p[j][1]).unwrap_or(m.joint_stats.mean[j][1]);
-            let mut points = Vec::with_capacity(self.path.len());
+            let mut points = Vec::with_capacity(self.path.len() + self.targets.len());
             let mut drawn = Vec::new();
+            // Drawn over the current motion: into its canonical frame (a joint other than the
+            // pelvis relative to the current motion's pelvis on that frame).
+            let mut to_canonical = |index: usize, f: usize, j: usize, x: f32, z: f32| match (&track, j) {
+                (Some(t), 0) => t.to_canonical(x, z),
+                (Some(t), _) => {
+                    drawn.push((index, x, z));
+                    t.joint_to_canonical(
+                        x,
+                        z,
+                        canonical_source.get(f).map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0)),
+                    )
+                }
+                (None, _) => (x, z),
+            };
             for &(f, x, z) in &self.path {
                 if f >= frames || !x.is_finite() || !z.is_finite() || x.abs() > 100.0 || z.abs() > 100.0 {
                     return Err(bad(
@@ -393,25 +469,16 @@ impl Recipe {
                 if !(w0..w1).contains(&f) {
                     return Err(bad("path", format!("point ({f}, {x}, {z}) is outside the path window {w0}..{w1}")));
                 }
-                // Drawn over the current motion: into its canonical frame (a joint other than
-                // the pelvis relative to the current motion's pelvis on that frame).
-                let (cx, cz) = match (&track, j) {
-                    (Some(t), 0) => t.to_canonical(x, z),
-                    (Some(t), _) => {
-                        drawn.push((points.len(), x, z));
-                        t.joint_to_canonical(
-                            x,
-                            z,
-                            canonical_source.get(f).map(|p| (p[0][0], p[0][2])).unwrap_or((0.0, 0.0)),
-                        )
-                    }
-                    (None, _) => (x, z),
-                };
-                points.push(HintPoint { frame: f, joint: j, position: [cx, height(f), cz] });
+                let (cx, cz) = to_canonical(points.len(), f, j, x, z);
+                // A floor path: the height is the hint's placeholder, not a constraint.
+                points.push(HintPoint::on_floor(f, j, [cx, height(f), cz]));
+            }
+            for g in &self.targets {
+                let (gj, p) = self.goal(g, frames)?;
+                let (cx, cz) = to_canonical(points.len(), g.frame, gj, p[0], p[2]);
+                points.push(HintPoint::at(g.frame, gj, [cx, p[1], cz]));
             }
             req.hint_points = Some(points);
-            // A floor path: the height is the hint's placeholder, not a constraint.
-            req.floor_hint = true;
             req.placement = track.map(|frame| Placement { frame, drawn });
         }
         Ok((task, req))

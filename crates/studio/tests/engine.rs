@@ -704,3 +704,114 @@ fn foot_lock_holds_planted_feet_of_the_shipped_model_still() {
         assert_eq!(a[0], b[0]);
     }
 }
+
+fn dist(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+/// Joints dragged in the viewport (`Recipe::targets`) join a sketched path, pinned frames and a
+/// path edit in one generation, and are met where they were placed (hint projection); a task
+/// without a hint, an unknown joint or a target off the clip is a typed error.
+#[test]
+fn joint_targets_combine_with_paths_pins_and_path_edits() {
+    let (dir, m) = exported("targets");
+    let goal = |frame: usize, joint: &str, position: [f32; 3]| JointGoal { frame, joint: joint.into(), position };
+    let wrist = motion::skeleton::JOINT_NAMES.iter().position(|n| *n == "right_wrist").unwrap();
+    let head = motion::skeleton::JOINT_NAMES.iter().position(|n| *n == "head").unwrap();
+
+    // A new motion: a pelvis path on the floor, the right hand raised on frame 30, the head low on 50.
+    let path: Vec<(usize, f32, f32)> = (0..60).step_by(4).map(|f| (f, 0.0, f as f32 * 0.04)).collect();
+    let recipe = Recipe {
+        task: "trajectory".into(),
+        frames: 60,
+        steps: 3,
+        seed: 4,
+        path: path.clone(),
+        targets: vec![goal(30, "right_wrist", [-0.3, 1.7, 1.3]), goal(50, "head", [0.0, 1.2, 2.0])],
+        ..Default::default()
+    };
+    let out = run(&m, &recipe, &Inputs::default());
+    assert!(dist(out.poses[30][wrist], [-0.3, 1.7, 1.3]) < 0.02, "wrist {:?}", out.poses[30][wrist]);
+    assert!(dist(out.poses[50][head], [0.0, 1.2, 2.0]) < 0.02, "head {:?}", out.poses[50][head]);
+    for &(f, x, z) in &path {
+        let p = out.poses[f][0];
+        assert!((p[0] - x).hypot(p[2] - z) < 0.02, "pelvis on frame {f}: {p:?}, path ({x}, {z})");
+    }
+
+    // In-betweening on the shipped model (a random model's body between the pins can be anywhere,
+    // out of a hand's reach of any target): the pinned poses stay, the target between them is met.
+    // The current motion is canonical, as the page's generated motions are.
+    let shipped = load(&PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../web/models/default")));
+    let walk = walk_poses();
+    let (_, canonical) = motion::features::process(&walk, motion::features::ExtractMode::Hml3d).unwrap();
+    let up = |p: [f32; 3]| [p[0], p[1] + 0.3, p[2]];
+    let target = up(canonical[30][wrist]);
+    let recipe = Recipe {
+        task: "inbetween".into(),
+        frames: 60,
+        steps: 3,
+        seed: 5,
+        keyframes: vec![0, 59],
+        targets: vec![goal(30, "right_wrist", target)],
+        ..Default::default()
+    };
+    let out = run(&shipped, &recipe, &Inputs { source: Some(canonical.clone()), ..Default::default() });
+    assert!(dist(out.poses[30][wrist], target) < 0.02, "wrist {:?} against {target:?}", out.poses[30][wrist]);
+    for k in [0, 59] {
+        assert!(dist(out.poses[k][head], canonical[k][head]) < 1e-3, "pinned frame {k}");
+    }
+
+    // A path edit ("Edit the path" keeps the current motion's pelvis path): the target is where
+    // it was placed over the current motion, not in the model's canonical frame.
+    let own: Vec<(usize, f32, f32)> =
+        (0..walk.len() - 1).step_by(4).map(|f| (f, walk[f][0][0], walk[f][0][2])).collect();
+    let recipe = Recipe {
+        task: "trajectory-edit".into(),
+        frames: 0,
+        steps: 3,
+        seed: 6,
+        path: own,
+        targets: vec![goal(40, "right_wrist", up(walk[40][wrist]))],
+        ..Default::default()
+    };
+    let target = up(walk[40][wrist]);
+    let out = run(&shipped, &recipe, &Inputs { source: Some(walk.clone()), ..Default::default() });
+    assert!(
+        dist(out.poses[40][wrist], target) < 0.03,
+        "path edit: wrist {:?} against {target:?}",
+        out.poses[40][wrist]
+    );
+
+    // Typed errors.
+    let text =
+        Recipe { task: "text".into(), text: "a person waves".into(), frames: 60, steps: 3, ..Default::default() };
+    let with = |r: &Recipe, g: JointGoal| Recipe { targets: vec![g], ..r.clone() };
+    let tokens = Inputs { text_tokens: Some((vec![0.0; TEXT_DIM], 1)), ..Default::default() };
+    assert!(matches!(
+        start(&m, &with(&text, goal(3, "head", [0.0, 1.6, 0.0])), &tokens),
+        Err(StudioError::Input { what: "joint targets", .. })
+    ));
+    let traj = Recipe { task: "trajectory".into(), frames: 60, steps: 3, ..Default::default() };
+    assert!(matches!(
+        start(&m, &with(&traj, goal(3, "left_knee", [0.0, 0.5, 0.0])), &Inputs::default()),
+        Err(StudioError::UnknownJoint { .. })
+    ));
+    for bad in
+        [goal(60, "head", [0.0, 1.6, 0.0]), goal(3, "head", [0.0, f32::NAN, 0.0]), goal(3, "head", [1e4, 1.6, 0.0])]
+    {
+        assert!(
+            matches!(
+                start(&m, &with(&traj, bad.clone()), &Inputs::default()),
+                Err(StudioError::Input { what: "joint targets", .. })
+            ),
+            "{bad:?}"
+        );
+    }
+    // Neither a path nor a target: the path task says what it needs.
+    assert!(matches!(start(&m, &traj, &Inputs::default()), Err(StudioError::Input { what: "path", .. })));
+    // A recipe with targets reads back from its JSON (links carry it).
+    let r = with(&traj, goal(3, "head", [0.0, 1.6, 0.0]));
+    let back: Recipe = serde_json::from_str(&serde_json::to_string(&r).unwrap()).unwrap();
+    assert_eq!(back, r);
+    std::fs::remove_dir_all(&dir).ok();
+}

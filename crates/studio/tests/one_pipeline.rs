@@ -213,12 +213,9 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
     let path: Vec<(usize, f32, f32)> = (0..60).step_by(6).map(|f| (f, 0.02 * f as f32, 0.01 * f as f32)).collect();
     let recipe =
         Recipe { task: "trajectory".into(), frames: 60, steps: 4, seed: 6, path: path.clone(), ..Default::default() };
-    let points: Vec<HintPoint> = path
-        .iter()
-        .map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, cli.joint_stats.mean[0][1], z] })
-        .collect();
-    let a =
-        run_cli(Task::Trajectory, &Request { hint_points: Some(points), floor_hint: true, seed: 6, ..base.clone() });
+    let points: Vec<HintPoint> =
+        path.iter().map(|&(f, x, z)| HintPoint::on_floor(f, 0, [x, cli.joint_stats.mean[0][1], z])).collect();
+    let a = run_cli(Task::Trajectory, &Request { hint_points: Some(points), seed: 6, ..base.clone() });
     let b = studio(&recipe, &Inputs::default());
     let d = max_joint_distance(&a, &b);
     eprintln!("trajectory (hint projection): max joint distance {d:.2e} m");
@@ -289,7 +286,7 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
     let (rows, canonical) = motion::features::process(&walked, ExtractMode::Hml3d).unwrap();
     let source_inputs = Inputs { source: Some(walked.clone()), ..Default::default() };
     let floor_points = |heights: &dyn Fn(usize) -> f32| -> Vec<HintPoint> {
-        path.iter().map(|&(f, x, z)| HintPoint { frame: f, joint: 0, position: [x, heights(f), z] }).collect()
+        path.iter().map(|&(f, x, z)| HintPoint::on_floor(f, 0, [x, heights(f), z])).collect()
     };
     let mean_height = cli.joint_stats.mean[0][1];
     let cases: Vec<(&str, Task, Request, Recipe, Inputs)> = vec![
@@ -347,7 +344,6 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
             Request {
                 text_tokens: Some(tokens()),
                 hint_points: Some(floor_points(&|_| mean_height)),
-                floor_hint: true,
                 path_mode: generation::PathMode::Auto,
                 seed: 12,
                 ..base.clone()
@@ -371,7 +367,6 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
             Request {
                 source: Some(rows.clone()),
                 hint_points: Some(floor_points(&|f| canonical[f][0][1])),
-                floor_hint: true,
                 frames: rows.len(),
                 seed: 13,
                 ..base.clone()

@@ -69,6 +69,9 @@ pub struct TrainState {
     /// The foot-contact loss counts only items below this flow time (absent: every item).
     #[serde(default)]
     pub foot_contact_below: Option<f64>,
+    /// Weight of the foot-velocity loss next to the flow loss (absent in older states: 0).
+    #[serde(default)]
+    pub foot_velocity: f64,
 }
 
 fn uniform_draw() -> f64 {

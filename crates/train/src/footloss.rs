@@ -1,5 +1,6 @@
-//! Foot-contact loss on the network's clean estimate x̂_0: where the real motion has a foot on
-//! the floor (its contact labels), the predicted foot must not move.
+//! Foot losses on the network's clean estimate x̂_0: where the real motion has a foot on the
+//! floor (its contact labels), the predicted foot must not move (the contact term); and, on every
+//! frame, the predicted foot moves as the real one does (the foot-velocity term).
 //!
 //! The flow loss alone lets a small model slide its planted feet (ABLATIONS.md §4: every
 //! fine-tune at our budget broke the gait the path warp relies on). Like MDM's foot-contact
@@ -14,6 +15,16 @@
 //!
 //! where ω_t is row t's yaw velocity (a half angle, so the rotation is by 2ω_t). Every term is
 //! local to rows t and t+1, so the loss is cheap and differentiable.
+//!
+//! The displacement inside the bars is expressed in the facing frame of row t+1, so the
+//! foot-velocity term compares the predicted and the real displacement vectors directly,
+//! whatever either motion's heading. Why both: the contact term asks x̂_0, which at a large σ
+//! is the mean over the gaits the noise allows, to hold still where *this* clip's foot is planted,
+//! and that mean is not still: the term biases the estimate towards feet that never lift
+//! (ABLATIONS.md §5). The displacement is nearly linear in the features (exactly so but for the
+//! small yaw rotation), so the mean of the real displacements is the displacement of the mean:
+//! the velocity term has the same minimiser as the flow loss and only weighs the feet's motion
+//! more, planted and swinging alike.
 
 use candle_core::{DType, Device, Tensor};
 use motion::features::{Stats, CONTACTS, RIC};
@@ -36,20 +47,29 @@ pub struct FootContactLoss {
     /// item, weight 1). At a large σ the estimate is the mean over the gaits the noise allows;
     /// holding that mean's feet still teaches feet that never leave the floor (ABLATIONS.md §5).
     pub below_sigma: Option<f64>,
+    /// Weight of the foot-velocity term ([`FootContactLoss::velocity_err_sq`]; 0: not computed).
+    pub velocity_weight: f64,
 }
 
 /// The joints of the four contact labels (`CONTACTS`), in their order.
 pub const CONTACT_JOINTS: [usize; 4] = [FEET_LEFT[0], FEET_LEFT[1], FEET_RIGHT[0], FEET_RIGHT[1]];
 
 impl FootContactLoss {
-    pub fn new(stats: &Stats, weight: f64, below_sigma: Option<f64>, fps: f64, device: &Device) -> Result<Self> {
+    pub fn new(
+        stats: &Stats,
+        weight: f64,
+        below_sigma: Option<f64>,
+        velocity_weight: f64,
+        fps: f64,
+        device: &Device,
+    ) -> Result<Self> {
         let dim = stats.mean.len();
         let mean = Tensor::from_vec(stats.mean.clone(), (1, 1, dim), device)?;
         let std = Tensor::from_vec(stats.std.clone(), (1, 1, dim), device)?;
         let cols: Vec<u32> =
             CONTACT_JOINTS.iter().flat_map(|&j| (0..3).map(move |a| (RIC.start + 3 * (j - 1) + a) as u32)).collect();
         let ric_columns = Tensor::from_vec(cols, 12, device)?;
-        Ok(FootContactLoss { mean, std, ric_columns, fps, weight, below_sigma })
+        Ok(FootContactLoss { mean, std, ric_columns, fps, weight, below_sigma, velocity_weight })
     }
 
     /// Squared speed of the predicted foot joints, in (m/s)², on the transitions t → t+1 where
@@ -82,6 +102,43 @@ impl FootContactLoss {
             }
         };
 
+        let d = self.displacement(&pred)?; // (B, T−1, 4, 3), m/frame
+        let sq = d.sqr()?.sum(3)?; // (B, T−1, 4), m²/frame²
+                                   // Normalised by the contact transitions, not by their weights: a batch of noisy items
+                                   // adds little.
+        let count = (contact.broadcast_mul(&both)?).sum_all()?.to_scalar::<f32>()?;
+        if count < 0.5 {
+            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
+        }
+        Ok(((sq * w)?.sum_all()? * (self.fps * self.fps / count as f64))?)
+    }
+
+    /// Squared error of the predicted foot joints' velocity against the real ones', in (m/s)²,
+    /// averaged over the four joints and every transition t → t+1 whose two frames are valid,
+    /// at every flow time (0 where there is none); not yet multiplied by `velocity_weight`.
+    /// Shapes as in [`FootContactLoss::speed_sq`].
+    pub fn velocity_err_sq(&self, x0_hat: &Tensor, x0: &Tensor, target_mask: &Tensor) -> Result<Tensor> {
+        let (_, t, _) = x0.dims3()?;
+        if t < 2 {
+            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
+        }
+        let pred = x0_hat.broadcast_mul(&self.std)?.broadcast_add(&self.mean)?;
+        let real = x0.broadcast_mul(&self.std)?.broadcast_add(&self.mean)?;
+        let valid = target_mask.ne(0f64)?.to_dtype(DType::F32)?;
+        let both = (valid.narrow(1, 0, t - 1)? * valid.narrow(1, 1, t - 1)?)?; // (B, T−1)
+        let count = both.sum_all()?.to_scalar::<f32>()? as f64 * 4.0;
+        if count < 0.5 {
+            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
+        }
+        let diff = (self.displacement(&pred)? - self.displacement(&real)?.detach())?;
+        let sq = diff.sqr()?.sum(3)?.sum(2)?; // (B, T−1)
+        Ok(((sq * both)?.sum_all()? * (self.fps * self.fps / count))?)
+    }
+
+    /// The displacement `P_{t+1} − P_t` of the four contact joints, in the facing frame of row
+    /// t+1, from denormalised features (B, T, feature_dim): (B, T−1, 4, 3), metres per frame.
+    fn displacement(&self, pred: &Tensor) -> Result<Tensor> {
+        let (b, t, _) = pred.dims3()?;
         let ric = pred.index_select(&self.ric_columns, 2)?.reshape((b, t, 4, 3))?;
         let now = ric.narrow(1, 0, t - 1)?; // (B, T−1, 4, 3)
         let next = ric.narrow(1, 1, t - 1)?;
@@ -95,14 +152,7 @@ impl FootContactLoss {
         let dx = ((next.narrow(3, 0, 1)? + v.narrow(3, 0, 1)?.broadcast_as((b, t - 1, 4, 1))?)? - rx)?;
         let dz = ((next.narrow(3, 2, 1)? + v.narrow(3, 1, 1)?.broadcast_as((b, t - 1, 4, 1))?)? - rz)?;
         let dy = (next.narrow(3, 1, 1)? - ny)?;
-        let sq = ((dx.sqr()? + dy.sqr()?)? + dz.sqr()?)?.squeeze(3)?; // (B, T−1, 4), m²/frame²
-                                                                      // Normalised by the contact transitions, not by their weights: a batch of noisy items
-                                                                      // adds little.
-        let count = (contact.broadcast_mul(&both)?).sum_all()?.to_scalar::<f32>()?;
-        if count < 0.5 {
-            return Ok(Tensor::zeros((), DType::F32, x0.device())?);
-        }
-        Ok(((sq * w)?.sum_all()? * (self.fps * self.fps / count as f64))?)
+        Ok(Tensor::cat(&[dx, dy, dz], 3)?)
     }
 }
 
@@ -134,7 +184,7 @@ mod tests {
         let poses = recover_joints(&rows);
         // Identity statistics: the rows are their own normalised features.
         let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
-        let loss = FootContactLoss::new(&stats, 1.0, None, 1.0, &Device::Cpu).unwrap();
+        let loss = FootContactLoss::new(&stats, 1.0, None, 0.0, 1.0, &Device::Cpu).unwrap();
         let sigma = Tensor::zeros(1, DType::F32, &Device::Cpu).unwrap();
         let flat: Vec<f32> = rows.iter().flatten().copied().collect();
         let x = Tensor::from_vec(flat, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
@@ -156,7 +206,7 @@ mod tests {
     fn only_real_contacts_count() {
         let t = 5;
         let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
-        let loss = FootContactLoss::new(&stats, 1.0, Some(0.5), 20.0, &Device::Cpu).unwrap();
+        let loss = FootContactLoss::new(&stats, 1.0, Some(0.5), 0.0, 20.0, &Device::Cpu).unwrap();
         let sigma = Tensor::zeros(1, DType::F32, &Device::Cpu).unwrap();
         let mut rows = vec![[0f32; FEATURE_DIM]; t];
         // The predicted root moves 0.1 m per frame: every foot joint moves with it.
@@ -180,5 +230,31 @@ mod tests {
             loss.speed_sq(&pred, &real, &mask, &sigma).unwrap().to_scalar::<f32>().unwrap()
         };
         assert!((at(0.25) - 1.0).abs() < 1e-4 && at(0.6) == 0.0, "{} {}", at(0.25), at(0.6));
+    }
+
+    /// The velocity term is 0 when the prediction is the real motion, and a root moving 0.1 m
+    /// per frame more than the real one costs (2 m/s)² at 20 fps on every joint and transition,
+    /// whatever the contact labels; masked frames do not count.
+    #[test]
+    fn velocity_term_compares_displacements() {
+        let t = 6;
+        let stats = Stats { mean: vec![0.0; FEATURE_DIM], std: vec![1.0; FEATURE_DIM] };
+        let loss = FootContactLoss::new(&stats, 0.0, None, 1.0, 20.0, &Device::Cpu).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let real: Vec<f32> = (0..t * FEATURE_DIM).map(|_| rng.random_range(-0.5..0.5)).collect();
+        let mut pred = real.clone();
+        for f in 0..t {
+            pred[f * FEATURE_DIM + 1] += 0.1;
+        }
+        let x = |v: Vec<f32>| Tensor::from_vec(v, (1, t, FEATURE_DIM), &Device::Cpu).unwrap();
+        let mask = Tensor::ones((1, t), DType::F32, &Device::Cpu).unwrap();
+        let same = loss.velocity_err_sq(&x(real.clone()), &x(real.clone()), &mask).unwrap().to_scalar::<f32>().unwrap();
+        assert!(same.abs() < 1e-9, "{same}");
+        let off = loss.velocity_err_sq(&x(pred.clone()), &x(real.clone()), &mask).unwrap().to_scalar::<f32>().unwrap();
+        assert!((off - 4.0).abs() < 1e-3, "{off}");
+        // Only frames 0..2 valid: two transitions, the same mean.
+        let part = Tensor::from_vec(vec![1f32, 1., 1., 0., 0., 0.], (1, t), &Device::Cpu).unwrap();
+        let off = loss.velocity_err_sq(&x(pred), &x(real), &part).unwrap().to_scalar::<f32>().unwrap();
+        assert!((off - 4.0).abs() < 1e-3, "{off}");
     }
 }

@@ -97,6 +97,9 @@ pub struct TrainOptions {
     /// The foot-contact loss counts only items below this flow time ([`FootContactLoss::below_sigma`]);
     /// a new run's, recorded in the state.
     pub foot_contact_below: Option<f64>,
+    /// Weight of the foot-velocity loss ([`crate::footloss`], every frame, every σ) for a new run
+    /// (0: none); a resumed run keeps its own.
+    pub foot_velocity: f64,
 }
 
 impl TrainOptions {
@@ -128,6 +131,7 @@ impl TrainOptions {
             foot_contact: 0.0,
             resume_foot_contact: None,
             foot_contact_below: None,
+            foot_velocity: 0.0,
         }
     }
 }
@@ -399,6 +403,7 @@ pub fn train(
             init_from: opts.init_from.as_ref().map(|p| p.display().to_string()),
             foot_contact: opts.foot_contact,
             foot_contact_below: opts.foot_contact_below,
+            foot_velocity: opts.foot_velocity,
         };
         (varmap, model, opt, state)
     };
@@ -468,21 +473,24 @@ pub fn train(
     let mut last_ckpt = Instant::now();
     let budget_s = opts.max_minutes.map(|m| m * 60.0);
     let bar = progress_bar(opts);
-    if !(state.foot_contact.is_finite() && state.foot_contact >= 0.0) {
-        return Err(TrainError::invalid("foot contact weight", format!("{} (0 or more)", state.foot_contact)));
+    for (what, w) in [("foot contact weight", state.foot_contact), ("foot velocity weight", state.foot_velocity)] {
+        if !(w.is_finite() && w >= 0.0) {
+            return Err(TrainError::invalid(what, format!("{w} (0 or more)")));
+        }
     }
-    let foot = if state.foot_contact > 0.0 {
+    let foot = if state.foot_contact > 0.0 || state.foot_velocity > 0.0 {
         Some(FootContactLoss::new(
             &set.stats,
             state.foot_contact,
             state.foot_contact_below,
+            state.foot_velocity,
             motion::FPS as f64,
             &device,
         )?)
     } else {
         None
     };
-    let (mut foot_sum, mut foot_n) = (0f64, 0u64);
+    let (mut foot_sum, mut vel_sum, mut foot_n) = (0f64, 0f64, 0u64);
     let mut foot_file = match &foot {
         Some(_) => {
             let path = dir.join(FOOT_CSV);
@@ -493,7 +501,7 @@ pub fn train(
                 .open(&path)
                 .map_err(|e| TrainError::io(&path, e))?;
             if new {
-                writeln!(f, "step,foot_speed_sq").map_err(|e| TrainError::io(&path, e))?;
+                writeln!(f, "step,foot_speed_sq,foot_velocity_err_sq").map_err(|e| TrainError::io(&path, e))?;
             }
             Some(f)
         }
@@ -523,23 +531,34 @@ pub fn train(
         let (loss, foot_v) = match &foot {
             Some(f) => {
                 let (flow, x0_hat, sigma) = flow_loss_and_estimate(&model, &batch, &mut rng, state.loss_weight)?;
-                let speed_sq = f.speed_sq(&x0_hat, &batch.x0, &batch.target_mask, &sigma)?;
-                let foot_v = speed_sq.to_scalar::<f32>()? as f64;
                 let flow_v = flow.to_scalar::<f32>()? as f64;
-                ((flow + (speed_sq * f.weight)?)?, Some((flow_v, foot_v)))
+                let mut loss = flow;
+                let mut foot_v = (0f64, 0f64);
+                if f.weight > 0.0 {
+                    let speed_sq = f.speed_sq(&x0_hat, &batch.x0, &batch.target_mask, &sigma)?;
+                    foot_v.0 = speed_sq.to_scalar::<f32>()? as f64;
+                    loss = (loss + (speed_sq * f.weight)?)?;
+                }
+                if f.velocity_weight > 0.0 {
+                    let err_sq = f.velocity_err_sq(&x0_hat, &batch.x0, &batch.target_mask)?;
+                    foot_v.1 = err_sq.to_scalar::<f32>()? as f64;
+                    loss = (loss + (err_sq * f.velocity_weight)?)?;
+                }
+                (loss, Some((flow_v, foot_v)))
             }
             None => (flow_loss_weighted(&model, &batch, &mut rng, state.loss_weight)?, None),
         };
         let grads = loss.backward()?;
         opt.step(&grads)?;
         let mut loss_v = loss.to_scalar::<f32>()? as f64;
-        if let Some((flow_v, v)) = foot_v {
-            // losses.csv keeps the flow loss, comparable across runs; the foot term goes to its own log.
+        if let Some((flow_v, (v, e))) = foot_v {
+            // losses.csv keeps the flow loss, comparable across runs; the foot terms go to their own log.
             loss_v = flow_v;
             foot_sum += v;
+            vel_sum += e;
             foot_n += 1;
             if let Some(f) = foot_file.as_mut() {
-                writeln!(f, "{},{v:.6}", state.step + 1).map_err(|e| TrainError::io(dir.join(FOOT_CSV), e))?;
+                writeln!(f, "{},{v:.6},{e:.6}", state.step + 1).map_err(|e| TrainError::io(dir.join(FOOT_CSV), e))?;
             }
         }
         if !loss_v.is_finite() {
@@ -595,7 +614,11 @@ pub fn train(
             task,
             loss_v,
             if foot_n > 0 {
-                format!(" | planted feet {:.3} m/s (rms, mean of this invocation)", (foot_sum / foot_n as f64).sqrt())
+                format!(
+                    " | planted feet {:.3} m/s, foot velocity error {:.3} m/s (rms, mean of this invocation)",
+                    (foot_sum / foot_n as f64).sqrt(),
+                    (vel_sum / foot_n as f64).sqrt()
+                )
             } else {
                 String::new()
             }

@@ -122,8 +122,7 @@ pub(super) fn edit_section(c: &mut Ctx, task: Task) -> Result<Section> {
         };
         if trajectory {
             let tj = &c.set.test[p.target].joints;
-            req.hint_points =
-                Some((0..frames.min(tj.len())).map(|t| HintPoint { frame: t, joint: 0, position: tj[t][0] }).collect());
+            req.hint_points = Some((0..frames.min(tj.len())).map(|t| HintPoint::at(t, 0, tj[t][0])).collect());
         } else {
             let text = p.texts[rng.random_range(0..p.texts.len())].clone();
             req.text_tokens = Some(c.tokens(&text)?);

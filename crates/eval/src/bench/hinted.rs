@@ -244,7 +244,7 @@ fn add_hint(req: &mut Request, task: Task, clip: &EvalClip, mask: &[[bool; NUM_J
         for t in 0..frames {
             for j in 0..NUM_JOINTS {
                 if mask[t][j] {
-                    pts.push(HintPoint { frame: t, joint: j, position: joints[t][j] });
+                    pts.push(HintPoint::at(t, j, joints[t][j]));
                 }
             }
         }
