@@ -20,12 +20,16 @@ let source = null;       // translucent source motion
 let rig = null;          // the last imported BVH {name, text}: "Export on the imported rig" writes on its skeleton
 let path = [];           // sketched path of the chosen joint [[x, z], ...]
 let pathTimes = [];      // the pointer's time stamp (ms) of each sketched point; [] for a path not drawn by hand
+// Joint targets set by dragging the figure: {frame, joint (a PATH_JOINTS name), position [x, y, z]},
+// at most one per frame and joint; they join the hint of the path tasks and of in-betweening.
+let targets = [];
 // Tasks that work on the current motion (it is their source, or their keyframes' poses).
 let SOURCE_TASKS = [];
 // Edits that keep the current motion's length (one frame less: its feature frames).
 let KEEP_LENGTH = [];
 let STYLE_TASKS = [];
 let PATH_EDIT_TASKS = [];
+let TARGET_TASKS = [];   // tasks whose hint takes joint targets (the path tasks and in-betweening)
 // Joints a path may control (names of the 22-joint skeleton) and their indices.
 let PATH_JOINTS = { pelvis: 0 };
 let FOV_Y = 0.9, CAM_HEIGHT = 0.9;
@@ -37,6 +41,7 @@ function readTables() {
   KEEP_LENGTH = names((k) => k.keeps_length);
   STYLE_TASKS = names((k) => k.style);
   PATH_EDIT_TASKS = names((k) => k.path_edit);
+  TARGET_TASKS = names((k) => k.path || k.keyframes);
   Object.assign(cam, { yaw: t.camera.yaw, pitch: t.camera.pitch, dist: t.camera.dist, target: t.camera.target.slice() });
 }
 // The keyframe library (web/library/index.json) and the clips loaded from it (name -> poses).
@@ -348,6 +353,10 @@ function recipeFromControls() {
     }
   }
   if (!$('footlock').checked) r.no_foot_lock = true;
+  if (TARGET_TASKS.includes(r.task) && targets.length) {
+    const mm = (v) => Math.round(v * 1000) / 1000;
+    r.targets = targets.map((t) => ({ frame: t.frame, joint: t.joint, position: t.position.map(mm) }));
+  }
   if (r.task === 'inbetween' && $('kfsource').value) r.keyframe_clip = $('kfsource').value;
   if (STYLE_TASKS.includes(r.task)) {
     if ($('style').value === '__clip__') r.style_clip = state.styleClip; else r.style = $('style').value;
@@ -376,6 +385,136 @@ function shownKeyframes() {
   return $('keyframes').value.split(',').map((x) => parseInt(x.trim(), 10)).filter((n) => Number.isFinite(n) && n >= 0 && n < state.frames);
 }
 
+// ---------- joint targets ----------
+const JOINT_WORDS = { pelvis: 'pelvis', head: 'head', left_wrist: 'left hand', right_wrist: 'right hand', left_foot: 'left foot', right_foot: 'right foot' };
+function targetNote() {
+  const n = targets.length;
+  const shown = targets.slice(0, 4).map((t) => `${JOINT_WORDS[t.joint] || t.joint} on frame ${t.frame}`).join(', ');
+  $('targetnote').textContent = n ? `${n} joint target${n > 1 ? 's' : ''}: ${shown}${n > 4 ? ', …' : ''}.`
+    : 'No joint targets. Tick “move joints”, stop on a frame and drag a hand, the head, a foot or the pelvis.';
+  $('cleartargets').disabled = !n;
+  state.targets = n;
+}
+// Where a joint is shown on a frame: its target there if it has one, else the current motion's.
+function jointShown(f, name) {
+  const t = targets.find((q) => q.frame === f && q.joint === name);
+  return t ? t.position : joint(current, f, PATH_JOINTS[name]);
+}
+// A target for `name` on frame `f` (replacing one there). A task that takes no targets gives way
+// to the nearest one that does: text → text + path, an edit by text → path + text edit, the
+// range and style edits → path edit (its path pre-filled with the current motion's, so the body
+// stays where it was), a new motion → follow a path.
+function setTarget(f, name, position) {
+  targets = targets.filter((q) => !(q.frame === f && q.joint === name));
+  targets.push({ frame: f, joint: name, position });
+  targets.sort((a, b) => a.frame - b.frame || a.joint.localeCompare(b.joint));
+  const t = $('task').value;
+  if (!TARGET_TASKS.includes(t)) {
+    const to = t === 'text' ? 'text-trajectory' : t === 'text-edit' ? 'text-trajectory-edit'
+      : SOURCE_TASKS.includes(t) ? 'trajectory-edit' : 'trajectory';
+    $('task').value = to;
+    if (PATH_EDIT_TASKS.includes(to) && path.length < 2 && $('pathjoint').value === 'pelvis') editPath();
+    updateTaskControls();
+    showMessage('');
+  }
+  targetNote(); sceneVersion += 1;
+}
+function clearTargets() { targets = []; targetNote(); sceneVersion += 1; }
+
+// ---------- the timeline ----------
+// A strip under the scrubber: pinned frames (in-betweening), the range to regenerate, joint
+// targets and the playhead; pointed at and dragged with mouse, pen or finger.
+const track = { el: null, drag: null };
+function trackGeometry() {
+  const el = $('track');
+  const dpr = Math.min(window.devicePixelRatio || 1, 2);
+  const w = Math.max(1, Math.round(el.clientWidth * dpr)), h = Math.max(1, Math.round(el.clientHeight * dpr));
+  if (el.width !== w || el.height !== h) { el.width = w; el.height = h; }
+  const pad = 8 * dpr, n = Math.max(1, state.frames - 1);
+  return { el, w, h, dpr, x: (f) => pad + (w - 2 * pad) * f / n, frame: (px) => Math.min(n, Math.max(0, Math.round((px - pad) / (w - 2 * pad) * n))) };
+}
+function rangeNow() {
+  const rg = $('range').value.split('-').map((v) => parseInt(v.trim(), 10));
+  return rg.length === 2 && rg.every(Number.isFinite) ? rg : null;
+}
+function drawTrack() {
+  const g = trackGeometry(), c = g.el.getContext('2d');
+  c.clearRect(0, 0, g.w, g.h);
+  if (!state.frames) return;
+  const t = $('task').value, H = g.h;
+  c.fillStyle = '#90a4ae';                                   // a tick every second
+  for (let f = 0; f < state.frames; f += FPS) c.fillRect(g.x(f), H - 6 * g.dpr, g.dpr, 6 * g.dpr);
+  if (t === 'masked') {                                      // the range to regenerate, shaded
+    const rg = rangeNow();
+    if (rg) { c.fillStyle = 'rgba(21,101,192,0.28)'; c.fillRect(g.x(Math.min(...rg)), 2 * g.dpr, Math.max(2, g.x(Math.max(...rg)) - g.x(Math.min(...rg))), H - 4 * g.dpr); }
+  }
+  if (t === 'inbetween') {                                   // pinned frames: green flags
+    c.fillStyle = '#2e7d32';
+    for (const k of shownKeyframes()) { const x = g.x(k); c.fillRect(x - g.dpr, 2 * g.dpr, 2 * g.dpr, H - 4 * g.dpr); c.beginPath(); c.moveTo(x, 2 * g.dpr); c.lineTo(x + 7 * g.dpr, 6 * g.dpr); c.lineTo(x, 10 * g.dpr); c.fill(); }
+  }
+  c.fillStyle = TARGET_TASKS.includes(t) ? '#e65100' : '#bcaaa4';   // joint targets: diamonds
+  for (const q of targets) {
+    if (q.frame >= state.frames) continue;
+    const x = g.x(q.frame), y = H / 2, r = 5 * g.dpr;
+    c.beginPath(); c.moveTo(x, y - r); c.lineTo(x + r, y); c.lineTo(x, y + r); c.lineTo(x - r, y); c.fill();
+  }
+  c.fillStyle = '#c62828'; c.fillRect(g.x(state.frame) - g.dpr, 0, 2 * g.dpr, H);   // the playhead
+}
+function wireTrack() {
+  const el = $('track');
+  const at = (e) => { const g = trackGeometry(), r = el.getBoundingClientRect(); return g.frame((e.clientX - r.left) * g.w / r.width); };
+  const pins = () => $('keyframes').value.split(',').map((v) => parseInt(v.trim(), 10)).filter(Number.isFinite);
+  const setPins = (k) => { $('keyframes').value = Array.from(new Set(k)).sort((a, b) => a - b).join(','); sceneVersion += 1; };
+  el.addEventListener('pointerdown', (e) => {
+    if (!e.isPrimary || !state.frames) return;
+    const f = at(e), t = $('task').value;
+    if (state.playing) $('play').click();
+    state.frame = f;
+    // A pin within two frames of the pointer is grabbed (a click on it unpins it, a drag moves it).
+    const near = t === 'inbetween' ? pins().find((k) => Math.abs(k - f) <= 2) : undefined;
+    track.drag = { kind: t === 'masked' ? 'range' : t === 'inbetween' ? 'pin' : 'scrub', from: f, pin: near, moved: false };
+    // Regenerating: a drag shades the range (a click only moves the playhead).
+    el.setPointerCapture(e.pointerId);
+  });
+  el.addEventListener('pointermove', (e) => {
+    const d = track.drag;
+    if (!d || !e.isPrimary) return;
+    const f = at(e);
+    if (f !== d.from) d.moved = true;
+    state.frame = f;
+    if (d.kind === 'range' && d.moved) { $('range').value = `${Math.min(d.from, f)}-${Math.max(d.from, f)}`; }
+    else if (d.kind === 'pin' && d.pin !== undefined && d.moved) { setPins(pins().filter((k) => k !== d.pin).concat([f])); d.pin = f; }
+  });
+  const end = (e) => {
+    const d = track.drag;
+    track.drag = null;
+    if (!d || e.type === 'pointercancel') return;
+    if (d.kind === 'pin' && !d.moved) setPins(d.pin !== undefined ? pins().filter((k) => k !== d.pin) : pins().concat([d.from]));
+  };
+  el.addEventListener('pointerup', end);
+  el.addEventListener('pointercancel', end);
+}
+
+// The source of an edit next to its result: overlaid, side by side (moved a metre to the left
+// of the result's direction of travel), or hidden.
+let sourceShownCache = { of: null, mode: '', motion: null };
+function sourceShown() {
+  if (!source || source === current) return null;
+  const mode = $('sourceview').value;
+  if (mode === 'hidden') return null;
+  if (mode === 'overlay') return source;
+  if (sourceShownCache.of === source && sourceShownCache.mode === mode && sourceShownCache.cur === current) return sourceShownCache.motion;
+  const n = state.frames, a = joint(current, 0, 0), b = joint(current, Math.max(0, n - 1), 0);
+  let dx = b[0] - a[0], dz = b[2] - a[2];
+  const L = Math.hypot(dx, dz);
+  if (L < 0.3) { dx = 0; dz = 1; } else { dx /= L; dz /= L; }
+  const ox = dz, oz = -dx;                                  // a metre to the left of the travel
+  const out = new Float32Array(source);
+  for (let i = 0; i < out.length; i += 3) { out[i] += ox; out[i + 2] += oz; }
+  sourceShownCache = { of: source, mode, cur: current, motion: out };
+  return out;
+}
+
 function applyRecipe(r) {
   if (!r || typeof r !== 'object') return;
   const opts = Array.from($('task').options).map((o) => o.value);
@@ -395,6 +534,11 @@ function applyRecipe(r) {
   }
   if (typeof r.style_clip === 'string' && r.style_clip) $('style').value = '__clip__';
   $('footlock').checked = r.no_foot_lock !== true;
+  // Joint targets: checked like any input (a link is untrusted); the engine checks them again.
+  targets = Array.isArray(r.targets) ? r.targets.slice(0, 1200).filter((t) => t && Number.isInteger(t.frame) && t.frame >= 0
+    && typeof t.joint === 'string' && t.joint in PATH_JOINTS && Array.isArray(t.position) && t.position.length === 3
+    && t.position.every(Number.isFinite)).map((t) => ({ frame: t.frame, joint: t.joint, position: t.position.slice() })) : [];
+  targetNote(); sceneVersion += 1;
   $('pathjoint').value = typeof r.path_joint === 'string' && r.path_joint in PATH_JOINTS ? r.path_joint : 'pelvis';
   $('pathwindow').value = Array.isArray(r.path_window) && r.path_window.length === 2 && r.path_window.every(Number.isFinite) ? r.path_window.join('-') : '';
   if (typeof r.keyframe_clip === 'string' && r.keyframe_clip) {
@@ -741,7 +885,7 @@ function drawGpu() {
   if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; vp.resize(w, h); }
   if (view.uploaded !== sceneVersion) {
     vp.set_target(current || new Float32Array(0));
-    vp.set_source(source && source !== current ? source : new Float32Array(0));
+    vp.set_source(sourceShown() || new Float32Array(0));
     vp.set_path(new Float32Array(path.flat()));
     vp.set_keyframes(new Uint32Array(shownKeyframes()));
     view.uploaded = sceneVersion;
@@ -752,8 +896,11 @@ function drawGpu() {
 }
 
 function draw() {
-  if (current && state.frames > 0) { const p = joint(current, state.frame, 0); cam.target = [p[0], CAM_HEIGHT, p[2]]; }
+  // The camera follows the pelvis (not while a joint is dragged: the view holds still under the pointer).
+  if (current && state.frames > 0 && !poseDrag) { const p = joint(current, state.frame, 0); cam.target = [p[0], CAM_HEIGHT, p[2]]; }
   $('framecounter').textContent = `${state.frames ? state.frame + 1 : 0} / ${state.frames}`;
+  drawTrack();
+  drawOverlay();
   if (view.gpu) { drawGpu(); return; }
   if (recovering) return;
   if (!ctx) return;
@@ -771,8 +918,9 @@ function draw() {
     path.forEach((q, i) => { const p = project([q[0], 0.01, q[1]], B); if (p) (i ? ctx.lineTo(p[0], p[1]) : ctx.moveTo(p[0], p[1])); });
     ctx.stroke();
   }
-  if (source && source !== current) {
-    const n = source.length / 66; drawFigure(source, Math.min(state.frame, n - 1), B, 0.3, '#1565c0');
+  const shownSource = sourceShown();
+  if (shownSource) {
+    const n = shownSource.length / 66; drawFigure(shownSource, Math.min(state.frame, n - 1), B, 0.3, '#1565c0');
   }
   if (current && state.frames > 0) {
     drawShadow(current, state.frame, B);
@@ -825,6 +973,66 @@ function bendPath(k, dx, dz) {
   sceneVersion += 1;
 }
 
+// ---------- moving joints ----------
+// With "move joints" ticked, a drag that starts on a controllable joint of the figure (within
+// 22 px) moves it in the plane facing the camera at its depth; letting go sets a target there.
+let poseDrag = null;     // {name, frame, depth, position}
+function screenPoint(e) {
+  const rect = canvas.getBoundingClientRect();
+  return [(e.clientX - rect.left) * canvas.width / rect.width, (e.clientY - rect.top) * canvas.height / rect.height, canvas.width / rect.width];
+}
+function pickJoint(e) {
+  if (!current || !state.frames) return null;
+  const [sx, sy, scale] = screenPoint(e), B = basis();
+  let best = null, bd = 22 * scale;
+  for (const name of Object.keys(PATH_JOINTS)) {
+    const p = jointShown(state.frame, name), q = project(p, B);
+    if (!q) continue;
+    const d = Math.hypot(q[0] - sx, q[1] - sy);
+    if (d < bd) { bd = d; best = { name, frame: state.frame, depth: q[2], position: p.slice() }; }
+  }
+  return best;
+}
+function dragTo(e) {
+  const [sx, sy] = screenPoint(e), B = basis(), fpx = canvas.height / (2 * Math.tan(FOV_Y / 2));
+  const x = (sx - canvas.width / 2) / fpx, y = -(sy - canvas.height / 2) / fpx;
+  const d = [B.f[0] + x * B.r[0] + y * B.u[0], B.f[1] + x * B.r[1] + y * B.u[1], B.f[2] + x * B.r[2] + y * B.u[2]];
+  const z = poseDrag.depth;
+  poseDrag.position = [B.eye[0] + z * d[0], Math.min(3, Math.max(0, B.eye[1] + z * d[1])), B.eye[2] + z * d[2]];
+}
+function drawOverlay() {
+  const ov = $('overlay');
+  if (ov.width !== canvas.width || ov.height !== canvas.height) { ov.width = canvas.width; ov.height = canvas.height; }
+  ov.style.width = `${canvas.clientWidth}px`; ov.style.height = `${canvas.clientHeight}px`;
+  const c = ov.getContext('2d');
+  c.clearRect(0, 0, ov.width, ov.height);
+  if (!current || !state.frames) return;
+  const B = basis(), s = canvas.width / Math.max(1, canvas.clientWidth);
+  const on = TARGET_TASKS.includes($('task').value) || $('movejoints').checked;
+  for (const t of targets) {
+    if (t.frame >= state.frames || (poseDrag && poseDrag.frame === t.frame && poseDrag.name === t.joint)) continue;
+    const q = project(t.position, B);
+    if (!q) continue;
+    c.globalAlpha = on ? (t.frame === state.frame ? 1 : 0.35) : 0.2;
+    c.strokeStyle = '#e65100'; c.lineWidth = 3 * s;
+    c.beginPath(); c.arc(q[0], q[1], (t.frame === state.frame ? 9 : 5) * s, 0, 7); c.stroke();
+    if (t.frame === state.frame) {      // from where the joint is now to its target
+      const p = project(joint(current, t.frame, PATH_JOINTS[t.joint]), B);
+      if (p) { c.setLineDash([4 * s, 4 * s]); c.beginPath(); c.moveTo(p[0], p[1]); c.lineTo(q[0], q[1]); c.stroke(); c.setLineDash([]); }
+    }
+  }
+  c.globalAlpha = 1;
+  if ($('movejoints').checked) {        // handles on the joints a drag can move
+    for (const name of Object.keys(PATH_JOINTS)) {
+      const dragging = poseDrag && poseDrag.name === name;
+      const q = project(dragging ? poseDrag.position : jointShown(state.frame, name), B);
+      if (!q) continue;
+      c.fillStyle = dragging ? '#e65100' : 'rgba(255,255,255,0.85)'; c.strokeStyle = '#263238'; c.lineWidth = 1.5 * s;
+      c.beginPath(); c.arc(q[0], q[1], 6 * s, 0, 7); c.fill(); c.stroke();
+    }
+  }
+}
+
 let wiredCanvas = false;
 function wireCanvas() {
   wiredCanvas = true;
@@ -833,7 +1041,11 @@ function wireCanvas() {
   // drag sketches the path, else it turns the camera.
   canvas.addEventListener('pointerdown', (e) => {
     if (!e.isPrimary) return;
-    if (e.shiftKey || $('drawpath').checked) {
+    const picked = !e.shiftKey && $('movejoints').checked ? pickJoint(e) : null;
+    if (picked) {
+      if (state.playing) $('play').click();
+      poseDrag = picked; drag = 'pose';
+    } else if (e.shiftKey || $('drawpath').checked) {
       const p = floorPoint(e);
       const near = p && PATH_EDIT_TASKS.includes($('task').value) ? nearestPathPoint(p) : -1;
       if (near >= 0) drag = { bend: near, last: p };             // bend the path around that point
@@ -841,14 +1053,23 @@ function wireCanvas() {
     } else drag = [e.clientX, e.clientY];
     canvas.setPointerCapture(e.pointerId);
   });
-  canvas.addEventListener('pointercancel', () => { drag = null; });
+  canvas.addEventListener('pointercancel', () => { drag = null; poseDrag = null; });
   canvas.addEventListener('pointermove', (e) => {
     if (!e.isPrimary) return;
-    if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); pathTimes.push(e.timeStamp); sceneVersion += 1; } }
+    if (drag === 'pose') dragTo(e);
+    else if (drag === 'sketch') { const p = floorPoint(e); if (p && path.length < 4096) { path.push(p); pathTimes.push(e.timeStamp); sceneVersion += 1; } }
     else if (drag && drag.bend !== undefined) { const p = floorPoint(e); if (p) { bendPath(drag.bend, p[0] - drag.last[0], p[1] - drag.last[1]); drag.last = p; } }
     else if (drag) { cam.yaw -= (e.clientX - drag[0]) * 0.01; cam.pitch = Math.min(1.4, Math.max(0.05, cam.pitch + (e.clientY - drag[1]) * 0.01)); drag = [e.clientX, e.clientY]; }
   });
-  canvas.addEventListener('pointerup', () => { drag = null; });
+  canvas.addEventListener('pointerup', (e) => {
+    if (drag === 'pose' && poseDrag) {
+      dragTo(e);
+      const p0 = jointShown(poseDrag.frame, poseDrag.name);
+      // A click without a drag sets no target.
+      if (Math.hypot(poseDrag.position[0] - p0[0], poseDrag.position[1] - p0[1], poseDrag.position[2] - p0[2]) > 0.01) setTarget(poseDrag.frame, poseDrag.name, poseDrag.position);
+    }
+    drag = null; poseDrag = null;
+  });
   canvas.addEventListener('wheel', (e) => { e.preventDefault(); cam.dist = Math.min(30, Math.max(1.5, cam.dist * Math.exp(e.deltaY * 0.001))); }, { passive: false });
   canvas.addEventListener('dragover', (e) => e.preventDefault());
   canvas.addEventListener('drop', (e) => { e.preventDefault(); const f = e.dataTransfer.files[0]; if (f) importFile(f, takesStyleClip()); });
@@ -858,7 +1079,18 @@ function wire() {
   $('task').addEventListener('change', () => { sceneVersion += 1; updateTaskControls(); });
   $('stylefile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f, true); });
   $('editpath').onclick = editPath;
-  $('drawpath').addEventListener('change', (e) => canvas.classList.toggle('drawing', e.target.checked));
+  // "draw path" and "move joints" are two uses of a drag on the viewport: one at a time.
+  $('drawpath').addEventListener('change', (e) => {
+    if (e.target.checked) $('movejoints').checked = false;
+    canvas.classList.toggle('drawing', e.target.checked); canvas.classList.remove('posing');
+  });
+  $('movejoints').addEventListener('change', (e) => {
+    if (e.target.checked) { $('drawpath').checked = false; canvas.classList.remove('drawing'); if (state.playing) $('play').click(); }
+    canvas.classList.toggle('posing', e.target.checked);
+  });
+  $('cleartargets').addEventListener('click', clearTargets);
+  $('sourceview').addEventListener('change', () => { sceneVersion += 1; });
+  wireTrack();
   $('keyframes').addEventListener('input', () => { sceneVersion += 1; });
   $('bvhfile').addEventListener('change', (e) => { const f = e.target.files[0]; if (f) importFile(f); });
   $('generate').onclick = generate;
@@ -908,6 +1140,7 @@ function wire() {
 
 async function main() {
   wire();
+  targetNote();
   updateTaskControls();
   $('play').textContent = 'Pause';
   try {
@@ -956,6 +1189,10 @@ async function registerOffline() {
 window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () => export_bvh(current),
   exportOnRig: () => { const o = export_on_rig(current, rig.text); return { text: o.text(), report: o.report() }; }, exportGlb: (fps) => export_glb(current, fps), current: () => current,
   path: () => path.map((q) => q.slice()),
+  targets: () => targets.map((t) => ({ ...t, position: t.position.slice() })),
+  // Where a joint of the figure is on the screen (CSS pixels from the viewport's corner), so a test
+  // can point at it as a person would.
+  jointOnScreen: (name) => { const q = project(jointShown(state.frame, name), basis()); const s = canvas.width / canvas.getBoundingClientRect().width; return q && [q[0] / s, q[1] / s]; },
   recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
   setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); pathTimes = []; sceneVersion += 1; } };
 main();

@@ -626,6 +626,117 @@ try {
     await pctx.close();
   }
 
+  // 14. Pointing at time and at the body, as a person would (mouse and touch input through the
+  //     DevTools protocol, which the page sees as pointer events): a click on the timeline goes to
+  //     a frame; in-betweening, clicks pin frames, a drag moves a pin, a click on a pin unpins it;
+  //     regenerating, a drag over the timeline shades the range; with "move joints" a drag on the
+  //     right hand sets a target that the next generation meets; the source of an edit side by side.
+  {
+    const pctx = await browser.newContext({ viewport: { width: 1300, height: 800 } });
+    const pg = await pctx.newPage();
+    const perrs = [];
+    pg.on('pageerror', (e) => perrs.push(String(e)));
+    await pg.goto(base);
+    await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    await generate(pg, 'text', 'a person waves with the right hand', 4, 4);
+    const frames = await pg.evaluate(() => window.__studio.frames);
+    const tb = await pg.locator('#track').boundingBox();
+    const fx = (f) => tb.x + 8 + (tb.width - 16) * f / (frames - 1);
+    const ty = tb.y + tb.height / 2;
+    await pg.mouse.click(fx(40), ty);
+    const went = await pg.evaluate(() => ({ f: window.__studio.frame, playing: window.__studio.playing }));
+    check(went.f === 40 && !went.playing, `a click on the timeline goes to that frame and pauses (frame ${went.f})`);
+
+    await pg.check('#movejoints');
+    const vb = await pg.locator('#viewport').boundingBox();
+    const w0 = await pg.evaluate(() => window.__studioApi.jointOnScreen('right_wrist'));
+    await pg.mouse.move(vb.x + w0[0], vb.y + w0[1]);
+    await pg.mouse.down();
+    for (let i = 1; i <= 10; i++) await pg.mouse.move(vb.x + w0[0] + 2 * i, vb.y + w0[1] - 5 * i);
+    await pg.screenshot({ path: path.join(shots, '14a-move-joint-dragging.png') });
+    await pg.mouse.up();
+    const handBefore = await pg.evaluate(() => { const m = window.__studioApi.current(), o = (40 * 22 + 21) * 3; return [m[o], m[o + 1], m[o + 2]]; });
+    const tg = await pg.evaluate(() => ({ t: window.__studioApi.targets(), task: document.getElementById('task').value, note: document.getElementById('targetnote').textContent }));
+    check(tg.t.length === 1 && tg.t[0].joint === 'right_wrist' && tg.t[0].frame === 40 && tg.task === 'text-trajectory',
+      `a drag on the right hand sets its target on frame 40 and the task takes it (${tg.t.length} target(s), task ${tg.task}: "${tg.note}")`);
+    await pg.screenshot({ path: path.join(shots, '14b-joint-target-set.png') });
+    const before = await pg.evaluate(() => window.__studio.generations);
+    await pg.click('#generate');
+    await pg.waitForFunction((n) => window.__studio.generations > n || !document.getElementById('message').hidden, before, { timeout: 120000 });
+    const res = await pg.evaluate(() => ({ r: window.__studioApi.recipe(), m: Array.from(window.__studioApi.current()), msg: document.getElementById('message').hidden ? '' : document.getElementById('message').textContent }));
+    const goal = res.r && res.r.targets && res.r.targets[0];
+    const o = goal ? (goal.frame * 22 + 21) * 3 : 0;
+    const miss = goal ? Math.hypot(res.m[o] - goal.position[0], res.m[o + 1] - goal.position[1], res.m[o + 2] - goal.position[2]) : Infinity;
+    const dragged = goal ? Math.hypot(handBefore[0] - goal.position[0], handBefore[1] - goal.position[1], handBefore[2] - goal.position[2]) : 0;
+    check(!res.msg && goal && dragged > 0.1 && miss < 0.01, `the generated motion puts the right hand on its target (${res.msg || `${(miss * 1000).toFixed(1)} mm off on frame ${goal && goal.frame}, dragged ${(dragged * 100).toFixed(0)} cm from where it was; the text "${res.r.text}" too`})`);
+    await pg.mouse.click(fx(40), ty);
+    await pg.waitForTimeout(300);
+    await pg.screenshot({ path: path.join(shots, '14c-joint-target-met.png') });
+    await pg.click('#cleartargets');
+    await pg.uncheck('#movejoints');
+
+    await pg.selectOption('#task', 'inbetween');
+    await pg.fill('#keyframes', '');
+    for (const f of [0, 30, frames - 1]) await pg.mouse.click(fx(f), ty);
+    const pinned = await pg.inputValue('#keyframes');
+    await pg.mouse.move(fx(30), ty); await pg.mouse.down(); await pg.mouse.move(fx(45), ty, { steps: 6 }); await pg.mouse.up();
+    const moved = await pg.inputValue('#keyframes');
+    await pg.screenshot({ path: path.join(shots, '14d-timeline-pins.png') });
+    await pg.mouse.click(fx(45), ty);
+    const unpinned = await pg.inputValue('#keyframes');
+    check(pinned === `0,30,${frames - 1}` && moved === `0,45,${frames - 1}` && unpinned === `0,${frames - 1}`,
+      `clicks on the timeline pin frames (${pinned}), a drag moves a pin (${moved}), a click on a pin unpins it (${unpinned})`);
+    await pg.selectOption('#task', 'masked');
+    await pg.mouse.move(fx(50), ty); await pg.mouse.down(); await pg.mouse.move(fx(20), ty, { steps: 6 }); await pg.mouse.up();
+    const range = await pg.inputValue('#range');
+    await pg.mouse.click(fx(10), ty);
+    const clicked = { range: await pg.inputValue('#range'), frame: await pg.evaluate(() => window.__studio.frame) };
+    check(range === '20-50' && clicked.range === '20-50' && clicked.frame === 10,
+      `a drag over the timeline sets the range to regenerate (${range}); a click there only moves the playhead (frame ${clicked.frame}, range ${clicked.range})`);
+    await pg.screenshot({ path: path.join(shots, '14e-timeline-range.png') });
+    const rg = await generate(pg, 'masked', '', 4, 4);
+    check(!rg.message, `the range drawn on the timeline regenerates (${rg.message || 'done'})`);
+    await pg.selectOption('#sourceview', 'side');
+    await pg.mouse.click(fx(35), ty);
+    await pg.waitForTimeout(300);
+    await pg.screenshot({ path: path.join(shots, '14f-source-side-by-side.png') });
+    await pg.selectOption('#sourceview', 'overlay');
+    await pg.waitForTimeout(300);
+    await pg.screenshot({ path: path.join(shots, '14g-source-overlaid.png') });
+    check(perrs.length === 0, `no page errors while pointing at the timeline and the body (${perrs.join(' | ')})`);
+    await pctx.close();
+
+    // On a phone: a finger on the timeline pins a frame, a finger on the head sets its target.
+    const phone = await browser.newContext({ viewport: { width: 414, height: 860 }, hasTouch: true, isMobile: true });
+    const pp = await phone.newPage();
+    await pp.goto(base);
+    await pp.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    await generate(pp, 'text', 'a person jumps', 3, 3);
+    const cdp = await phone.newCDPSession(pp);
+    const touch = async (pts, wait = 20) => {
+      await cdp.send('Input.dispatchTouchEvent', { type: 'touchStart', touchPoints: [{ x: pts[0][0], y: pts[0][1] }] });
+      for (let i = 1; i < pts.length; i++) { await pp.waitForTimeout(wait); await cdp.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: [{ x: pts[i][0], y: pts[i][1] }] }); }
+      await cdp.send('Input.dispatchTouchEvent', { type: 'touchEnd', touchPoints: [] });
+    };
+    await pp.selectOption('#task', 'inbetween');
+    await pp.fill('#keyframes', '');
+    await pp.locator('#track').scrollIntoViewIfNeeded();
+    const pframes = await pp.evaluate(() => window.__studio.frames);
+    const pb = await pp.locator('#track').boundingBox();
+    await touch([[pb.x + 8 + (pb.width - 16) * 20 / (pframes - 1), pb.y + pb.height / 2]]);
+    const ppin = await pp.inputValue('#keyframes');
+    check(ppin === '20', `at 414 px a tap on the timeline pins a frame (${ppin})`);
+    await pp.check('#movejoints');
+    await pp.locator('#viewport').scrollIntoViewIfNeeded();
+    const pvb = await pp.locator('#viewport').boundingBox();
+    const h0 = await pp.evaluate(() => window.__studioApi.jointOnScreen('head'));
+    await touch(Array.from({ length: 8 }, (_, i) => [pvb.x + h0[0] - 2 * i, pvb.y + h0[1] + 4 * i]));
+    const pt = await pp.evaluate(() => window.__studioApi.targets());
+    check(pt.length === 1 && pt[0].joint === 'head' && pt[0].frame === 20, `at 414 px a finger drag on the head sets its target (${JSON.stringify(pt.map((t) => [t.joint, t.frame]))})`);
+    await pp.screenshot({ path: path.join(shots, '14h-phone-timeline-and-target.png'), fullPage: true });
+    await phone.close();
+  }
+
   // 12. The shipped default as a newcomer gets it from `motionlab studio`: the bytes of the first
   //     visit over the network (precompressed files, Content-Encoding), page open to ready and to
   //     the first motion; the second visit's bytes (the service worker and the model cache answer);
