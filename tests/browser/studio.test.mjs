@@ -582,11 +582,17 @@ try {
   // 13. The panel follows the task: each task shows only the controls it reads (text for the text
   //     tasks, pinned frames for in-betweening, the range for regenerating part, the path tools for
   //     the path tasks), on a desktop and on a phone screen; a screenshot of each.
-  for (const [w, h] of [[1300, 800], [414, 860]]) {
+  for (const [w, h] of [[1280, 720], [414, 860]]) {
     const pctx = await browser.newContext({ viewport: { width: w, height: h } });
     const pg = await pctx.newPage();
     await pg.goto(base);
     await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
+    if (w === 1280) {
+      // A laptop screen: the viewport, the player and the timeline fit without scrolling.
+      const vb = await pg.locator('#viewport').boundingBox(), tb = await pg.locator('#track').boundingBox();
+      check(vb.width > 600 && tb.y + tb.height <= h && vb.y >= 0,
+        `at 1280×720 the viewport (${vb.width.toFixed(0)}×${vb.height.toFixed(0)}) and the timeline (bottom at ${(tb.y + tb.height).toFixed(0)} px) fit the screen`);
+    }
     const tasks = await pg.$$eval('#task option', (os) => os.filter((o) => !o.disabled).map((o) => o.value));
     let wrong = [];
     for (const t of tasks) {
@@ -598,7 +604,7 @@ try {
       await pg.screenshot({ path: path.join(shots, `13-panel-${t}-${w}px.png`), fullPage: true });
     }
     check(tasks.length >= 9 && wrong.length === 0, `at ${w} px the panel shows each of ${tasks.length} tasks' own controls only (${wrong.join('; ') || 'all as expected'})`);
-    if (w === 1300) {
+    if (w === 1280) {
       // The playhead pins frames and sets the range: a motion, End, ArrowLeft ×3, "Pin this frame"; P at
       // Home; then [ and ] around a stretch for the range task.
       await generate(pg, 'text', 'a person walks forward', 3, 3);
@@ -660,6 +666,13 @@ try {
     check(tg.t.length === 1 && tg.t[0].joint === 'right_wrist' && tg.t[0].frame === 40 && tg.task === 'text-trajectory',
       `a drag on the right hand sets its target on frame 40 and the task takes it (${tg.t.length} target(s), task ${tg.task}: "${tg.note}")`);
     await pg.screenshot({ path: path.join(shots, '14b-joint-target-set.png') });
+    // A path sketched too (a mouse drag on the floor with "draw path"): text, path and target in one generation.
+    await pg.check('#drawpath');
+    const movedOff = !(await pg.isChecked('#movejoints'));
+    await pg.mouse.move(vb.x + vb.width * 0.45, vb.y + vb.height * 0.8);
+    await pg.mouse.down();
+    for (let i = 1; i <= 16; i++) await pg.mouse.move(vb.x + vb.width * (0.45 + 0.01 * i), vb.y + vb.height * (0.8 - 0.015 * i));
+    await pg.mouse.up();
     const before = await pg.evaluate(() => window.__studio.generations);
     await pg.click('#generate');
     await pg.waitForFunction((n) => window.__studio.generations > n || !document.getElementById('message').hidden, before, { timeout: 120000 });
@@ -668,7 +681,11 @@ try {
     const o = goal ? (goal.frame * 22 + 21) * 3 : 0;
     const miss = goal ? Math.hypot(res.m[o] - goal.position[0], res.m[o + 1] - goal.position[1], res.m[o + 2] - goal.position[2]) : Infinity;
     const dragged = goal ? Math.hypot(handBefore[0] - goal.position[0], handBefore[1] - goal.position[1], handBefore[2] - goal.position[2]) : 0;
-    check(!res.msg && goal && dragged > 0.1 && miss < 0.01, `the generated motion puts the right hand on its target (${res.msg || `${(miss * 1000).toFixed(1)} mm off on frame ${goal && goal.frame}, dragged ${(dragged * 100).toFixed(0)} cm from where it was; the text "${res.r.text}" too`})`);
+    let pelvisMiss = 0;
+    for (const [f, x, z] of (res.r && res.r.path) || []) pelvisMiss = Math.max(pelvisMiss, Math.hypot(res.m[f * 66] - x, res.m[f * 66 + 2] - z));
+    check(movedOff && !res.msg && goal && dragged > 0.1 && miss < 0.01 && res.r.path.length > 5 && pelvisMiss < 0.01,
+      `text, a sketched path and a joint target in one generation: the right hand on its target (${res.msg || `${(miss * 1000).toFixed(1)} mm off on frame ${goal && goal.frame}, dragged ${(dragged * 100).toFixed(0)} cm from where it was`}), the pelvis on the ${res.r && res.r.path.length} path points (worst ${(pelvisMiss * 1000).toFixed(1)} mm), the text "${res.r && res.r.text}"`);
+    await pg.uncheck('#drawpath');
     await pg.mouse.click(fx(40), ty);
     await pg.waitForTimeout(300);
     await pg.screenshot({ path: path.join(shots, '14c-joint-target-met.png') });
