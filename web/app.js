@@ -400,21 +400,20 @@ function jointShown(f, name) {
   const t = targets.find((q) => q.frame === f && q.joint === name);
   return t ? t.position : joint(current, f, PATH_JOINTS[name]);
 }
-// A target for `name` on frame `f` (replacing one there). A task that takes no targets gives way
-// to the nearest one that does: text → text + path, an edit by text → path + text edit, the
-// range and style edits → path edit (its path pre-filled with the current motion's, so the body
-// stays where it was), a new motion → follow a path.
+// A target for `name` on frame `f` (replacing one there). Moving a joint of the figure on screen
+// edits that motion: a task that takes no targets gives way to the path edit (the edit by text to
+// the path edit with text), its path the current motion's pelvis path, so the body stays where it
+// was and the joint goes where it was put. (A new motion from a lone hand target puts the body
+// elsewhere, out of the hand's reach: measured on the default model, 16 cm off.)
 function setTarget(f, name, position) {
   targets = targets.filter((q) => !(q.frame === f && q.joint === name));
   targets.push({ frame: f, joint: name, position });
   targets.sort((a, b) => a.frame - b.frame || a.joint.localeCompare(b.joint));
   const t = $('task').value;
   if (!TARGET_TASKS.includes(t)) {
-    const to = t === 'text' ? 'text-trajectory' : t === 'text-edit' ? 'text-trajectory-edit'
-      : SOURCE_TASKS.includes(t) ? 'trajectory-edit' : 'trajectory';
-    $('task').value = to;
-    if (PATH_EDIT_TASKS.includes(to) && path.length < 2 && $('pathjoint').value === 'pelvis') editPath();
-    updateTaskControls();
+    $('task').value = t === 'text-edit' ? 'text-trajectory-edit' : 'trajectory-edit';
+    $('pathjoint').value = 'pelvis'; $('pathwindow').value = '';
+    editPath();
     showMessage('');
   }
   targetNote(); sceneVersion += 1;
@@ -1192,6 +1191,7 @@ window.__studioApi = { generate, share, undo, editPath, bendPath, exportBvh: () 
   targets: () => targets.map((t) => ({ ...t, position: t.position.slice() })),
   // Where a joint of the figure is on the screen (CSS pixels from the viewport's corner), so a test
   // can point at it as a person would.
+  pointOnScreen: (p) => { const q = project(p, basis()); const s = canvas.width / canvas.getBoundingClientRect().width; return q && [q[0] / s, q[1] / s]; },
   jointOnScreen: (name) => { const q = project(jointShown(state.frame, name), basis()); const s = canvas.width / canvas.getBoundingClientRect().width; return q && [q[0] / s, q[1] / s]; },
   recipe: () => (history[historyIndex] ? history[historyIndex].recipe : null),
   setPath: (p) => { path = p.map((q) => [Number(q[0]), Number(q[1])]); pathTimes = []; sceneVersion += 1; } };

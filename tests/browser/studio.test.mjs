@@ -645,7 +645,7 @@ try {
     await pg.goto(base);
     await pg.waitForFunction(() => window.__studio.ready || window.__studio.error, null, { timeout: 120000 });
     await generate(pg, 'text', 'a person waves with the right hand', 4, 4);
-    const frames = await pg.evaluate(() => window.__studio.frames);
+    let frames = await pg.evaluate(() => window.__studio.frames);
     const tb = await pg.locator('#track').boundingBox();
     const fx = (f) => tb.x + 8 + (tb.width - 16) * f / (frames - 1);
     const ty = tb.y + tb.height / 2;
@@ -663,16 +663,21 @@ try {
     await pg.mouse.up();
     const handBefore = await pg.evaluate(() => { const m = window.__studioApi.current(), o = (40 * 22 + 21) * 3; return [m[o], m[o + 1], m[o + 2]]; });
     const tg = await pg.evaluate(() => ({ t: window.__studioApi.targets(), task: document.getElementById('task').value, note: document.getElementById('targetnote').textContent }));
-    check(tg.t.length === 1 && tg.t[0].joint === 'right_wrist' && tg.t[0].frame === 40 && tg.task === 'text-trajectory',
-      `a drag on the right hand sets its target on frame 40 and the task takes it (${tg.t.length} target(s), task ${tg.task}: "${tg.note}")`);
+    check(tg.t.length === 1 && tg.t[0].joint === 'right_wrist' && tg.t[0].frame === 40 && tg.task === 'trajectory-edit',
+      `a drag on the right hand sets its target on frame 40 and the motion is edited (a path edit on its own pelvis path) (${tg.t.length} target(s), task ${tg.task}: "${tg.note}")`);
     await pg.screenshot({ path: path.join(shots, '14b-joint-target-set.png') });
-    // A path sketched too (a mouse drag on the floor with "draw path"): text, path and target in one generation.
+    // The path bent too (with "draw path", a mouse drag that starts on the pre-filled path near frame
+    // 40 pulls it sideways): path and target in one edit.
     await pg.check('#drawpath');
     const movedOff = !(await pg.isChecked('#movejoints'));
-    await pg.mouse.move(vb.x + vb.width * 0.45, vb.y + vb.height * 0.8);
+    const pre = await pg.evaluate(() => window.__studioApi.path());
+    const k = Math.floor(pre.length / 2);
+    const at0 = await pg.evaluate((q) => window.__studioApi.pointOnScreen([q[0], 0, q[1]]), pre[k]);
+    await pg.mouse.move(vb.x + at0[0], vb.y + at0[1]);
     await pg.mouse.down();
-    for (let i = 1; i <= 16; i++) await pg.mouse.move(vb.x + vb.width * (0.45 + 0.01 * i), vb.y + vb.height * (0.8 - 0.015 * i));
+    for (let i = 1; i <= 10; i++) await pg.mouse.move(vb.x + at0[0] + 6 * i, vb.y + at0[1]);
     await pg.mouse.up();
+    const bentBy = await pg.evaluate((p0) => { const p = window.__studioApi.path(); return Math.max(...p.map((q, i) => Math.hypot(q[0] - p0[i][0], q[1] - p0[i][1]))); }, pre);
     const before = await pg.evaluate(() => window.__studio.generations);
     await pg.click('#generate');
     await pg.waitForFunction((n) => window.__studio.generations > n || !document.getElementById('message').hidden, before, { timeout: 120000 });
@@ -683,14 +688,16 @@ try {
     const dragged = goal ? Math.hypot(handBefore[0] - goal.position[0], handBefore[1] - goal.position[1], handBefore[2] - goal.position[2]) : 0;
     let pelvisMiss = 0;
     for (const [f, x, z] of (res.r && res.r.path) || []) pelvisMiss = Math.max(pelvisMiss, Math.hypot(res.m[f * 66] - x, res.m[f * 66 + 2] - z));
-    check(movedOff && !res.msg && goal && dragged > 0.1 && miss < 0.01 && res.r.path.length > 5 && pelvisMiss < 0.01,
-      `text, a sketched path and a joint target in one generation: the right hand on its target (${res.msg || `${(miss * 1000).toFixed(1)} mm off on frame ${goal && goal.frame}, dragged ${(dragged * 100).toFixed(0)} cm from where it was`}), the pelvis on the ${res.r && res.r.path.length} path points (worst ${(pelvisMiss * 1000).toFixed(1)} mm), the text "${res.r && res.r.text}"`);
+    check(movedOff && !res.msg && goal && dragged > 0.1 && miss < 0.01 && res.r.path.length > 5 && bentBy > 0.1 && pelvisMiss < 0.01,
+      `a path bent (by up to ${(bentBy * 100).toFixed(0)} cm) and a joint target in one edit: the right hand on its target (${res.msg || `${(miss * 1000).toFixed(1)} mm off on frame ${goal && goal.frame}, dragged ${(dragged * 100).toFixed(0)} cm from where it was`}), the pelvis on the ${res.r && res.r.path.length} path points (worst ${(pelvisMiss * 1000).toFixed(1)} mm)`);
     await pg.uncheck('#drawpath');
     await pg.mouse.click(fx(40), ty);
     await pg.waitForTimeout(300);
     await pg.screenshot({ path: path.join(shots, '14c-joint-target-met.png') });
     await pg.click('#cleartargets');
     await pg.uncheck('#movejoints');
+    // The edit keeps the motion's feature frames (one fewer than its poses): the timeline follows.
+    frames = await pg.evaluate(() => window.__studio.frames);
 
     await pg.selectOption('#task', 'inbetween');
     await pg.fill('#keyframes', '');

@@ -48,6 +48,12 @@ impl TrackFrame {
         TrackFrame { origin: (x, z), rot: (1.0, 0.0), scale: 1.0 }
     }
 
+    /// The same frame with the canonical origin at `(x, z)` of the motion's frame: a path edit
+    /// whose path starts there moves the whole motion to start there.
+    pub fn starting_at(&self, x: f32, z: f32) -> TrackFrame {
+        TrackFrame { origin: (x, z), ..*self }
+    }
+
     /// A floor point of the motion's frame in the canonical frame.
     pub fn to_canonical(&self, x: f32, z: f32) -> (f32, f32) {
         let (dx, dz) = (x - self.origin.0, z - self.origin.1);

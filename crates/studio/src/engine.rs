@@ -441,6 +441,14 @@ impl Recipe {
             if w0 >= w1 || w1 > frames {
                 return Err(StudioError::PathWindow { start: w0, end: w1, frames });
             }
+            // A pelvis path redrawn from somewhere else than the current motion's start moves the
+            // whole motion to start there: the representation starts the root at the canonical
+            // origin, so projection cannot move frame 0 (the pelvis would jump there on frame 1).
+            if let (0, Some(t), Some(&(0, x, z))) = (j, track.as_mut(), self.path.first()) {
+                if x.is_finite() && z.is_finite() {
+                    *t = t.starting_at(x, z);
+                }
+            }
             // A path edit keeps the current motion's height of the joint as the placeholder.
             let height = |f: usize| canonical_source.get(f).map(|p| p[j][1]).unwrap_or(m.joint_stats.mean[j][1]);
             let mut points = Vec::with_capacity(self.path.len() + self.targets.len());

@@ -781,6 +781,40 @@ fn joint_targets_combine_with_paths_pins_and_path_edits() {
         "path edit: wrist {:?} against {target:?}",
         out.poses[40][wrist]
     );
+    // The path bent too (a sideways bow of up to 0.4 m), with and without the target: the pelvis
+    // meets the bent path either way.
+    let n = (walk.len() - 1) as f32;
+    let bent: Vec<(usize, f32, f32)> = (0..walk.len() - 1)
+        .step_by(4)
+        .map(|f| (f, walk[f][0][0] + 0.4 * (std::f32::consts::PI * f as f32 / n).sin(), walk[f][0][2]))
+        .collect();
+    for with_target in [false, true] {
+        let r = Recipe {
+            path: bent.clone(),
+            targets: if with_target { recipe.targets.clone() } else { vec![] },
+            ..recipe.clone()
+        };
+        let out = run(&shipped, &r, &Inputs { source: Some(walk.clone()), ..Default::default() });
+        let worst =
+            bent.iter().map(|&(f, x, z)| (out.poses[f][0][0] - x).hypot(out.poses[f][0][2] - z)).fold(0f32, f32::max);
+        assert!(worst < 1e-3, "bent path edit, target {with_target}: pelvis {worst} m off the path");
+        if with_target {
+            assert!(dist(out.poses[40][wrist], target) < 0.03, "bent path edit: wrist {:?}", out.poses[40][wrist]);
+        }
+    }
+    // A path redrawn a metre to the side, starting there: the whole motion starts there (no jump
+    // on the first frames) and walks it.
+    let moved: Vec<(usize, f32, f32)> =
+        (0..walk.len() - 1).step_by(4).map(|f| (f, walk[f][0][0] + 1.0, walk[f][0][2])).collect();
+    let out = run(
+        &shipped,
+        &Recipe { path: moved.clone(), targets: vec![], ..recipe.clone() },
+        &Inputs { source: Some(walk.clone()), ..Default::default() },
+    );
+    let worst =
+        moved.iter().map(|&(f, x, z)| (out.poses[f][0][0] - x).hypot(out.poses[f][0][2] - z)).fold(0f32, f32::max);
+    let jump = (out.poses[1][0][0] - out.poses[0][0][0]).hypot(out.poses[1][0][2] - out.poses[0][0][2]);
+    assert!(worst < 1e-3 && jump < 0.1, "a redrawn path: pelvis {worst} m off, {jump} m between frames 0 and 1");
 
     // Typed errors.
     let text =
