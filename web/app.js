@@ -103,7 +103,11 @@ async function fetchCached(cache, url, f, onBytes) {
 async function loadModel() {
   const name = (params.get('model') || 'default').replace(/[^A-Za-z0-9_.-]/g, '');
   const base = `web/models/${name}/`;
+  const mark = (k) => { state.loadTimes[k] = Math.round(performance.now() - t0); };
+  state.loadTimes = {};
+  mark('start');
   const mr = await fetch(base + 'manifest.json', { cache: 'no-cache' });
+  mark('manifest');
   if (!mr.ok) throw new Error(`no model at ${base} (run: motionlab export-web)`);
   studio = new Studio(new Uint8Array(await mr.arrayBuffer()));
   const files = JSON.parse(studio.files());
@@ -124,6 +128,7 @@ async function loadModel() {
       });
       out[f.name] = r.bytes; keys.add(r.key); if (r.cached) fromCache += 1;
     }
+    mark('files');
     $('loadtext').textContent = 'Preparing model…';
     await new Promise((r) => setTimeout(r, 0));
     try {
@@ -141,7 +146,9 @@ async function loadModel() {
     loaded = out;
     break;
   }
+  mark('model');
   setupStyles(studio.has_style_encoder() ? loaded : null);
+  mark('styles');
   $('loading').hidden = true;
   state.ready = true;
   state.model = desc;

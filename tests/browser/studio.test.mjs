@@ -792,7 +792,7 @@ try {
       // asks for one (the Generate button, as a person would).
       if (await pg.evaluate(() => window.__studio.generations === 0 && window.__studio.frames > 0)) await pg.click('#generate');
       await pg.waitForFunction(() => window.__studio.generations > 0 || window.__studio.error, null, { timeout: 180000 });
-      return { ready, first: Date.now() - t0, error: await pg.evaluate(() => window.__studio.error) };
+      return { ready, first: Date.now() - t0, error: await pg.evaluate(() => window.__studio.error), phases: await pg.evaluate(() => JSON.stringify(window.__studio.loadTimes || {})) };
     };
     const p1 = await sctx.newPage();
     const b1 = await visitBytes(p1);
@@ -801,7 +801,7 @@ try {
     await p1.waitForTimeout(500);
     const first = b1();
     const sw = await p1.evaluate(() => window.__studio.offline);
-    console.log(`info first visit of the default model: ${(first.bytes / 1e6).toFixed(2)} MB over the network in ${first.requests} responses; ready in ${t1.ready} ms, first motion at ${t1.first} ms; service worker ${sw}`);
+    console.log(`info first visit of the default model: ${(first.bytes / 1e6).toFixed(2)} MB over the network in ${first.requests} responses; ready in ${t1.ready} ms, first motion at ${t1.first} ms; service worker ${sw}; load phases (ms from the module's start) ${t1.phases}`);
     check(!t1.error && first.bytes <= 25e6, `the first visit downloads at most 25 MB (${(first.bytes / 1e6).toFixed(2)} MB)`);
     check(sw === 'ready', `the service worker is installed (${sw})`);
     await p1.screenshot({ path: path.join(shots, '12a-default-first-visit.png') });
@@ -810,7 +810,7 @@ try {
     const b2 = await visitBytes(p2);
     const t2 = await timed(p2);
     const second = b2();
-    console.log(`info second visit: ${second.bytes} bytes over the network in ${second.requests} responses; ready in ${t2.ready} ms, first motion at ${t2.first} ms`);
+    console.log(`info second visit: ${second.bytes} bytes over the network in ${second.requests} responses; ready in ${t2.ready} ms, first motion at ${t2.first} ms; load phases ${t2.phases}`);
     check(!t2.error && second.bytes === 0, `a second visit downloads nothing (${second.bytes} bytes)`);
     await p2.close();
     await sctx.setOffline(true);
