@@ -233,6 +233,9 @@ struct HintFilePoint {
 /// Parses the hint JSON format (see the module doc). `frames` is the requested target length.
 pub fn parse_hint_json(text: &str, frames: usize) -> Result<Vec<HintPoint>> {
     let bad = |m: String| GenerationError::input("hint", m);
+    if frames == 0 {
+        return Err(bad("a clip of 0 frames has no frame to place a point on".into()));
+    }
     let f: HintFile = serde_json::from_str(text).map_err(|e| bad(format!("not a hint file: {e}")))?;
     if let Some(n) = f.frames {
         if n != frames {
@@ -313,6 +316,18 @@ pub fn parse_guidance(s: &str) -> Result<Vec<f64>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_hint_for_no_frames_is_an_error() {
+        // Found with the `hint` fuzz target (whose build has overflow checks) on a 0-frame input:
+        // `frames - 1` in the error message overflowed (a panic in debug builds, a bogus
+        // "frames 0..18446744073709551615" in release ones).
+        let hint = r#"{"points":[{"frame":0,"joint":0,"position":[0,0,0]}]}"#;
+        let e = parse_hint_json(hint, 0).unwrap_err();
+        assert!(matches!(e, GenerationError::Input { what: "hint", .. }), "{e}");
+        assert!(e.to_string().contains("0 frames"), "{e}");
+        assert_eq!(parse_hint_json(hint, 1).unwrap(), vec![HintPoint::at(0, 0, [0.0; 3])]);
+    }
 
     #[test]
     fn ranges_parse_and_refuse_what_is_not_one() {
