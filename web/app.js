@@ -212,6 +212,7 @@ function updateTaskControls() {
   $('pathrow').hidden = !paths;
   $('drawrow').hidden = !paths;
   $('pathhint').hidden = !paths;
+  $('editpath').hidden = !paths;
   $('textrow').hidden = !t.includes('text');
   $('textlabel').textContent = TEXT_LABELS[t] || 'Describe the motion';
   $('lengthrow').hidden = KEEP_LENGTH.includes(t);

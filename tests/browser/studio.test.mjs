@@ -189,6 +189,7 @@ try {
   const noStyle = await page.evaluate(() => ({ why: window.__studio.styleWhy, disabled: document.querySelector('#task option[value="style-transfer"]').disabled,
     hidden: document.getElementById('stylerow').hidden }));
   check(noStyle.disabled && noStyle.hidden && noStyle.why.includes('no style encoder'), `a model without a style encoder disables the style tasks ("${noStyle.why.slice(0, 80)}…")`);
+  await page.selectOption('#task', 'trajectory-edit');      // the path tasks show "Edit the path"
   await page.click('#editpath');
   const pre = await page.evaluate(() => ({ path: window.__studioApi.path(), m: Array.from(window.__studioApi.current()), task: document.getElementById('task').value }));
   const nCur = pre.m.length / 66;
@@ -597,8 +598,8 @@ try {
     let wrong = [];
     for (const t of tasks) {
       await pg.selectOption('#task', t);
-      const v = await pg.evaluate(() => Object.fromEntries(['textrow', 'kfinput', 'rangeinput', 'drawrow', 'lengthrow', 'taskhint'].map((id) => [id, !document.getElementById(id).hidden && document.getElementById(id).offsetParent !== null])));
-      const want = { textrow: t.includes('text'), kfinput: t === 'inbetween', rangeinput: t === 'masked', drawrow: t.includes('trajectory') };
+      const v = await pg.evaluate(() => Object.fromEntries(['textrow', 'kfinput', 'rangeinput', 'drawrow', 'editpath', 'lengthrow', 'taskhint'].map((id) => [id, !document.getElementById(id).hidden && document.getElementById(id).offsetParent !== null])));
+      const want = { textrow: t.includes('text'), kfinput: t === 'inbetween', rangeinput: t === 'masked', drawrow: t.includes('trajectory'), editpath: t.includes('trajectory') };
       for (const [id, on] of Object.entries(want)) if (v[id] !== on) wrong.push(`${t}: ${id} ${v[id] ? 'shown' : 'hidden'}`);
       if (!v.taskhint) wrong.push(`${t}: no line saying what the task does`);
       await pg.screenshot({ path: path.join(shots, `13-panel-${t}-${w}px.png`), fullPage: true });
