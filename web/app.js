@@ -431,7 +431,7 @@ function clearTargets() { targets = []; targetNote(); sceneVersion += 1; }
 // ---------- the timeline ----------
 // A strip under the scrubber: pinned frames (in-betweening), the range to regenerate, joint
 // targets and the playhead; pointed at and dragged with mouse, pen or finger.
-const track = { el: null, drag: null };
+const track = { drag: null };
 function trackGeometry() {
   const el = $('track');
   const dpr = Math.min(window.devicePixelRatio || 1, 2);
@@ -504,7 +504,7 @@ function wireTrack() {
 
 // The source of an edit next to its result: overlaid, side by side (moved a metre to the left
 // of the result's direction of travel), or hidden.
-let sourceShownCache = { of: null, mode: '', motion: null };
+let sourceShownCache = { of: null, mode: '', cur: null, motion: null };
 function sourceShown() {
   if (!source || source === current) return null;
   const mode = $('sourceview').value;

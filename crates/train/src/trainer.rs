@@ -614,11 +614,16 @@ pub fn train(
             task,
             loss_v,
             if foot_n > 0 {
-                format!(
-                    " | planted feet {:.3} m/s, foot velocity error {:.3} m/s (rms, mean of this invocation)",
-                    (foot_sum / foot_n as f64).sqrt(),
-                    (vel_sum / foot_n as f64).sqrt()
-                )
+                // Only the terms this run uses (rms, mean of this invocation).
+                let rms = |sum: f64| (sum / foot_n as f64).sqrt();
+                let mut m = String::new();
+                if state.foot_contact > 0.0 {
+                    m += &format!(" | planted feet {:.3} m/s", rms(foot_sum));
+                }
+                if state.foot_velocity > 0.0 {
+                    m += &format!(" | foot velocity error {:.3} m/s", rms(vel_sum));
+                }
+                m + " (rms, mean of this invocation)"
             } else {
                 String::new()
             }
