@@ -1,5 +1,5 @@
 //! A picture of a motion: a filmstrip of stick-figure poses seen from the side, and the root
-//! path seen from above, in one PNG.
+//! path with the footprints seen from above, in one PNG.
 
 use std::path::Path;
 
@@ -98,7 +98,7 @@ pub fn filmstrip(m: &JointMotion, poses: usize, title: &str, path: &Path) -> Res
     let (cx, cz) = ((x0 + x1) / 2.0, (z0 + z1) / 2.0);
     let mut chart = ChartBuilder::on(&top)
         .margin(12)
-        .caption("root path, from above (x, z)", ("sans-serif", 14))
+        .caption("root path and footprints, from above (x, z)", ("sans-serif", 14))
         .x_label_area_size(24)
         .y_label_area_size(36)
         .build_cartesian_2d((cx - span)..(cx + span), (cz - span)..(cz + span))
@@ -107,9 +107,30 @@ pub fn filmstrip(m: &JointMotion, poses: usize, title: &str, path: &Path) -> Res
     chart
         .draw_series(LineSeries::new(xs.iter().copied().zip(zs.iter().copied()), RGBColor(60, 60, 60).stroke_width(2)))
         .map_err(to_err)?;
+    // Footprints: where a toe is on the floor (below the foot lock's band), a mark in its leg's
+    // colour joining consecutive planted frames, so a held foot is a dot and a sliding one a
+    // streak.
+    let band = motion::footlock::FootLock::default().height;
+    for (toe, chain) in [(11usize, 0usize), (10, 1)] {
+        let colour = chain_colour(chain).mix(0.55);
+        for t in 0..m.len() {
+            let a = m.poses[t][toe];
+            if a[1] >= band {
+                continue;
+            }
+            let b = if t + 1 < m.len() && m.poses[t + 1][toe][1] < band { m.poses[t + 1][toe] } else { a };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    vec![(a[0], a[2]), (b[0], b[2])],
+                    colour.stroke_width(5),
+                )))
+                .map_err(to_err)?;
+            chart.draw_series(std::iter::once(Circle::new((a[0], a[2]), 2, colour.filled()))).map_err(to_err)?;
+        }
+    }
     for &t in &frames {
         chart
-            .draw_series(std::iter::once(Circle::new((xs[t], zs[t]), 3, RGBColor(40, 90, 200).filled())))
+            .draw_series(std::iter::once(Circle::new((xs[t], zs[t]), 3, RGBColor(20, 20, 20).filled())))
             .map_err(to_err)?;
     }
     chart

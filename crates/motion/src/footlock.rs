@@ -7,12 +7,16 @@
 //! does not jump when it leaves or meets the floor. The shift moves the ankle and the toe
 //! together, and the knee is re-solved by two-bone IK from the hip (thigh and shin keep their
 //! lengths; the knee bends in the plane it had). Where the leg cannot reach the pin on some
-//! frame of a run, the run's whole shift is scaled down to what every frame reaches, so the
-//! foot slides slower instead of jumping.
+//! frame of a run (the body travels further than a leg reaches while the toe stays on the
+//! floor: a generated walk that shuffles, a root carried along a sketched path), the run is
+//! split into stances the leg can hold, with a short step between two stances: the foot rises
+//! a few centimetres and swings from one pin to the next instead of sliding. Where even a short
+//! stance cannot be held, its shift is scaled down to what every frame reaches, so the foot
+//! slides slower instead of jumping.
 //!
-//! Only the root-relative positions (`ric`) of the knee, ankle and toe change, with their local
-//! velocities and the foot-contact channels; the root, the other joints, the heading and the
-//! rotation channels are left as they are. Joint positions recovered from the rows
+//! Only the root-relative positions (`ric`) of the knee, ankle and toe change (their height on
+//! the steps only), with their local velocities and the foot-contact channels; the root, the
+//! other joints, the heading and the rotation channels are left as they are. Joint positions recovered from the rows
 //! ([`crate::features::recover_joints`]) are what the studio plays and exports.
 //!
 //! A leg with a constrained (hinted) knee, ankle or toe anywhere near a run keeps that run as it
@@ -54,6 +58,9 @@ pub struct FootLockReport {
     pub shortened: usize,
     /// Sum over locked runs of the scale kept (1: fully pinned); over `runs`, the mean.
     pub kept_fraction_sum: f64,
+    /// Steps put into planted runs the leg could not hold on one point (each such run is split
+    /// into stances, counted in `runs`, with a step between them).
+    pub steps_added: usize,
 }
 
 /// One leg: hip, knee, ankle, toe, and the contact channels of its ankle and toe.
@@ -129,6 +136,55 @@ fn reach(p: &Pose, leg: &Leg, delta: [f64; 2]) -> f64 {
     best
 }
 
+/// Shortest stance a run is split into (0.2 s at 20 fps).
+const MIN_STANCE: usize = 4;
+/// Frames of the step between two stances of one split run (0.15 s: a quick step; the frames
+/// of the run it replaces were on the floor).
+const STEP_FRAMES: usize = 3;
+/// Height (m) the toe rises above the planted band in the middle of a step.
+const STEP_CLEARANCE: f64 = 0.03;
+
+/// The ground point a stance `[s, e]` pins the toe to: the toe's mean position over it.
+fn pin_of(poses: &[Pose], leg: &Leg, s: usize, e: usize) -> [f64; 2] {
+    let len = (e - s + 1) as f64;
+    [
+        (s..=e).map(|t| poses[t][leg.toe][0] as f64).sum::<f64>() / len,
+        (s..=e).map(|t| poses[t][leg.toe][2] as f64).sum::<f64>() / len,
+    ]
+}
+
+/// How much of the pin of `[s, e]` the leg reaches on every frame of it (1: all of it).
+fn stance_scale(poses: &[Pose], leg: &Leg, s: usize, e: usize) -> f64 {
+    let pin = pin_of(poses, leg, s, e);
+    (s..=e)
+        .map(|t| reach(&poses[t], leg, [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64]))
+        .fold(1.0, f64::min)
+}
+
+/// The stances of a planted run: the run itself where the leg holds its foot on one pin; else
+/// the run cut where both halves are held best, [`STEP_FRAMES`] frames of the cut left for a
+/// step, each half cut again while it cannot be held and is long enough. A figure whose toe
+/// stays on the floor while the body travels further than the leg reaches (a generated walk
+/// that shuffles, a root carried along a path) then steps instead of sliding.
+fn stances(poses: &[Pose], leg: &Leg, s: usize, e: usize) -> Vec<(usize, usize)> {
+    let len = e + 1 - s;
+    if len < 2 * MIN_STANCE + STEP_FRAMES || stance_scale(poses, leg, s, e) >= 1.0 {
+        return vec![(s, e)];
+    }
+    // The cut k: stances [s, k − 1] and [k + STEP_FRAMES, e].
+    let mut best = (s + MIN_STANCE, f64::NEG_INFINITY);
+    for k in s + MIN_STANCE..=e + 1 - MIN_STANCE - STEP_FRAMES {
+        let held = stance_scale(poses, leg, s, k - 1).min(stance_scale(poses, leg, k + STEP_FRAMES, e));
+        if held > best.1 {
+            best = (k, held);
+        }
+    }
+    let k = best.0;
+    let mut out = stances(poses, leg, s, k - 1);
+    out.extend(stances(poses, leg, k + STEP_FRAMES, e));
+    out
+}
+
 /// Runs `[start, end]` (inclusive) of consecutive frames where `planted` holds, at least
 /// `min_run` long.
 fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
@@ -166,8 +222,8 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
     for leg in &LEGS {
         let planted: Vec<bool> =
             (0..n).map(|t| contact.get(t).unwrap_or(&poses[t])[leg.toe][1] < opts.height).collect();
-        // Per frame: the planar shift of the foot and its weight (1 inside a run).
-        let mut shift: Vec<Option<([f64; 2], f64)>> = vec![None; n];
+        // Per frame: the foot's shift (x, y, z) and its weight (1 inside a stance, 2 on a step).
+        let mut shift: Vec<Option<([f64; 3], f64)>> = vec![None; n];
         for (s, e) in runs_of(&planted, opts.min_run) {
             let (lo, hi) = (s.saturating_sub(b), (e + b).min(n - 1));
             let hinted =
@@ -176,43 +232,70 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                 report.kept_for_hints += 1;
                 continue;
             }
-            report.runs += 1;
-            let len = (e - s + 1) as f64;
-            let pin = [
-                (s..=e).map(|t| poses[t][leg.toe][0] as f64).sum::<f64>() / len,
-                (s..=e).map(|t| poses[t][leg.toe][2] as f64).sum::<f64>() / len,
-            ];
-            let d = |t: usize| [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64];
-            let wanted: Vec<([f64; 2], f64)> = (lo..=hi)
-                .map(|t| {
-                    let (delta, w) = if t < s {
-                        (d(s), 1.0 - (s - t) as f64 / (b + 1) as f64)
-                    } else if t > e {
-                        (d(e), 1.0 - (t - e) as f64 / (b + 1) as f64)
-                    } else {
-                        (d(t), 1.0)
-                    };
-                    ([delta[0] * w, delta[1] * w], w)
-                })
-                .collect();
-            // One scale for the whole run, so the pinned foot moves smoothly (at (1 − scale) of
-            // its sliding speed) where the leg cannot reach the pin on every frame.
-            let scale =
-                (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
-            if scale < 1.0 {
-                report.shortened += 1;
+            let parts = stances(poses, leg, s, e);
+            report.steps_added += parts.len() - 1;
+            // Where each stance leaves the foot: (first frame's, last frame's) toe on the floor.
+            let mut ends: Vec<([f64; 2], [f64; 2])> = Vec::with_capacity(parts.len());
+            for (i, &(ps, pe)) in parts.iter().enumerate() {
+                report.runs += 1;
+                // Blends fade in before the first stance and out after the last; between
+                // stances the step below moves the foot.
+                let lo = if i == 0 { lo } else { ps };
+                let hi = if i + 1 == parts.len() { hi } else { pe };
+                let pin = pin_of(poses, leg, ps, pe);
+                let d = |t: usize| [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64];
+                let wanted: Vec<([f64; 2], f64)> = (lo..=hi)
+                    .map(|t| {
+                        let (delta, w) = if t < ps {
+                            (d(ps), 1.0 - (ps - t) as f64 / (b + 1) as f64)
+                        } else if t > pe {
+                            (d(pe), 1.0 - (t - pe) as f64 / (b + 1) as f64)
+                        } else {
+                            (d(t), 1.0)
+                        };
+                        ([delta[0] * w, delta[1] * w], w)
+                    })
+                    .collect();
+                // One scale for the whole stance, so the pinned foot moves smoothly (at
+                // (1 − scale) of its sliding speed) where the leg cannot reach the pin on every
+                // frame.
+                let scale =
+                    (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
+                if scale < 1.0 {
+                    report.shortened += 1;
+                }
+                report.kept_fraction_sum += scale;
+                for (t, (delta, w)) in (lo..=hi).zip(wanted) {
+                    // Where two runs' blends meet, the nearer run (higher weight) wins.
+                    if shift[t].is_none_or(|(_, w0)| w > w0) {
+                        shift[t] = Some(([delta[0] * scale, 0.0, delta[1] * scale], w));
+                    }
+                }
+                let at = |t: usize| {
+                    let p = poses[t][leg.toe];
+                    let dt = d(t);
+                    [p[0] as f64 + scale * dt[0], p[2] as f64 + scale * dt[1]]
+                };
+                ends.push((at(ps), at(pe)));
             }
-            report.kept_fraction_sum += scale;
-            for (t, (delta, w)) in (lo..=hi).zip(wanted) {
-                // Where two runs' blends meet, the nearer run (higher weight) wins.
-                if shift[t].is_none_or(|(_, w0)| w > w0) {
-                    shift[t] = Some(([delta[0] * scale, delta[1] * scale], w));
+            // The steps between stances: the foot leaves the floor and swings from one pin to
+            // the next (linear on the floor, raised on a half sine), so it never slides.
+            for i in 1..parts.len() {
+                let (from_t, to_t) = (parts[i - 1].1, parts[i].0);
+                let (from, to) = (ends[i - 1].1, ends[i].0);
+                for t in from_t + 1..to_t {
+                    let a = (t - from_t) as f64 / (to_t - from_t) as f64;
+                    let p = poses[t][leg.toe];
+                    let lift =
+                        (opts.height as f64 + STEP_CLEARANCE * (std::f64::consts::PI * a).sin() - p[1] as f64).max(0.0);
+                    let goal = [from[0] + a * (to[0] - from[0]), from[1] + a * (to[1] - from[1])];
+                    shift[t] = Some(([goal[0] - p[0] as f64, lift, goal[1] - p[2] as f64], 2.0));
                 }
             }
         }
         for (t, s) in shift.iter().enumerate() {
             let Some((delta, _)) = *s else { continue };
-            if delta[0].abs() < 1e-9 && delta[1].abs() < 1e-9 {
+            if delta.iter().all(|v| v.abs() < 1e-9) {
                 continue;
             }
             let p = &poses[t];
@@ -222,7 +305,7 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                 continue;
             }
             let a = p[leg.ankle];
-            let goal = [a[0] as f64 + delta[0], a[1] as f64, a[2] as f64 + delta[1]];
+            let goal = [a[0] as f64 + delta[0], a[1] as f64 + delta[1], a[2] as f64 + delta[2]];
             let (knee, ankle) = two_bone(p[leg.hip], p[leg.knee], goal, l1, l2);
             report.frames_moved += 1;
             let toe = [0, 1, 2].map(|i| p[leg.toe][i] as f64 + ankle[i] - a[i] as f64);
@@ -277,9 +360,11 @@ pub fn lock_feet(rows: &mut [FeatureRow], keep: &[JointTarget], opts: &FootLock)
         for (s, e) in runs_of(&poses.iter().map(|p| p[leg.toe][1] < opts.height).collect::<Vec<_>>(), opts.min_run) {
             let (lo, hi) = (s.saturating_sub(opts.blend), (e + opts.blend).min(n - 1));
             if !keep.iter().any(|k| (lo..=hi).contains(&k.frame) && [leg.knee, leg.ankle, leg.toe].contains(&k.joint)) {
-                for row in &mut rows[s..=e] {
+                // On the floor over the stances, off it over the steps between them.
+                for (t, row) in rows.iter_mut().enumerate().take(e + 1).skip(s) {
+                    let planted = moved[t][leg.toe][1] < opts.height;
                     for &c in &leg.contacts {
-                        row[CONTACTS.start + c] = 1.0;
+                        row[CONTACTS.start + c] = if planted { 1.0 } else { 0.0 };
                     }
                 }
             }
@@ -456,11 +541,60 @@ mod tests {
         assert!(r.shortened > 0 && r.kept_fraction_sum < r.runs as f64, "{r:?}");
         let after = recover_joints(&rows);
         for t in 10..30 {
-            // The foot stays on the floor: the shift was shortened, not the height changed.
-            assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4, "frame {t}");
+            // A stance keeps the toe's height; only a step raises it.
+            if after[t][10][1] < 0.05 {
+                assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4, "frame {t}");
+            }
             let (l0, l1) = (dist(before[t][4], before[t][1]), dist(after[t][4], after[t][1]));
             assert!((l0 - l1).abs() < 1e-3, "frame {t}");
             assert!(after[t].iter().flatten().all(|v| v.is_finite()));
+        }
+    }
+
+    #[test]
+    fn a_toe_on_the_floor_while_the_body_travels_steps_instead_of_sliding() {
+        // The body travels 5 cm per frame (1 m/s, 2 m in all) over 40 frames while the left toe
+        // stays on the floor under the hip: a leg of 0.85 m reaches 0.3 m either way.
+        let mut rows = sliding_left_foot(60, 0.0);
+        for (t, r) in rows.iter_mut().enumerate() {
+            let on_floor = (10..50).contains(&t);
+            r[2] = if on_floor { 0.05 } else { 0.0 };
+            for (j, y) in [(4, 0.5), (7, 0.1), (10, 0.02)] {
+                let c = RIC.start + 3 * (j - 1);
+                r[c + 1] = y + if on_floor { 0.0 } else { 0.2 };
+                r[c + 2] = if j == 4 {
+                    0.15
+                } else if j == 10 {
+                    0.12
+                } else {
+                    0.0
+                };
+                r[c] = 0.1;
+            }
+        }
+        let before = recover_joints(&rows);
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        let after = recover_joints(&rows);
+        assert!(r.steps_added >= 2, "{r:?}");
+        // Where the toe is on the floor it stands (1 cm/frame at most, against 5 cm slid).
+        let mut stepped = 0;
+        for t in 10..49 {
+            let (a, b) = (after[t][10], after[t + 1][10]);
+            if a[1] < 0.05 && b[1] < 0.05 {
+                assert!(planar(a, b) < 0.01, "frame {t}: {a:?} -> {b:?}");
+            } else {
+                stepped += 1;
+            }
+            // Thigh and shin keep their lengths on the stances and the steps alike.
+            for (i, j) in [(1, 4), (4, 7)] {
+                let (l0, l1) = (dist(before[t][i], before[t][j]), dist(after[t][i], after[t][j]));
+                assert!((l0 - l1).abs() < 1e-3, "frame {t} bone {i}-{j}: {l0} -> {l1}");
+            }
+        }
+        assert!(stepped >= 2 * STEP_FRAMES, "{stepped} frames off the floor");
+        // The contact channels say what the toe does.
+        for (t, row) in rows.iter().enumerate().take(50).skip(10) {
+            assert_eq!(row[CONTACTS.start + 1] == 1.0, after[t][10][1] < 0.05, "frame {t}");
         }
     }
 }
