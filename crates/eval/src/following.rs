@@ -723,7 +723,11 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
         "pelvis error",
         mean(motions.iter().map(|(j, p)| pelvis_floor_error(j, &paths[*p].points, every)).collect()),
     );
-    put(&mut m, "planted toe m/s", mean(gaits.iter().map(|g| g.planted_toe_speed).collect()));
+    let toe: Vec<f64> = gaits.iter().map(|g| g.planted_toe_speed).filter(|x| x.is_finite()).collect();
+    put(&mut m, "planted toe m/s", mean(toe.clone()));
+    let (lo, hi) = bootstrap_mean_interval(&toe, 1000);
+    put(&mut m, "toe 95% lo", lo);
+    put(&mut m, "toe 95% hi", hi);
     put(&mut m, "steps /foot/s", mean(gaits.iter().map(|g| g.steps_per_foot_s).collect()));
     put(
         &mut m,
@@ -733,8 +737,24 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
     m
 }
 
+/// The 95 % bootstrap interval (percentiles 2.5 and 97.5 of `draws` resampled means, a fixed
+/// seed) of the mean of `v`; NaN for no values.
+fn bootstrap_mean_interval(v: &[f64], draws: usize) -> (f64, f64) {
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(0x70E5);
+    let mut means: Vec<f64> = (0..draws.max(1))
+        .map(|_| (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).sum::<f64>() / v.len() as f64)
+        .collect();
+    means.sort_by(f64::total_cmp);
+    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    (at(0.025), at(0.975))
+}
+
 /// The columns of the sketched-path section.
-pub const PATH_COLUMNS: [&str; 4] = ["pelvis error", "planted toe m/s", "steps /foot/s", "foot skating"];
+pub const PATH_COLUMNS: [&str; 6] =
+    ["pelvis error", "planted toe m/s", "toe 95% lo", "toe 95% hi", "steps /foot/s", "foot skating"];
 
 /// Sketched paths: every path with its text and without text, `path_seeds` seeds each, for the
 /// model alone and with hint projection + foot lock; per-path rows for the defaults; a real-walk
@@ -791,6 +811,9 @@ pub(crate) fn path_section(
     // path (motion::pathwarp), feet locked.
     let mut warped: Vec<(Vec<Pose>, usize)> = Vec::new();
     let mut warped_walking: Vec<(Vec<Pose>, usize)> = Vec::new();
+    // The same walks and runs as the text made them (no path): the text's own gait.
+    let mut text_raw: Vec<(Vec<Pose>, usize)> = Vec::new();
+    let mut text_locked: Vec<(Vec<Pose>, usize)> = Vec::new();
     let mut glide = 0usize;
     let mut repeated = 0usize;
     for (p, path) in paths.iter().enumerate() {
@@ -804,6 +827,10 @@ pub(crate) fn path_section(
                 ..Default::default()
             };
             let rows = gen(Task::Text, &req)?;
+            text_raw.push((crate::bench::joints_of(&rows), p));
+            let mut own = rows.clone();
+            lock(&mut own, &req)?;
+            text_locked.push((crate::bench::joints_locked(&own, &[], &[]), p));
             let w = motion::pathwarp::warp_onto_path(&rows, &path.points)
                 .map_err(|e| EvalError::Data(format!("path warp of {}: {e}", path.name)))?;
             glide += w.glide_frames;
@@ -863,6 +890,24 @@ pub(crate) fn path_section(
         samples: warped_walking.len(),
         metrics: path_figures(&warped_walking, &paths, EVERY),
         note: None,
+    });
+    // Pelvis error is no figure of a motion without a path.
+    let own = |motions: &[(Vec<Pose>, usize)]| {
+        let mut m = path_figures(motions, &paths, EVERY);
+        m.remove("pelvis error");
+        m
+    };
+    rows.push(Row {
+        method: "text alone (the warp's walks and runs)".into(),
+        samples: text_raw.len(),
+        metrics: own(&text_raw),
+        note: Some("the paths' texts without a path, as the model made them".into()),
+    });
+    rows.push(Row {
+        method: "text alone + foot lock".into(),
+        samples: text_locked.len(),
+        metrics: own(&text_locked),
+        note: Some("the same motions with the defaults' foot lock: what `generate --task text` gives".into()),
     });
     for (p, path) in paths.iter().enumerate() {
         rows.push(Row {
@@ -943,6 +988,16 @@ mod tests {
         let air: Vec<Pose> = (0..40).map(|_| [[0.0, 0.5, 0.0]; motion::NUM_JOINTS]).collect();
         let a = gait(&air, FPS);
         assert!(a.planted_toe_speed.is_nan() && a.steps_per_foot_s == 0.0);
+    }
+
+    #[test]
+    fn the_gait_interval_brackets_its_mean() {
+        let v: Vec<f64> = (0..40).map(|i| 0.02 * (i % 7) as f64).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let (lo, hi) = bootstrap_mean_interval(&v, 1000);
+        assert!(lo < mean && mean < hi && hi - lo < 0.05, "{lo} {mean} {hi}");
+        assert_eq!(bootstrap_mean_interval(&[0.3; 5], 100), (0.3, 0.3));
+        assert!(bootstrap_mean_interval(&[], 100).0.is_nan());
     }
 
     #[test]

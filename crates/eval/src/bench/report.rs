@@ -32,7 +32,7 @@ pub struct Section {
     pub rows: Vec<Row>,
 }
 
-/// One floor check of issue 6.
+/// One floor check (issue 6: the paper's protocol; issue 14: what a user sees).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct FloorCheck {
     pub check: String,
@@ -110,7 +110,8 @@ fn figure(s: &Section, method: &str, key: &str) -> Option<f64> {
     s.rows.iter().find(|r| r.method == method).and_then(|r| r.metrics.get(key).copied())
 }
 
-/// The floor of issue 6, checked on the table.
+/// The floors of issue 6 (the paper's protocol) and issue 14 (what a user sees), checked on the
+/// table.
 pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
     let find = |name: &str| sections.iter().find(|s| s.name == name);
     let mut out = Vec::new();
@@ -165,6 +166,49 @@ pub fn floor_checks(sections: &[Section]) -> Vec<FloorCheck> {
             check: "style transfer: SRA and CRA above 50 %".into(),
             pass: matches!((sra, cra), (Some(a), Some(b)) if a > 50.0 && b > 50.0),
             detail: if sra.is_some() { format!("SRA {} %, CRA {} %", fmt(sra), fmt(cra)) } else { why },
+        });
+    }
+    // Issue 14: the model does what it is asked.
+    if let Some(s) = find("Text following: content") {
+        let t = "model, training templates";
+        let (mean, min) = (figure(s, t, "≥15 takes mean %"), figure(s, t, "≥15 takes min %"));
+        out.push(FloorCheck {
+            check: "text following, contents with 15 or more takes, training templates: mean >= 80 % and no content below 40 %".into(),
+            pass: matches!((mean, min), (Some(m), Some(n)) if m >= 80.0 && n >= 40.0),
+            detail: format!("mean {} %, min {} %", fmt(mean), fmt(min)),
+        });
+        let para = figure(s, "model, held-out paraphrases", "mean %");
+        out.push(FloorCheck {
+            check: "text following, contents, held-out paraphrases: mean >= 70 %".into(),
+            pass: para.is_some_and(|m| m >= 70.0),
+            detail: format!("mean {} %", fmt(para)),
+        });
+    }
+    if let Some(s) = find("Text following: style") {
+        let m = figure(s, "model, training templates", "mean %");
+        out.push(FloorCheck {
+            check: "text following, styles, training templates: mean >= 60 %".into(),
+            pass: m.is_some_and(|m| m >= 60.0),
+            detail: format!("mean {} %", fmt(m)),
+        });
+    }
+    if let Some(s) = find("Sketched paths") {
+        for (method, what) in [
+            ("root warp, walking paths", "sketched walking paths with the defaults (the root warp + foot lock)"),
+            ("text alone + foot lock", "text-generated walks and runs with the defaults' foot lock"),
+        ] {
+            let (toe, steps) = (figure(s, method, "planted toe m/s"), figure(s, method, "steps /foot/s"));
+            out.push(FloorCheck {
+                check: format!("{what}: planted toe <= 0.15 m/s and at least 0.5 contact runs per foot per second"),
+                pass: matches!((toe, steps), (Some(t), Some(n)) if t <= 0.15 && n >= 0.5),
+                detail: format!("planted toe {} m/s, {} steps per foot per second", fmt(toe), fmt(steps)),
+            });
+        }
+        let e = figure(s, "model alone", "pelvis error");
+        out.push(FloorCheck {
+            check: "sketched paths, the model alone (no projection): pelvis error <= 0.3 m".into(),
+            pass: e.is_some_and(|e| e <= 0.3),
+            detail: format!("pelvis error {} m", fmt(e)),
         });
     }
     for name in ["Text editing", "Trajectory editing"] {
@@ -243,7 +287,7 @@ pub fn markdown(r: &Report) -> String {
     for (k, v) in &r.aits {
         s.push_str(&format!("| {k} | {v:.3} |\n"));
     }
-    s.push_str("\n## Floor (issue 6)\n\n| check | result | figures |\n|---|---|---|\n");
+    s.push_str("\n## Floors (issues 6 and 14)\n\n| check | result | figures |\n|---|---|---|\n");
     for f in &r.floor {
         s.push_str(&format!("| {} | {} | {} |\n", f.check, if f.pass { "pass" } else { "FAIL" }, f.detail));
     }
@@ -293,5 +337,21 @@ mod tests {
             ],
         };
         assert!(!floor_checks(&[traj])[0].pass, "skating 0.2 > 0.1 + 0.05");
+        // Issue 14's gait floors: a walk that steps and holds its toes passes, a glide fails.
+        let paths = |toe: f64, steps: f64| Section {
+            name: "Sketched paths".into(),
+            task: String::new(),
+            protocol: String::new(),
+            columns: vec![],
+            rows: vec![
+                r("root warp, walking paths", &[("planted toe m/s", toe), ("steps /foot/s", steps)]),
+                r("text alone + foot lock", &[("planted toe m/s", 0.1), ("steps /foot/s", 1.2)]),
+                r("model alone", &[("pelvis error", 0.5)]),
+            ],
+        };
+        let f = floor_checks(&[paths(0.03, 1.7)]);
+        assert_eq!(f.iter().map(|c| c.pass).collect::<Vec<_>>(), [true, true, false], "{f:?}");
+        assert!(!floor_checks(&[paths(0.03, 0.2)])[0].pass, "a figure that does not step");
+        assert!(!floor_checks(&[paths(0.2, 1.7)])[0].pass, "a figure whose toes slide");
     }
 }
