@@ -143,6 +143,10 @@ pub struct EvalArgs {
     /// Sketched paths: seeds per path and text (default: 4, or 1 with --quick).
     #[arg(long)]
     pub path_seeds: Option<usize>,
+    /// Text following: λ_C of its text generations, to compare guidance scales (default: the
+    /// task's, Table 12).
+    #[arg(long)]
+    pub text_guidance: Option<f64>,
     /// Installed MiniLM directory for the following and paths prompts (default: .cache/minilm).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
@@ -184,6 +188,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
     if let Some(n) = a.path_seeds {
         opts.path_seeds = n;
     }
+    opts.text_guidance = a.text_guidance;
     opts.check_sections()?;
     opts.progress = !a.quiet;
     eprintln!(

@@ -197,6 +197,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         sections: Vec::new(),
         following: 1,
         path_seeds: 1,
+        text_guidance: None,
     };
     let inputs = BenchInputs {
         set: &set,

@@ -330,11 +330,21 @@ pub(crate) struct Following<'a> {
     pub frames: usize,
     pub steps: usize,
     pub seed: u64,
+    /// λ_C of the text generations (`None`: the task's default, Table 12).
+    pub text_guidance: Option<f64>,
 }
 
 impl Following<'_> {
     fn tokens(&self, s: &str) -> Result<(Vec<f32>, usize)> {
         self.texts.tokens(s).ok_or_else(|| EvalError::MissingText(s.to_string()))
+    }
+
+    /// The guidance of the text generations, in words for a protocol line.
+    fn guidance_words(&self) -> String {
+        match self.text_guidance {
+            Some(g) => format!("text guidance λ_C {g}"),
+            None => "default guidance".into(),
+        }
     }
 }
 
@@ -497,6 +507,7 @@ fn label_hits(
                     frames: f.frames,
                     steps: f.steps,
                     seed,
+                    guidance: f.text_guidance.map(|g| vec![g]),
                     ..Default::default()
                 };
                 motions.push(gen(Task::Text, &req)?);
@@ -563,8 +574,8 @@ pub(crate) fn content_sections(
     Ok(run.sections(
         &mut rng,
         format!(
-            "{} generations per content and prompt set ({} frames, {} Euler steps, default guidance), classified by the evaluator's content classifier; templates: the normal-style training captions of the content; paraphrases: 4 held-out phrasings per content (eval::following); mean over contents with a bootstrap 95 % interval over samples; takes: distinct takes of the content in the data",
-            f.per_label, f.frames, f.steps
+            "{} generations per content and prompt set ({} frames, {} Euler steps, {}), classified by the evaluator's content classifier; templates: the normal-style training captions of the content; paraphrases: 4 held-out phrasings per content (eval::following); mean over contents with a bootstrap 95 % interval over samples; takes: distinct takes of the content in the data",
+            f.per_label, f.frames, f.steps, f.guidance_words()
         ),
     ))
 }
@@ -600,8 +611,8 @@ pub(crate) fn style_sections(
     Ok(run.sections(
         &mut rng,
         format!(
-            "{} generations per style and prompt set of a walk in that style ({} frames, {} Euler steps), classified by the evaluator's style classifier; ground truth: every single test clip of the style, any content",
-            f.per_label, f.frames, f.steps
+            "{} generations per style and prompt set of a walk in that style ({} frames, {} Euler steps, {}), classified by the evaluator's style classifier; ground truth: every single test clip of the style, any content",
+            f.per_label, f.frames, f.steps, f.guidance_words()
         ),
     ))
 }

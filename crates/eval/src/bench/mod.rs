@@ -72,6 +72,9 @@ pub struct BenchOptions {
     /// Sketched paths: seeds per path and text.
     #[serde(default)]
     pub path_seeds: usize,
+    /// Text following: λ_C of its text generations (`None`: Table 12's).
+    #[serde(default)]
+    pub text_guidance: Option<f64>,
 }
 
 /// The section keys of [`BenchOptions::sections`].
@@ -113,6 +116,7 @@ impl BenchOptions {
             sections: Vec::new(),
             following: 8,
             path_seeds: 4,
+            text_guidance: None,
         }
     }
     /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
@@ -133,6 +137,7 @@ impl BenchOptions {
             sections: Vec::new(),
             following: 2,
             path_seeds: 1,
+            text_guidance: None,
         }
     }
 }
@@ -243,6 +248,7 @@ fn prompted_sections(c: &mut Ctx, inp: &BenchInputs) -> Result<Vec<Section>> {
             frames: 120,
             steps: opts.steps,
             seed: opts.seed,
+            text_guidance: opts.text_guidance,
         };
         let ev = inp.evaluator;
         let generator = inp.generator;
