@@ -99,6 +99,13 @@ impl Gpu {
     /// Opens a device: the first adapter of the chosen backends that has compute shaders and
     /// the limits the kernels need.
     pub async fn new_async(choice: BackendChoice) -> Result<Gpu> {
+        Self::new_async_with(choice, true).await
+    }
+
+    /// [`Gpu::new_async`], refusing a software adapter (SwiftShader, lavapipe) before any device
+    /// is requested or kernel compiled where `accept_software` is false: a caller with a faster
+    /// CPU path (the page) then loses no time on one.
+    pub async fn new_async_with(choice: BackendChoice, accept_software: bool) -> Result<Gpu> {
         let order: Vec<wgpu::Backends> = match choice {
             BackendChoice::Only(b) => vec![b],
             BackendChoice::Auto => match wgpu::Backends::from_env() {
@@ -126,7 +133,7 @@ impl Gpu {
                 Ok(a) => a,
                 Err(_) => continue,
             };
-            match Self::open(adapter).await {
+            match Self::open(adapter, accept_software).await {
                 Ok(g) => return Ok(g),
                 Err(e) => last_err = Some(e),
             }
@@ -134,7 +141,7 @@ impl Gpu {
         Err(last_err.unwrap_or(GpuError::NoAdapter { tried: tried.join(", ") }))
     }
 
-    async fn open(adapter: wgpu::Adapter) -> Result<Gpu> {
+    async fn open(adapter: wgpu::Adapter, accept_software: bool) -> Result<Gpu> {
         let info = adapter.get_info();
         let name = info.name.clone();
         let summary = AdapterSummary {
@@ -151,6 +158,9 @@ impl Gpu {
             device_type: format!("{:?}", info.device_type),
             driver: format!("{} {}", info.driver, info.driver_info).trim().to_string(),
         };
+        if !accept_software && info.device_type == wgpu::DeviceType::Cpu {
+            return Err(GpuError::SoftwareAdapter { adapter: summary.name });
+        }
         let caps = adapter.get_downlevel_capabilities();
         if !caps.flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
             return Err(GpuError::MissingFeature { adapter: name, feature: "compute shaders".into() });

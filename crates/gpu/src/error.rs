@@ -8,6 +8,9 @@ pub enum GpuError {
     /// No adapter on any of the backends that were tried.
     #[error("no GPU adapter found (backends tried: {tried}); install a Vulkan driver (e.g. Mesa lavapipe) or use the CPU path")]
     NoAdapter { tried: String },
+    /// Only a software adapter was found and the caller refused one (it has a faster CPU path).
+    #[error("{adapter} is a software adapter (no GPU): the candle CPU path is faster")]
+    SoftwareAdapter { adapter: String },
     /// The adapter lacks a feature the runtime needs.
     #[error("adapter {adapter:?} lacks the feature {feature}")]
     MissingFeature { adapter: String, feature: String },

@@ -36,3 +36,18 @@ native_tests!(
     data_velocity_per_row_and_shared_sigma,
     attention_with_a_zero_length_stream_equals_attention_without_it,
 );
+
+/// A caller with a faster CPU path refuses a software adapter before any device is opened; a
+/// hardware adapter is opened either way.
+#[test]
+fn a_software_adapter_is_refused_when_asked() {
+    let Some(g) = common::gpu() else { return };
+    let software = g.adapter().device_type == "Cpu";
+    match pollster::block_on(gpu::Gpu::new_async_with(gpu::BackendChoice::Auto, false)) {
+        Err(gpu::GpuError::SoftwareAdapter { adapter }) => {
+            assert!(software, "{adapter} refused as software, but the adapter found is {:?}", g.adapter());
+        }
+        Err(e) => panic!("{e}"),
+        Ok(h) => assert!(!software && h.adapter().device_type != "Cpu", "{:?}", h.adapter()),
+    }
+}

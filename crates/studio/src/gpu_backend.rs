@@ -77,11 +77,10 @@ impl GpuEngine {
         choice: gpu::BackendChoice,
         allow_software: bool,
     ) -> std::result::Result<GpuEngine, String> {
-        let g = gpu::Gpu::new_async(choice).await.map_err(|e| e.to_string())?;
+        // A software adapter is refused before a device is opened and the kernels compiled
+        // (measured in headless Chromium: the page's main thread was held 1.8-2.4 s for it).
+        let g = gpu::Gpu::new_async_with(choice, allow_software).await.map_err(|e| e.to_string())?;
         let adapter = g.adapter().clone();
-        if adapter.device_type == "Cpu" && !allow_software {
-            return Err(format!("{} is a software adapter (no GPU): the candle CPU path is faster", adapter.name));
-        }
         let weights = mft::checkpoint::parse_weights_widened(mft_weights, &candle_core::Device::Cpu)
             .map_err(|e| e.to_string())?;
         let model = gpu::GpuMft::from_tensors(g, config, weights).map_err(|e| format!("{}: {e}", adapter.name))?;
