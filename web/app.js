@@ -152,6 +152,7 @@ async function loadModel() {
   $('loading').hidden = true;
   state.ready = true;
   state.model = desc;
+  showTextFollowing(desc.text_following);
   updateBadge();
   initGpu();
 }
@@ -214,6 +215,7 @@ function updateTaskControls() {
   $('pathhint').hidden = !paths;
   $('editpath').hidden = !paths;
   $('textrow').hidden = !t.includes('text');
+  $('textknows').hidden = !t.includes('text') || t.includes('edit') || !$('textknows').textContent;
   $('textlabel').textContent = TEXT_LABELS[t] || 'Describe the motion';
   $('lengthrow').hidden = KEEP_LENGTH.includes(t);
   $('stylerow').hidden = !!state.styleWhy || !STYLE_TASKS.includes(t);
@@ -241,6 +243,19 @@ function editPath() {
   updateTaskControls();
   sceneVersion += 1;
   showMessage('');
+}
+
+// What the model was measured to follow of text (the manifest's `text_following`, written by
+// `motionlab notes`), under the text box: a newcomer learns that a kick may come out as a wave
+// before trying ten phrasings of it.
+function showTextFollowing(tf) {
+  const el = $('textknows');
+  const parts = [];
+  if (tf && tf.well.length) parts.push(`This model follows well: ${tf.well.join(', ')}.`);
+  if (tf && tf.poorly.length) parts.push(`It often misses: ${tf.poorly.join(', ')}.`);
+  el.textContent = parts.join(' ');
+  el.title = tf ? tf.measured : '';
+  updateTaskControls();
 }
 
 // The GPU path (WebGPU compute) when a hardware adapter is there; the CPU path until then and

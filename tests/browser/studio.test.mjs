@@ -145,6 +145,7 @@ try {
   const empty = await viewportStats(page);
   check(empty.red === 0 && empty.std > 1, `empty viewport: floor and grid, no figure (std ${empty.std.toFixed(1)}, ${empty.red} red pixels)`);
   await page.screenshot({ path: path.join(shots, '1-loaded.png') });
+  check(await page.isHidden('#textknows'), 'a model nobody measured says nothing of what it follows');
   const s1 = await generate(page, 'text', 'a person walks forward', 4, 4);
   const firstMotionMs = Date.now() - t0;
   check(s1.generations === 1 && !s1.message, `text generation completes (${s1.message || 'no error'})`);
@@ -805,6 +806,10 @@ try {
     console.log(`info first visit of the default model: ${(first.bytes / 1e6).toFixed(2)} MB over the network in ${first.requests} responses; ready in ${t1.ready} ms, first motion at ${t1.first} ms; service worker ${sw}; load phases (ms from the module's start) ${t1.phases}`);
     check(!t1.error && first.bytes <= 25e6, `the first visit downloads at most 25 MB (${(first.bytes / 1e6).toFixed(2)} MB)`);
     check(sw === 'ready', `the service worker is installed (${sw})`);
+    // What the default was measured to follow (its manifest's text_following), under the text box.
+    const knows = await p1.evaluate(() => ({ text: document.getElementById('textknows').textContent, shown: !document.getElementById('textknows').hidden, manifest: window.__studio.model.text_following }));
+    check(!!knows.manifest && knows.shown && knows.text.includes(`follows well: ${knows.manifest.well.join(', ')}`) && knows.text.includes('often misses'),
+      `the text box says what the default was measured to follow ("${knows.text.slice(0, 140)}…")`);
     await p1.screenshot({ path: path.join(shots, '12a-default-first-visit.png') });
     await p1.close();
     const p2 = await sctx.newPage();

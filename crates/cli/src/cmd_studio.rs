@@ -37,6 +37,53 @@ pub struct ExportWebArgs {
     pub output: PathBuf,
 }
 
+#[derive(Args)]
+pub struct NotesArgs {
+    /// Web model directory whose manifest.json gets the notes, e.g. web/models/default.
+    #[arg(long)]
+    pub model: PathBuf,
+    /// `motionlab eval`'s results.json for this model, with the `following` section.
+    #[arg(long)]
+    pub results: PathBuf,
+}
+
+/// `motionlab notes`: writes what an evaluation measured of a web model's text following into
+/// its manifest (the page shows it next to the text box). The results must be of this model's
+/// weights (their sha256 is checked).
+pub fn notes(a: NotesArgs) -> Result<()> {
+    let path = a.model.join(generation::bundle::MANIFEST_FILE);
+    let mut m = generation::Manifest::from_json(&std::fs::read(&path).with_context(|| path.display().to_string())?)
+        .with_context(|| path.display().to_string())?;
+    let report: eval::bench::Report =
+        serde_json::from_slice(&std::fs::read(&a.results).with_context(|| a.results.display().to_string())?)
+            .with_context(|| format!("{}: not a results.json of `motionlab eval`", a.results.display()))?;
+    let weights = m.file(m.weights_file()).map(|f| f.sha256.clone()).unwrap_or_default();
+    if report.checkpoint_sha256 != weights {
+        bail!(
+            "{} measured weights with sha256 {}, but {} holds {}: evaluate this model (`motionlab eval --checkpoint {} --sections following`)",
+            a.results.display(),
+            report.checkpoint_sha256,
+            a.model.display(),
+            weights,
+            a.model.display()
+        );
+    }
+    let command = format!(
+        "motionlab eval --sections following ({}, evaluator sha256 {}…)",
+        report.date,
+        &report.evaluator_sha256[..report.evaluator_sha256.len().min(8)]
+    );
+    let Some(t) = eval::following::text_following(&report.sections, &command) else {
+        bail!("{} has no per-content text following: run eval with --sections following", a.results.display());
+    };
+    println!("follows well: {}", t.well.join(", "));
+    println!("follows poorly: {}", t.poorly.join(", "));
+    m.text_following = Some(t);
+    std::fs::write(&path, serde_json::to_string_pretty(&m)?).with_context(|| path.display().to_string())?;
+    println!("-> {}", path.display());
+    Ok(())
+}
+
 pub fn workspace_root() -> PathBuf {
     let cwd = std::env::current_dir().unwrap_or_default();
     if cwd.join("index.html").is_file() && cwd.join("crates/studio").is_dir() {

@@ -50,6 +50,8 @@ enum Command {
     Generate(cmd_generate::GenerateArgs),
     /// Write a web model directory (manifest, f16 shards, stats, instruction vectors, MiniLM) for the studio.
     ExportWeb(cmd_studio::ExportWebArgs),
+    /// Write what `motionlab eval --sections following` measured of a web model's text following into its manifest: --model DIR --results results.json.
+    Notes(cmd_studio::NotesArgs),
     /// Build the wasm studio, export a model if none is there, and serve the page on 127.0.0.1.
     Studio(cmd_studio::StudioArgs),
     /// Show how a BVH file is read: rig mapping, unit, up axis, frame time, frames, duration, warnings.
@@ -72,6 +74,7 @@ fn main() {
         Command::Average(a) => cmd_train::average(a),
         Command::Generate(a) => cmd_generate::run(a),
         Command::ExportWeb(a) => cmd_studio::export(a),
+        Command::Notes(a) => cmd_studio::notes(a),
         Command::Studio(a) => cmd_studio::studio(a),
         Command::Inspect(a) => cmd_inspect::run(a),
         Command::Bench(a) => cmd_bench::run(a),

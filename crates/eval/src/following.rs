@@ -620,6 +620,48 @@ pub(crate) fn style_sections(
 // ---------------------------------------------------------------------------------------------
 // Sketched paths
 
+/// A content is followed well where at least this share of its generations (templates and
+/// paraphrases together) is recognised, and poorly where at most [`POORLY`].
+pub const WELL: f64 = 70.0;
+pub const POORLY: f64 = 20.0;
+
+/// What a report's per-content text following says the model follows, in a user's words (the
+/// contents' gerunds, "walking forward"), for the page to show next to its text box. `None`
+/// when the report has no per-content section.
+pub fn text_following(sections: &[Section], command: &str) -> Option<generation::bundle::TextFollowing> {
+    let s = sections.iter().find(|s| s.name == "Text following per content")?;
+    let (mut well, mut poorly) = (Vec::new(), Vec::new());
+    let mut n = 0;
+    for r in &s.rows {
+        let Some(c) = CONTENTS.iter().find(|c| c.name == r.method) else { continue };
+        let rates: Vec<f64> =
+            ["templates %", "paraphrases %"].iter().filter_map(|k| r.metrics.get(*k).copied()).collect();
+        if rates.is_empty() {
+            continue;
+        }
+        n = n.max(r.samples);
+        let rate = rates.iter().sum::<f64>() / rates.len() as f64;
+        let list = if rate >= WELL {
+            &mut well
+        } else if rate <= POORLY {
+            &mut poorly
+        } else {
+            continue;
+        };
+        // Two labels can share words (the long and the short dance are both "dancing").
+        if !list.iter().any(|g| g == c.gerund) {
+            list.push(c.gerund.to_string());
+        }
+    }
+    Some(generation::bundle::TextFollowing {
+        well,
+        poorly,
+        measured: format!(
+            "{command}: {n} generations per content (training captions and held-out phrasings), recognised by the evaluator's content classifier in at least {WELL} % (well) or at most {POORLY} % (poorly) of them"
+        ),
+    })
+}
+
 /// A toe is planted below this height (m), as in the foot-skating metric and foot locking.
 pub const PLANTED: f32 = 0.05;
 /// The toe joints (left, right).
@@ -999,6 +1041,33 @@ mod tests {
         let air: Vec<Pose> = (0..40).map(|_| [[0.0, 0.5, 0.0]; motion::NUM_JOINTS]).collect();
         let a = gait(&air, FPS);
         assert!(a.planted_toe_speed.is_nan() && a.steps_per_foot_s == 0.0);
+    }
+
+    #[test]
+    fn text_following_sorts_contents_by_their_rate() {
+        let row = |label: &str, t: f64, p: f64| Row {
+            method: label.into(),
+            samples: 8,
+            metrics: [("templates %".to_string(), t), ("paraphrases %".to_string(), p)].into_iter().collect(),
+            note: None,
+        };
+        let s = Section {
+            name: "Text following per content".into(),
+            task: "text".into(),
+            protocol: String::new(),
+            columns: vec![],
+            rows: vec![
+                row("walk", 100.0, 75.0),
+                row("kick", 0.0, 25.0),
+                row("bow", 75.0, 25.0),
+                row("nonsense", 0.0, 0.0),
+            ],
+        };
+        let t = text_following(std::slice::from_ref(&s), "motionlab eval").unwrap();
+        assert_eq!(t.well, ["walking forward"]);
+        assert_eq!(t.poorly, ["kicking"]);
+        assert!(t.measured.contains("8 generations per content"), "{}", t.measured);
+        assert!(text_following(&[], "x").is_none());
     }
 
     #[test]

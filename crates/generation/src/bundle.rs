@@ -77,6 +77,43 @@ pub struct Manifest {
     /// Where the weights came from (checkpoint directory or `random:<config>:<seed>`).
     pub origin: String,
     pub files: Vec<ManifestFile>,
+    /// What the model follows of text, as measured (`motionlab notes`); the page shows it next to
+    /// the text box. Absent in a directory nobody measured.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub text_following: Option<TextFollowing>,
+}
+
+/// The contents a model's text generations are recognised as, in a user's words: from
+/// `motionlab eval`'s per-content text following (the evaluator's content classifier).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TextFollowing {
+    /// Contents recognised in most generations ("walking forward").
+    pub well: Vec<String>,
+    /// Contents rarely recognised: the model mostly makes something else of them.
+    pub poorly: Vec<String>,
+    /// How it was measured: the command, the samples, the thresholds.
+    pub measured: String,
+}
+
+/// At most this many contents per list, and this many characters per entry (a manifest is read
+/// by the page from the network).
+const MAX_FOLLOWING_ENTRIES: usize = 64;
+const MAX_FOLLOWING_CHARS: usize = 400;
+
+impl TextFollowing {
+    fn check(&self) -> Result<()> {
+        let too_long = |v: &str| v.chars().count() > MAX_FOLLOWING_CHARS;
+        if self.well.len() > MAX_FOLLOWING_ENTRIES
+            || self.poorly.len() > MAX_FOLLOWING_ENTRIES
+            || self.well.iter().chain(&self.poorly).any(|v| too_long(v))
+            || too_long(&self.measured)
+        {
+            return Err(GenerationError::Manifest(format!(
+                "text_following: at most {MAX_FOLLOWING_ENTRIES} entries per list and {MAX_FOLLOWING_CHARS} characters per entry"
+            )));
+        }
+        Ok(())
+    }
 }
 
 impl Manifest {
@@ -95,6 +132,9 @@ impl Manifest {
         }
         m.require(&[STATS_FILE, INSTRUCTIONS_FILE])?;
         m.require(&[m.weights_file()])?;
+        if let Some(t) = &m.text_following {
+            t.check()?;
+        }
         Ok(m)
     }
 
@@ -452,5 +492,39 @@ mod native {
             let f = |n: &str| read(&dir.join(n));
             Model::from_web_files(&manifest, &f(manifest.weights_file())?, &f(STATS_FILE)?, &f(INSTRUCTIONS_FILE)?)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The shipped default's manifest, with `text_following` replaced by `t` (`None`: removed).
+    fn default_manifest_with(t: Option<serde_json::Value>) -> Vec<u8> {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default");
+        let mut v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join(MANIFEST_FILE)).unwrap()).unwrap();
+        match t {
+            Some(t) => v["text_following"] = t,
+            None => {
+                v.as_object_mut().unwrap().remove("text_following");
+            }
+        }
+        serde_json::to_vec(&v).unwrap()
+    }
+
+    #[test]
+    fn text_following_is_optional_and_bounded() {
+        assert!(Manifest::from_json(&default_manifest_with(None)).unwrap().text_following.is_none());
+        let ok = serde_json::json!({ "well": ["walking forward"], "poorly": ["kicking"], "measured": "eval" });
+        let m = Manifest::from_json(&default_manifest_with(Some(ok))).unwrap();
+        assert_eq!(m.text_following.unwrap().poorly, ["kicking"]);
+        let long = serde_json::json!({ "well": ["x".repeat(MAX_FOLLOWING_CHARS + 1)], "poorly": [], "measured": "" });
+        let e = Manifest::from_json(&default_manifest_with(Some(long))).unwrap_err().to_string();
+        assert!(e.contains("text_following"), "{e}");
+        let many = serde_json::json!({ "well": vec!["a"; MAX_FOLLOWING_ENTRIES + 1], "poorly": [], "measured": "" });
+        assert!(Manifest::from_json(&default_manifest_with(Some(many))).is_err());
+        let wrong = serde_json::json!({ "well": "walking", "poorly": [], "measured": "" });
+        assert!(Manifest::from_json(&default_manifest_with(Some(wrong))).is_err());
     }
 }

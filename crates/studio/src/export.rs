@@ -174,7 +174,15 @@ pub fn export_web(opts: &ExportOptions) -> Result<Manifest> {
         listed.push(ManifestFile { name: name.clone(), bytes: bytes.len() as u64, sha256: sha256_hex(bytes) });
     }
     let name = opts.out.file_name().map(|s| s.to_string_lossy().to_string()).unwrap_or_else(|| "model".into());
-    let manifest = Manifest { format: FORMAT.into(), name, config, trained: ckpt.is_some(), origin, files: listed };
+    let manifest = Manifest {
+        format: FORMAT.into(),
+        name,
+        config,
+        trained: ckpt.is_some(),
+        origin,
+        files: listed,
+        text_following: None,
+    };
     let json = serde_json::to_string_pretty(&manifest).expect("manifest serialises");
     let mp = opts.out.join(generation::bundle::MANIFEST_FILE);
     std::fs::write(&mp, &json).map_err(|e| io(&mp, e))?;

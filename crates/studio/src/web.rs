@@ -78,7 +78,7 @@ impl Studio {
 
     /// The manifest's model description (name, config, trained, origin) as JSON.
     pub fn describe(&self) -> String {
-        serde_json::json!({ "name": self.manifest.name, "config": self.manifest.config, "trained": self.manifest.trained, "origin": self.manifest.origin, "bytes": self.manifest.total_bytes() }).to_string()
+        serde_json::json!({ "name": self.manifest.name, "config": self.manifest.config, "trained": self.manifest.trained, "origin": self.manifest.origin, "bytes": self.manifest.total_bytes(), "text_following": self.manifest.text_following }).to_string()
     }
 
     /// Loads the model from the fetched files (each checked against the manifest's sha256).

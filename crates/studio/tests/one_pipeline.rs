@@ -74,6 +74,7 @@ fn write_model(dir: &Path) -> Manifest {
         trained: false,
         origin: "random:mft-tiny:11".into(),
         files,
+        text_following: None,
     };
     std::fs::write(dir.join(MANIFEST_FILE), serde_json::to_string_pretty(&m).unwrap()).unwrap();
     m
