@@ -194,3 +194,50 @@ fn inspect_says_which_rule_placed_each_joint() {
 const CC_MINI: &str = include_str!("../../motion/tests/fixtures/cc_mini.bvh");
 /// Classic Biovision naming, no toe joints: the ankles end in an End Site at the toe.
 const BIOVISION_MINI: &str = include_str!("../../motion/tests/fixtures/biovision_mini.bvh");
+
+/// `motionlab notes` writes an evaluation's text following into a web model's manifest only when
+/// the evaluation measured that model's weights, and says why not otherwise.
+#[test]
+fn notes_take_the_results_of_this_model_only() {
+    let dir = tmp("notes-model");
+    std::fs::create_dir_all(&dir).unwrap();
+    let default = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../web/models/default/manifest.json");
+    std::fs::copy(&default, dir.join("manifest.json")).unwrap();
+    let m = generation::Manifest::from_json(&std::fs::read(&default).unwrap()).unwrap();
+    let sha = m.file(m.weights_file()).unwrap().sha256.clone();
+    let row = |label: &str, rate: f64| serde_json::json!({ "method": label, "samples": 16, "metrics": { "templates %": rate, "paraphrases %": rate }, "note": null });
+    let report = |sha: &str| {
+        serde_json::json!({
+            "checkpoint": "web/models/default", "checkpoint_sha256": sha, "checkpoint_step": null,
+            "evaluator": "runs/evaluator", "evaluator_sha256": "dd87afa3", "evaluator_quality": null,
+            "data_hash": "x", "date": "2026-12-25T07:00:00Z",
+            "options": { "quick": false, "seed": 0, "steps": 50, "text": 0, "trajectory": 0, "inbetween": 0, "edit": 0,
+                         "style": 0, "mm_texts": 0, "mm_gens": 0, "mm_draws": 0, "progress": false },
+            "sections": [{ "name": "Text following per content", "task": "text", "protocol": "", "columns": [],
+                           "rows": [row("walk", 90.0), row("kick", 0.0), row("bow", 50.0)] }],
+            "aits": {}, "floor": [], "seconds": 1.0, "threads": "1"
+        })
+    };
+    let results = tmp("notes-results.json");
+    let run = || motionlab(&["notes", "--model", dir.to_str().unwrap(), "--results", results.to_str().unwrap()]);
+
+    std::fs::write(&results, "not json").unwrap();
+    let out = run();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("not a results.json"));
+
+    std::fs::write(&results, report("0123").to_string()).unwrap();
+    let out = run();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("measured weights with sha256 0123"), "{err}");
+
+    std::fs::write(&results, report(&sha).to_string()).unwrap();
+    let out = run();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let noted = generation::Manifest::from_json(&std::fs::read(dir.join("manifest.json")).unwrap()).unwrap();
+    let t = noted.text_following.unwrap();
+    assert_eq!(
+        (t.well.as_slice(), t.poorly.as_slice()),
+        (&["walking forward".to_string()][..], &["kicking".to_string()][..])
+    );
+    assert_eq!(noted.files, m.files, "the files are left as they are");
+}
