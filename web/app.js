@@ -215,7 +215,7 @@ function updateTaskControls() {
   $('pathhint').hidden = !paths;
   $('editpath').hidden = !paths;
   $('textrow').hidden = !t.includes('text');
-  $('textknows').hidden = !t.includes('text') || t.includes('edit') || !$('textknows').textContent;
+  $('textknows').hidden = !t.includes('text') || t.includes('edit') || !$('textknowstext').textContent;
   $('textlabel').textContent = TEXT_LABELS[t] || 'Describe the motion';
   $('lengthrow').hidden = KEEP_LENGTH.includes(t);
   $('stylerow').hidden = !!state.styleWhy || !STYLE_TASKS.includes(t);
@@ -249,12 +249,12 @@ function editPath() {
 // `motionlab notes`), under the text box: a newcomer learns that a kick may come out as a wave
 // before trying ten phrasings of it.
 function showTextFollowing(tf) {
-  const el = $('textknows');
+  const el = $('textknowstext');
   const parts = [];
   if (tf && tf.well.length) parts.push(`This model follows well: ${tf.well.join(', ')}.`);
   if (tf && tf.poorly.length) parts.push(`It often misses: ${tf.poorly.join(', ')}.`);
   el.textContent = parts.join(' ');
-  el.title = tf ? tf.measured : '';
+  $('textknows').title = tf ? `Measured: ${tf.measured}` : '';
   updateTaskControls();
 }
 

@@ -807,7 +807,8 @@ try {
     check(!t1.error && first.bytes <= 25e6, `the first visit downloads at most 25 MB (${(first.bytes / 1e6).toFixed(2)} MB)`);
     check(sw === 'ready', `the service worker is installed (${sw})`);
     // What the default was measured to follow (its manifest's text_following), under the text box.
-    const knows = await p1.evaluate(() => ({ text: document.getElementById('textknows').textContent, shown: !document.getElementById('textknows').hidden, manifest: window.__studio.model.text_following }));
+    await p1.click('#textknows summary');   // folded until a person opens it
+    const knows = await p1.evaluate(() => ({ text: document.getElementById('textknowstext').textContent, shown: !document.getElementById('textknows').hidden && document.getElementById('textknowstext').getBoundingClientRect().height > 0, manifest: window.__studio.model.text_following }));
     check(!!knows.manifest && knows.shown && knows.text.includes(`follows well: ${knows.manifest.well.join(', ')}`) && knows.text.includes('often misses'),
       `the text box says what the default was measured to follow ("${knows.text.slice(0, 140)}…")`);
     await p1.screenshot({ path: path.join(shots, '12a-default-first-visit.png') });
