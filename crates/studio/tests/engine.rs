@@ -739,22 +739,24 @@ fn joint_targets_combine_with_paths_pins_and_path_edits() {
     }
 
     // In-betweening on the shipped model (a random model's body between the pins can be anywhere,
-    // out of a hand's reach of any target): the pinned poses stay, the target between them is met.
-    // The current motion is canonical, as the page's generated motions are.
+    // out of a hand's reach of any target): the pinned poses stay, and a hand raised 30 cm on a
+    // frame between them, as a person drags it on the in-between they were shown, is met. The
+    // current motion is canonical, as the page's generated motions are.
     let shipped = load(&PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../web/models/default")));
     let walk = walk_poses();
     let (_, canonical) = motion::features::process(&walk, motion::features::ExtractMode::Hml3d).unwrap();
     let up = |p: [f32; 3]| [p[0], p[1] + 0.3, p[2]];
-    let target = up(canonical[30][wrist]);
-    let recipe = Recipe {
+    let mut recipe = Recipe {
         task: "inbetween".into(),
         frames: 60,
-        steps: 3,
+        steps: 10,
         seed: 5,
         keyframes: vec![0, 59],
-        targets: vec![goal(30, "right_wrist", target)],
         ..Default::default()
     };
+    let shown = run(&shipped, &recipe, &Inputs { source: Some(canonical.clone()), ..Default::default() });
+    let target = up(shown.poses[30][wrist]);
+    recipe.targets = vec![goal(30, "right_wrist", target)];
     let out = run(&shipped, &recipe, &Inputs { source: Some(canonical.clone()), ..Default::default() });
     assert!(dist(out.poses[30][wrist], target) < 0.02, "wrist {:?} against {target:?}", out.poses[30][wrist]);
     for k in [0, 59] {
