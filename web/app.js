@@ -123,11 +123,11 @@ async function loadModel() {
     let fromCache = 0;
     // All files at once: each read of the Cache API waits some 0.4 s in Chromium whatever its size
     // (measured: 9 files one after the other took 4.7 s on a second visit), so they overlap.
-    const got1 = await Promise.all(files.map((f) => fetchCached(cache, base + f.name, f, (n) => {
+    const fetched = await Promise.all(files.map((f) => fetchCached(cache, base + f.name, f, (n) => {
       got += n; bar.value = got / total;
       $('loadtext').textContent = `Loading ${desc.name}: ${(got / 1e6).toFixed(1)} / ${(total / 1e6).toFixed(1)} MB`;
     })));
-    files.forEach((f, i) => { const r = got1[i]; out[f.name] = r.bytes; keys.add(r.key); if (r.cached) fromCache += 1; });
+    files.forEach((f, i) => { const r = fetched[i]; out[f.name] = r.bytes; keys.add(r.key); if (r.cached) fromCache += 1; });
     mark('files');
     $('loadtext').textContent = 'Preparing model…';
     await new Promise((r) => setTimeout(r, 0));

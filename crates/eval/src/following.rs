@@ -306,7 +306,7 @@ pub fn mean_accuracy_interval(hits: &[Vec<bool>], draws: usize, rng: &mut ChaCha
     }
     let acc = |h: &[bool]| h.iter().filter(|&&b| b).count() as f64 / h.len() as f64;
     let mean = labels.iter().map(|h| acc(h)).sum::<f64>() / labels.len() as f64;
-    let mut means: Vec<f64> = (0..draws)
+    let means: Vec<f64> = (0..draws)
         .map(|_| {
             labels
                 .iter()
@@ -315,9 +315,18 @@ pub fn mean_accuracy_interval(hits: &[Vec<bool>], draws: usize, rng: &mut ChaCha
                 / labels.len() as f64
         })
         .collect();
-    means.sort_by(|a, b| a.total_cmp(b));
-    let q = |p: f64| means[((p * (draws as f64 - 1.0)).round() as usize).min(draws - 1)];
-    (mean, q(0.025), q(0.975))
+    let (lo, hi) = percentile_interval(means);
+    (mean, lo, hi)
+}
+
+/// Percentiles 2.5 and 97.5 of bootstrap means (NaN for none).
+fn percentile_interval(mut means: Vec<f64>) -> (f64, f64) {
+    if means.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    means.sort_by(f64::total_cmp);
+    let q = |p: f64| means[((p * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
+    (q(0.025), q(0.975))
 }
 
 /// What a following section needs from the benchmark run.
@@ -617,9 +626,6 @@ pub(crate) fn style_sections(
     ))
 }
 
-// ---------------------------------------------------------------------------------------------
-// Sketched paths
-
 /// A content is followed well where at least this share of its generations (templates and
 /// paraphrases together) is recognised, and poorly where at most [`POORLY`].
 pub const WELL: f64 = 70.0;
@@ -661,6 +667,9 @@ pub fn text_following(sections: &[Section], command: &str) -> Option<generation:
         ),
     })
 }
+
+// ---------------------------------------------------------------------------------------------
+// Sketched paths
 
 /// A toe is planted below this height (m), as in the foot-skating metric and foot locking.
 pub const PLANTED: f32 = 0.05;
@@ -797,12 +806,11 @@ fn bootstrap_mean_interval(v: &[f64], draws: usize) -> (f64, f64) {
         return (f64::NAN, f64::NAN);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(0x70E5);
-    let mut means: Vec<f64> = (0..draws.max(1))
-        .map(|_| (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).sum::<f64>() / v.len() as f64)
-        .collect();
-    means.sort_by(f64::total_cmp);
-    let at = |q: f64| means[((q * (means.len() - 1) as f64).round() as usize).min(means.len() - 1)];
-    (at(0.025), at(0.975))
+    percentile_interval(
+        (0..draws.max(1))
+            .map(|_| (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).sum::<f64>() / v.len() as f64)
+            .collect(),
+    )
 }
 
 /// The columns of the sketched-path section.

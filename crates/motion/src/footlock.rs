@@ -16,8 +16,9 @@
 //!
 //! Only the root-relative positions (`ric`) of the knee, ankle and toe change (their height on
 //! the steps only), with their local velocities and the foot-contact channels; the root, the
-//! other joints, the heading and the rotation channels are left as they are. Joint positions recovered from the rows
-//! ([`crate::features::recover_joints`]) are what the studio plays and exports.
+//! other joints, the heading and the rotation channels are left as they are. Joint positions
+//! recovered from the rows ([`crate::features::recover_joints`]) are what the studio plays and
+//! exports.
 //!
 //! A leg with a constrained (hinted) knee, ankle or toe anywhere near a run keeps that run as it
 //! is, so foot locking never moves a point the user pinned.
