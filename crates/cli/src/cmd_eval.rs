@@ -144,9 +144,13 @@ pub struct EvalArgs {
     #[arg(long)]
     pub path_seeds: Option<usize>,
     /// Text following: λ_C of its text generations, to compare guidance scales (default: the
-    /// task's, Table 12).
+    /// task's, `data::Task::default_cfg`).
     #[arg(long)]
     pub text_guidance: Option<f64>,
+    /// The hinted generations (trajectory, in-betweening, sketched paths): their λ_C, to
+    /// compare guidance scales (default: each task's, `data::Task::default_cfg`).
+    #[arg(long)]
+    pub hint_guidance: Option<f64>,
     /// Installed MiniLM directory for the following and paths prompts (default: .cache/minilm).
     #[arg(long)]
     pub text_encoder: Option<PathBuf>,
@@ -189,6 +193,7 @@ pub fn eval(a: EvalArgs) -> Result<()> {
         opts.path_seeds = n;
     }
     opts.text_guidance = a.text_guidance;
+    opts.hint_guidance = a.hint_guidance;
     opts.check_sections()?;
     opts.progress = !a.quiet;
     eprintln!(

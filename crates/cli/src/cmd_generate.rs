@@ -63,7 +63,7 @@ pub struct GenerateArgs {
     #[arg(long, default_value_t = 50)]
     pub steps: usize,
     /// Guidance: λ_C for generation tasks, "λ_S,λ_C" (or one value for both) for edits;
-    /// default: the paper's Table 12.
+    /// default: the paper's Table 12, but λ_C 1 for in-betweening (docs/ABLATIONS.md §8).
     #[arg(long)]
     pub guidance: Option<String>,
     /// Seed of the initial noise: one seed gives one motion.

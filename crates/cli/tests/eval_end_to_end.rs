@@ -198,6 +198,7 @@ fn tiny_checkpoint_is_evaluated_end_to_end() {
         following: 1,
         path_seeds: 1,
         text_guidance: None,
+        hint_guidance: None,
     };
     let inputs = BenchInputs {
         set: &set,

@@ -3,8 +3,9 @@
 //! Every task is one row of the design's task table: which streams the MotionFlow Transformer
 //! receives besides the target (source, text, hint, style), the Task Instruction string that is
 //! encoded into the instruction vector (paper Table 13, with the official code's string for the
-//! text + trajectory edit row), the default classifier-free guidance scales (paper Table 12), and
-//! where its training samples come from (single clips or pair kinds).
+//! text + trajectory edit row), the default classifier-free guidance scales (paper Table 12, but
+//! for in-betweening: [`Task::default_cfg`]), and where its training samples come from (single
+//! clips or pair kinds).
 
 use std::fmt;
 use std::str::FromStr;
@@ -180,8 +181,8 @@ impl Task {
         matches!(self, Task::TrajectoryEdit | Task::TextEdit | Task::StyleTransfer | Task::TextTrajectoryEdit)
     }
 
-    /// Default guidance (paper Table 12).
-    pub fn default_cfg(self) -> CfgRule {
+    /// The guidance of the paper's Table 12.
+    pub fn table_12_cfg(self) -> CfgRule {
         match self {
             Task::Unconditional | Task::MaskedReconstruction | Task::Reconstruction => CfgRule::None,
             Task::Text => CfgRule::Generation { condition: 5.75 },
@@ -190,6 +191,16 @@ impl Task {
             Task::TrajectoryEdit | Task::TextEdit => CfgRule::Editing { source: 2.25, condition: 2.25 },
             Task::StyleTransfer => CfgRule::Editing { source: 1.5, condition: 1.5 },
             Task::TextTrajectoryEdit => CfgRule::Editing { source: 2.0, condition: 2.0 },
+        }
+    }
+
+    /// Default guidance: Table 12's, but for in-betweening at λ_C = 1 (the conditional pass
+    /// alone, one model pass per Euler step): our models meet keyframes closer without the
+    /// unconditional pass than at Table 12's 1.5–1.75 (docs/ABLATIONS.md §8).
+    pub fn default_cfg(self) -> CfgRule {
+        match self {
+            Task::Inbetween | Task::TextInbetween => CfgRule::Generation { condition: 1.0 },
+            t => t.table_12_cfg(),
         }
     }
 
@@ -281,18 +292,30 @@ mod tests {
     }
 
     #[test]
+    fn default_cfg_is_table_12_but_for_in_betweening() {
+        for t in Task::ALL {
+            match t {
+                Task::Inbetween | Task::TextInbetween => {
+                    assert_eq!(t.default_cfg(), CfgRule::Generation { condition: 1.0 }, "{t}")
+                }
+                _ => assert_eq!(t.default_cfg(), t.table_12_cfg(), "{t}"),
+            }
+        }
+    }
+
+    #[test]
     fn cfg_matches_table_12() {
-        assert_eq!(Task::Text.default_cfg(), CfgRule::Generation { condition: 5.75 });
-        assert_eq!(Task::Trajectory.default_cfg(), CfgRule::Generation { condition: 1.5 });
-        assert_eq!(Task::Inbetween.default_cfg(), CfgRule::Generation { condition: 1.5 });
-        assert_eq!(Task::Style.default_cfg(), CfgRule::Generation { condition: 1.5 });
-        assert_eq!(Task::TrajectoryEdit.default_cfg(), CfgRule::Editing { source: 2.25, condition: 2.25 });
-        assert_eq!(Task::TextEdit.default_cfg(), CfgRule::Editing { source: 2.25, condition: 2.25 });
-        assert_eq!(Task::StyleTransfer.default_cfg(), CfgRule::Editing { source: 1.5, condition: 1.5 });
-        assert_eq!(Task::TextInbetween.default_cfg(), CfgRule::Generation { condition: 1.75 });
-        assert_eq!(Task::TextTrajectory.default_cfg(), CfgRule::Generation { condition: 1.75 });
-        assert_eq!(Task::TextTrajectoryEdit.default_cfg(), CfgRule::Editing { source: 2.0, condition: 2.0 });
-        assert_eq!(Task::MaskedReconstruction.default_cfg(), CfgRule::None);
+        assert_eq!(Task::Text.table_12_cfg(), CfgRule::Generation { condition: 5.75 });
+        assert_eq!(Task::Trajectory.table_12_cfg(), CfgRule::Generation { condition: 1.5 });
+        assert_eq!(Task::Inbetween.table_12_cfg(), CfgRule::Generation { condition: 1.5 });
+        assert_eq!(Task::Style.table_12_cfg(), CfgRule::Generation { condition: 1.5 });
+        assert_eq!(Task::TrajectoryEdit.table_12_cfg(), CfgRule::Editing { source: 2.25, condition: 2.25 });
+        assert_eq!(Task::TextEdit.table_12_cfg(), CfgRule::Editing { source: 2.25, condition: 2.25 });
+        assert_eq!(Task::StyleTransfer.table_12_cfg(), CfgRule::Editing { source: 1.5, condition: 1.5 });
+        assert_eq!(Task::TextInbetween.table_12_cfg(), CfgRule::Generation { condition: 1.75 });
+        assert_eq!(Task::TextTrajectory.table_12_cfg(), CfgRule::Generation { condition: 1.75 });
+        assert_eq!(Task::TextTrajectoryEdit.table_12_cfg(), CfgRule::Editing { source: 2.0, condition: 2.0 });
+        assert_eq!(Task::MaskedReconstruction.table_12_cfg(), CfgRule::None);
     }
 
     #[test]

@@ -339,8 +339,10 @@ pub(crate) struct Following<'a> {
     pub frames: usize,
     pub steps: usize,
     pub seed: u64,
-    /// λ_C of the text generations (`None`: the task's default, Table 12).
+    /// λ_C of the text generations (`None`: the task's default, `data::Task::default_cfg`).
     pub text_guidance: Option<f64>,
+    /// λ_C of the sketched paths' generations (`None`: the task's default, `data::Task::default_cfg`).
+    pub hint_guidance: Option<f64>,
 }
 
 impl Following<'_> {
@@ -802,13 +804,25 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
 /// The 95 % bootstrap interval (percentiles 2.5 and 97.5 of `draws` resampled means, a fixed
 /// seed) of the mean of `v`; NaN for no values.
 fn bootstrap_mean_interval(v: &[f64], draws: usize) -> (f64, f64) {
-    if v.is_empty() {
+    bootstrap_ratio_interval(v, &vec![1.0; v.len()], draws)
+}
+
+/// The 95 % bootstrap interval of the pooled ratio `Σ num / Σ den` over samples (sample `i`
+/// contributes `num[i]` over `den[i]`, e.g. its summed error over its hinted points), samples
+/// resampled with replacement `draws` times with a fixed seed; NaN for no samples.
+pub(crate) fn bootstrap_ratio_interval(num: &[f64], den: &[f64], draws: usize) -> (f64, f64) {
+    let n = num.len().min(den.len());
+    if n == 0 {
         return (f64::NAN, f64::NAN);
     }
     let mut rng = ChaCha8Rng::seed_from_u64(0x70E5);
     percentile_interval(
         (0..draws.max(1))
-            .map(|_| (0..v.len()).map(|_| v[rng.random_range(0..v.len())]).sum::<f64>() / v.len() as f64)
+            .map(|_| {
+                let (a, b) =
+                    (0..n).map(|_| rng.random_range(0..n)).fold((0.0, 0.0), |(a, b), i| (a + num[i], b + den[i]));
+                a / b
+            })
             .collect(),
     )
 }
@@ -852,6 +866,7 @@ pub(crate) fn path_section(
                     frames: f.frames,
                     steps: f.steps,
                     seed,
+                    guidance: f.hint_guidance.map(|g| vec![g]),
                     ..Default::default()
                 };
                 let rows = gen(task, &req)?;
@@ -982,8 +997,10 @@ pub(crate) fn path_section(
         name: "Sketched paths".into(),
         task: "trajectory".into(),
         protocol: format!(
-            "synthetic pelvis paths as the page gives them (a point every {EVERY}th frame, height the mean pelvis height, {} frames), each with its text (trajectory with text) and without (trajectory), {} seeds each; pelvis error: horizontal, on the hinted frames; planted toe: mean horizontal toe speed while the toe is below 5 cm; steps: contact runs per foot per second",
-            f.frames, f.path_seeds
+            "synthetic pelvis paths as the page gives them (a point every {EVERY}th frame, height the mean pelvis height, {} frames), each with its text (trajectory with text) and without (trajectory), {} seeds each; pelvis error: horizontal, on the hinted frames; planted toe: mean horizontal toe speed while the toe is below 5 cm; steps: contact runs per foot per second{}",
+            f.frames,
+            f.path_seeds,
+            f.hint_guidance.map_or(String::new(), |g| format!("; hint guidance λ_C {g}"))
         ),
         columns: PATH_COLUMNS.map(String::from).to_vec(),
         rows,
@@ -1020,6 +1037,20 @@ mod tests {
         assert!(hi2 - lo2 < (hi1 - lo1) / 3.0, "{lo1}..{hi1} vs {lo2}..{hi2}");
         let all_hit = vec![vec![true; 8]; 3];
         assert_eq!(mean_accuracy_interval(&all_hit, 100, &mut rng), (1.0, 1.0, 1.0));
+    }
+
+    #[test]
+    fn ratio_interval_pools_points_and_brackets_the_pooled_error() {
+        // Sample errors summed over their points: 0.1 m on 100 points, 1.0 m on 1 point, ten each.
+        let sums: Vec<f64> = (0..20).map(|i| if i % 2 == 0 { 10.0 } else { 1.0 }).collect();
+        let points: Vec<f64> = (0..20).map(|i| if i % 2 == 0 { 100.0 } else { 1.0 }).collect();
+        let pooled = 110.0 / 1010.0;
+        let (lo, hi) = bootstrap_ratio_interval(&sums, &points, 2000);
+        assert!(lo <= pooled && pooled <= hi, "{lo}..{hi} around {pooled}");
+        // The mean of per-sample errors (0.55) lies far outside: points weigh, not samples.
+        assert!(hi < 0.55, "{hi}");
+        assert!(bootstrap_ratio_interval(&[], &[], 100).0.is_nan());
+        assert_eq!(bootstrap_ratio_interval(&[2.0, 4.0], &[4.0, 8.0], 100), (0.5, 0.5));
     }
 
     /// A synthetic walk: each toe alternates 10 planted frames and 10 swing frames.

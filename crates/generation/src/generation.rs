@@ -166,7 +166,8 @@ impl Finished {
     }
 }
 
-/// The guidance of a task given the request's scales (`None`: the task's default, Table 12).
+/// The guidance of a task given the request's scales (`None`: the task's default,
+/// `data::Task::default_cfg`).
 pub fn guidance(task: Task, scales: Option<&[f64]>) -> Result<Guidance> {
     if let Some(g) = scales {
         if g.iter().any(|v| !v.is_finite() || v.abs() > 100.0) {

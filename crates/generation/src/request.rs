@@ -124,7 +124,8 @@ pub struct Request {
     pub style: Option<Vec<f32>>,
     pub frames: usize,
     pub steps: usize,
-    /// Guidance scales: one (λ_C, or both for edits) or two (λ_S, λ_C); `None`: Table 12.
+    /// Guidance scales: one (λ_C, or both for edits) or two (λ_S, λ_C); `None`: the task's
+    /// default (`data::Task::default_cfg`).
     pub guidance: Option<Vec<f64>>,
     pub seed: u64,
     /// Hint projection: after every Euler step, move the denoised estimate onto the hint's

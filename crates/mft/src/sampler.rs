@@ -47,9 +47,16 @@ impl Guidance {
     pub fn passes(&self) -> usize {
         match self {
             Guidance::None => 1,
+            Guidance::Generation { .. } if self.conditional_only() => 1,
             Guidance::Generation { .. } => 2,
             Guidance::Editing { .. } => 3,
         }
+    }
+
+    /// Eq. 7 at λ_C = 1 is `v(C)` alone: the unconditional pass would be weighed by zero, so it
+    /// is not run (the hinted tasks' default, `data::Task::default_cfg`).
+    fn conditional_only(&self) -> bool {
+        matches!(self, Guidance::Generation { lambda_c } if *lambda_c == 1.0)
     }
 }
 
@@ -143,8 +150,8 @@ pub struct Pass {
     pub with_conditions: bool,
 }
 
-/// The guidance passes of a request, in the order [`Guidance::combine`] reads them: `[C]`,
-/// `[∅ | C]` (eq. 7) or `[∅,∅ | S,∅ | S,C]` (eq. 8).
+/// The guidance passes of a request, in the order [`Guidance::combine`] reads them: `[C]`
+/// (no guidance, or eq. 7 at λ_C = 1), `[∅ | C]` (eq. 7) or `[∅,∅ | S,∅ | S,C]` (eq. 8).
 pub fn passes(req: &SampleRequest) -> Result<Vec<Pass>> {
     let bad = |what: &'static str, message: String| MftError::Input { what, message };
     let uncond = || {
@@ -152,12 +159,13 @@ pub fn passes(req: &SampleRequest) -> Result<Vec<Pass>> {
             .clone()
             .ok_or_else(|| bad("uncond_instruction", "guidance needs the unconditional instruction".into()))
     };
+    let conditional = || Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true };
     Ok(match req.guidance {
-        Guidance::None => vec![Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true }],
-        Guidance::Generation { .. } => vec![
-            Pass { instruction: uncond()?, with_source: false, with_conditions: false },
-            Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true },
-        ],
+        Guidance::None => vec![conditional()],
+        Guidance::Generation { .. } if req.guidance.conditional_only() => vec![conditional()],
+        Guidance::Generation { .. } => {
+            vec![Pass { instruction: uncond()?, with_source: false, with_conditions: false }, conditional()]
+        }
         Guidance::Editing { .. } => {
             if req.source.is_none() {
                 return Err(bad("source", "editing guidance needs a source motion".into()));
@@ -168,7 +176,7 @@ pub fn passes(req: &SampleRequest) -> Result<Vec<Pass>> {
             vec![
                 Pass { instruction: uncond()?, with_source: false, with_conditions: false },
                 Pass { instruction: s_instr, with_source: true, with_conditions: false },
-                Pass { instruction: req.instruction.clone(), with_source: true, with_conditions: true },
+                conditional(),
             ]
         }
     })
@@ -185,6 +193,7 @@ impl Guidance {
         }
         match *self {
             Guidance::None => Ok(v[0].clone()),
+            Guidance::Generation { .. } if self.conditional_only() => Ok(v[0].clone()),
             Guidance::Generation { lambda_c } => cfg_generation(&v[0], &v[1], lambda_c),
             Guidance::Editing { lambda_s, lambda_c } => cfg_editing(&v[0], &v[1], &v[2], lambda_s, lambda_c),
         }

@@ -4,7 +4,7 @@ mod common;
 
 use candle_core::{DType, Device, Tensor};
 use common::*;
-use mft::sampler::{cfg_editing, cfg_generation, initial_noise};
+use mft::sampler::{cfg_editing, cfg_generation, initial_noise, passes};
 use mft::{sample, sample_corrected, Guidance, MftError, MftInput, SampleRequest, StackMode, VelocityModel};
 
 /// A velocity field defined by a closure on the state and σ.
@@ -180,6 +180,33 @@ fn cfg_combines_as_paper_equations_7_and_8() {
     let e = cfg_editing(&a, &b, &c, 2.0, 3.0).unwrap();
     let want = (((&a * -1.0).unwrap() + (&b * -1.0).unwrap()).unwrap() + (&c * 3.0).unwrap()).unwrap();
     assert!(max_abs_diff(&e, &want) < 1e-5);
+}
+
+#[test]
+fn guidance_at_one_is_the_conditional_pass_alone() {
+    // Eq. 7 at λ_C = 1 weighs v(∅) by zero: one pass, v(C) = 3 + 10 + 100 on the probe.
+    let one = Guidance::Generation { lambda_c: 1.0 };
+    assert_eq!(one.passes(), 1);
+    let req = conditioned(one, StackMode::Masked);
+    assert_eq!(passes(&req).unwrap().len(), 1);
+    let x1 = initial_noise(9, 1, 6, 263, &Device::Cpu).unwrap();
+    let out = sample(&Probe, &req, &mut |_, _| true).unwrap();
+    assert!(max_abs_diff(&out, &(&x1 - 113.0).unwrap()) < 1e-3);
+    // On the real model: the same motion as the two passes at a λ_C a hair above 1.
+    let (m, _) = model(&tiny(), 22);
+    let mk = |guidance| {
+        let mut r = request(8, 3, guidance, 4);
+        r.instruction = randn(10, &[1, 384]);
+        r.uncond_instruction = Some(randn(11, &[1, 384]));
+        r.text = Some((randn(14, &[1, 5, 384]), ones(&[1, 5])));
+        r.hint = Some((randn(15, &[1, 8, 66]), ones(&[1, 8])));
+        r
+    };
+    let a = sample(&m, &mk(one), &mut |_, _| true).unwrap();
+    let b = sample(&m, &mk(Guidance::Generation { lambda_c: 1.0 + 1e-9 }), &mut |_, _| true).unwrap();
+    let c = sample(&m, &mk(Guidance::Generation { lambda_c: 1.5 }), &mut |_, _| true).unwrap();
+    assert!(max_abs_diff(&a, &b) < 1e-4, "one pass against two at λ_C 1: {}", max_abs_diff(&a, &b));
+    assert!(max_abs_diff(&a, &c) > 1e-3, "λ_C 1.5 should differ from λ_C 1");
 }
 
 #[test]

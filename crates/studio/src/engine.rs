@@ -125,7 +125,8 @@ pub struct Recipe {
     pub text: String,
     pub frames: usize,
     pub steps: usize,
-    /// Guidance scales: `[]` for the task's default (paper Table 12), `[λ_C]` or `[λ_S, λ_C]`.
+    /// Guidance scales: `[]` for the task's default (`data::Task::default_cfg`), `[λ_C]` or
+    /// `[λ_S, λ_C]`.
     #[serde(default)]
     pub guidance: Vec<f64>,
     pub seed: u64,

@@ -365,6 +365,15 @@ pub(super) fn control_metrics(
         .collect();
     let e = metrics::control_errors(&samples)?;
     insert(m, &format!("{prefix}error"), e.avg_error);
+    // Its 95 % interval over samples: each sample's summed error over its hinted points.
+    let (sums, points): (Vec<f64>, Vec<f64>) = samples
+        .iter()
+        .filter_map(|s| metrics::control_errors(std::slice::from_ref(s)).ok())
+        .map(|e| (e.avg_error * e.points as f64, e.points as f64))
+        .unzip();
+    let (lo, hi) = crate::following::bootstrap_ratio_interval(&sums, &points, 1000);
+    insert(m, &format!("{prefix}error 95% lo"), lo);
+    insert(m, &format!("{prefix}error 95% hi"), hi);
     if prefix.is_empty() {
         insert(m, "traj fail 0.2", e.traj_fail_20cm);
         insert(m, "traj fail 0.5", e.traj_fail_50cm);

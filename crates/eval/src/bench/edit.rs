@@ -161,7 +161,7 @@ fn edit_table(c: &Ctx, task: Task, picked: &[usize], rows: Vec<Row>) -> Section 
             .map(String::from)
             .to_vec();
     if trajectory {
-        columns.push("error".into());
+        columns.extend(["error", "error 95% lo", "error 95% hi"].map(String::from));
     }
     Section {
         name: if trajectory { "Trajectory editing" } else { "Text editing" }.into(),

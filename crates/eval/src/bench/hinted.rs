@@ -66,10 +66,20 @@ impl Hint {
     /// The control columns of the table ([`control_metrics`] with [`Hint::error_prefix`]).
     fn error_columns(self) -> Vec<String> {
         match self {
-            Hint::Pelvis | Hint::EachControlJoint => {
-                ["error", "traj fail 0.2", "traj fail 0.5", "loc fail 0.2", "loc fail 0.5"].map(String::from).to_vec()
+            Hint::Pelvis | Hint::EachControlJoint => [
+                "error",
+                "error 95% lo",
+                "error 95% hi",
+                "traj fail 0.2",
+                "traj fail 0.5",
+                "loc fail 0.2",
+                "loc fail 0.5",
+            ]
+            .map(String::from)
+            .to_vec(),
+            Hint::Keyframes(_) => {
+                ["keyframe error", "keyframe error 95% lo", "keyframe error 95% hi"].map(String::from).to_vec()
             }
-            Hint::Keyframes(_) => vec!["keyframe error".to_string()],
         }
     }
 }
@@ -197,6 +207,7 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
             frames: frames[k],
             steps: c.opts.steps,
             seed: c.seed(s.seed, k),
+            guidance: c.opts.hint_guidance.map(|g| vec![g]),
             ..Default::default()
         };
         add_hint(&mut req, s.task, &set.test[picked[k]], &masks[k]);
@@ -227,7 +238,11 @@ pub(super) fn hinted_section(c: &mut Ctx, s: &HintedSection) -> Result<Section> 
     ));
     let mut columns: Vec<String> = ["FID", "R@3", "Diversity", "foot skating"].map(String::from).to_vec();
     columns.extend(s.hint.error_columns());
-    Ok(Section { name: s.name.clone(), task: s.task.cli_name().into(), protocol: s.protocol.clone(), columns, rows })
+    let protocol = match c.opts.hint_guidance {
+        Some(g) => format!("{}; guidance λ_C {g}", s.protocol),
+        None => s.protocol.clone(),
+    };
+    Ok(Section { name: s.name.clone(), task: s.task.cli_name().into(), protocol, columns, rows })
 }
 
 /// Puts the hint of `clip` on `mask` over the request's first `req.frames` frames into `req`:

@@ -72,9 +72,14 @@ pub struct BenchOptions {
     /// Sketched paths: seeds per path and text.
     #[serde(default)]
     pub path_seeds: usize,
-    /// Text following: λ_C of its text generations (`None`: Table 12's).
+    /// Text following: λ_C of its text generations (`None`: the task's default,
+    /// `data::Task::default_cfg`).
     #[serde(default)]
     pub text_guidance: Option<f64>,
+    /// The hinted generations (trajectory, in-betweening, the sketched paths): their λ_C
+    /// (`None`: the task's default, `data::Task::default_cfg`).
+    #[serde(default)]
+    pub hint_guidance: Option<f64>,
 }
 
 /// The section keys of [`BenchOptions::sections`].
@@ -117,6 +122,7 @@ impl BenchOptions {
             following: 8,
             path_seeds: 4,
             text_guidance: None,
+            hint_guidance: None,
         }
     }
     /// Minutes on this CPU: few samples, few Euler steps; figures are noisy (FID on 32 samples).
@@ -138,6 +144,7 @@ impl BenchOptions {
             following: 2,
             path_seeds: 1,
             text_guidance: None,
+            hint_guidance: None,
         }
     }
 }
@@ -249,6 +256,7 @@ fn prompted_sections(c: &mut Ctx, inp: &BenchInputs) -> Result<Vec<Section>> {
             steps: opts.steps,
             seed: opts.seed,
             text_guidance: opts.text_guidance,
+            hint_guidance: opts.hint_guidance,
         };
         let ev = inp.evaluator;
         let generator = inp.generator;
