@@ -782,11 +782,17 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
         }
     };
     let gaits: Vec<Gait> = motions.iter().map(|(j, _)| gait(j, FPS)).collect();
-    put(
-        &mut m,
-        "pelvis error",
-        mean(motions.iter().map(|(j, p)| pelvis_floor_error(j, &paths[*p].points, every)).collect()),
-    );
+    let pelvis: Vec<f64> = motions
+        .iter()
+        .map(|(j, p)| pelvis_floor_error(j, &paths[*p].points, every))
+        .filter(|x| x.is_finite())
+        .collect();
+    put(&mut m, "pelvis error", mean(pelvis.clone()));
+    if pelvis.iter().any(|&e| e > 0.0) {
+        let (lo, hi) = bootstrap_mean_interval(&pelvis, 1000);
+        put(&mut m, "pelvis 95% lo", lo);
+        put(&mut m, "pelvis 95% hi", hi);
+    }
     let toe: Vec<f64> = gaits.iter().map(|g| g.planted_toe_speed).filter(|x| x.is_finite()).collect();
     put(&mut m, "planted toe m/s", mean(toe.clone()));
     let (lo, hi) = bootstrap_mean_interval(&toe, 1000);
@@ -828,8 +834,16 @@ pub(crate) fn bootstrap_ratio_interval(num: &[f64], den: &[f64], draws: usize) -
 }
 
 /// The columns of the sketched-path section.
-pub const PATH_COLUMNS: [&str; 6] =
-    ["pelvis error", "planted toe m/s", "toe 95% lo", "toe 95% hi", "steps /foot/s", "foot skating"];
+pub const PATH_COLUMNS: [&str; 8] = [
+    "pelvis error",
+    "pelvis 95% lo",
+    "pelvis 95% hi",
+    "planted toe m/s",
+    "toe 95% lo",
+    "toe 95% hi",
+    "steps /foot/s",
+    "foot skating",
+];
 
 /// Sketched paths: every path with its text and without text, `path_seeds` seeds each, for the
 /// model alone and with hint projection + foot lock; per-path rows for the defaults; a real-walk
