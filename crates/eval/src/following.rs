@@ -807,6 +807,15 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
     m
 }
 
+/// Path figures of motions made without a path: the pelvis error and its interval are no
+/// figures of theirs.
+fn without_pelvis(mut m: BTreeMap<String, f64>) -> BTreeMap<String, f64> {
+    for k in ["pelvis error", "pelvis 95% lo", "pelvis 95% hi"] {
+        m.remove(k);
+    }
+    m
+}
+
 /// The 95 % bootstrap interval (percentiles 2.5 and 97.5 of `draws` resampled means, a fixed
 /// seed) of the mean of `v`; NaN for no values.
 fn bootstrap_mean_interval(v: &[f64], draws: usize) -> (f64, f64) {
@@ -943,8 +952,7 @@ pub(crate) fn path_section(
         .filter(|c| c.single && c.content == walk && c.style == Some(0) && c.joints.len() >= f.frames / 2)
         .map(|c| (c.joints[..c.joints.len().min(f.frames)].to_vec(), 0))
         .collect();
-    let mut real_m = path_figures(&real, &paths, EVERY);
-    real_m.remove("pelvis error");
+    let real_m = without_pelvis(path_figures(&real, &paths, EVERY));
     rows.push(Row {
         method: "real walks (test clips, normal style)".into(),
         samples: real.len(),
@@ -981,12 +989,7 @@ pub(crate) fn path_section(
         metrics: path_figures(&warped_walking, &paths, EVERY),
         note: None,
     });
-    // Pelvis error is no figure of a motion without a path.
-    let own = |motions: &[(Vec<Pose>, usize)]| {
-        let mut m = path_figures(motions, &paths, EVERY);
-        m.remove("pelvis error");
-        m
-    };
+    let own = |motions: &[(Vec<Pose>, usize)]| without_pelvis(path_figures(motions, &paths, EVERY));
     rows.push(Row {
         method: "text alone (the warp's walks and runs)".into(),
         samples: text_raw.len(),
