@@ -788,11 +788,9 @@ fn path_figures(motions: &[(Vec<Pose>, usize)], paths: &[SketchPath], every: usi
         .filter(|x| x.is_finite())
         .collect();
     put(&mut m, "pelvis error", mean(pelvis.clone()));
-    if pelvis.iter().any(|&e| e > 0.0) {
-        let (lo, hi) = bootstrap_mean_interval(&pelvis, 1000);
-        put(&mut m, "pelvis 95% lo", lo);
-        put(&mut m, "pelvis 95% hi", hi);
-    }
+    let (lo, hi) = bootstrap_mean_interval(&pelvis, 1000);
+    put(&mut m, "pelvis 95% lo", lo);
+    put(&mut m, "pelvis 95% hi", hi);
     let toe: Vec<f64> = gaits.iter().map(|g| g.planted_toe_speed).filter(|x| x.is_finite()).collect();
     put(&mut m, "planted toe m/s", mean(toe.clone()));
     let (lo, hi) = bootstrap_mean_interval(&toe, 1000);

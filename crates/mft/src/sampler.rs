@@ -54,7 +54,7 @@ impl Guidance {
     }
 
     /// Eq. 7 at λ_C = 1 is `v(C)` alone: the unconditional pass would be weighed by zero, so it
-    /// is not run (the hinted tasks' default, `data::Task::default_cfg`).
+    /// is not run (in-betweening's default, `data::Task::default_cfg`).
     fn conditional_only(&self) -> bool {
         matches!(self, Guidance::Generation { lambda_c } if *lambda_c == 1.0)
     }
