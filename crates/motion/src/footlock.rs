@@ -10,9 +10,12 @@
 //! frame of a run (the body travels further than a leg reaches while the toe stays on the
 //! floor: a generated walk that shuffles, a root carried along a sketched path), the run is
 //! split into stances the leg can hold, with a short step between two stances: the foot rises
-//! a few centimetres and swings from one pin to the next instead of sliding. Where even a short
-//! stance cannot be held, its shift is scaled down to what every frame reaches, so the foot
-//! slides slower instead of jumping.
+//! a few centimetres and swings from one pin to the next instead of sliding. A stance too short
+//! to split that the leg still cannot hold (a generated jog whose toe stays down for 8 frames
+//! while the hips travel a metre) is cut to its longest stretch the leg does hold: the foot
+//! touches down later and lifts off sooner, swinging over the frames cut, so the contact is as
+//! long as the leg allows, as a runner's is. Where no stretch of the run can be held, its shift
+//! is scaled down to what every frame reaches, so the foot slides slower instead of jumping.
 //!
 //! Only the root-relative positions (`ric`) of the knee, ankle and toe change (their height on
 //! the steps only), with their local velocities and the foot-contact channels; the root, the
@@ -62,6 +65,9 @@ pub struct FootLockReport {
     /// Steps put into planted runs the leg could not hold on one point (each such run is split
     /// into stances, counted in `runs`, with a step between them).
     pub steps_added: usize,
+    /// Stances cut to the frames the leg holds (the foot touches down later or lifts off
+    /// earlier than the model put it down: a shorter contact instead of a slide).
+    pub stances_cut: usize,
 }
 
 /// One leg: hip, knee, ankle, toe, and the contact channels of its ankle and toe.
@@ -186,6 +192,37 @@ fn stances(poses: &[Pose], leg: &Leg, s: usize, e: usize) -> Vec<(usize, usize)>
     out
 }
 
+/// The frames of a stance `[s, e]` the foot can stay on: the stance itself where the leg holds
+/// its pin on every frame; else its longest stretch of at least `min_len` frames that the leg
+/// holds fully (of two alike, the one whose toe slid least), or `None` where no stretch is held.
+/// A generated run that keeps its toe on the floor for 8 frames while the hips travel a metre
+/// (a jog whose feet drag) then gets the short contact a runner's leg allows.
+fn held_stretch(poses: &[Pose], leg: &Leg, s: usize, e: usize, min_len: usize) -> Option<(usize, usize)> {
+    if stance_scale(poses, leg, s, e) >= 1.0 {
+        return Some((s, e));
+    }
+    let slid = |a: usize, b: usize| -> f64 {
+        let pin = pin_of(poses, leg, a, b);
+        (a..=b).map(|t| (pin[0] - poses[t][leg.toe][0] as f64).hypot(pin[1] - poses[t][leg.toe][2] as f64)).sum()
+    };
+    let mut best: Option<((usize, usize), f64)> = None;
+    for len in (min_len.max(2)..=e - s).rev() {
+        for a in s..=e + 1 - len {
+            let b = a + len - 1;
+            if stance_scale(poses, leg, a, b) >= 1.0 {
+                let d = slid(a, b);
+                if best.is_none_or(|(_, d0)| d < d0) {
+                    best = Some(((a, b), d));
+                }
+            }
+        }
+        if best.is_some() {
+            break;
+        }
+    }
+    best.map(|(w, _)| w)
+}
+
 /// Runs `[start, end]` (inclusive) of consecutive frames where `planted` holds, at least
 /// `min_run` long.
 fn runs_of(planted: &[bool], min_run: usize) -> Vec<(usize, usize)> {
@@ -233,7 +270,18 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                 report.kept_for_hints += 1;
                 continue;
             }
-            let parts = stances(poses, leg, s, e);
+            // The stances, each cut to the frames its leg can hold (the rest of it is lifted
+            // off the floor below, as a touch-down, a lift-off or a longer step).
+            let parts: Vec<(usize, usize)> = stances(poses, leg, s, e)
+                .into_iter()
+                .map(|(ps, pe)| match held_stretch(poses, leg, ps, pe, opts.min_run) {
+                    Some(w) if w != (ps, pe) => {
+                        report.stances_cut += 1;
+                        w
+                    }
+                    _ => (ps, pe),
+                })
+                .collect();
             report.steps_added += parts.len() - 1;
             // Where each stance leaves the foot: (first frame's, last frame's) toe on the floor.
             let mut ends: Vec<([f64; 2], [f64; 2])> = Vec::with_capacity(parts.len());
@@ -241,8 +289,8 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                 report.runs += 1;
                 // Blends fade in before the first stance and out after the last; between
                 // stances the step below moves the foot.
-                let lo = if i == 0 { lo } else { ps };
-                let hi = if i + 1 == parts.len() { hi } else { pe };
+                let lo = if i == 0 && ps == s { lo } else { ps };
+                let hi = if i + 1 == parts.len() && pe == e { hi } else { pe };
                 let pin = pin_of(poses, leg, ps, pe);
                 let d = |t: usize| [pin[0] - poses[t][leg.toe][0] as f64, pin[1] - poses[t][leg.toe][2] as f64];
                 let wanted: Vec<([f64; 2], f64)> = (lo..=hi)
@@ -280,10 +328,9 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                 ends.push((at(ps), at(pe)));
             }
             // The steps between stances: the foot leaves the floor and swings from one pin to
-            // the next (linear on the floor, raised on a half sine), so it never slides.
-            for i in 1..parts.len() {
-                let (from_t, to_t) = (parts[i - 1].1, parts[i].0);
-                let (from, to) = (ends[i - 1].1, ends[i].0);
+            // the next (linear on the floor, raised on a half sine), so it never slides. Frames
+            // `from_t` and `to_t` are where the swing starts and ends (toe at `from` and `to`).
+            let mut swing = |from_t: usize, to_t: usize, from: [f64; 2], to: [f64; 2]| {
                 for t in from_t + 1..to_t {
                     let a = (t - from_t) as f64 / (to_t - from_t) as f64;
                     let p = poses[t][leg.toe];
@@ -292,6 +339,21 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                     let goal = [from[0] + a * (to[0] - from[0]), from[1] + a * (to[1] - from[1])];
                     shift[t] = Some(([goal[0] - p[0] as f64, lift, goal[1] - p[2] as f64], 2.0));
                 }
+            };
+            for i in 1..parts.len() {
+                swing(parts[i - 1].1, parts[i].0, ends[i - 1].1, ends[i].0);
+            }
+            // A run cut at its ends: the foot comes down onto the first stance from where the
+            // toe was before the run, and leaves the last for where it is after it.
+            let own = |t: usize| [poses[t][leg.toe][0] as f64, poses[t][leg.toe][2] as f64];
+            let (first, last) = (parts[0].0, parts[parts.len() - 1].1);
+            if first > s {
+                let from_t = s.saturating_sub(1);
+                swing(from_t, first, own(from_t), ends[0].0);
+            }
+            if last < e {
+                let to_t = (e + 1).min(n - 1);
+                swing(last, to_t, ends[ends.len() - 1].1, own(to_t));
             }
         }
         for (t, s) in shift.iter().enumerate() {
@@ -530,7 +592,8 @@ mod tests {
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
         assert_eq!(r.runs, 0);
         assert_eq!(rows, before);
-        // A 3 m slide cannot be undone by a 0.8 m leg: shortened, bones still intact.
+        // A 3 m slide of ankle and toe alone (the shin stretched) cannot be held by the leg on
+        // any one point: its stances are cut or scaled down, and the thigh keeps its length.
         let mut rows = sliding_left_foot(40, 0.01);
         for (t, r) in rows.iter_mut().enumerate().take(30).skip(10) {
             for j in [7, 10] {
@@ -539,17 +602,73 @@ mod tests {
         }
         let before = recover_joints(&rows);
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
-        assert!(r.shortened > 0 && r.kept_fraction_sum < r.runs as f64, "{r:?}");
+        assert!(r.stances_cut + r.shortened > 0, "{r:?}");
         let after = recover_joints(&rows);
         for t in 10..30 {
-            // A stance keeps the toe's height; only a step raises it.
-            if after[t][10][1] < 0.05 {
-                assert!((after[t][10][1] - before[t][10][1]).abs() < 1e-4, "frame {t}");
-            }
             let (l0, l1) = (dist(before[t][4], before[t][1]), dist(after[t][4], after[t][1]));
             assert!((l0 - l1).abs() < 1e-3, "frame {t}");
             assert!(after[t].iter().flatten().all(|v| v.is_finite()));
         }
+    }
+
+    /// A figure whose root travels `speed` metres a frame while the left toe stays on the floor
+    /// under the hip over frames `on` (in the root's frame the leg does not move, so in the world
+    /// the toe slides with the body); the right foot is in the air throughout.
+    fn travelling_with_left_toe_down(n: usize, speed: f32, on: std::ops::Range<usize>) -> Vec<FeatureRow> {
+        let mut rows = sliding_left_foot(n, 0.0);
+        for (t, r) in rows.iter_mut().enumerate() {
+            let on_floor = on.contains(&t);
+            r[2] = speed;
+            for (j, y) in [(4, 0.5), (7, 0.1), (10, 0.02)] {
+                let c = RIC.start + 3 * (j - 1);
+                r[c + 1] = y + if on_floor { 0.0 } else { 0.2 };
+                r[c + 2] = if j == 4 {
+                    0.15
+                } else if j == 10 {
+                    0.12
+                } else {
+                    0.0
+                };
+                r[c] = 0.1;
+            }
+            for j in [5, 8, 11] {
+                r[RIC.start + 3 * (j - 1) + 1] += 0.3;
+            }
+        }
+        rows
+    }
+
+    #[test]
+    fn a_jog_whose_toe_drags_gets_a_shorter_contact_instead_of_a_slide() {
+        // 2.4 m/s (12 cm a frame) with the toe down for 9 frames: the hips travel 1.08 m, too
+        // short a run to split into two stances and a step, more than the leg holds on one point.
+        let mut rows = travelling_with_left_toe_down(30, 0.12, 10..19);
+        let before = recover_joints(&rows);
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        let after = recover_joints(&rows);
+        assert!(r.stances_cut == 1 && r.shortened == 0 && r.steps_added == 0, "{r:?}");
+        let (mut planted, mut pinned_at) = (0, None::<[f32; 3]>);
+        for t in 10..19 {
+            let toe = after[t][10];
+            if toe[1] < 0.05 {
+                // On the floor it stands on one point, at the height the model gave it.
+                planted += 1;
+                let p = *pinned_at.get_or_insert(toe);
+                assert!(planar(p, toe) < 1e-3, "frame {t}: the planted toe moved {} m", planar(p, toe));
+                assert!((toe[1] - before[t][10][1]).abs() < 1e-4, "frame {t}");
+            }
+            for (i, j) in [(1, 4), (4, 7)] {
+                let (l0, l1) = (dist(before[t][i], before[t][j]), dist(after[t][i], after[t][j]));
+                assert!((l0 - l1).abs() < 1e-3, "frame {t} bone {i}-{j}: {l0} -> {l1}");
+            }
+        }
+        // A contact of 2 to 8 frames (0.1-0.4 s, a runner's), one stretch, in the middle.
+        assert!((2..9).contains(&planted), "{planted} of 9 frames planted");
+        for (t, row) in rows.iter().enumerate().take(19).skip(10) {
+            assert_eq!(row[CONTACTS.start + 1] == 1.0, after[t][10][1] < 0.05, "frame {t}");
+        }
+        // Before the change the whole run was scaled down and slid; the report says neither.
+        assert!((r.kept_fraction_sum - r.runs as f64).abs() < 1e-9, "{r:?}");
     }
 
     #[test]

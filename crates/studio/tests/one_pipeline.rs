@@ -361,7 +361,11 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
         ),
         // The page draws a path edit over the current motion where it stands and moves it into the
         // model's canonical frame; the CLI's hint is in that frame. A canonical current motion makes
-        // the two the same request.
+        // the two the same request, up to rounding (1e-6 m) of the page's move into that frame.
+        // Foot locking is left off here: its contacts are a 5 cm threshold on the toe, and the
+        // random model's toes hover at it, so that rounding can make or end a contact (measured:
+        // one run of frames 39-44 on the page and not in the CLI, 0.61 m apart). The lock is the
+        // same call on both paths, compared bit for bit by every other case.
         (
             "trajectory-edit",
             Task::TrajectoryEdit,
@@ -370,10 +374,12 @@ fn every_case(dir: &Path, man: &Manifest) -> Vec<(&'static str, Vec<Pose>)> {
                 hint_points: Some(floor_points(&|f| canonical[f][0][1])),
                 frames: rows.len(),
                 seed: 13,
+                foot_lock: false,
                 ..base.clone()
             },
             Recipe {
                 task: "trajectory-edit".into(),
+                no_foot_lock: true,
                 path: path.clone(),
                 frames: 60,
                 steps: 4,
