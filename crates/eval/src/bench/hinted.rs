@@ -24,7 +24,7 @@ use crate::Result;
 pub(super) const PROJECTION_NOTE: &str = "same seeds; every Euler step's estimate projected onto the hint (the sampler meets it by construction: the error column checks the projection, FID and foot skating the motion around it)";
 
 /// The note of the rows cleaned up by foot locking.
-pub(super) const FOOT_LOCK_NOTE: &str = "the projected samples after foot locking (motion::footlock: a toe below 5 cm is held at its run's mean ground position, the knee re-solved by IK; legs with a hinted knee, ankle or toe near the run are left alone)";
+pub(super) const FOOT_LOCK_NOTE: &str = "the projected samples after foot locking (motion::footlock: a toe below 5 cm is held at its run's mean ground position, the knee re-solved by IK, frames the leg cannot hold swung off the floor; legs with a hinted knee, ankle or toe near the run are left alone)";
 
 /// Which of the test clip's joints a hinted section's hint carries, on which frames.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
