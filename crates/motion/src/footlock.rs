@@ -305,19 +305,28 @@ fn lock_poses(poses: &[Pose], contact: &[Pose], keep: &[JointTarget], opts: &Foo
                         ([delta[0] * w, delta[1] * w], w)
                     })
                     .collect();
-                // One scale for the whole stance, so the pinned foot moves smoothly (at
+                // One scale for the frames on the floor, so the pinned foot moves smoothly (at
                 // (1 − scale) of its sliding speed) where the leg cannot reach the pin on every
-                // frame.
-                let scale =
-                    (lo..=hi).zip(&wanted).map(|(t, (delta, _))| reach(&poses[t], leg, *delta)).fold(1.0f64, f64::min);
+                // one of them. A blend frame (the foot in the air, on its way down or up) takes
+                // what its leg reaches of that: a straight leg just before touch-down does not make
+                // the stance slide.
+                let scale = (lo..=hi)
+                    .zip(&wanted)
+                    .filter(|(t, _)| (ps..=pe).contains(t))
+                    .map(|(t, (delta, _))| reach(&poses[t], leg, *delta))
+                    .fold(1.0f64, f64::min);
                 if scale < 1.0 {
                     report.shortened += 1;
                 }
                 report.kept_fraction_sum += scale;
                 for (t, (delta, w)) in (lo..=hi).zip(wanted) {
+                    let mut k = scale;
+                    if !(ps..=pe).contains(&t) {
+                        k *= reach(&poses[t], leg, [delta[0] * scale, delta[1] * scale]);
+                    }
                     // Where two runs' blends meet, the nearer run (higher weight) wins.
                     if shift[t].is_none_or(|(_, w0)| w > w0) {
-                        shift[t] = Some(([delta[0] * scale, 0.0, delta[1] * scale], w));
+                        shift[t] = Some(([delta[0] * k, 0.0, delta[1] * k], w));
                     }
                 }
                 let at = |t: usize| {
@@ -636,6 +645,30 @@ mod tests {
             }
         }
         rows
+    }
+
+    #[test]
+    fn a_straight_leg_just_before_touch_down_does_not_make_the_stance_slide() {
+        // 0.6 m/s with the toe down for frames 10-13 (held on one point), and on frame 9 the leg
+        // straight, its ankle ahead of the hip on the way down: that frame's blend towards the pin
+        // cannot be reached. It stays as it was, and the stance is still held.
+        let mut rows = travelling_with_left_toe_down(30, 0.03, 10..14);
+        let (hip, ankle) = ([0.1f32, 0.9, 0.0], [0.1f32, 0.15, 0.35]);
+        let knee = [0, 1, 2].map(|i| (hip[i] + ankle[i]) / 2.0);
+        for (j, p) in [(4, knee), (7, ankle), (10, [ankle[0], ankle[1] - 0.08, ankle[2] + 0.12])] {
+            rows[9][RIC.start + 3 * (j - 1)..RIC.start + 3 * j].copy_from_slice(&p);
+        }
+        let before = recover_joints(&rows);
+        let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
+        let after = recover_joints(&rows);
+        assert!(r.shortened == 0 && r.stances_cut == 0, "{r:?}");
+        for t in 10..13 {
+            let moved = planar(after[t][10], after[t + 1][10]);
+            assert!(moved < 1e-3, "frame {t}: the planted toe moved {moved} m (0.03 before)");
+        }
+        for j in [4, 7, 10] {
+            assert!(dist(before[9][j], after[9][j]) < 1e-6, "joint {j} of the straight leg moved");
+        }
     }
 
     #[test]
