@@ -708,23 +708,7 @@ mod tests {
     fn a_toe_on_the_floor_while_the_body_travels_steps_instead_of_sliding() {
         // The body travels 5 cm per frame (1 m/s, 2 m in all) over 40 frames while the left toe
         // stays on the floor under the hip: a leg of 0.85 m reaches 0.3 m either way.
-        let mut rows = sliding_left_foot(60, 0.0);
-        for (t, r) in rows.iter_mut().enumerate() {
-            let on_floor = (10..50).contains(&t);
-            r[2] = if on_floor { 0.05 } else { 0.0 };
-            for (j, y) in [(4, 0.5), (7, 0.1), (10, 0.02)] {
-                let c = RIC.start + 3 * (j - 1);
-                r[c + 1] = y + if on_floor { 0.0 } else { 0.2 };
-                r[c + 2] = if j == 4 {
-                    0.15
-                } else if j == 10 {
-                    0.12
-                } else {
-                    0.0
-                };
-                r[c] = 0.1;
-            }
-        }
+        let mut rows = travelling_with_left_toe_down(60, 0.05, 10..50);
         let before = recover_joints(&rows);
         let r = lock_feet(&mut rows, &[], &FootLock::default()).unwrap();
         let after = recover_joints(&rows);
