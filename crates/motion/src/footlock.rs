@@ -196,7 +196,9 @@ fn stances(poses: &[Pose], leg: &Leg, s: usize, e: usize) -> Vec<(usize, usize)>
 /// its pin on every frame; else its longest stretch of at least `min_len` frames that the leg
 /// holds fully (of two alike, the one whose toe slid least), or `None` where no stretch is held.
 /// A generated run that keeps its toe on the floor for 8 frames while the hips travel a metre
-/// (a jog whose feet drag) then gets the short contact a runner's leg allows.
+/// (a jog whose feet drag) then gets the short contact a runner's leg allows. The search tries
+/// every stretch, cubic in the stance's length; the stances it gets from [`stances`] that the leg
+/// does not hold are under `2 · MIN_STANCE + STEP_FRAMES` (11) frames, longer ones being split.
 fn held_stretch(poses: &[Pose], leg: &Leg, s: usize, e: usize, min_len: usize) -> Option<(usize, usize)> {
     if stance_scale(poses, leg, s, e) >= 1.0 {
         return Some((s, e));
